@@ -1,0 +1,1 @@
+"""Ground-control side: MAVLink links, mission transfer, replay, and the `gcs` command line."""

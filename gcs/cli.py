@@ -1,0 +1,47 @@
+"""The `gcs` command line: argparse subcommands, one module each under gcs.commands.
+
+Every PlannerError becomes one line on stderr with its exit status (2 bad input or infeasible,
+1 a failed check); nothing a user typed or sent produces a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from mission.errors import PlannerError
+
+# Subcommand modules, in the order `gcs --help` lists them.
+COMMANDS = ("scenario", "plan")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gcs",
+        description="Plan, export, upload and replay multi-UAV WSN data-collection and positioning missions.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"gcs.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse already printed a one-line usage error
+        return int(exc.code or 0)
+    try:
+        return int(args.func(args) or 0)
+    except PlannerError as exc:
+        print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print(f"gcs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""One module per `gcs` subcommand; each exposes `register(subparsers)` setting `func(args) -> int`."""

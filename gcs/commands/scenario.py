@@ -1,0 +1,19 @@
+"""`gcs scenario`: print the built-in scenario as TOML to edit, or check a scenario file."""
+
+from __future__ import annotations
+
+import argparse
+
+from mission.scenario import default_scenario, load_scenario, scenario_to_toml
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scenario", help="print the default scenario as TOML (or check and resolve a file)")
+    p.add_argument("file", nargs="?", help="scenario file to validate and print resolved")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.file) if args.file else default_scenario()
+    print(scenario_to_toml(scenario), end="")
+    return 0

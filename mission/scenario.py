@@ -1,0 +1,512 @@
+"""Scenario: every input of a plan, validated, in SI units.
+
+The built-in default is the paper's Table I plus the decisions of DESIGN.md section 3. One
+table, `SPEC`, is the single source of every field: its type, default, range and meaning. It
+drives validation, the defaults, and the commented TOML that `gcs scenario` prints.
+
+Frame: x east, y north, metres, origin at the home point. The area is the square
+x in [0, side_m], y in [-side_m / 2, side_m / 2], so the paper's start (0, 0) and end (1000, 0)
+run through its middle.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mission.errors import ScenarioError
+
+# The paper gives no sensor layout (Figs. 6-7 show two); this one spreads five sensors on both
+# sides of the start-end line, so UAV 1 has to detour to each.
+PAPER_SENSORS_M: tuple[tuple[float, float], ...] = (
+    (150.0, 120.0),
+    (320.0, -160.0),
+    (500.0, 200.0),
+    (700.0, -120.0),
+    (860.0, 140.0),
+)
+
+
+@dataclass(frozen=True)
+class _F:
+    """One scenario field: kind is "float", "int", "point" (x, y), "points" (list of x, y),
+    "points?" (optional list), "home" (inline table)."""
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float | None = None  # inclusive lower bound
+    hi: float | None = None  # inclusive upper bound
+    gt: float | None = None  # exclusive lower bound
+
+
+SPEC: dict[str, dict[str, _F]] = {
+    "area": {
+        "side_m": _F("float", 1000.0, "side L of the square area (x in [0, L], y in [-L/2, L/2])", gt=0),
+        "home": _F(
+            "home",
+            {"lat_deg": -35.363261, "lon_deg": 149.165230, "alt_m": 584.0},
+            "origin of the local frame (default: ArduPilot SITL's home), altitude AMSL",
+        ),
+    },
+    "time": {
+        "slots": _F("int", 100, "number of time slots W", lo=1, hi=100_000),
+        "slot_s": _F("float", 1.0, "slot length tau, s", gt=0),
+    },
+    "uavs": {
+        "count": _F("int", 3, "number of UAVs N (UAV 1 collects; N >= 3 for 2D TDoA)", lo=1, hi=16),
+        "altitude_m": _F("float", 100.0, "flight altitude H above home", gt=0),
+        "max_speed_mps": _F("float", 30.0, "maximum horizontal speed V_max", gt=0),
+        "max_range_m": _F("float", 50.0, "maximum distance R_max of an auxiliary UAV to UAV 1", gt=0),
+        "energy_budget_j": _F("float", 700e3, "propulsion energy budget E_max per UAV", gt=0),
+        "min_separation_m": _F("float", 10.0, "minimum horizontal distance between any two UAVs", lo=0),
+        "start_m": _F("point", [0.0, 0.0], "UAV 1 launch point u_s"),
+        "end_m": _F("point", [1000.0, 0.0], "UAV 1 landing point u_e"),
+        "aux_offset_m": _F(
+            "float", 15.0, "auxiliary launch/landing points: offset north/south of UAV 1's, by this step", gt=0
+        ),
+        "launch_m": _F("points?", None, "explicit launch point of every UAV (overrides start_m and offsets)"),
+        "land_m": _F("points?", None, "explicit landing point of every UAV (overrides end_m and offsets)"),
+    },
+    "radio": {
+        "bandwidth_hz": _F("float", 1e6, "channel bandwidth B_0", gt=0),
+        "ref_gain_db": _F("float", -60.0, "channel power gain beta_0 at 1 m", lo=-200, hi=0),
+        "path_loss_exponent": _F("float", 2.0, "path loss exponent alpha", lo=2.0, hi=6.0),
+        "noise_dbm": _F("float", -110.0, "noise power sigma^2", lo=-250, hi=0),
+        "tx_power_w": _F("float", 0.1, "sensor transmit power P_t", gt=0),
+        "max_links": _F("int", 1, "sensors served per slot K_max (only 1 is supported)", lo=1, hi=1),
+    },
+    "sensors": {
+        "positions_m": _F("points?", [list(p) for p in PAPER_SENSORS_M], "rough sensor positions (centres)"),
+        "count": _F("int", 5, "number of random sensors, used when positions_m is not given", lo=1, hi=1000),
+        "seed": _F("int", 0, "seed of the random sensor layout", lo=0),
+        "height_m": _F("float", 0.0, "sensor height h_m above home", lo=0),
+        "uncertainty_radius_m": _F("float", 10.0, "radius r_u of the circle the sensor lies in", lo=0),
+        "min_data_bits": _F("float", 20e6, "data I_min every sensor must upload", lo=0),
+    },
+    "positioning": {
+        "range_noise_std_m": _F("float", 1.0, "std sigma of each range difference r_n - r_1", gt=0),
+    },
+    "propulsion": {
+        # Zeng, Xu, Zhang 2019, "Energy minimization for wireless communication with rotary-wing UAV".
+        "blade_profile_w": _F("float", 79.86, "blade profile power in hover P_0 (k_b)", lo=0),
+        "induced_w": _F("float", 88.63, "induced power in hover P_i (k_i)", lo=0),
+        "tip_speed_mps": _F("float", 120.0, "rotor blade tip speed U_tip (v_t)", gt=0),
+        "induced_velocity_mps": _F("float", 4.03, "mean rotor induced velocity in hover v_0", gt=0),
+        "fuselage_drag_ratio": _F("float", 0.6, "fuselage drag ratio d_0 (d_r)", lo=0),
+        "air_density_kgpm3": _F("float", 1.225, "air density rho", gt=0),
+        "rotor_solidity": _F("float", 0.05, "rotor solidity s", gt=0),
+        "rotor_area_m2": _F("float", 0.503, "rotor disc area A", gt=0),
+    },
+    "optimiser": {
+        "bcd_iterations": _F("int", 30, "maximum BCD iterations l_max", lo=1, hi=10_000),
+        "bcd_tolerance": _F("float", 1e-4, "stop BCD when the relative gain of an iteration is below this", lo=0),
+        "pso_particles": _F("int", 50, "PSO population N_p", lo=2, hi=100_000),
+        "pso_iterations": _F("int", 200, "PSO iterations r_max", lo=1, hi=100_000),
+        "pso_restarts": _F("int", 4, "independent PSO runs; the best is polished locally", lo=1, hi=1000),
+        "seed": _F("int", 0, "seed of every random choice of the optimiser", lo=0),
+    },
+}
+
+_SECTION_ORDER = tuple(SPEC)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Home:
+    """Origin of the local frame: WGS84 latitude/longitude (deg) and altitude AMSL (m)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Area:
+    side_m: float
+    home: Home
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeGrid:
+    slots: int
+    slot_s: float
+
+    @property
+    def duration_s(self) -> float:
+        """Mission period T = W tau, s."""
+        return self.slots * self.slot_s
+
+
+@dataclass(frozen=True, kw_only=True)
+class Uavs:
+    count: int
+    altitude_m: float
+    max_speed_mps: float
+    max_range_m: float
+    energy_budget_j: float
+    min_separation_m: float
+    start_m: tuple[float, float]
+    end_m: tuple[float, float]
+    aux_offset_m: float
+    launch_m: tuple[tuple[float, float], ...] | None
+    land_m: tuple[tuple[float, float], ...] | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Radio:
+    bandwidth_hz: float
+    ref_gain_db: float
+    path_loss_exponent: float
+    noise_dbm: float
+    tx_power_w: float
+    max_links: int
+
+    @property
+    def snr_ref(self) -> float:
+        """c_0 = P_t beta_0 / sigma^2 (dimensionless, at 1 m), eq. 16."""
+        beta0 = 10.0 ** (self.ref_gain_db / 10.0)
+        noise_w = 10.0 ** ((self.noise_dbm - 30.0) / 10.0)
+        return self.tx_power_w * beta0 / noise_w
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sensors:
+    positions_m: tuple[tuple[float, float], ...] | None
+    count: int
+    seed: int
+    height_m: float
+    uncertainty_radius_m: float
+    min_data_bits: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Positioning:
+    range_noise_std_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Propulsion:
+    blade_profile_w: float
+    induced_w: float
+    tip_speed_mps: float
+    induced_velocity_mps: float
+    fuselage_drag_ratio: float
+    air_density_kgpm3: float
+    rotor_solidity: float
+    rotor_area_m2: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Optimiser:
+    bcd_iterations: int
+    bcd_tolerance: float
+    pso_particles: int
+    pso_iterations: int
+    pso_restarts: int
+    seed: int
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A validated scenario. Build one with `load_scenario`, `parse_scenario` or `default_scenario`."""
+
+    area: Area
+    time: TimeGrid
+    uavs: Uavs
+    radio: Radio
+    sensors: Sensors
+    positioning: Positioning
+    propulsion: Propulsion
+    optimiser: Optimiser
+    name: str = field(default="paper")
+
+    # Derived arrays. Computed on use: they are cheap, and storing them would let them disagree.
+    def sensor_positions_m(self) -> np.ndarray:
+        """Rough sensor positions (centres of the uncertainty circles), shape (M, 2)."""
+        if self.sensors.positions_m is not None:
+            return np.asarray(self.sensors.positions_m, dtype=float).reshape(-1, 2)
+        rng = np.random.default_rng(self.sensors.seed)
+        side = self.area.side_m
+        r = self.sensors.uncertainty_radius_m
+        # Keep the whole uncertainty circle inside the area when the area allows it.
+        margin = min(r, side / 4)
+        x = rng.uniform(margin, side - margin, self.sensors.count)
+        y = rng.uniform(-side / 2 + margin, side / 2 - margin, self.sensors.count)
+        return np.column_stack([x, y])
+
+    @property
+    def sensor_count(self) -> int:
+        return self.sensor_positions_m().shape[0]
+
+    def launch_points_m(self) -> np.ndarray:
+        """Launch point of every UAV, UAV 1 first, shape (N, 2)."""
+        if self.uavs.launch_m is not None:
+            return np.asarray(self.uavs.launch_m, dtype=float)
+        return _offset_points(self.uavs.start_m, self.uavs.count, self.uavs.aux_offset_m)
+
+    def landing_points_m(self) -> np.ndarray:
+        """Landing point of every UAV, UAV 1 first, shape (N, 2)."""
+        if self.uavs.land_m is not None:
+            return np.asarray(self.uavs.land_m, dtype=float)
+        return _offset_points(self.uavs.end_m, self.uavs.count, self.uavs.aux_offset_m)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as TOML-shaped plain data (lists, floats, ints), resolved: random sensors
+        are written out, so the dict alone reproduces the plan."""
+        out: dict[str, Any] = {}
+        for section in _SECTION_ORDER:
+            obj = getattr(self, section)
+            sec: dict[str, Any] = {}
+            for key in SPEC[section]:
+                value = getattr(obj, key)
+                if isinstance(value, Home):
+                    value = {"lat_deg": value.lat_deg, "lon_deg": value.lon_deg, "alt_m": value.alt_m}
+                elif isinstance(value, tuple):
+                    value = [list(v) if isinstance(v, tuple) else v for v in value]
+                if value is not None:
+                    sec[key] = value
+            out[section] = sec
+        out["sensors"]["positions_m"] = self.sensor_positions_m().tolist()
+        out["sensors"]["count"] = self.sensor_count
+        return out
+
+    def with_values(self, **sections: Mapping[str, Any]) -> Scenario:
+        """A copy with fields changed, validated like a file: `with_values(time={"slots": 50})`."""
+        data = self.to_dict()
+        for section, values in sections.items():
+            if section not in SPEC:
+                raise ScenarioError(_unknown("section", section, SPEC))
+            data[section] = {**data[section], **values}
+            if section == "sensors" and "positions_m" not in values and ("count" in values or "seed" in values):
+                data[section].pop("positions_m")
+        return parse_scenario(data, name=self.name)
+
+
+def _offset_points(base: tuple[float, float], count: int, step_m: float) -> np.ndarray:
+    """UAV 1 at `base`; auxiliary k at +step, -step, +2 step, -2 step ... north of it.
+
+    All UAVs starting at one point (the paper's u_s) is unsafe for real vehicles."""
+    pts = np.tile(np.asarray(base, dtype=float), (count, 1))
+    for k in range(1, count):
+        pts[k, 1] += step_m * ((k + 1) // 2) * (1 if k % 2 else -1)
+    return pts
+
+
+def _unknown(what: str, name: str, valid: Mapping[str, Any]) -> str:
+    close = difflib.get_close_matches(name, list(valid), n=1, cutoff=0.5)
+    hint = f"; did you mean '{close[0]}'?" if close else f"; valid: {', '.join(valid)}"
+    return f"unknown {what} '{name}'{hint}"
+
+
+def _check_number(path: str, value: Any, spec: _F) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{path}: expected a number, got {type(value).__name__} {value!r}")
+    if spec.kind == "int":
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise ScenarioError(f"{path}: expected a whole number, got {value!r}")
+            value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: must be a finite number, got {value!r}")
+    if spec.gt is not None and not value > spec.gt:
+        raise ScenarioError(f"{path}: must be greater than {spec.gt:g}, got {value:g}")
+    if spec.lo is not None and value < spec.lo:
+        raise ScenarioError(f"{path}: must be at least {spec.lo:g}, got {value:g}")
+    if spec.hi is not None and value > spec.hi:
+        raise ScenarioError(f"{path}: must be at most {spec.hi:g}, got {value:g}")
+    return value
+
+
+def _check_point(path: str, value: Any) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ScenarioError(f"{path}: expected a point [x, y] in metres, got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        out.append(float(_check_number(f"{path}[{i}]", v, _F("float", None, ""))))
+    return (out[0], out[1])
+
+
+def _check_field(path: str, value: Any, spec: _F) -> Any:
+    if spec.kind in ("float", "int"):
+        return _check_number(path, value, spec)
+    if spec.kind == "point":
+        return _check_point(path, value)
+    if spec.kind == "points?":
+        if not isinstance(value, (list, tuple)) or len(value) == 0:
+            raise ScenarioError(f"{path}: expected a non-empty list of points [[x, y], ...], got {value!r}")
+        return tuple(_check_point(f"{path}[{i}]", p) for i, p in enumerate(value))
+    if spec.kind == "home":
+        if not isinstance(value, Mapping):
+            raise ScenarioError(f"{path}: expected a table {{lat_deg, lon_deg, alt_m}}, got {value!r}")
+        ranges = {"lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 180.0), "alt_m": (-500.0, 9000.0)}
+        for key in value:
+            if key not in ranges:
+                raise ScenarioError(f"{path}: {_unknown('key', key, ranges)}")
+        out = {}
+        for key, (lo, hi) in ranges.items():
+            if key not in value:
+                raise ScenarioError(f"{path}.{key}: missing; add {key} = <number>")
+            out[key] = float(_check_number(f"{path}.{key}", value[key], _F("float", None, "", lo=lo, hi=hi)))
+        return Home(**out)
+    raise AssertionError(spec.kind)
+
+
+_SECTION_TYPES = {
+    "area": Area,
+    "time": TimeGrid,
+    "uavs": Uavs,
+    "radio": Radio,
+    "sensors": Sensors,
+    "positioning": Positioning,
+    "propulsion": Propulsion,
+    "optimiser": Optimiser,
+}
+
+
+def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario") -> Scenario:
+    """Validate TOML-shaped data; missing fields take the paper default. Raises ScenarioError
+    naming the field and what is wrong."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError("scenario: expected a table of sections")
+    for section in data:
+        if section not in SPEC:
+            raise ScenarioError(_unknown("section", section, SPEC))
+    sections: dict[str, Any] = {}
+    for section, spec in SPEC.items():
+        given = data.get(section, {})
+        if not isinstance(given, Mapping):
+            raise ScenarioError(f"[{section}]: expected a table, got {given!r}")
+        for key in given:
+            if key not in spec:
+                raise ScenarioError(f"[{section}]: {_unknown('key', key, spec)}")
+        values: dict[str, Any] = {}
+        for key, f in spec.items():
+            path = f"{section}.{key}"
+            if key in given:
+                values[key] = _check_field(path, given[key], f)
+            elif f.default is None:
+                values[key] = None
+            else:
+                values[key] = _check_field(path, f.default, f)
+        if section == "sensors" and "positions_m" not in given and "count" in given:
+            values["positions_m"] = None  # a count asks for a random layout
+        sections[section] = _SECTION_TYPES[section](**values)
+    scenario = Scenario(name=name, **sections)
+    _check_consistency(scenario)
+    return scenario
+
+
+def _check_consistency(s: Scenario) -> None:
+    """Cross-field checks: what no single field can say."""
+    n = s.uavs.count
+    for key in ("launch_m", "land_m"):
+        pts = getattr(s.uavs, key)
+        if pts is not None and len(pts) != n:
+            raise ScenarioError(f"uavs.{key}: {len(pts)} points for uavs.count = {n}; give one per UAV")
+    side = s.area.side_m
+    inside = lambda p: -1e-9 <= p[0] <= side + 1e-9 and abs(p[1]) <= side / 2 + 1e-9  # noqa: E731
+    for j, p in enumerate(s.sensor_positions_m()):
+        if not inside(p):
+            raise ScenarioError(
+                f"sensors.positions_m[{j}]: ({p[0]:g}, {p[1]:g}) is outside the area "
+                f"x in [0, {side:g}], y in [{-side / 2:g}, {side / 2:g}]; move it or enlarge area.side_m"
+            )
+    for name, pts in (("launch", s.launch_points_m()), ("landing", s.landing_points_m())):
+        if n > 1:
+            d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+            d[np.diag_indices(n)] = np.inf
+            i, k = np.unravel_index(np.argmin(d), d.shape)
+            if d[i, k] < s.uavs.min_separation_m:
+                raise ScenarioError(
+                    f"uavs: {name} points of UAV {i + 1} and UAV {k + 1} are {d[i, k]:.1f} m apart, below "
+                    f"uavs.min_separation_m = {s.uavs.min_separation_m:g}; spread them (uavs.aux_offset_m)"
+                )
+            r = np.linalg.norm(pts[1:] - pts[0], axis=1)
+            if r.max() > s.uavs.max_range_m:
+                k = int(np.argmax(r)) + 2
+                raise ScenarioError(
+                    f"uavs: {name} point of UAV {k} is {r.max():.1f} m from UAV 1's, beyond "
+                    f"uavs.max_range_m = {s.uavs.max_range_m:g}; move it closer"
+                )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a TOML scenario file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    try:
+        return parse_scenario(data, name=p.stem)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{p}: {exc}") from None
+
+
+def default_scenario() -> Scenario:
+    """The paper's Table I with the decisions of DESIGN.md section 3."""
+    return parse_scenario({}, name="paper")
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        text = repr(value)
+        return text if ("." in text or "e" in text or "inf" in text or "nan" in text) else text + ".0"
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def scenario_to_toml(scenario: Scenario, *, comments: bool = True) -> str:
+    """The scenario as a TOML file that `load_scenario` reads back to an equal scenario."""
+    data = scenario.to_dict()
+    lines = [f"# Scenario '{scenario.name}'. Units are SI and in the key names; frame x east, y north."]
+    for section in _SECTION_ORDER:
+        lines.append("")
+        lines.append(f"[{section}]")
+        for key, f in SPEC[section].items():
+            if key not in data[section]:
+                if comments:
+                    lines.append(f"# {key} = ...  # {f.doc}")
+                continue
+            line = f"{key} = {_toml_value(data[section][key])}"
+            lines.append(f"{line}  # {f.doc}" if comments else line)
+    return "\n".join(lines) + "\n"
+
+
+def scenario_fields() -> list[str]:
+    """Every settable field as 'section.key' (for sweeps and error messages)."""
+    return [f"{s}.{k}" for s, spec in SPEC.items() for k in spec]
+
+
+__all__ = [
+    "Scenario",
+    "Home",
+    "SPEC",
+    "parse_scenario",
+    "load_scenario",
+    "default_scenario",
+    "scenario_to_toml",
+    "scenario_fields",
+]
