@@ -1,8 +1,8 @@
 """The vehicle's local tangent frame: x east, y north (m) around a home point <-> WGS84 degrees.
 
-The planner's conversion lives in `mission.geo` (pyproj); `local_frame` uses it when present, so
-the mock and the planner agree to the millimetre. `FlatFrame` is a spherical fallback for tests
-that need no geodesy (exact inverse of itself, about 5 cm off pyproj at 1 km).
+The planner's conversion lives in `mission.geo` (pyproj); `local_frame` uses it, so the mock and
+the planner agree to the millimetre. `FlatFrame` is a spherical fallback for tests
+that need no geodesy (an exact inverse of itself, but metres off pyproj at 1 km: never mix the two).
 """
 
 from __future__ import annotations
@@ -38,6 +38,28 @@ class FlatFrame:
         )
 
 
+@dataclass(frozen=True, kw_only=True)
+class GeoFrame:
+    """`mission.geo.LocalFrame` (PROJ azimuthal equidistant at home) behind the scalar `Frame`."""
+
+    lat0_deg: float
+    lon0_deg: float
+
+    def _frame(self):  # type: ignore[no-untyped-def]
+        from mission.geo import LocalFrame
+
+        return LocalFrame(lat0_deg=self.lat0_deg, lon0_deg=self.lon0_deg)
+
+    def to_local_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        xy = self._frame().to_local([lat_deg, lon_deg])
+        return float(xy[0]), float(xy[1])
+
+    def to_global_deg(self, x_m: float, y_m: float) -> tuple[float, float]:
+        ll = self._frame().to_wgs84([x_m, y_m])
+        return float(ll[0]), float(ll[1])
+
+
 def local_frame(lat0_deg: float, lon0_deg: float) -> Frame:
-    """The best available frame at a home point: the planner's geodesy, else the flat fallback."""
-    return FlatFrame(lat0_deg=lat0_deg, lon0_deg=lon0_deg)
+    """The frame the vehicle flies in: the planner's own geodesy (`mission.geo`), so a waypoint
+    the exporter placed at local (x, y) is flown at exactly (x, y)."""
+    return GeoFrame(lat0_deg=lat0_deg, lon0_deg=lon0_deg)
