@@ -1,0 +1,52 @@
+"""`gcs plan [SCENARIO] -o DIR`: optimise a scenario and write DIR/plan.json."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from gcs.progress import StderrProgress
+from mission.plan import Plan
+from mission.planner import make_plan
+from mission.scenario import default_scenario, load_scenario
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="optimise a scenario (default: the paper's) and write DIR/plan.json")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: the built-in paper scenario)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def summary_lines(plan: Plan) -> list[str]:
+    s = plan.summary
+    lines = [
+        f"scenario        {plan.scenario.name}: {len(plan.uavs)} UAV(s), {len(plan.sensors)} sensors, "
+        f"{plan.slots} slots of {plan.slot_s:g} s",
+        f"min data        {s['min_data_bits'] / 1e6:.3f} Mbit (relaxed {s['min_data_bits_relaxed'] / 1e6:.3f}, "
+        f"required {plan.scenario.sensors.min_data_bits / 1e6:.3f})",
+        f"UAV 1 energy    {s['uav1_energy_j'] / 1e3:.2f} kJ of {s['energy_budget_j'] / 1e3:.2f} kJ; "
+        f"top speed {s['uav1_max_speed_mps']:.2f} m/s; active: {', '.join(s['active_constraints']) or 'none'}",
+        f"BCD             {s['bcd_iterations']} iteration(s) from the '{s['initial_trajectory']}' start; "
+        f"schedule by {s['rounding']}",
+    ]
+    if "mean_crlb_m2" in s:
+        lines.append(f"mean CRLB       {s['mean_crlb_m2']:.3f} m^2 (RMSE bound {s['mean_crlb_m2'] ** 0.5:.3f} m)")
+    lines.append(f"solve time      {s['solve_s']:.2f} s")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    t0 = time.perf_counter()
+    plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
+    plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})
+    out = Path(args.output)
+    path = plan.save(out / "plan.json")
+    for line in summary_lines(plan):
+        print(line)
+    print(f"wrote           {path}")
+    return 0

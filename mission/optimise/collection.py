@@ -1,0 +1,613 @@
+"""Sub-problem 1 (Algorithm 1): UAV 1 trajectory and sensor schedule by block coordinate descent.
+
+BCD alternates the schedule LP (sP1-1, HiGHS) and one SCA step of the trajectory (sP1-4,
+cvxpy + Clarabel), maximising the minimum worst-case data uploaded by any sensor. The SCA
+problem is built once per scenario with Parameters (DPP) and re-solved.
+
+Worst case: the sensor sits at the far side of its uncertainty circle, horizontal distance
+||u - s|| + r_u. As a function of q = ||u - s||^2 the worst-case rate f(q) is convex (f' < 0
+and increasing), so its tangent at q^l is a global lower bound that is tight at the current
+trajectory: each SCA step cannot lower the true objective, so BCD is monotone.
+
+Scaling (DESIGN.md numerical lessons): positions in units of 100 m, velocities divided by
+V_max, data in units of B tau (bits per slot per bit/s/Hz), energy by the hover energy.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
+
+from mission.errors import InfeasibleError, SolverError
+from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
+from mission.progress import Progress, ProgressCallback, no_progress
+from mission.scenario import Scenario
+
+LENGTH_UNIT_M = 100.0
+# Tangents at q -> 0 have infinite slope (the sqrt in the worst-case distance); a floor keeps the
+# bound finite. Any tangent of a convex function is still a lower bound, so only tightness suffers.
+Q_FLOOR_M2 = 1e-2
+
+
+@dataclass(frozen=True, kw_only=True)
+class CollectionResult:
+    """Sub-problem 1's answer. Shapes: positions_m (W + 1, 2); schedule_relaxed (M, W);
+    sensor_per_slot (W,) 1-based or 0; data arrays (M,) worst-case bits."""
+
+    positions_m: np.ndarray
+    schedule_relaxed: np.ndarray
+    sensor_per_slot: np.ndarray
+    data_bits: np.ndarray  # binary schedule, final trajectory
+    data_bits_relaxed: np.ndarray  # relaxed schedule at the end of BCD
+    data_bits_rounded: np.ndarray  # binary schedule on the BCD trajectory, before the fixed-schedule steps
+    energy_j: float
+    energy_budget_j: float
+    max_speed_mps: float
+    active_constraints: tuple[str, ...]
+    history_bits: tuple[float, ...]  # relaxed min data after each BCD iteration
+    iterations: int
+    initial: str  # which initial trajectory won
+    starts: dict[str, float] = field(default_factory=dict)  # min data (relaxed) reached from each start
+    rounding: str = "milp"
+
+    @property
+    def min_data_bits(self) -> float:
+        return float(self.data_bits.min())
+
+    @property
+    def energy_slack_j(self) -> float:
+        return self.energy_budget_j - self.energy_j
+
+
+# --- the worst-case rate as a function of the squared horizontal distance --------------------
+
+
+def _rate_and_slope(scenario: Scenario, q_m2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """f(q) = log2(1 + c0 / D^(alpha/2)), D = (sqrt(q) + r)^2 + dH^2, in bit/s/Hz, and df/dq (per m^2)."""
+    r = scenario.sensors.uncertainty_radius_m
+    dh = scenario.uavs.altitude_m - scenario.sensors.height_m
+    c0 = scenario.radio.snr_ref
+    a = scenario.radio.path_loss_exponent
+    q = np.maximum(q_m2, Q_FLOOR_M2)
+    rq = np.sqrt(q)
+    d = (rq + r) ** 2 + dh**2
+    da = d ** (a / 2)
+    f = np.log2(1.0 + c0 / da)
+    df_dd = -LOG2_E * (a / 2) * c0 / (d * (da + c0))
+    return f, df_dd * (1.0 + r / rq)
+
+
+# --- schedule: LP (sP1-1) and exact binary MILP ------------------------------------------------
+
+
+def schedule_lp(rates: np.ndarray) -> tuple[np.ndarray, float]:
+    """max lambda s.t. sum_w R[m,w] x[m,w] >= lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
+
+    rates (M, W) in any unit; returns x (M, W) and lambda in the same unit (per slot)."""
+    m, w = rates.shape
+    n = m * w
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    # -sum_w R x + lambda <= 0 for every sensor; sum_m x <= 1 for every slot.
+    a_data = np.zeros((m, n + 1))
+    for j in range(m):
+        a_data[j, j * w : (j + 1) * w] = -rates[j]
+    a_data[:, -1] = 1.0
+    a_slot = np.zeros((w, n + 1))
+    for j in range(m):
+        a_slot[np.arange(w), j * w + np.arange(w)] = 1.0
+    res = linprog(
+        c,
+        A_ub=np.vstack([a_data, a_slot]),
+        b_ub=np.concatenate([np.zeros(m), np.ones(w)]),
+        bounds=[(0.0, 1.0)] * n + [(0.0, None)],
+        method="highs",
+    )
+    if res.status != 0:
+        raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
+    x = res.x[:n].reshape(m, w)
+    return np.clip(x, 0.0, 1.0), float(res.x[-1])
+
+
+def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 5.0) -> tuple[np.ndarray, str]:
+    """One sensor per slot maximising the minimum data: a MILP (HiGHS) on the given rates.
+
+    The full MILP is slow to prove (the max-min objective has many symmetric optima), and the LP
+    answer is nearly integral: a basic solution splits at most M slots. So slots far from any
+    split or change of sensor keep the LP's sensor, and the MILP decides the rest, each slot
+    among the sensors the LP serves nearby. Falls back to argmax rounding if the MILP finds
+    nothing in time. Returns x (M, W) in {0, 1} and how it was made."""
+    m, w = rates.shape
+    owner = relaxed.argmax(axis=0)
+    whole = relaxed.max(axis=0) > 1 - 1e-7
+    unsettled = ~whole | np.concatenate([[False], owner[1:] != owner[:-1]]) | np.concatenate([owner[:-1] != owner[1:], [False]])
+    reach = 3  # slots either side of an unsettled slot that may change hands
+    free_mask = unsettled.copy()
+    for k in range(1, reach + 1):
+        free_mask[k:] |= unsettled[:-k]
+        free_mask[:-k] |= unsettled[k:]
+    free = np.flatnonzero(free_mask)
+    x = np.zeros((m, w))
+    fixed = np.flatnonzero(~free_mask)
+    x[owner[fixed], fixed] = 1.0
+    if free.size == 0:
+        return x, "lp-integral"
+    base_data = (rates * x).sum(axis=1)
+    pairs = []  # (sensor, slot) candidates
+    for slot in free:
+        lo, hi = max(0, slot - reach), min(w, slot + reach + 1)
+        cands = np.flatnonzero(relaxed[:, lo:hi].max(axis=1) > 1e-9)
+        pairs.extend((int(j), int(slot)) for j in cands)
+    pj = np.array([p[0] for p in pairs])
+    ps = np.array([p[1] for p in pairs])
+    n = len(pairs)
+    slot_index = {int(s_): i for i, s_ in enumerate(free)}
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    a_data = np.zeros((m, n + 1))
+    a_data[pj, np.arange(n)] = rates[pj, ps]
+    a_data[:, -1] = -1.0
+    a_slot = np.zeros((free.size, n + 1))
+    a_slot[[slot_index[int(s_)] for s_ in ps], np.arange(n)] = 1.0
+    res = milp(
+        c,
+        constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],
+        integrality=np.concatenate([np.ones(n), [0]]),
+        bounds=Bounds(np.zeros(n + 1), np.concatenate([np.ones(n), [np.inf]])),
+        options={"time_limit": time_limit_s, "mip_rel_gap": 1e-7},
+    )
+    if res.x is None:
+        x[owner[free], free] = 1.0
+        return x, "argmax"
+    chosen = np.round(res.x[:n]) > 0.5
+    x[pj[chosen], ps[chosen]] = 1.0
+    return x, "milp" if res.status == 0 else "milp-time-limited"
+
+
+# --- initial trajectories ------------------------------------------------------------------------
+
+
+def _speed_profile_min_energy(scenario: Scenario, distance_m: float) -> np.ndarray:
+    """Slot speeds covering `distance_m` in T with the least propulsion energy.
+
+    P(V) is concave near hover, so mixing two speeds can beat one: take the lower convex hull
+    of P on [0, V_max] at the mean speed d / T."""
+    w = scenario.time.slots
+    tau = scenario.time.slot_s
+    vmax = scenario.uavs.max_speed_mps
+    vbar = distance_m / (w * tau)
+    grid = np.linspace(0.0, vmax, 2001)
+    p = propulsion_power_w(grid, scenario.propulsion)
+    hull = [0]
+    for i in range(1, grid.size):
+        while len(hull) >= 2:
+            i0, i1 = hull[-2], hull[-1]
+            if (p[i1] - p[i0]) * (grid[i] - grid[i0]) >= (p[i] - p[i0]) * (grid[i1] - grid[i0]):
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    hv = grid[hull]
+    k = int(np.searchsorted(hv, vbar))
+    if k == 0 or hv[min(k, len(hv) - 1)] == vbar:
+        return np.full(w, vbar)
+    va, vb = hv[k - 1], hv[min(k, len(hv) - 1)]
+    # n_b slots at vb and the rest at va, then a uniform correction to hit the distance exactly.
+    n_b = int(round(w * (vbar - va) / (vb - va)))
+    v = np.where(np.arange(w) < n_b, vb, va)
+    v *= vbar / max(v.mean(), 1e-12)
+    return np.minimum(v, vmax)
+
+
+def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None) -> np.ndarray:
+    """Start to end on the straight line; constant speed unless slot speeds are given. (W + 1, 2)."""
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    w = scenario.time.slots
+    d = float(np.linalg.norm(end - start))
+    if speeds_mps is None:
+        frac = np.linspace(0.0, 1.0, w + 1)
+    else:
+        s = np.concatenate([[0.0], np.cumsum(speeds_mps)])
+        frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
+    if d == 0:
+        return np.tile(start, (w + 1, 1))
+    return start + frac[:, None] * (end - start)
+
+
+def visit_order(start: np.ndarray, end: np.ndarray, points: np.ndarray) -> list[int]:
+    """Order of visiting `points` on the shortest open path start -> points -> end.
+
+    Exact (Held-Karp) up to 10 points, else nearest neighbour improved by 2-opt."""
+    m = points.shape[0]
+    if m == 0:
+        return []
+    nodes = np.vstack([start, points, end])
+    dist = np.linalg.norm(nodes[:, None] - nodes[None, :], axis=-1)
+    if m <= 10:
+        best: dict[tuple[int, int], tuple[float, int]] = {}
+        for j in range(m):
+            best[(1 << j, j)] = (dist[0, j + 1], -1)
+        for size in range(2, m + 1):
+            for subset in itertools.combinations(range(m), size):
+                mask = sum(1 << j for j in subset)
+                for j in subset:
+                    prev = mask & ~(1 << j)
+                    best[(mask, j)] = min(
+                        (best[(prev, k)][0] + dist[k + 1, j + 1], k) for k in subset if k != j
+                    )
+        full = (1 << m) - 1
+        _, last = min((best[(full, j)][0] + dist[j + 1, m + 1], j) for j in range(m))
+        order, mask = [], full
+        while last != -1:
+            order.append(last)
+            last, mask = best[(mask, last)][1], mask & ~(1 << last)
+        return order[::-1]
+    order = []
+    left = set(range(m))
+    cur = 0
+    while left:
+        nxt = min(left, key=lambda j: dist[cur, j + 1])
+        order.append(nxt)
+        left.remove(nxt)
+        cur = nxt + 1
+
+    def length(o: list[int]) -> float:
+        seq = [0] + [j + 1 for j in o] + [m + 1]
+        return float(sum(dist[a, b] for a, b in zip(seq, seq[1:])))
+
+    improved = True
+    while improved:
+        improved = False
+        for i in range(m - 1):
+            for k in range(i + 1, m):
+                cand = order[:i] + order[i : k + 1][::-1] + order[k + 1 :]
+                if length(cand) < length(order) - 1e-9:
+                    order, improved = cand, True
+    return order
+
+
+def _sample_timeline(knots_m: np.ndarray, hold_s: np.ndarray, speed_mps: float, times_s: np.ndarray) -> np.ndarray:
+    """Positions at `times_s` of a vehicle flying the polyline `knots_m` at `speed_mps`, holding
+    hold_s[k] at knot k."""
+    t_knots = [0.0]
+    p_knots = [knots_m[0]]
+    for k in range(len(knots_m)):
+        if hold_s[k] > 0:
+            t_knots.append(t_knots[-1] + hold_s[k])
+            p_knots.append(knots_m[k])
+        if k + 1 < len(knots_m):
+            leg = float(np.linalg.norm(knots_m[k + 1] - knots_m[k]))
+            t_knots.append(t_knots[-1] + leg / speed_mps)
+            p_knots.append(knots_m[k + 1])
+    t = np.asarray(t_knots)
+    p = np.asarray(p_knots)
+    tt = np.clip(times_s, 0.0, t[-1])
+    return np.column_stack([np.interp(tt, t, p[:, 0]), np.interp(tt, t, p[:, 1])])
+
+
+def visit_trajectory(scenario: Scenario) -> np.ndarray:
+    """A path through the sensors in the shortest order, flown at near V_max with the spare time
+    spent hovering over each sensor equally; detours shrunk toward the start-end line when the
+    path is longer than V_max T allows. (W + 1, 2)."""
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    sensors = scenario.sensor_positions_m()
+    order = visit_order(start, end, sensors)
+    pts = sensors[order]
+    w, tau = scenario.time.slots, scenario.time.slot_s
+    t_total = w * tau
+    speed = 0.95 * scenario.uavs.max_speed_mps
+    axis = end - start
+    span = float(np.dot(axis, axis))
+    proj = start + (np.clip((pts - start) @ axis / span, 0, 1)[:, None] * axis if span > 0 else 0 * pts)
+
+    def knots(alpha: float) -> np.ndarray:
+        return np.vstack([start, proj + alpha * (pts - proj), end])
+
+    def length(alpha: float) -> float:
+        return float(np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1).sum())
+
+    alpha = 1.0
+    if length(1.0) > speed * t_total:
+        lo, hi = 0.0, 1.0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if length(mid) <= speed * t_total else (lo, mid)
+        alpha = lo
+    kn = knots(alpha)
+    spare = max(t_total - length(alpha) / speed, 0.0)
+    hold = np.zeros(len(kn))
+    hold[1:-1] = spare / max(len(pts), 1)
+    if len(pts) == 0:
+        hold[0] = spare
+    return _sample_timeline(kn, hold, speed, np.arange(w + 1) * tau)
+
+
+def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Blend `traj` toward the least-energy `fallback` until it meets E_max (speed stays within
+    V_max: a convex combination of two feasible paths is feasible for the speed limit)."""
+    tau, p = scenario.time.slot_s, scenario.propulsion
+    e_max = scenario.uavs.energy_budget_j
+    if trajectory_energy_j(traj, tau, p) <= e_max:
+        return traj
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        cand = mid * traj + (1 - mid) * fallback
+        lo, hi = (mid, hi) if trajectory_energy_j(cand, tau, p) <= e_max else (lo, mid)
+    return lo * traj + (1 - lo) * fallback
+
+
+# --- feasibility before solving ------------------------------------------------------------------
+
+
+def min_energy_j(scenario: Scenario) -> float:
+    """Least propulsion energy of any trajectory from start to end in T (slot model)."""
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    v = _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start)))
+    return float(scenario.time.slot_s * propulsion_power_w(v, scenario.propulsion).sum())
+
+
+def check_feasible(scenario: Scenario) -> None:
+    """Raise InfeasibleError naming the constraint that no trajectory of UAV 1 can meet."""
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    d = float(np.linalg.norm(end - start))
+    reach = scenario.uavs.max_speed_mps * scenario.time.duration_s
+    if d > reach * (1 + 1e-12):
+        raise InfeasibleError(
+            f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s x "
+            f"{scenario.time.duration_s:g} s = {reach:.1f} m; raise uavs.max_speed_mps or the time slots"
+        )
+    e_min = min_energy_j(scenario)
+    if scenario.uavs.energy_budget_j < e_min:
+        raise InfeasibleError(
+            f"energy: flying start to end in {scenario.time.duration_s:g} s needs at least {e_min / 1e3:.2f} kJ, "
+            f"above uavs.energy_budget_j = {scenario.uavs.energy_budget_j / 1e3:.2f} kJ; raise the budget"
+        )
+
+
+# --- the SCA step (sP1-4), built once ------------------------------------------------------------
+
+
+class TrajectoryStep:
+    """sP1-4 as one DPP problem per scenario: Parameters carry the tangent points and the schedule.
+
+    Variables (scaled): U (W + 1, 2) positions / 100 m, sig (W,) the induced-power slack, lam."""
+
+    def __init__(self, scenario: Scenario, *, rebuild: bool = False) -> None:
+        self.scenario = scenario
+        self.rebuild = rebuild  # benchmark only: the naive variant that recompiles every step
+        w, m = scenario.time.slots, scenario.sensor_count
+        self.w, self.m = w, m
+        tau = scenario.time.slot_s
+        vmax = scenario.uavs.max_speed_mps
+        pr = scenario.propulsion
+        self.kv = LENGTH_UNIT_M / (tau * vmax)  # scaled position step -> velocity / V_max
+        self.a_ind = (vmax / pr.induced_velocity_mps) ** 2
+        self.sensors_u = scenario.sensor_positions_m() / LENGTH_UNIT_M
+        self.e_scale = tau * w * (pr.blade_profile_w + pr.induced_w)
+        self.C = cp.Parameter((m, w), nonneg=True, name="C")
+        self.K = cp.Parameter(m, name="K")
+        self.Sl = cp.Parameter(w, nonneg=True, name="sigma_l")
+        self.Vl = cp.Parameter((w, 2), name="v_l")
+        self.Kv = cp.Parameter(w, name="k_v")
+        self._problem = self._build(self.C, self.K, self.Sl, self.Vl, self.Kv)
+        if not rebuild and not self._problem.is_dcp(dpp=True):
+            raise AssertionError("trajectory SCA problem is not DPP")
+
+    def _build(self, C, K, Sl, Vl, Kv) -> cp.Problem:  # noqa: N803 (math names)
+        s = self.scenario
+        pr = s.propulsion
+        vmax = s.uavs.max_speed_mps
+        tau = s.time.slot_s
+        self.U = U = cp.Variable((self.w + 1, 2), name="U")  # noqa: N806
+        self.sig = sig = cp.Variable(self.w, nonneg=True, name="sigma")
+        self.lam = lam = cp.Variable(name="lam")
+        V = self.kv * (U[1:] - U[:-1])  # noqa: N806
+        speed = cp.norm(V, axis=1)
+        q = cp.sum(cp.square(U[1:]), axis=1)
+        quad = C @ q - 2 * cp.sum(cp.multiply(self.sensors_u, C @ U[1:]), axis=1)
+        blade = pr.blade_profile_w * (self.w + 3 * vmax**2 / pr.tip_speed_mps**2 * cp.sum(cp.square(V)))
+        c_par = 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
+        parasitic = c_par * vmax**3 * cp.sum(cp.power(speed, 3))
+        energy = tau * (blade + parasitic + pr.induced_w * cp.sum(sig)) / self.e_scale
+        cons = [
+            U[0] == np.asarray(s.uavs.start_m) / LENGTH_UNIT_M,
+            U[self.w] == np.asarray(s.uavs.end_m) / LENGTH_UNIT_M,
+            speed <= 1.0,
+            energy <= s.uavs.energy_budget_j / self.e_scale,
+            # (P6a) with the affine lower bound of ||v||^2 at v^l (DESIGN.md: eq. 25 as printed is not convex).
+            Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2),
+            K - quad >= lam,
+        ]
+        return cp.Problem(cp.Maximize(lam), cons)
+
+    def solve(self, positions_m: np.ndarray, schedule: np.ndarray) -> np.ndarray:
+        """One SCA step from `positions_m` (W + 1, 2) with schedule (M, W); returns new positions."""
+        s = self.scenario
+        u = positions_m / LENGTH_UNIT_M
+        v = self.kv * np.diff(u, axis=0)  # (W, 2) velocity / V_max
+        x2 = v[:, 0] ** 2 + v[:, 1] ** 2
+        xr = self.a_ind * x2 / 2.0  # ||v||^2 / (2 v0^2)
+        sig_l = np.sqrt(1.0 / (np.sqrt(1.0 + xr**2) + xr))
+        diff = positions_m[None, 1:, :] - s.sensor_positions_m()[:, None, :]
+        q_m2 = (diff**2).sum(axis=-1)  # (M, W)
+        f, df = _rate_and_slope(s, q_m2)
+        slope = -df * LENGTH_UNIT_M**2  # per scaled unit^2, positive
+        c = schedule * slope
+        k = (schedule * (f - df * np.maximum(q_m2, Q_FLOOR_M2))).sum(axis=1) - (self.sensors_u**2).sum(axis=1) * c.sum(axis=1)
+        values = {"C": c, "K": k, "Sl": sig_l, "Vl": v, "Kv": -(sig_l**2) - self.a_ind * x2}
+        if self.rebuild:
+            consts = {name: cp.Constant(val) for name, val in values.items()}
+            problem = self._build(consts["C"], consts["K"], consts["Sl"], consts["Vl"], consts["Kv"])
+        else:
+            self.C.value, self.K.value, self.Sl.value = c, k, sig_l
+            self.Vl.value, self.Kv.value = v, values["Kv"]
+            problem = self._problem
+        try:
+            problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"trajectory SCA: Clarabel failed: {exc}") from None
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            raise SolverError(f"trajectory SCA: solver status {problem.status}")
+        out = self.U.value * LENGTH_UNIT_M
+        out[0] = s.uavs.start_m
+        out[-1] = s.uavs.end_m
+        return out
+
+
+# --- BCD -----------------------------------------------------------------------------------------
+
+
+def _data_units(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
+    """Worst-case data per slot, in units of B tau: (M, W)."""
+    return worst_case_rates_bps(scenario, positions_m[1:]) / scenario.radio.bandwidth_hz
+
+
+def _project_limits(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
+    """Remove solver round-off: scale any slot step that exceeds V_max tau by a hair back onto it.
+
+    Clarabel's answers satisfy the constraints to about 1e-8 relative; the output must hold them
+    exactly. Steps are shrunk toward the straight chord between fixed ends by a tiny blend."""
+    vmax_step = scenario.uavs.max_speed_mps * scenario.time.slot_s
+    steps = np.linalg.norm(np.diff(positions_m, axis=0), axis=1)
+    worst = steps.max() / vmax_step if steps.size else 0.0
+    if worst <= 1.0:
+        return positions_m
+    line = straight_trajectory(scenario)
+    # The chord is feasible (checked up front) and a blend of feasible paths is feasible, so the
+    # largest feasible blend weight is found by bisection; it is 1 - O(1e-8).
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        cand = mid * positions_m + (1 - mid) * line
+        lo, hi = (mid, hi) if (np.linalg.norm(np.diff(cand, axis=0), axis=1) <= vmax_step).all() else (lo, mid)
+    return lo * positions_m + (1 - lo) * line
+
+
+def _run_bcd(
+    scenario: Scenario,
+    step: TrajectoryStep,
+    init_m: np.ndarray,
+    label: str,
+    progress: ProgressCallback,
+) -> tuple[np.ndarray, np.ndarray, list[float]]:
+    """Algorithm 1 from one initial trajectory: returns positions, relaxed schedule, history (B tau units)."""
+    opt = scenario.optimiser
+    u = init_m
+    x, lam = schedule_lp(_data_units(scenario, u))
+    history = [lam]
+    for it in range(1, opt.bcd_iterations + 1):
+        u_new = _project_limits(scenario, step.solve(u, x))
+        if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
+            break  # solver round-off beyond the budget: keep the last exact point
+        x_new, lam_new = schedule_lp(_data_units(scenario, u_new))
+        if lam_new < lam:  # the bound is tight, so only solver inaccuracy can get here
+            break
+        gain = (lam_new - lam) / max(abs(lam), 1e-12)
+        u, x, lam = u_new, x_new, lam_new
+        history.append(lam)
+        bits = lam * scenario.radio.bandwidth_hz * scenario.time.slot_s
+        progress(Progress(stage="bcd", step=it, total=opt.bcd_iterations, message=f"start {label}: min data {bits / 1e6:.3f} Mbit"))
+        if gain < opt.bcd_tolerance:
+            break
+    return u, x, history
+
+
+def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, rebuild: bool = False) -> CollectionResult:
+    """Sub-problem 1: UAV 1 trajectory and binary schedule maximising the minimum worst-case data.
+
+    Raises InfeasibleError when start-end distance, energy or I_min cannot be met."""
+    check_feasible(scenario)
+    tau, pr = scenario.time.slot_s, scenario.propulsion
+    unit_bits = scenario.radio.bandwidth_hz * tau
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start))))
+    inits = {
+        "visit": _fit_energy(scenario, visit_trajectory(scenario), fallback),
+        "straight": _fit_energy(scenario, straight_trajectory(scenario), fallback),
+    }
+    step = TrajectoryStep(scenario, rebuild=rebuild)
+    runs = {}
+    for label, init in inits.items():
+        runs[label] = _run_bcd(scenario, step, init, label, progress)
+    best = max(runs, key=lambda k: runs[k][2][-1])
+    u, x_rel, history = runs[best]
+    rates = _data_units(scenario, u)
+    data_relaxed = (rates * x_rel).sum(axis=1) * unit_bits
+
+    x_bin, how = schedule_binary(rates, x_rel)
+    data_rounded = (rates * x_bin).sum(axis=1) * unit_bits
+    # A few trajectory steps with the binary schedule fixed recover what rounding lost.
+    for _ in range(5):
+        u_new = _project_limits(scenario, step.solve(u, x_bin))
+        if trajectory_energy_j(u_new, tau, pr) > scenario.uavs.energy_budget_j:
+            break
+        new = (_data_units(scenario, u_new) * x_bin).sum(axis=1)
+        old = (_data_units(scenario, u) * x_bin).sum(axis=1)
+        if new.min() <= old.min() * (1 + 1e-6):
+            if new.min() > old.min():
+                u = u_new
+            break
+        u = u_new
+    rates = _data_units(scenario, u)
+    data_bits = (rates * x_bin).sum(axis=1) * unit_bits
+    total = scenario.optimiser.bcd_iterations
+    progress(Progress(stage="bcd", step=total, total=total, message=f"binary schedule ({how}): min data {data_bits.min() / 1e6:.3f} Mbit"))
+
+    i_min = scenario.sensors.min_data_bits
+    if data_bits.min() < i_min:
+        j = int(np.argmin(data_bits))
+        raise InfeasibleError(
+            f"data: the best plan uploads {data_bits.min() / 1e6:.3f} Mbit from sensor {j + 1}, below "
+            f"sensors.min_data_bits = {i_min / 1e6:.3f} Mbit (short by {(i_min - data_bits.min()) / 1e6:.3f} Mbit, "
+            f"{100 * (1 - data_bits.min() / i_min):.1f}%); lower it, or give more time or energy"
+        )
+
+    energy = float(trajectory_energy_j(u, tau, pr))
+    speeds = slot_speeds_mps(u, tau)
+    active = []
+    if energy >= scenario.uavs.energy_budget_j * (1 - 1e-3):
+        active.append("energy")
+    if speeds.max() >= scenario.uavs.max_speed_mps * (1 - 1e-3):
+        active.append("speed")
+    sensor_per_slot = np.where(x_bin.max(axis=0) > 0.5, x_bin.argmax(axis=0) + 1, 0)
+    return CollectionResult(
+        positions_m=u,
+        schedule_relaxed=x_rel,
+        sensor_per_slot=sensor_per_slot.astype(int),
+        data_bits=data_bits,
+        data_bits_relaxed=data_relaxed,
+        data_bits_rounded=data_rounded,
+        energy_j=energy,
+        energy_budget_j=scenario.uavs.energy_budget_j,
+        max_speed_mps=float(speeds.max()),
+        active_constraints=tuple(active),
+        history_bits=tuple(h * unit_bits for h in history),
+        iterations=len(history) - 1,
+        initial=best,
+        starts={k: v[2][-1] * unit_bits for k, v in runs.items()},
+        rounding=how,
+    )
+
+
+__all__ = [
+    "CollectionResult",
+    "TrajectoryStep",
+    "check_feasible",
+    "min_energy_j",
+    "schedule_binary",
+    "schedule_lp",
+    "solve_collection",
+    "straight_trajectory",
+    "visit_order",
+    "visit_trajectory",
+]

@@ -1,0 +1,145 @@
+"""Sub-problem 1: schedule LP/MILP by hand, and every output constraint checked independently."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli import main
+from mission.errors import InfeasibleError
+from mission.optimise.collection import TrajectoryStep, min_energy_j, schedule_binary, schedule_lp, solve_collection
+
+
+def _power_w(v: float) -> float:
+    """Eq. 14 with the Zeng et al. constants, written out again for the tests."""
+    induced = 88.63 * math.sqrt(math.sqrt(1 + v**4 / (4 * 4.03**4)) - v**2 / (2 * 4.03**2))
+    return 79.86 * (1 + 3 * v * v / 120**2) + 0.5 * 0.6 * 1.225 * 0.05 * 0.503 * v**3 + induced
+
+
+def _worst_rate_bps(u: np.ndarray, s: np.ndarray, r_u: float = 10.0) -> float:
+    d = math.hypot(u[0] - s[0], u[1] - s[1]) + r_u
+    return 1e6 * math.log2(1 + 1e7 / (d * d + 100.0**2))
+
+
+def _data_bits(positions: np.ndarray, sensor_per_slot: np.ndarray, sensors: np.ndarray) -> np.ndarray:
+    data = np.zeros(len(sensors))
+    for w, m in enumerate(sensor_per_slot, start=1):
+        if m:
+            data[m - 1] += _worst_rate_bps(positions[w], sensors[m - 1])
+    return data
+
+
+@pytest.fixture(scope="module")
+def paper_result(paper_scenario):
+    return solve_collection(paper_scenario)
+
+
+def test_lp_small_instance_by_hand() -> None:
+    # Sensor 1 gets slot 1 and a quarter of slot 2: 2 + t = 3 (1 - t) -> t = 1/4, lambda = 2.25.
+    x, lam = schedule_lp(np.array([[2.0, 1.0], [1.0, 3.0]]))
+    assert lam == pytest.approx(2.25, abs=1e-9)
+    assert np.allclose(x, [[1.0, 0.25], [0.0, 0.75]], atol=1e-9)
+
+
+def test_binary_schedule_small_instance_by_hand() -> None:
+    rates = np.array([[3.0, 3.0, 1.0], [1.0, 1.0, 3.0]])
+    x_rel, lam = schedule_lp(rates)
+    assert lam == pytest.approx(3.75)  # 3 + 3t = 1 - t + 3 -> t = 1/4
+    x, how = schedule_binary(rates, x_rel)
+    assert set(np.unique(x)) <= {0.0, 1.0} and (x.sum(axis=0) <= 1).all()
+    assert (rates * x).sum(axis=1).min() == pytest.approx(3.0)  # the best of the 2^3 integral choices
+    assert how in ("milp", "lp-integral")
+
+
+def test_trajectory_step_is_dpp(paper_scenario) -> None:
+    step = TrajectoryStep(paper_scenario)
+    assert step._problem.is_dcp(dpp=True)
+
+
+def test_output_constraints_hold_exactly(paper_scenario, paper_result) -> None:
+    s, r = paper_scenario, paper_result
+    u = r.positions_m
+    assert u.shape == (101, 2)
+    assert tuple(u[0]) == s.uavs.start_m and tuple(u[-1]) == s.uavs.end_m
+    speeds = [math.hypot(*(u[w] - u[w - 1])) / 1.0 for w in range(1, 101)]
+    assert max(speeds) <= 30.0
+    energy = sum(_power_w(v) for v in speeds)
+    assert energy <= s.uavs.energy_budget_j
+    assert r.energy_j == pytest.approx(energy, rel=1e-9)
+    assert r.max_speed_mps == pytest.approx(max(speeds), rel=1e-12)
+    sched = r.sensor_per_slot
+    assert sched.shape == (100,) and sched.min() >= 0 and sched.max() <= 5
+    data = _data_bits(u, sched, s.sensor_positions_m())
+    assert np.allclose(data, r.data_bits, rtol=1e-9)
+    assert data.min() >= s.sensors.min_data_bits
+    # Every sensor is served; the paper's claim: service time per sensor roughly equal.
+    counts = np.bincount(sched, minlength=6)[1:]
+    assert counts.min() >= 1 and counts.max() <= 1.5 * counts.min()
+
+
+def test_bcd_is_monotone_and_beats_its_starts(paper_scenario) -> None:
+    s = paper_scenario.with_values(sensors={"count": 5, "seed": 1})
+    r = solve_collection(s)
+    h = np.array(r.history_bits)
+    assert len(h) >= 3
+    assert (np.diff(h) >= 0).all()
+    # The visit start (shortest sensor order) is the better start here, as DESIGN.md found.
+    assert r.starts["visit"] > r.starts["straight"]
+    assert r.initial == "visit"
+    # Rounding loses at most one slot's worth of data for the worst sensor.
+    assert r.min_data_bits >= r.data_bits_relaxed.min() - 1e6 * math.log2(1 + 1e7 / (110.0**2))
+
+
+def test_at_least_as_good_as_a_hand_built_path(paper_scenario) -> None:
+    # One sensor on the line at x = 500: fly at V_max to it, hover, fly on at V_max.
+    s = paper_scenario.with_values(sensors={"positions_m": [[500.0, 0.0]]})
+    r = solve_collection(s)
+    t = np.arange(101.0)
+    dwell = 100 - 1000 / 30
+    x = np.clip(30 * t, 0, 500) + np.clip(30 * (t - 500 / 30 - dwell), 0, 500)
+    hand = np.column_stack([x, np.zeros(101)])
+    hand_bits = sum(_worst_rate_bps(hand[w], np.array([500.0, 0.0])) for w in range(1, 101))
+    assert r.min_data_bits >= 0.999 * hand_bits
+    assert (r.sensor_per_slot == 1).all()
+
+
+def test_energy_budget_binds_and_holds(paper_scenario) -> None:
+    s = paper_scenario.with_values(uavs={"energy_budget_j": 25e3})
+    r = solve_collection(s)
+    assert r.energy_j <= 25e3
+    assert "energy" in r.active_constraints
+    assert r.energy_slack_j == pytest.approx(25e3 - r.energy_j)
+
+
+@pytest.mark.parametrize(
+    ("values", "needle"),
+    [
+        ({"uavs": {"end_m": [4000.0, 0.0]}}, "speed: start-to-end distance 4000.0 m exceeds V_max T"),
+        ({"uavs": {"energy_budget_j": 10e3}}, "energy: flying start to end in 100 s needs at least"),
+        ({"sensors": {"min_data_bits": 500e6}}, "data: the best plan uploads"),
+    ],
+)
+def test_infeasible_scenarios_name_the_constraint(paper_scenario, values, needle) -> None:
+    s = paper_scenario.with_values(**values)
+    with pytest.raises(InfeasibleError, match=needle.split(":")[0]) as exc:
+        solve_collection(s)
+    assert needle in str(exc.value)
+
+
+def test_min_energy_is_below_any_straight_constant_speed_flight(paper_scenario) -> None:
+    e = min_energy_j(paper_scenario)
+    assert e <= 100 * _power_w(10.0) * (1 + 1e-6)
+    assert e > 100 * 120.0  # no speed needs less than about 120 W (the curve's minimum is above it)
+
+
+def test_cli_infeasible_writes_nothing(tmp_path: Path, capsys) -> None:
+    scen = tmp_path / "tight.toml"
+    scen.write_text("[uavs]\nenergy_budget_j = 10e3\n")
+    out = tmp_path / "out"
+    assert main(["plan", str(scen), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "energy" in err and "Traceback" not in err
+    assert not (out / "plan.json").exists()
