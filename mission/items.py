@@ -127,7 +127,8 @@ def first_difference(a: list[MissionItem], b: list[MissionItem], *, float_tol: f
         for name in ("command", "frame", "param1", "param2", "param3", "param4", "x", "y", "z", "autocontinue"):
             va, vb = getattr(ia, name), getattr(ib, name)
             if isinstance(va, float) or isinstance(vb, float):
-                if va != vb and not abs(va - vb) <= float_tol * max(1.0, abs(va)):
+                both_nan = va != va and vb != vb  # NaN ("keep current value") survives the wire as NaN
+                if va != vb and not both_nan and not abs(va - vb) <= float_tol * max(1.0, abs(va)):
                     return f"item {ia.seq}: {name} {va!r} sent, {vb!r} read back"
             elif va != vb:
                 return f"item {ia.seq}: {name} {va!r} sent, {vb!r} read back"
