@@ -1,0 +1,211 @@
+"""validate: a hand-made plan and flights that pass, and one broken flight per limit."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem, deg_to_e7
+from mission.models import propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_crlb_m2, worst_case_rates_bps
+from mission.plan import Plan, Pop, SensorPlan, UavPlan
+from mission.scenario import default_scenario
+from sitl_mock.frame import FlatFrame
+from sitl_mock.validate import Check, FlownUav, Options, WakeCommand, failed, match_waypoints, validate
+
+W = 20
+SCEN = default_scenario().with_values(
+    time={"slots": W, "slot_s": 1.0},
+    uavs={"end_m": [200.0, 0.0], "max_speed_mps": 12.0},
+    sensors={"positions_m": [[50.0, 20.0], [150.0, -30.0]], "min_data_bits": 1e6},
+)
+HOME = SCEN.area.home
+FRAME = FlatFrame(lat0_deg=HOME.lat_deg, lon0_deg=HOME.lon_deg)
+KEPT = (0, 5, 10, 15, 20)  # kept waypoints: the ends, the POPs (5, 15), the window starts (0, 10)
+
+
+def make_plan() -> Plan:
+    t = np.arange(W + 1, dtype=float)
+    paths = []
+    # UAV 1 on y = 0, the auxiliaries 10 m ahead of it, 15 m north and south (not collinear:
+    # three UAVs on one line cannot fix a sensor, the CRLB is infinite)
+    for dx, dy in ((0.0, 0.0), (10.0, 15.0), (10.0, -15.0)):
+        paths.append(np.column_stack([10.0 * t + dx, np.full(W + 1, dy)]))
+    pos = np.stack(paths)
+    sched = np.array([1] * 10 + [2] * 10)
+    rates = worst_case_rates_bps(SCEN, pos[0, 1:])
+    data = [float(rates[m][sched == m + 1].sum()) for m in range(2)]
+    centres = SCEN.sensor_positions_m()
+    sensors = []
+    for m, slot in enumerate((5, 15)):
+        pop_pos = pos[:, slot]
+        crlb = float(
+            worst_case_crlb_m2(pop_pos, centres[m], radius_m=10.0, height_diff_m=100.0, range_noise_std_m=1.0)
+        )
+        sensors.append(
+            SensorPlan(
+                id=m + 1,
+                estimate_m=centres[m],
+                uncertainty_radius_m=10.0,
+                data_bits=data[m],
+                data_bits_relaxed=data[m],
+                pop=Pop(slot=slot, t_s=float(slot), positions_m=pop_pos),
+                crlb_m2=crlb,
+            )
+        )
+    uavs = tuple(
+        UavPlan(
+            id=i + 1,
+            role="collector" if i == 0 else "auxiliary",
+            positions_m=pos[i],
+            altitude_m=100.0,
+            energy_j=float(trajectory_energy_j(pos[i], 1.0, SCEN.propulsion)),
+            max_speed_mps=float(slot_speeds_mps(pos[i], 1.0).max()),
+        )
+        for i in range(3)
+    )
+    return Plan(scenario=SCEN, uavs=uavs, sensor_per_slot=sched, sensors=tuple(sensors))
+
+
+PLAN = make_plan()
+
+
+def item(seq: int, xy: np.ndarray, command: int = MAV_CMD_NAV_WAYPOINT, p1: float = 0.0) -> MissionItem:
+    lat, lon = FRAME.to_global_deg(float(xy[0]), float(xy[1]))
+    return MissionItem(seq=seq, command=command, x=deg_to_e7(lat), y=deg_to_e7(lon), z=100.0, param1=p1)
+
+
+def perfect(uav: int, *, shift: np.ndarray | None = None, late_s: float = 0.0) -> FlownUav:
+    """A flight exactly on the plan (sampled at 10 Hz), optionally displaced or late."""
+    path = PLAN.uavs[uav - 1].positions_m
+    t = np.round(np.arange(0.0, W + 5.0, 0.1), 6)
+    xy = np.column_stack([np.interp(t - late_s, PLAN.times_s(), path[:, 0]), np.interp(t - late_s, PLAN.times_s(), path[:, 1])])
+    if shift is not None:
+        xy = xy + shift
+    mission = [MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=0)]
+    mission += [item(k + 1, path[w]) for k, w in enumerate(KEPT[:-1])]
+    mission.append(item(len(KEPT), path[W], MAV_CMD_NAV_LAND))
+    arrivals = {k + 1: float(w) + late_s for k, w in enumerate(KEPT)}
+    wakes = (WakeCommand(sensor=1, t_s=0.0, uav=1), WakeCommand(sensor=2, t_s=10.0, uav=1)) if uav == 1 else ()
+    return FlownUav(
+        id=uav,
+        t_s=t,
+        xy_m=xy,
+        speed_mps=np.full(t.size, 10.0),
+        energy_j=float(propulsion_power_w(10.0, SCEN.propulsion)) * t,
+        mission=tuple(mission),
+        arrivals=arrivals,
+        wake_commands=wakes,
+        end_s=float(W) + late_s,
+    )
+
+
+def run(*flights: FlownUav, plan: Plan = PLAN, **kw) -> list[Check]:
+    by_id = {f.id: f for f in flights}
+    return validate(plan, [by_id.get(i, perfect(i)) for i in (1, 2, 3)], frame=FRAME, **kw)
+
+
+def failing(checks: list[Check]) -> set[tuple[str, str]]:
+    return {(c.name, c.subject) for c in failed(checks)}
+
+
+def test_a_perfect_flight_passes_every_check() -> None:
+    checks = run()
+    assert failed(checks) == []
+    names = {c.name for c in checks}
+    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning"}
+    by = {(c.name, c.subject): c for c in checks}
+    assert by["range", "uav 2"].value == pytest.approx(np.hypot(10, 15))
+    assert by["separation", "all"].value == pytest.approx(np.hypot(10, 15))
+    assert by["timing", "uav 1"].value == pytest.approx(0.0)
+    assert by["data", "sensor 1"].value == pytest.approx(PLAN.sensors[0].data_bits, rel=1e-9)
+    assert by["positioning", "sensor 2"].value == pytest.approx(PLAN.sensors[1].crlb_m2, rel=1e-9)
+    assert by["energy", "uav 3"].value == pytest.approx(float(propulsion_power_w(10.0, SCEN.propulsion)) * 20, rel=1e-9)
+    assert all(c.to_dict()["pass"] for c in checks)
+
+
+def test_late_arrivals_break_timing() -> None:
+    checks = run(perfect(2, late_s=1.5))
+    bad = failing(checks)
+    assert ("timing", "uav 2") in bad and ("timing", "POP of sensor 1") in bad
+    assert ("timing", "uav 1") not in bad
+    by = {(c.name, c.subject): c for c in checks}
+    assert by["timing", "uav 2"].value == pytest.approx(1.5)
+    # within the (optional) tolerance it passes
+    assert ("timing", "uav 2") not in failing(run(perfect(2, late_s=1.5), options=Options(timing_tolerance_s=2.0)))
+
+
+def test_a_fast_sample_breaks_speed() -> None:
+    f = perfect(1)
+    speeds = f.speed_mps.copy()
+    speeds[50] = 12.5  # V_max is 12 m/s
+    bad = failing(run(replace(f, speed_mps=speeds)))
+    assert bad == {("speed", "uav 1")}
+
+
+def test_speed_after_the_landing_point_does_not_count() -> None:
+    f = perfect(1)
+    speeds = f.speed_mps.copy()
+    speeds[-5:] = 40.0  # after arrival at the landing point (t > 20 s)
+    assert failing(run(replace(f, speed_mps=speeds))) == set()
+
+
+def test_a_lowered_energy_budget_breaks_energy() -> None:
+    e20 = float(propulsion_power_w(10.0, SCEN.propulsion)) * 20
+    plan = replace(PLAN, scenario=SCEN.with_values(uavs={"energy_budget_j": e20 * 0.99}))
+    assert {n for n, _ in failing(run(plan=plan))} == {"energy"}
+
+
+def test_an_auxiliary_pushed_away_breaks_range_and_timing() -> None:
+    checks = run(perfect(2, shift=np.array([0.0, 65.0])))  # 80 m north of UAV 1
+    bad = failing(checks)
+    assert ("range", "uav 2") in bad and ("range", "uav 3") not in bad
+    assert {(c.name, c.subject): c for c in checks}["range", "uav 2"].value == pytest.approx(np.hypot(10, 80))
+
+
+def test_uavs_too_close_break_separation() -> None:
+    bad = failing(run(perfect(2, shift=np.array([-10.0, -9.0]))))  # 6 m from UAV 1
+    assert ("separation", "all") in bad
+
+
+def test_late_or_missing_wakeup_breaks_wakeup() -> None:
+    f = perfect(1)
+    late = replace(f, wake_commands=(WakeCommand(sensor=1, t_s=0.0, uav=1), WakeCommand(sensor=2, t_s=10.6, uav=1)))
+    assert failing(run(late)) == {("wake-up", "sensor 2 at 10 s")}
+    none = replace(f, wake_commands=(WakeCommand(sensor=1, t_s=0.4, uav=1),))
+    checks = run(none)
+    assert failing(checks) == {("wake-up", "sensor 2 at 10 s")}
+    assert {(c.name, c.subject): c for c in checks}["wake-up", "sensor 2 at 10 s"].to_dict()["value"] is None
+
+
+def test_a_collector_far_from_the_sensors_breaks_data() -> None:
+    plan = replace(PLAN, scenario=SCEN.with_values(sensors={"min_data_bits": PLAN.sensors[1].data_bits * 1.001}))
+    assert failing(run(plan=plan)) == {("data", "sensor 2")}  # sensor 1 has more data: passes
+    # UAV 1 flown 1 km south, far from the sensors: a third of the data (range fails too)
+    plan = replace(PLAN, scenario=SCEN.with_values(sensors={"min_data_bits": 50e6}))
+    assert failing(run(plan=plan)) == set()
+    bad = failing(run(perfect(1, shift=np.array([0.0, -1000.0])), plan=plan))
+    assert ("data", "sensor 1") in bad and ("data", "sensor 2") in bad
+
+
+def test_bad_geometry_at_a_pop_breaks_positioning() -> None:
+    # UAV 3 flown 5 m north instead of 15 m south: all three on one side of the sensors'
+    # line of sight, a poor geometry whose CRLB is far beyond +10%.
+    bad = failing(run(perfect(3, shift=np.array([0.0, 20.0]))))
+    assert ("positioning", "sensor 1") in bad and ("positioning", "sensor 2") in bad
+
+
+def test_match_waypoints_ties_items_to_boundaries() -> None:
+    path = np.array([[0.0, 0], [10, 0], [10.3, 0], [10.3, 0], [10.3, 0], [20, 0], [30, 0], [0, 0]])
+    items = [
+        MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=0),
+        item(1, path[0]),
+        item(2, path[2], MAV_CMD_NAV_LOITER_TIME, p1=1.0),  # nearest beats the neighbour 0.3 m off
+        item(3, path[2], MAV_CMD_NAV_LOITER_TIME, p1=1.0),  # same place after a hold: where it ends
+        item(4, path[6]),
+        item(5, np.array([500.0, 0.0])),  # on no planned point
+        item(6, path[7], MAV_CMD_NAV_LAND),  # the launch point again, later: boundary 7, not 0
+    ]
+    m = match_waypoints(items, path, 1.0, FRAME)
+    assert [(x.seq, x.boundary) for x in m] == [(1, 0), (2, 2), (3, 3), (4, 6), (5, None), (6, 7)]
