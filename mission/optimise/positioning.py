@@ -1,0 +1,1116 @@
+"""Sub-problem 2: positioning observation points (POPs) and auxiliary UAV trajectories.
+
+Given UAV 1's trajectory u1 (W + 1, 2) from sub-problem 1, choose for every sensor m
+
+* the POP slot k_m: a point of UAV 1's trajectory near the sensor (not only the nearest one:
+  a point 20-30 m off often gives a lower CRLB, DESIGN.md section 3), and
+* where the N - 1 auxiliary UAVs are at that slot, as (distance <= R_max, angle) from UAV 1
+  (Algorithm 2 of the paper),
+
+minimising the mean over sensors of the worst-case CRLB over sample points of the uncertainty
+circle (eq. 4 with Q of DESIGN.md), then fly every auxiliary UAV from its launch point through
+its POPs at the POP times to its landing point within every limit at every slot.
+
+Pipeline (`solve_positioning`):
+
+1. PSO of Algorithm 2 (inertia 0.9 -> 0.4, eq. 22; updates eqs. 23-24; positions and velocities
+   clamped) with fitness eq. 21, the sign slip fixed: a violated constraint *adds* its penalty,
+   which also grows with the amount of violation so the swarm is led back to feasibility.
+   Several independent swarms ("restarts") are evaluated together in one numpy batch.
+2. Local polish of the best particle: SLSQP on the smooth epigraph form of the min-max CRLB,
+   POP slots fixed; then a per-sensor search over the other candidate slots.
+3. Auxiliary labels re-assigned per POP (the CRLB does not depend on which auxiliary is where)
+   to shorten the flights between POPs.
+4. Trajectories: a convex programme (cvxpy, Clarabel) over each auxiliary's *offset* from UAV 1,
+   minimum acceleration (a discrete cubic spline when no limit is active) through the POPs,
+   with range, speed and (linearised, conservative) separation at every slot. Verified by
+   `check_trajectories`; a failure is repaired (larger detour allowance, POPs re-optimised) or
+   raised as InfeasibleError naming the constraint. A violating plan is never returned.
+
+Why offsets: with o_n[w] = u_n[w] - u1[w] in the world frame, range (||o|| <= R_max) and
+separation (||o_n|| >= d_min, ||o_n - o_k|| >= d_min) do not depend on UAV 1's motion at all,
+and speed is ||u1[w] - u1[w-1] + o_n[w] - o_n[w-1]|| <= V_max tau: a disc per slot. A fixed
+offset flies exactly UAV 1's speeds (never faster, even in turns); only changing the offset
+costs speed. The Minkowski sum of those discs is the disc of radius V_max tau (b - a) around
+u1[b] - u1[a], so ||u_n[b] - u_n[a]|| <= V_max tau (b - a) is exactly the condition for going
+from one POP to the next, apart from detours around the other UAVs: the PSO's time penalty is
+that condition with a detour allowance beta ||o_b - o_a||.
+
+Swarm shapes: particles X (P, D) with D = M (1 + 2 (N - 1)); per sensor [z, d_2, theta_2, ...,
+d_N, theta_N], z the index into the sensor's candidate slots (floored).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import optimize
+
+from mission.errors import InfeasibleError, SolverError
+from mission.models import (
+    circle_samples_m,
+    propulsion_power_w,
+    slot_speeds_mps,
+    trajectory_energy_j,
+    worst_case_crlb_m2,
+)
+from mission.plan import Pop
+from mission.progress import Progress, ProgressCallback, no_progress
+from mission.scenario import Scenario
+
+# Big enough that any violated constraint outweighs every feasible CRLB (eq. 21: c_e, c_v >> c_CRLB).
+_CRLB_CAP_M2 = 1e9
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositioningOptions:
+    """Knobs of sub-problem 2 that are not scenario fields (particles, iterations, restarts and
+    seed are: scenario.optimiser)."""
+
+    pop_search_m: float = 30.0  # UAV 1 POP candidates: slots within (nearest distance + this) of the sensor
+    max_candidates: int = 60  # at most this many candidate slots per sensor (the nearest ones)
+    inertia_start: float = 0.9  # eq. 22, omega_max
+    inertia_end: float = 0.4  # eq. 22, omega_min
+    c1: float = 2.0  # self-cognition learning factor (Shi & Eberhart 1999, the paper's [785511])
+    c2: float = 2.0  # group-cognition learning factor
+    velocity_clamp: float = 0.2  # particle velocity limit, fraction of each dimension's range
+    penalty: float = 1e3  # c_e = c_v = ... per violated constraint family, m^2 (>> c_CRLB = 1 per m^2)
+    detour: float = 0.15  # beta: the POP-to-POP time penalty allows this fraction of ||o_b - o_a|| extra
+    margin_m: float = 0.01  # POPs keep this far inside the range and separation limits
+    polish: bool = True
+    slot_search: bool = True  # after the polish, try every other candidate slot per sensor
+    reference: bool = False  # also compute the large-budget reference optimum (slow; diagnostics)
+    rings: int = 2  # uncertainty circle samples: centre + rings x per_ring points
+    per_ring: int = 8
+    trajectory_iterations: int = 6  # convex re-linearisations of the separation constraints
+    max_repairs: int = 3
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositioningDiagnostics:
+    """How the result was found. Costs are eq. 21's denominator: mean CRLB (m^2) + penalties."""
+
+    pso_history_cost: np.ndarray  # (restarts, iterations + 1): each swarm's global best cost per iteration
+    pso_restart_cost: np.ndarray  # (restarts,): each swarm's final best cost
+    best_restart: int
+    pso_mean_crlb_m2: float  # best swarm's particle, before polish
+    polished_mean_crlb_m2: float  # after polish and slot search (same sampling as the PSO)
+    polish_gain: float  # relative: 1 - polished / pso
+    candidate_slots: tuple[np.ndarray, ...]  # per sensor, the slots searched for UAV 1's POP
+    detour: float  # beta finally used
+    repair_actions: tuple[str, ...]
+    trajectory_solves: int
+    energy_active: bool  # some UAV within 1% of E_max
+    energy_slack_j: float  # E_max - max_n energy_n
+    reference_mean_crlb_m2: float | None = None
+    reference_ratio: float | None = None  # mean_crlb / reference (<= 1.01 is the goal)
+    reference_coupled_feasible: bool | None = None  # the per-sensor optima also fit together in time
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositioningResult:
+    """Every UAV's trajectory, the POPs and the CRLB per sensor.
+
+    positions_m (N, W + 1, 2), UAV 1 first and unchanged; pops one per sensor, in sensor order;
+    crlb_m2 (M,) worst case over the circle samples (trace of the 2x2 bound); worst_point_m
+    (M, 2) the sample point where it occurs; energy_j (N,), max_speed_mps (N,)."""
+
+    positions_m: np.ndarray
+    pops: tuple[Pop, ...]
+    crlb_m2: np.ndarray
+    mean_crlb_m2: float
+    worst_point_m: np.ndarray
+    energy_j: np.ndarray
+    max_speed_mps: np.ndarray
+    diagnostics: PositioningDiagnostics
+
+
+# --- problem set-up --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Setup:
+    """Arrays of one sub-problem 2 instance. A = N - 1 auxiliaries, M sensors, S samples."""
+
+    u1: np.ndarray  # (W + 1, 2)
+    n_aux: int
+    n_sensor: int
+    cand: tuple[np.ndarray, ...]  # per sensor, candidate slots (sorted by distance)
+    cand_pad: np.ndarray  # (M, Kmax) int, padded with the last valid slot
+    n_cand: np.ndarray  # (M,)
+    sx: np.ndarray  # (M, S) sample points of the uncertainty circles
+    sy: np.ndarray
+    h2: float  # (H - h)^2
+    sigma: float
+    d_lo: float  # auxiliary distance bounds at a POP
+    d_hi: float
+    sep: float  # separation required at a POP (d_min + margin)
+    step: float  # V_max tau
+    slots: int  # W
+    slot_s: float
+    launch_off: np.ndarray  # (A, 2) auxiliary launch points relative to UAV 1's
+    land_off: np.ndarray  # (A, 2)
+    detour: float
+    penalty: float
+    energy_check: bool  # E_max can bind at all
+    scenario: Scenario
+
+    @property
+    def dim(self) -> int:
+        return self.n_sensor * (1 + 2 * self.n_aux)
+
+
+def pop_candidates(uav1_positions_m: np.ndarray, sensors_m: np.ndarray, *, search_m: float, max_candidates: int) -> tuple[np.ndarray, ...]:
+    """Candidate POP slots of UAV 1 per sensor: slots 1..W-1 whose position is within
+    (nearest distance + search_m) of the sensor centre, nearest first, at most max_candidates.
+
+    Slots 0 and W are excluded: the auxiliaries are pinned to their launch and landing points there."""
+    u = np.asarray(uav1_positions_m, dtype=float)
+    inner = np.arange(1, u.shape[0] - 1)
+    if inner.size == 0:
+        raise InfeasibleError("positioning: the mission has no slot between launch and landing for a POP")
+    out = []
+    for s in np.asarray(sensors_m, dtype=float):
+        d = np.linalg.norm(u[inner] - s, axis=1)
+        order = np.argsort(d, kind="stable")
+        keep = order[d[order] <= d[order[0]] + search_m][:max_candidates]
+        out.append(inner[keep])
+    return tuple(out)
+
+
+def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, detour: float) -> _Setup:
+    n = scenario.uavs.count
+    sensors = scenario.sensor_positions_m()
+    cand = pop_candidates(u1, sensors, search_m=opts.pop_search_m, max_candidates=opts.max_candidates)
+    kmax = max(c.size for c in cand)
+    cand_pad = np.stack([np.concatenate([c, np.full(kmax - c.size, c[-1])]) for c in cand])
+    samples = circle_samples_m(sensors, scenario.sensors.uncertainty_radius_m, opts.rings, opts.per_ring)
+    r_max = scenario.uavs.max_range_m
+    d_min = scenario.uavs.min_separation_m
+    d_lo = d_min + opts.margin_m
+    d_hi = r_max - opts.margin_m
+    if d_lo > d_hi:
+        raise InfeasibleError(
+            f"positioning: uavs.min_separation_m = {d_min:g} leaves no room within uavs.max_range_m = {r_max:g}"
+        )
+    p = scenario.propulsion
+    v_max = scenario.uavs.max_speed_mps
+    worst_power = max(float(propulsion_power_w(0.0, p)), float(propulsion_power_w(v_max, p)))
+    speeds = np.linspace(0.0, v_max, 301)
+    worst_power = max(worst_power, float(propulsion_power_w(speeds, p).max()))
+    launch = scenario.launch_points_m()
+    land = scenario.landing_points_m()
+    return _Setup(
+        u1=u1,
+        n_aux=n - 1,
+        n_sensor=sensors.shape[0],
+        cand=cand,
+        cand_pad=cand_pad.astype(int),
+        n_cand=np.array([c.size for c in cand]),
+        sx=samples[..., 0],
+        sy=samples[..., 1],
+        h2=(scenario.uavs.altitude_m - scenario.sensors.height_m) ** 2,
+        sigma=scenario.positioning.range_noise_std_m,
+        d_lo=d_lo,
+        d_hi=d_hi,
+        sep=d_lo,
+        step=v_max * scenario.time.slot_s,
+        slots=scenario.time.slots,
+        slot_s=scenario.time.slot_s,
+        launch_off=launch[1:] - u1[0],
+        land_off=land[1:] - u1[-1],
+        detour=detour,
+        penalty=opts.penalty,
+        # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
+        energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
+        scenario=scenario,
+    )
+
+
+# --- evaluation of many configurations at once ----------------------------------------------------
+
+
+def _crlb_samples(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float, sigma: float) -> np.ndarray:
+    """CRLB (m^2) at every sample for UAV positions ux, uy (N, ..., M) and samples sx, sy (M, S);
+    returns (..., M, S), capped at a large finite value where the geometry is degenerate.
+
+    Same quantity as models.tdoa_crlb_m2, arranged for the swarm: the Fisher matrix of TDoA with
+    Q = sigma^2/2 (I + 1 1^T) equals (2 / sigma^2) sum_n (g_n - g_mean)(g_n - g_mean)^T with
+    g_n = (u_n - s) / r_n (the ToA-with-unknown-offset form), looped over the few UAVs so every
+    array op runs on (..., M, S) blocks (4-8x faster than the general einsum). Centred in two
+    passes: the polish's finite-difference gradients need the digits that
+    a - (sum g)^2 / N would lose."""
+    n = ux.shape[0]
+    gx = []
+    gy = []
+    for k in range(n):
+        dx = ux[k][..., None] - sx
+        dy = uy[k][..., None] - sy
+        inv = 1.0 / np.sqrt(dx * dx + dy * dy + h2)
+        gx.append(dx * inv)
+        gy.append(dy * inv)
+    mx = sum(gx) / n
+    my = sum(gy) / n
+    a = b = c = 0.0
+    for k in range(n):
+        ex = gx[k] - mx
+        ey = gy[k] - my
+        a = a + ex * ex
+        b = b + ey * ey
+        c = c + ex * ey
+    det = a * b - c * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crlb = np.where(det > 1e-14 * (a + b) ** 2, 0.5 * sigma**2 * (a + b) / det, _CRLB_CAP_M2)
+    return np.minimum(crlb, _CRLB_CAP_M2)
+
+
+def _worst_crlb(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float, sigma: float) -> np.ndarray:
+    """Worst case over the samples of `_crlb_samples`: (..., M)."""
+    return _crlb_samples(ux, uy, sx, sy, h2, sigma).max(axis=-1)
+
+
+def _decode(st: _Setup, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Particles x (P, D) -> POP slots (P, M) int and auxiliary offsets (P, M, A, 2)."""
+    p = x.shape[0]
+    blk = x.reshape(p, st.n_sensor, 1 + 2 * st.n_aux)
+    idx = np.clip(np.floor(blk[..., 0]).astype(int), 0, st.n_cand - 1)
+    slots = np.take_along_axis(st.cand_pad[None].repeat(p, 0), idx[..., None], axis=2)[..., 0]
+    d = blk[..., 1::2]
+    th = blk[..., 2::2]
+    off = np.stack([d * np.cos(th), d * np.sin(th)], axis=-1)
+    return slots, off
+
+
+def _pop_crlb(st: _Setup, slots: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Worst-case CRLB per sensor, (P, M), for slots (P, M) and offsets (P, M, A, 2)."""
+    base = st.u1[slots]  # (P, M, 2)
+    ux = np.concatenate([base[None, ..., 0], np.moveaxis(base[..., None, 0] + off[..., 0], -1, 0)])
+    uy = np.concatenate([base[None, ..., 1], np.moveaxis(base[..., None, 1] + off[..., 1], -1, 0)])
+    return _worst_crlb(ux, uy, st.sx, st.sy, st.h2, st.sigma)
+
+
+def _keys(st: _Setup, slots: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every auxiliary's fixed points in time order: launch, the POPs sorted by slot, landing.
+
+    Returns key slots (P, M + 2), key offsets (P, M + 2, A, 2) and the time order (P, M)."""
+    p = slots.shape[0]
+    order = np.argsort(slots, axis=1, kind="stable")
+    ks = np.take_along_axis(slots, order, axis=1)
+    ko = np.take_along_axis(off, order[..., None, None], axis=1)
+    ks = np.concatenate([np.zeros((p, 1), int), ks, np.full((p, 1), st.slots)], axis=1)
+    ko = np.concatenate(
+        [np.broadcast_to(st.launch_off, (p, 1, st.n_aux, 2)), ko, np.broadcast_to(st.land_off, (p, 1, st.n_aux, 2))], axis=1
+    )
+    return ks, ko, order
+
+
+def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np.ndarray:
+    """V_max tau (b - a) - ||u_n[b] - u_n[a]|| - beta ||o_b - o_a|| for consecutive keys, in units
+    of V_max tau: (P, M + 1, A); negative = the auxiliary cannot make it."""
+    dk = np.diff(ks, axis=1)  # (P, M + 1)
+    du1 = np.diff(st.u1[ks], axis=1)  # (P, M + 1, 2)
+    do = np.diff(ko, axis=1)  # (P, M + 1, A, 2)
+    dp = np.linalg.norm(du1[:, :, None, :] + do, axis=-1)
+    return dk[..., None] - (dp + detour * np.linalg.norm(do, axis=-1)) / st.step
+
+
+def _blend_energy_j(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
+    """Energy of every auxiliary on the straight offset blend between keys (P, A): the estimate
+    behind the energy penalty f_e (the final trajectory's energy is checked exactly)."""
+    w = np.arange(1, st.slots + 1)
+    seg = (ks[:, 1:-1, None] < w[None, None, :]).sum(axis=1)  # (P, W): slot w lies in (k_j, k_j+1]
+    rate = np.diff(ko, axis=1) / np.maximum(np.diff(ks, axis=1), 1)[..., None, None]  # (P, M + 1, A, 2)
+    r = np.take_along_axis(rate, seg[..., None, None], axis=1)  # (P, W, A, 2)
+    v = (np.diff(st.u1, axis=0)[None, :, None, :] + r) / st.slot_s
+    speed = np.linalg.norm(v, axis=-1)
+    return st.slot_s * propulsion_power_w(speed, st.scenario.propulsion).sum(axis=1)
+
+
+def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean worst-case CRLB (P,) and the penalty (P,) of eq. 21 with the sign slip fixed.
+
+    Each violated family (time between POPs, separation at POPs, distinct POP slots, energy)
+    adds c (its flag) plus c times its normalised amount, so infeasible particles are still
+    ranked by how far off they are."""
+    crlb = _pop_crlb(st, slots, off).mean(axis=1)
+    pen = np.zeros(slots.shape[0])
+    ks, ko, _ = _keys(st, slots, off)
+    t_short = np.maximum(0.0, -_time_slack(st, ks, ko, detour)).sum(axis=(1, 2))
+    same = (np.diff(ks[:, 1:-1], axis=1) == 0).sum(axis=1).astype(float)
+    sep_short = np.zeros(slots.shape[0])
+    for i, j in itertools.combinations(range(st.n_aux), 2):
+        dist = np.linalg.norm(off[:, :, i] - off[:, :, j], axis=-1)
+        sep_short += np.maximum(0.0, st.sep - dist).sum(axis=1) / st.sep
+    fams = [t_short, same, sep_short]
+    if st.energy_check:
+        e = _blend_energy_j(st, ks, ko).max(axis=1)
+        e_max = st.scenario.uavs.energy_budget_j
+        fams.append(np.maximum(0.0, e - e_max) / e_max)
+    for f in fams:
+        pen += st.penalty * ((f > 0) + f)
+    return crlb, pen
+
+
+def _cost(st: _Setup, x: np.ndarray, detour: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    slots, off = _decode(st, x)
+    return _cost_parts(st, slots, off, st.detour if detour is None else detour)
+
+
+# --- particle swarm (Algorithm 2) ------------------------------------------------------------
+
+
+def _bounds(st: _Setup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower and upper bounds (D,) and which dimensions are angles (periodic)."""
+    lo, hi, per = [], [], []
+    for m in range(st.n_sensor):
+        lo.append(0.0)
+        hi.append(float(st.n_cand[m]) - 1e-9)
+        per.append(False)
+        for _ in range(st.n_aux):
+            lo += [st.d_lo, -math.pi]
+            hi += [st.d_hi, math.pi]
+            per += [False, True]
+    return np.array(lo), np.array(hi), np.array(per)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _pso_core(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    per: np.ndarray,
+    n_batch: int,
+    n_p: int,
+    iters: int,
+    opts: PositioningOptions,
+    rngs: list[np.random.Generator],
+    report: Callable[[int, np.ndarray], None] = lambda r, g: None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Algorithm 2 for n_batch independent swarms of n_p particles in D dimensions, all
+    evaluated in one call: evaluate(x (n_batch, n_p, D)) -> cost (n_batch, n_p), lower is better
+    (the reciprocal of eq. 21's fitness). Random numbers: one generator per swarm, or a single
+    generator for the whole batch. Returns gbest (B, D), its cost (B,), history (B, iters + 1).
+
+    Angles are periodic: they wrap around instead of being clamped at +-pi (a clamp would make
+    the cut an artificial wall), and attraction uses the wrapped difference. Other dimensions
+    are clamped to their range, as the paper's positions are."""
+    d = lo.size
+    vlim = opts.velocity_clamp * (hi - lo)
+
+    def draw() -> np.ndarray:
+        if len(rngs) == 1:
+            return rngs[0].random((n_batch, n_p, d))
+        return np.stack([g.random((n_p, d)) for g in rngs])
+
+    x = lo + (hi - lo) * draw()
+    v = vlim * (2 * draw() - 1)
+
+    def diff(target: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        out = target - pos
+        out[..., per] = _wrap(out[..., per])
+        return out
+
+    cost = evaluate(x)
+    pbest, pbest_cost = x.copy(), cost.copy()
+    ar = np.arange(n_batch)
+    gi = np.argmin(pbest_cost, axis=1)
+    gbest, gcost = pbest[ar, gi], pbest_cost[ar, gi]
+    history = np.empty((n_batch, iters + 1))
+    history[:, 0] = gcost
+    for r in range(iters):
+        w = opts.inertia_start - (opts.inertia_start - opts.inertia_end) * r / iters  # eq. 22
+        r1, r2 = draw(), draw()
+        v = w * v + opts.c1 * r1 * diff(pbest, x) + opts.c2 * r2 * diff(gbest[:, None, :], x)  # eq. 23
+        v = np.clip(v, -vlim, vlim)
+        x = x + v  # eq. 24
+        x[..., per] = _wrap(x[..., per])
+        x[..., ~per] = np.clip(x[..., ~per], lo[~per], hi[~per])
+        cost = evaluate(x)
+        better = cost < pbest_cost
+        pbest[better] = x[better]
+        pbest_cost[better] = cost[better]
+        gi = np.argmin(pbest_cost, axis=1)
+        gbest, gcost = pbest[ar, gi], pbest_cost[ar, gi]
+        history[:, r + 1] = gcost
+        report(r + 1, gcost)
+    return gbest, gcost, history
+
+
+def _run_pso(
+    st: _Setup, opts: PositioningOptions, seed: int, progress: ProgressCallback, stage: str = "pso"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's PSO over all sensors at once, `pso_restarts` independent swarms evaluated
+    together. Returns each swarm's best particle (R, D), its cost (R,), history (R, iters + 1)."""
+    sc = st.scenario.optimiser
+    n_r, n_p, iters = sc.pso_restarts, sc.pso_particles, sc.pso_iterations
+    lo, hi, per = _bounds(st)
+    # One generator per swarm: swarm r is the same whatever the number of restarts.
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n_r)]
+    every = max(1, iters // 20)
+
+    def evaluate(pos: np.ndarray) -> np.ndarray:
+        crlb, pen = _cost(st, pos.reshape(n_r * n_p, lo.size))
+        return (crlb + pen).reshape(n_r, n_p)
+
+    def report(r: int, g: np.ndarray) -> None:
+        if r % every == 0 or r == iters:
+            msg = f"{n_r} swarms x {n_p} particles: best cost {g.min():.4g} m^2 (mean CRLB + penalties)"
+            progress(Progress(stage=stage, step=r, total=iters, message=msg))
+
+    return _pso_core(evaluate, lo, hi, per, n_r, n_p, iters, opts, rngs, report)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Table:
+    """Best worst-case CRLB of each sensor at each of its candidate slots, alone (no coupling)."""
+
+    crlb_m2: np.ndarray  # (M, Kmax), inf on padding
+    off: np.ndarray  # (M, Kmax, A, 2)
+
+
+def _candidate_table(st: _Setup, opts: PositioningOptions, seed: int, particles: int = 24, iters: int = 80) -> _Table:
+    """One small swarm per (sensor, candidate slot), all in one batch: where to put the
+    auxiliaries if that slot were the sensor's POP and nothing else mattered. This is what lets
+    the slot search judge a slot by what it can give, not by the current offsets."""
+    a = st.n_aux
+    pairs = [(m, j) for m in range(st.n_sensor) for j in range(int(st.n_cand[m]))]
+    mi = np.array([p[0] for p in pairs])
+    base = st.u1[np.array([st.cand[m][j] for m, j in pairs])]  # (B, 2)
+    sx, sy = st.sx[mi], st.sy[mi]  # (B, S)
+    lo = np.tile([st.d_lo, -math.pi], a)
+    hi = np.tile([st.d_hi, math.pi], a)
+    per = np.tile([False, True], a)
+    n_b = len(pairs)
+
+    def offsets(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return x[..., 0::2] * np.cos(x[..., 1::2]), x[..., 0::2] * np.sin(x[..., 1::2])  # (B, P, A)
+
+    def evaluate(x: np.ndarray) -> np.ndarray:
+        ox, oy = offsets(x)
+        bx = np.broadcast_to(base[:, None, 0], ox.shape[:2])
+        by = np.broadcast_to(base[:, None, 1], ox.shape[:2])
+        # Treat each (batch, particle) as its own "sensor" axis: positions (N, P, B), samples (B, S).
+        ux = np.concatenate([bx.T[None], np.moveaxis(bx[..., None] + ox, -1, 0).swapaxes(1, 2)])
+        uy = np.concatenate([by.T[None], np.moveaxis(by[..., None] + oy, -1, 0).swapaxes(1, 2)])
+        c = _worst_crlb(ux, uy, sx, sy, st.h2, st.sigma).T  # (B, P)
+        for i, j in itertools.combinations(range(a), 2):
+            c = c + st.penalty * np.maximum(0.0, st.sep - np.hypot(ox[..., i] - ox[..., j], oy[..., i] - oy[..., j]))
+        return c
+
+    gbest, gcost, _ = _pso_core(evaluate, lo, hi, per, n_b, particles, iters, opts, [np.random.default_rng(seed)])
+    ox, oy = offsets(gbest)
+    crlb = np.full(st.cand_pad.shape, np.inf)
+    off = np.zeros(st.cand_pad.shape + (a, 2))
+    for b, (m, j) in enumerate(pairs):
+        crlb[m, j] = gcost[b]
+        off[m, j] = np.stack([ox[b], oy[b]], axis=-1)
+    return _Table(crlb_m2=crlb, off=off)
+
+
+# --- local polish ----------------------------------------------------------------------------
+
+
+def _polish_offsets(
+    st: _Setup,
+    slots: np.ndarray,
+    off: np.ndarray,
+    detour: float,
+    sensors: np.ndarray | None = None,
+    coupled: bool = True,
+) -> np.ndarray:
+    """SLSQP on the epigraph form  min mean t_m  s.t.  t_m >= CRLB(m, sample s) for every sample,
+    separation and (if coupled) POP-to-POP time constraints, distances within bounds; slots fixed.
+
+    Only the sensors in `sensors` move (default: all). Returns offsets (M, A, 2); the input when
+    SLSQP fails or finds nothing better and feasible."""
+    m_all = st.n_sensor
+    move = np.arange(m_all) if sensors is None else np.asarray(sensors)
+    a = st.n_aux
+    r_scale = st.d_hi
+    d0 = np.linalg.norm(off, axis=-1)  # (M, A)
+    th0 = np.arctan2(off[..., 1], off[..., 0])
+    crlb0 = _pop_crlb(st, slots[None], off[None])[0]  # (M,)
+    t_scale = float(np.mean(crlb0))
+
+    n_off = move.size * a * 2
+
+    def unpack(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """y (B, n) -> offsets (B, M, A, 2), epigraph values t (B, M_move)."""
+        o = np.repeat(off[None], y.shape[0], axis=0)
+        q = y[:, :n_off].reshape(-1, move.size, a, 2)
+        d = q[..., 0] * r_scale
+        o[:, move] = np.stack([d * np.cos(q[..., 1]), d * np.sin(q[..., 1])], axis=-1)
+        return o, y[:, n_off:] * t_scale
+
+    base = st.u1[slots[move]]  # (M_move, 2)
+
+    def cons_batch(y: np.ndarray) -> np.ndarray:
+        """All inequality constraints (>= 0) for a batch y (B, n): (B, C). Batched so the
+        finite-difference Jacobian costs one call, not n + 1."""
+        o, t = unpack(y)
+        om = o[:, move]  # (B, M_move, A, 2)
+        bb = np.broadcast_to(base, om.shape[:2] + (2,))
+        ux = np.concatenate([bb[None, ..., 0], np.moveaxis(bb[..., None, 0] + om[..., 0], -1, 0)])
+        uy = np.concatenate([bb[None, ..., 1], np.moveaxis(bb[..., None, 1] + om[..., 1], -1, 0)])
+        crlb = _crlb_samples(ux, uy, st.sx[move], st.sy[move], st.h2, st.sigma)  # (B, M_move, S)
+        parts = [((t[..., None] - crlb) / t_scale).reshape(y.shape[0], -1)]
+        for i, j in itertools.combinations(range(a), 2):
+            parts.append((((om[:, :, i] - om[:, :, j]) ** 2).sum(axis=-1) - st.sep**2) / r_scale**2)
+        if coupled:
+            ks, ko, _ = _keys(st, np.repeat(slots[None], y.shape[0], axis=0), o)
+            parts.append(_time_slack(st, ks, ko, detour).reshape(y.shape[0], -1))
+        return np.concatenate(parts, axis=1)
+
+    def cons(y: np.ndarray) -> np.ndarray:
+        return cons_batch(y[None])[0]
+
+    def cons_jac(y: np.ndarray) -> np.ndarray:
+        h = 1e-7 * np.maximum(1.0, np.abs(y))
+        f0 = cons_batch(y[None])
+        f = cons_batch(y[None] + np.diag(h))
+        return ((f - f0) / h[:, None]).T
+
+    y0 = np.concatenate(
+        [np.stack([d0[move] / r_scale, th0[move]], axis=-1).ravel(), crlb0[move] / t_scale * (1 + 1e-9)]
+    )
+    bounds = [(st.d_lo / r_scale, st.d_hi / r_scale), (None, None)] * (move.size * a) + [(0.0, None)] * move.size
+    res = optimize.minimize(
+        lambda y: float(np.mean(y[move.size * a * 2 :])),
+        y0,
+        method="SLSQP",
+        jac=lambda y: np.concatenate([np.zeros(move.size * a * 2), np.full(move.size, 1.0 / move.size)]),
+        bounds=bounds,
+        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+        options={"maxiter": 200, "ftol": 1e-12},
+    )
+    y = np.clip(res.x, [b[0] if b[0] is not None else -np.inf for b in bounds], [b[1] if b[1] is not None else np.inf for b in bounds])
+    o_new = unpack(y[None])[0][0]
+    if coupled:
+        c_old, p_old = _cost_parts(st, slots[None], off[None], detour)
+        c_new, p_new = _cost_parts(st, slots[None], o_new[None], detour)
+        ok = p_new[0] <= p_old[0] and c_new[0] + p_new[0] < c_old[0] + p_old[0]
+    else:
+        sep_ok = all(
+            np.all(np.linalg.norm(o_new[move, i] - o_new[move, j], axis=-1) >= st.sep * (1 - 1e-9))
+            for i, j in itertools.combinations(range(a), 2)
+        )
+        c_new = _pop_crlb(st, slots[None], o_new[None])[0, move].sum()
+        ok = sep_ok and c_new < crlb0[move].sum()
+    return o_new if ok else off
+
+
+def _slot_search(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, table: _Table, passes: int = 2
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per sensor, try the candidate slots that alone would give the lowest CRLB (the table),
+    with the table's auxiliary positions, polished with the coupling in place; keep a change
+    when the whole configuration gets cheaper and stays feasible. Returns slots, offsets and
+    the number of changes."""
+    changes = 0
+    for _ in range(passes):
+        changed = False
+        for m in range(st.n_sensor):
+            c_cur, p_cur = _cost_parts(st, slots[None], off[None], detour)
+            best = c_cur[0] + p_cur[0]
+            cur_crlb = _pop_crlb(st, slots[None], off[None])[0, m]
+            order = np.argsort(table.crlb_m2[m])
+            tried = 0
+            for j in order:
+                k = int(st.cand_pad[m, j])
+                if not np.isfinite(table.crlb_m2[m, j]) or table.crlb_m2[m, j] >= cur_crlb * (1 - 1e-6) or tried >= 3:
+                    break
+                if k == slots[m]:
+                    continue
+                tried += 1
+                s_try = slots.copy()
+                s_try[m] = k
+                o_try = off.copy()
+                o_try[m] = table.off[m, j]
+                o_try = _align_labels(st, s_try, o_try, detour)
+                c, p = _cost_parts(st, s_try[None], o_try[None], detour)
+                if p[0] > 0:
+                    o_try = _polish_offsets(st, s_try, o_try, detour, sensors=np.array([m]))
+                    c, p = _cost_parts(st, s_try[None], o_try[None], detour)
+                if p[0] <= p_cur[0] and c[0] + p[0] < best * (1 - 1e-9):
+                    best = c[0] + p[0]
+                    slots, off = s_try, o_try
+                    changes += 1
+                    changed = True
+                    break
+        if not changed:
+            break
+    return slots, off, changes
+
+
+# --- auxiliary labels ------------------------------------------------------------------------
+
+
+def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> np.ndarray:
+    """Which auxiliary takes which of a POP's auxiliary positions does not change the CRLB (Q is
+    symmetric in them); choose, by dynamic programming over the POPs in time order, the
+    assignment with every transition feasible and the least sum of squared offset changes.
+    Returns offsets (M, A, 2) permuted per sensor."""
+    a = st.n_aux
+    perms = np.array(list(itertools.permutations(range(a))))  # (Q, A)
+    order = np.argsort(slots, kind="stable")
+    ks = np.concatenate([[0], slots[order], [st.slots]])
+    states = [st.launch_off[None]] + [off[m][perms] for m in order] + [st.land_off[None]]  # (Q_j, A, 2)
+    big = 1e6
+
+    def trans(j: int) -> np.ndarray:
+        o_a, o_b = states[j][:, None], states[j + 1][None, :]  # (Qa, 1, A, 2), (1, Qb, A, 2)
+        do = o_b - o_a
+        du1 = st.u1[ks[j + 1]] - st.u1[ks[j]]
+        dp = np.linalg.norm(du1 + do, axis=-1)
+        slack = (ks[j + 1] - ks[j]) - (dp + detour * np.linalg.norm(do, axis=-1)) / st.step
+        return (big * np.maximum(0.0, -slack) + (do**2).sum(axis=-1)).sum(axis=-1)
+
+    cost = np.zeros(1)
+    back = []
+    for j in range(len(states) - 1):
+        tot = cost[:, None] + trans(j)
+        back.append(np.argmin(tot, axis=0))
+        cost = tot[back[-1], np.arange(tot.shape[1])]
+    # Walk back from the single landing state.
+    choice = [0]
+    for j in range(len(back) - 1, 0, -1):
+        choice.append(int(back[j][choice[-1]]))
+    choice = choice[::-1][:-1]  # state index per POP (time order)
+    out = off.copy()
+    for pos, m in enumerate(order):
+        out[m] = off[m][perms[choice[pos]]]
+    return out
+
+
+# --- auxiliary trajectories -----------------------------------------------------------------
+
+
+class _TrajectoryFailure(Exception):
+    def __init__(self, constraint: str, detail: str):
+        super().__init__(f"{constraint}: {detail}")
+        self.constraint = constraint
+        self.detail = detail
+
+
+def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
+    """Offsets (W + 1, A, 2) interpolated in polar form between the keys: distance linearly,
+    angle along the shorter way. Keeps the distance to UAV 1 between the key distances (so
+    within [d_min, R_max]); it is the starting point of the separation linearisation."""
+    w = np.arange(st.slots + 1)
+    out = np.empty((w.size, st.n_aux, 2))
+    for a in range(st.n_aux):
+        d = np.linalg.norm(ko[:, a], axis=-1)
+        th = np.unwrap(np.arctan2(ko[:, a, 1], ko[:, a, 0]))
+        dd = np.interp(w, ks, d)
+        tt = np.interp(w, ks, th)
+        out[:, a] = np.column_stack([dd * np.cos(tt), dd * np.sin(tt)])
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    fallback = np.zeros_like(v)
+    fallback[..., 0] = 1.0
+    return np.where(n > 1e-9, v / np.maximum(n, 1e-12), fallback)
+
+
+def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int) -> tuple[np.ndarray, int]:
+    """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
+    offsets from UAV 1, re-linearising the separation constraints. Raises _TrajectoryFailure
+    naming the constraint that still needs slack.
+
+    min  sum_n ||second difference of u_n||^2 + c sum(slacks)
+    s.t. o_n = POP / launch / landing offsets at the key slots
+         ||o_n[w]|| <= R_max - margin                                  (every slot)
+         ||u1[w] - u1[w-1] + o_n[w] - o_n[w-1]|| <= V_max tau + slack    (every slot)
+         e . o_n[w] >= d_min + margin - slack,  e . (o_n - o_k)[w] >= ...  (linearised, conservative)
+
+    Built once with Parameters (DPP) and re-solved for each linearisation."""
+    import cvxpy as cp  # deferred: importing cvxpy costs a second, and only this step needs it
+
+    sc = st.scenario
+    w_count = st.slots
+    a = st.n_aux
+    margin = 0.5 * (st.d_lo - sc.uavs.min_separation_m)  # half the POP margin: POPs stay strictly feasible
+    r_lim = sc.uavs.max_range_m - margin
+    sep = sc.uavs.min_separation_m + margin
+    # A copter may fly exactly V_max (UAV 1 often does); aim a hair below so solver tolerance
+    # never tips a slot over.
+    v_lim = st.step * (1 - 1e-6)
+    ks, ko, _ = _keys(st, slots[None], off[None])
+    ks, ko = ks[0], ko[0]
+    mask = np.zeros((w_count + 1, 2))
+    mask[ks] = 1.0
+    targets = np.zeros((a, w_count + 1, 2))
+    for j, k in enumerate(ks):
+        targets[:, k] = ko[j]
+
+    o = [cp.Variable((w_count + 1, 2)) for _ in range(a)]
+    s_speed = [cp.Variable(w_count, nonneg=True) for _ in range(a)]
+    s_sep1 = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)]
+    pairs = list(itertools.combinations(range(a), 2))
+    s_pair = [cp.Variable(w_count + 1, nonneg=True) for _ in pairs]
+    p_step = cp.Parameter((w_count, 2))
+    p_acc = cp.Parameter((max(w_count - 1, 1), 2))
+    p_mask = cp.Parameter((w_count + 1, 2))
+    p_target = [cp.Parameter((w_count + 1, 2)) for _ in range(a)]
+    p_e1 = [cp.Parameter((w_count + 1, 2)) for _ in range(a)]
+    p_ep = [cp.Parameter((w_count + 1, 2)) for _ in pairs]
+    cons = []
+    obj = 0
+    slack_weight = 1e4  # per metre: exact penalty, far above the acceleration term's gradients
+    for n in range(a):
+        cons += [
+            cp.multiply(p_mask, o[n]) == p_target[n],
+            cp.norm(o[n], 2, axis=1) <= r_lim,
+            cp.norm(o[n][1:] - o[n][:-1] + p_step, 2, axis=1) <= v_lim + s_speed[n],
+            cp.sum(cp.multiply(p_e1[n], o[n]), axis=1) >= sep - s_sep1[n],
+        ]
+        if w_count >= 2:
+            obj = obj + cp.sum_squares(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc)
+        obj = obj + slack_weight * (cp.sum(s_speed[n]) + cp.sum(s_sep1[n]))
+    for q, (i, j) in enumerate(pairs):
+        cons.append(cp.sum(cp.multiply(p_ep[q], o[i] - o[j]), axis=1) >= sep - s_pair[q])
+        obj = obj + slack_weight * cp.sum(s_pair[q])
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    assert prob.is_dcp(dpp=True)
+
+    u1 = st.u1
+    p_step.value = np.diff(u1, axis=0)
+    p_acc.value = (u1[2:] - 2 * u1[1:-1] + u1[:-2]) if w_count >= 2 else np.zeros((1, 2))
+    p_mask.value = mask
+    for n in range(a):
+        p_target[n].value = targets[n] * mask
+    ref = _reference_offsets(st, ks, ko)
+    solves = 0
+    last = None
+    for _ in range(max(1, iterations)):
+        for n in range(a):
+            p_e1[n].value = _unit(ref[:, n])
+        for q, (i, j) in enumerate(pairs):
+            p_ep[q].value = _unit(ref[:, i] - ref[:, j])
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"positioning: auxiliary trajectory solve failed: {exc}") from None
+        solves += 1
+        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or o[0].value is None:
+            raise SolverError(f"positioning: auxiliary trajectory solve ended with status {prob.status}")
+        ref = np.stack([o[n].value for n in range(a)], axis=1)
+        worst = {
+            "speed": max(float(np.max(s.value)) for s in s_speed),
+            "separation from UAV 1": max(float(np.max(s.value)) for s in s_sep1),
+            "separation between auxiliaries": max((float(np.max(s.value)) for s in s_pair), default=0.0),
+        }
+        last = worst
+        if max(worst.values()) <= 1e-7:
+            break
+    assert last is not None
+    if max(last.values()) > 1e-7:
+        name = max(last, key=lambda k: last[k])
+        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves")
+    pos = np.concatenate([u1[None], u1[None] + np.moveaxis(ref, 1, 0)])
+    # The key slots are equalities; pin them exactly so POPs are exactly where planned.
+    for n in range(a):
+        pos[n + 1, ks] = u1[ks] + targets[n, ks]
+    return pos, solves
+
+
+def check_trajectories(scenario: Scenario, positions_m: np.ndarray, *, tol: float = 1e-6) -> list[str]:
+    """Every limit at every slot, for trajectories (N, W + 1, 2), UAV 1 first. Returns one line per
+    violated limit and UAV (the worst slot), empty when all hold.
+
+    Limits: launch and landing points, speed <= V_max in every slot, range to UAV 1 <= R_max and
+    separation >= min_separation_m at every slot boundary w = 0..W, energy <= E_max."""
+    u = scenario.uavs
+    pos = np.asarray(positions_m, dtype=float)
+    out: list[str] = []
+    w = scenario.time.slots
+    if pos.shape != (u.count, w + 1, 2) or not np.all(np.isfinite(pos)):
+        return [f"shape: positions are {pos.shape}, expected ({u.count}, {w + 1}, 2) and finite"]
+    for name, want, at in (("launch", scenario.launch_points_m(), 0), ("landing", scenario.landing_points_m(), -1)):
+        err = np.linalg.norm(pos[:, at] - want, axis=1)
+        for n in np.flatnonzero(err > tol):
+            out.append(f"{name}: UAV {n + 1} is {err[n]:.3g} m from its {name} point")
+    speed = slot_speeds_mps(pos, scenario.time.slot_s)
+    for n in range(u.count):
+        k = int(np.argmax(speed[n]))
+        if speed[n, k] > u.max_speed_mps + tol:
+            out.append(f"speed: UAV {n + 1} flies {speed[n, k]:.6g} m/s in slot {k + 1} > V_max {u.max_speed_mps:g} m/s")
+    rng = np.linalg.norm(pos[1:] - pos[0], axis=-1)
+    for n in range(1, u.count):
+        k = int(np.argmax(rng[n - 1]))
+        if rng[n - 1, k] > u.max_range_m + tol:
+            out.append(f"range: UAV {n + 1} is {rng[n - 1, k]:.6g} m from UAV 1 at w = {k} > R_max {u.max_range_m:g} m")
+    for i, j in itertools.combinations(range(u.count), 2):
+        d = np.linalg.norm(pos[i] - pos[j], axis=-1)
+        k = int(np.argmin(d))
+        if d[k] < u.min_separation_m - tol:
+            out.append(f"separation: UAVs {i + 1} and {j + 1} are {d[k]:.6g} m apart at w = {k} < {u.min_separation_m:g} m")
+    energy = trajectory_energy_j(pos, scenario.time.slot_s, scenario.propulsion)
+    for n in np.flatnonzero(energy > u.energy_budget_j + tol):
+        out.append(f"energy: UAV {n + 1} needs {energy[n]:.6g} J > E_max {u.energy_budget_j:g} J")
+    return out
+
+
+# --- the large-budget reference --------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReferenceResult:
+    """Per-sensor optimum found with a much larger budget, ignoring the coupling between sensors
+    (time between POPs, distinct slots): a lower bound on the coupled problem's optimum when each
+    per-sensor search is global. coupled_feasible says whether those per-sensor optima also fit
+    together, in which case the bound is attained."""
+
+    mean_crlb_m2: float
+    crlb_m2: np.ndarray  # (M,)
+    slots: np.ndarray  # (M,)
+    offsets_m: np.ndarray  # (M, A, 2)
+    coupled_feasible: bool
+
+
+def reference_positioning(
+    scenario: Scenario,
+    uav1_positions_m: np.ndarray,
+    *,
+    options: PositioningOptions = PositioningOptions(),
+    popsize: int = 40,
+    maxiter: int = 400,
+) -> ReferenceResult:
+    """For every sensor and every distinct candidate position of UAV 1: scipy's
+    differential_evolution over the auxiliary (distance, angle) pairs (separation as a penalty),
+    then the same SLSQP epigraph polish. Exhaustive over slots, so the only approximation is DE
+    finding each small (2 (N - 1) dimensional) problem's global optimum."""
+    u1 = np.asarray(uav1_positions_m, dtype=float)
+    st = _make_setup(scenario, u1, options, options.detour)
+    a = st.n_aux
+    best_c = np.full(st.n_sensor, np.inf)
+    best_s = np.zeros(st.n_sensor, int)
+    best_o = np.zeros((st.n_sensor, a, 2))
+    seeds = np.random.SeedSequence(scenario.optimiser.seed + 7919).spawn(st.n_sensor)
+    for m in range(st.n_sensor):
+        cands = st.cand[m]
+        _, first = np.unique(np.round(u1[cands], 6), axis=0, return_index=True)
+        rng = np.random.default_rng(seeds[m])
+        for k in cands[np.sort(first)]:
+            base = u1[k]
+            sx, sy = st.sx[m : m + 1], st.sy[m : m + 1]
+
+            def f(z: np.ndarray, base: np.ndarray = base, sx: np.ndarray = sx, sy: np.ndarray = sy) -> np.ndarray:
+                zz = z.T.reshape(-1, a, 2)  # (P, A, [d, theta])
+                ox = zz[..., 0] * np.cos(zz[..., 1])
+                oy = zz[..., 0] * np.sin(zz[..., 1])
+                ux = np.concatenate([np.full((1, zz.shape[0], 1), base[0]), (base[0] + ox).T[..., None]])
+                uy = np.concatenate([np.full((1, zz.shape[0], 1), base[1]), (base[1] + oy).T[..., None]])
+                c = _worst_crlb(ux, uy, sx, sy, st.h2, st.sigma)[:, 0]
+                for i, j in itertools.combinations(range(a), 2):
+                    dist = np.hypot(ox[:, i] - ox[:, j], oy[:, i] - oy[:, j])
+                    c = c + st.penalty * np.maximum(0.0, st.sep - dist)
+                return c
+
+            bounds = [(st.d_lo, st.d_hi), (-math.pi, math.pi)] * a
+            res = optimize.differential_evolution(
+                f, bounds, popsize=popsize, maxiter=maxiter, tol=1e-10, polish=False, vectorized=True, rng=rng
+            )
+            z = res.x.reshape(a, 2)
+            o = np.stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])], axis=-1)
+            # Polish this one sensor at this slot (the others do not matter: no coupling here).
+            s_full = np.full(st.n_sensor, k)
+            o_full = np.repeat(o[None], st.n_sensor, axis=0)
+            o_pol = _polish_offsets(st, s_full, o_full, 0.0, sensors=np.array([m]), coupled=False)[m]
+            c = float(_pop_crlb(st, s_full[None], np.repeat(o_pol[None], st.n_sensor, 0)[None])[0, m])
+            if c < best_c[m]:
+                best_c[m], best_s[m], best_o[m] = c, k, o_pol
+    crlb, pen = _cost_parts(st, best_s[None], best_o[None], options.detour)
+    return ReferenceResult(
+        mean_crlb_m2=float(best_c.mean()),
+        crlb_m2=best_c,
+        slots=best_s,
+        offsets_m=best_o,
+        coupled_feasible=bool(pen[0] == 0.0),
+    )
+
+
+# --- entry point ----------------------------------------------------------------------------
+
+
+def _configure(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, opts: PositioningOptions, detour: float, table: _Table | None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """From the PSO's best: polish; also start from every sensor's best slot of the table; keep
+    the better; slot search; final polish. Returns slots, offsets and what was done."""
+    notes: list[str] = []
+    if not opts.polish:
+        return slots, off, notes
+    off = _polish_offsets(st, slots, off, detour)
+    if table is None or not opts.slot_search:
+        return slots, off, notes
+    c0, p0 = _cost_parts(st, slots[None], off[None], detour)
+    j = np.argmin(table.crlb_m2, axis=1)
+    s_t = st.cand_pad[np.arange(st.n_sensor), j]
+    o_t = _align_labels(st, s_t, table.off[np.arange(st.n_sensor), j], detour)
+    o_t = _polish_offsets(st, s_t, o_t, detour)
+    c1, p1 = _cost_parts(st, s_t[None], o_t[None], detour)
+    if c1[0] + p1[0] < c0[0] + p0[0]:
+        slots, off = s_t, o_t
+        notes.append("the per-sensor best slots (candidate table) beat the PSO's particle")
+    slots, off, changes = _slot_search(st, slots, off, detour, table)
+    if changes:
+        notes.append(f"slot search moved {changes} POP(s) of UAV 1 to another nearby slot")
+        off = _polish_offsets(st, slots, off, detour)
+    return slots, off, notes
+
+
+def solve_positioning(
+    scenario: Scenario,
+    uav1_positions_m: np.ndarray,
+    *,
+    progress: ProgressCallback = no_progress,
+    options: PositioningOptions = PositioningOptions(),
+) -> PositioningResult:
+    """Sub-problem 2: POPs and every auxiliary UAV's trajectory for UAV 1's trajectory
+    uav1_positions_m (W + 1, 2). Raises InfeasibleError naming the constraint when no plan
+    within every limit is found."""
+    u1 = np.asarray(uav1_positions_m, dtype=float)
+    w = scenario.time.slots
+    if u1.shape != (w + 1, 2) or not np.all(np.isfinite(u1)):
+        raise InfeasibleError(f"positioning: UAV 1 trajectory has shape {u1.shape}, expected ({w + 1}, 2) and finite")
+    n = scenario.uavs.count
+    if n < 3:
+        raise InfeasibleError(f"positioning: 2D TDoA needs at least 3 UAVs, uavs.count = {n}")
+    detour = options.detour
+    st = _make_setup(scenario, u1, options, detour)
+    repairs: list[str] = []
+
+    gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, progress)
+    best_r = int(np.argmin(gcost))
+    slots, off = _decode(st, gbest[best_r : best_r + 1])
+    slots, off = slots[0], off[0]
+    pso_crlb, pso_pen = _cost_parts(st, slots[None], off[None], detour)
+    progress(Progress(stage="polish", step=0, total=1, message=f"PSO mean CRLB {pso_crlb[0]:.4g} m^2; polishing"))
+    table = _candidate_table(st, options, scenario.optimiser.seed + 1) if options.polish and options.slot_search else None
+    slots, off, notes = _configure(st, slots, off, options, detour, table)
+    repairs += notes
+    pol_crlb, pol_pen = _cost_parts(st, slots[None], off[None], detour)
+    progress(Progress(stage="polish", step=1, total=1, message=f"polished mean CRLB {pol_crlb[0]:.4g} m^2"))
+
+    solves = 0
+    positions = None
+    for attempt in range(options.max_repairs + 1):
+        _, pen = _cost_parts(st, slots[None], off[None], detour)
+        if pen[0] > 0:
+            # No feasible POP set under this detour allowance yet: search again, penalties in charge.
+            st = replace(st, detour=detour)
+            gbest2, gcost2, _ = _run_pso(st, options, scenario.optimiser.seed + 1 + attempt, progress, stage="pso-repair")
+            r2 = int(np.argmin(gcost2))
+            s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
+            slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
+            _, pen = _cost_parts(st, slots[None], off[None], detour)
+            repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
+            if pen[0] > 0:
+                parts = _time_slack(st, *_keys(st, slots[None], off[None])[:2], detour)
+                raise InfeasibleError(
+                    "positioning: no POP set found that the auxiliaries can fly between within "
+                    f"V_max = {scenario.uavs.max_speed_mps:g} m/s while keeping min_separation_m = "
+                    f"{scenario.uavs.min_separation_m:g} (worst time slack {parts.min():.3g} slots)"
+                )
+        off = _align_labels(st, slots, off, detour)
+        progress(Progress(stage="trajectory", step=attempt, total=options.max_repairs + 1, message="auxiliary trajectories"))
+        try:
+            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations)
+            solves += k
+        except _TrajectoryFailure as exc:
+            solves += options.trajectory_iterations
+            if attempt == options.max_repairs:
+                raise InfeasibleError(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})") from None
+            detour = 2 * detour + 0.25
+            repairs.append(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
+            st = replace(st, detour=detour)
+            slots, off, _ = _configure(st, slots, off, options, detour, table)
+            continue
+        bad = check_trajectories(scenario, positions)
+        if not bad:
+            break
+        if any(b.startswith("energy") for b in bad) or attempt == options.max_repairs:
+            raise InfeasibleError("positioning: " + "; ".join(bad[:4]))
+        detour = 2 * detour + 0.25
+        repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
+        st = replace(st, detour=detour)
+        slots, off, _ = _configure(st, slots, off, options, detour, table)
+        positions = None
+    assert positions is not None
+
+    pop_pos = positions[:, slots]  # (N, M, 2)
+    sensors = scenario.sensor_positions_m()
+    common = dict(
+        height_diff_m=scenario.uavs.altitude_m - scenario.sensors.height_m,
+        range_noise_std_m=scenario.positioning.range_noise_std_m,
+    )
+    samples = circle_samples_m(sensors, scenario.sensors.uncertainty_radius_m, options.rings, options.per_ring)
+    from mission.models import tdoa_crlb_m2
+
+    per_sample = tdoa_crlb_m2(np.moveaxis(pop_pos, 0, 1)[:, None], samples, **common)  # (M, S)
+    crlb = worst_case_crlb_m2(
+        np.moveaxis(pop_pos, 0, 1), sensors, radius_m=scenario.sensors.uncertainty_radius_m, rings=options.rings, per_ring=options.per_ring, **common
+    )
+    worst_pt = samples[np.arange(sensors.shape[0]), np.argmax(per_sample, axis=1)]
+    energy = trajectory_energy_j(positions, scenario.time.slot_s, scenario.propulsion)
+    speeds = slot_speeds_mps(positions, scenario.time.slot_s)
+    pops = tuple(
+        Pop(slot=int(slots[m]), t_s=float(slots[m] * scenario.time.slot_s), positions_m=pop_pos[:, m].copy())
+        for m in range(sensors.shape[0])
+    )
+    mean_crlb = float(np.mean(crlb))
+    ref_mean = ref_ratio = ref_feasible = None
+    if options.reference:
+        progress(Progress(stage="reference", step=0, total=1, message="large-budget reference (slow)"))
+        ref = reference_positioning(scenario, u1, options=options)
+        ref_mean, ref_ratio, ref_feasible = ref.mean_crlb_m2, mean_crlb / ref.mean_crlb_m2, ref.coupled_feasible
+    e_max = scenario.uavs.energy_budget_j
+    diag = PositioningDiagnostics(
+        pso_history_cost=history,
+        pso_restart_cost=gcost,
+        best_restart=best_r,
+        pso_mean_crlb_m2=float(pso_crlb[0]),
+        polished_mean_crlb_m2=float(pol_crlb[0]),
+        polish_gain=float(1.0 - pol_crlb[0] / pso_crlb[0]),
+        candidate_slots=st.cand,
+        detour=detour,
+        repair_actions=tuple(repairs),
+        trajectory_solves=solves,
+        energy_active=bool(energy.max() >= 0.99 * e_max),
+        energy_slack_j=float(e_max - energy.max()),
+        reference_mean_crlb_m2=ref_mean,
+        reference_ratio=ref_ratio,
+        reference_coupled_feasible=ref_feasible,
+    )
+    return PositioningResult(
+        positions_m=positions,
+        pops=pops,
+        crlb_m2=crlb,
+        mean_crlb_m2=mean_crlb,
+        worst_point_m=worst_pt,
+        energy_j=energy,
+        max_speed_mps=speeds.max(axis=1),
+        diagnostics=diag,
+    )
+
+
+__all__ = [
+    "PositioningOptions",
+    "PositioningDiagnostics",
+    "PositioningResult",
+    "ReferenceResult",
+    "solve_positioning",
+    "reference_positioning",
+    "pop_candidates",
+    "check_trajectories",
+]
