@@ -29,6 +29,10 @@ class PlanFileError(PlannerError):
     """A plan.json or mission file is malformed; the message names the file, line or field."""
 
 
+class ExportError(PlannerError):
+    """A plan cannot be exported as asked (unknown format or wake-up command, unwritable folder)."""
+
+
 class ProtocolError(PlannerError):
     """Base of MAVLink mission protocol errors."""
 

@@ -1,0 +1,111 @@
+"""The mission exporter: Plan -> per-UAV MAVLink missions -> files.
+
+    export_plan(plan, out_dir)                      write every format, return the paths
+    prepare_export(plan) -> Export                  render in memory (missions + file texts)
+    build_missions(plan) -> tuple[UavMission, ...]  the items alone
+
+Files (ALL_FORMATS): "waypoints" -> uav<N>.waypoints (QGC WPL 110), "plan" -> uav<N>.plan
+(QGroundControl JSON), "geojson" -> plan.geojson, "csv" -> wakeup.csv. Everything is rendered
+before the first file is written, and each file is written atomically, so a failure leaves no
+half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from mission.errors import ExportError
+from mission.export.geojson import format_geojson
+from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
+from mission.export.qgc_plan import format_qgc_plan
+from mission.export.thinning import Tolerances, predict_times
+from mission.export.wakeup import format_wakeup_csv, wakeup_rows
+from mission.export.waypoints import format_waypoints, read_waypoints, write_waypoints
+from mission.fileio import write_atomic
+from mission.plan import Plan
+
+ALL_FORMATS = ("waypoints", "plan", "geojson", "csv")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Export:
+    """A rendered export: the missions and every file's name and text."""
+
+    missions: tuple[UavMission, ...]
+    files: tuple[tuple[str, str], ...]
+
+    def write(self, out_dir: str | os.PathLike[str]) -> list[Path]:
+        out = Path(out_dir)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            return [write_atomic(out / name, text) for name, text in self.files]
+        except OSError as exc:
+            raise ExportError(f"cannot write to {out}: {exc.strerror or exc}") from None
+
+
+def parse_formats(formats: Iterable[str] | str) -> tuple[str, ...]:
+    """Validated, de-duplicated formats in the canonical order; "all" means ALL_FORMATS."""
+    names = [f.strip() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
+    if "all" in names:
+        return ALL_FORMATS
+    unknown = [f for f in names if f not in ALL_FORMATS]
+    if unknown:
+        raise ExportError(f"unknown export format {unknown[0]!r} (choose from {', '.join(ALL_FORMATS)})")
+    if not names:
+        raise ExportError(f"no export format given (choose from {', '.join(ALL_FORMATS)})")
+    return tuple(f for f in ALL_FORMATS if f in names)
+
+
+def prepare_export(
+    plan: Plan,
+    formats: Iterable[str] | str = ALL_FORMATS,
+    *,
+    wakeup_command: str = "script",
+    tolerances: Tolerances = Tolerances(),
+) -> Export:
+    chosen = parse_formats(formats)
+    missions = build_missions(plan, wakeup_command=wakeup_command, tolerances=tolerances)
+    files: list[tuple[str, str]] = []
+    if "waypoints" in chosen:
+        files += [(f"uav{m.uav_id}.waypoints", format_waypoints(m.items)) for m in missions]
+    if "plan" in chosen:
+        files += [(f"uav{m.uav_id}.plan", format_qgc_plan(m.items)) for m in missions]
+    if "geojson" in chosen:
+        files.append(("plan.geojson", format_geojson(plan, missions)))
+    if "csv" in chosen:
+        files.append(("wakeup.csv", format_wakeup_csv(wakeup_rows(plan, missions[0]))))
+    return Export(missions=missions, files=tuple(files))
+
+
+def export_plan(
+    plan: Plan,
+    out_dir: str | os.PathLike[str],
+    formats: Iterable[str] | str = ALL_FORMATS,
+    *,
+    wakeup_command: str = "script",
+    tolerances: Tolerances = Tolerances(),
+) -> list[Path]:
+    """Export `plan` into `out_dir` in `formats`; returns the written paths.
+
+    Raises ExportError (a PlannerError: exit status 2 in the CLI) for an unknown format or
+    wake-up command, or an unwritable folder."""
+    return prepare_export(plan, formats, wakeup_command=wakeup_command, tolerances=tolerances).write(out_dir)
+
+
+__all__ = [
+    "ALL_FORMATS",
+    "WAKEUP_COMMANDS",
+    "Export",
+    "Tolerances",
+    "UavMission",
+    "build_missions",
+    "export_plan",
+    "parse_formats",
+    "predict_times",
+    "prepare_export",
+    "read_waypoints",
+    "write_waypoints",
+]

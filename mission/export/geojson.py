@@ -1,0 +1,81 @@
+"""`plan.geojson`: the plan on a map (RFC 7946: WGS84 longitude, latitude; no crs member).
+
+Features, each with a `kind` property:
+- "planned_path": every UAV's planned path, one point a slot boundary (LineString);
+- "mission_path": the path its mission flies, the NAV items after take-off (LineString);
+- "sensor": each sensor's rough position with `uncertainty_radius_m` (Point; a Point has no
+  radius in GeoJSON, so maps draw the circle from the property);
+- "pop": each positioning observation point, one Point per UAV, with sensor, uav, slot, t_s.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from mission.export.items import UavMission
+from mission.geo import LocalFrame
+from mission.items import MAV_CMD_NAV_TAKEOFF
+from mission.plan import Plan
+
+_DECIMALS = 8  # 1.1 mm, the precision of the .waypoints files
+
+
+def _lonlat(latlon: np.ndarray) -> list[list[float]]:
+    ll = np.round(np.asarray(latlon, dtype=float).reshape(-1, 2), _DECIMALS)
+    return [[float(lon), float(lat)] for lat, lon in ll]
+
+
+def _feature(geometry: dict[str, Any], **properties: Any) -> dict[str, Any]:
+    return {"type": "Feature", "geometry": geometry, "properties": properties}
+
+
+def plan_geojson(plan: Plan, missions: Sequence[UavMission]) -> dict[str, Any]:
+    frame = LocalFrame.at(plan.scenario.area.home)
+    features = []
+    for uav in plan.uavs:
+        features.append(
+            _feature(
+                {"type": "LineString", "coordinates": _lonlat(frame.to_wgs84(uav.positions_m))},
+                kind="planned_path",
+                uav=uav.id,
+                role=uav.role,
+            )
+        )
+    for m in missions:
+        start = next((i for i, it in enumerate(m.items) if it.command == MAV_CMD_NAV_TAKEOFF), 0) + 1
+        nav = [it for it in m.items[start:] if it.is_nav]
+        coords = [[round(it.lon_deg, _DECIMALS), round(it.lat_deg, _DECIMALS)] for it in nav]
+        features.append(
+            _feature({"type": "LineString", "coordinates": coords}, kind="mission_path", uav=m.uav_id, items=len(m.items))
+        )
+    for s in plan.sensors:
+        props: dict[str, Any] = {
+            "sensor": s.id,
+            "uncertainty_radius_m": s.uncertainty_radius_m,
+            "data_bits": s.data_bits,
+        }
+        if s.crlb_m2 is not None:
+            props["crlb_m2"] = s.crlb_m2
+        point = _lonlat(frame.to_wgs84(s.estimate_m))[0]
+        features.append(_feature({"type": "Point", "coordinates": point}, kind="sensor", **props))
+        if s.pop is not None:
+            for uav, ll in zip(plan.uavs, frame.to_wgs84(s.pop.positions_m)):
+                features.append(
+                    _feature(
+                        {"type": "Point", "coordinates": _lonlat(ll)[0]},
+                        kind="pop",
+                        sensor=s.id,
+                        uav=uav.id,
+                        slot=s.pop.slot,
+                        t_s=s.pop.t_s,
+                    )
+                )
+    return {"type": "FeatureCollection", "features": features}
+
+
+def format_geojson(plan: Plan, missions: Sequence[UavMission]) -> str:
+    return json.dumps(plan_geojson(plan, missions), indent=1, allow_nan=False) + "\n"

@@ -1,0 +1,378 @@
+"""Waypoint thinning, and the arrival times a mission's items promise.
+
+A plan has one point a slot; flying one waypoint a slot makes a copter crawl (DESIGN.md
+section 6), so consecutive legs are merged while every planned point stays within
+`Tolerances.position_m` of the flown path and is passed within `Tolerances.time_s` of its planned
+time. Forced points (POPs, window starts, the ends, hover starts) are always kept.
+
+Timing model: MAVLink has no timed waypoint. A leg is flown at the last DO_CHANGE_SPEED ground
+speed, so it takes `leg_duration_s(leg)`, which is length / speed here. That function is the one
+place the leg model lives: an ArduCopter-like model (acceleration, jerk, slowing for the next
+leg) replaces it without touching the rest. The thinning's check of points *inside* a leg
+assumes constant speed along the leg.
+
+Shapes: planned points `points_m` (W + 1, 2) at slot boundaries w = 0..W, times `times_s` (W + 1,).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.geo import geodesic_distance_m
+from mission.items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MissionItem,
+)
+
+#: Slots slower than this are hovering. ArduCopter ignores a waypoint speed below its minimum
+#: (AC_WPNav WPNAV_WP_SPEED_MIN: 0.1 to 1 m/s depending on the version), so slower creeping
+#: cannot be commanded anyway; hovering is commanded as NAV_LOITER_TIME.
+HOVER_SPEED_MPS = 0.2
+#: Slowest DO_CHANGE_SPEED the exporter writes (above every ArduCopter's minimum but the oldest).
+MIN_COMMAND_SPEED_MPS = 0.2
+#: ArduPilot stores NAV_LOITER_TIME's time as a uint16 of whole seconds (AP_Mission), so a hold
+#: is a whole number of seconds.
+LOITER_RESOLUTION_S = 1.0
+#: DO_CHANGE_SPEED resolution. 1 cm/s moves an arrival by less than 1 ms on a 100 m leg, and a
+#: value with two decimals survives the 8-decimal .waypoints format exactly.
+SPEED_RESOLUTION_MPS = 0.01
+#: Legs shorter than this take no time (a loiter followed by a waypoint at the same place).
+ZERO_LEG_M = 1e-6
+
+
+@dataclass(frozen=True, kw_only=True)
+class Tolerances:
+    """How far thinning may move the flown path from the planned points."""
+
+    position_m: float = 1.0  # distance of every planned point from the flown path
+    time_s: float = 0.25  # |predicted - planned| time at every planned point
+
+    def __post_init__(self) -> None:
+        if not (self.position_m >= 0 and self.time_s >= 0):
+            raise ValueError("tolerances must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Leg:
+    """One straight leg as the leg model sees it. Context fields are for models that need them
+    (an ArduCopter-like one slows before a sharp turn or a stop)."""
+
+    length_m: float
+    speed_mps: float
+    stops_at_end: bool = False  # a loiter or the landing follows
+    turn_at_end_rad: float = 0.0  # heading change onto the next leg, 0 when unknown
+
+
+def leg_duration_s(leg: Leg) -> float:
+    """Time to fly `leg`: constant commanded ground speed, instantaneous speed changes."""
+    if leg.length_m <= ZERO_LEG_M:
+        return 0.0
+    return leg.length_m / leg.speed_mps
+
+
+LegModel = Callable[[Leg], float]
+DistanceModel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+# --- the thinned path ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class Vertex:
+    """A kept point. The vehicle arrives at `position_m` when the plan is at boundary `index` and
+    leaves when the plan is at `depart_index` (later than `index` for a hover, then
+    `hold_s` > 0). `speed_mps` is a new commanded speed for the leg into this vertex, None to
+    keep the current one. `arrival_s` / `depart_s` are the predicted times."""
+
+    index: int
+    depart_index: int
+    position_m: np.ndarray
+    hold_s: float
+    speed_mps: float | None
+    arrival_s: float
+    depart_s: float
+
+    @property
+    def is_hover(self) -> bool:
+        return self.hold_s > 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class ThinnedPath:
+    vertices: tuple[Vertex, ...]
+    max_position_error_m: float  # largest distance of a planned point from the flown path
+    max_time_error_s: float  # largest |predicted - planned| time over all planned points
+    forced_overruns: int  # legs kept although over tolerance (no valid leg existed); 0 normally
+
+
+def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], radius_m: float) -> dict[int, tuple[int, int]]:
+    """Hovering stretches: {start boundary a: (end boundary b, anchor boundary)}.
+
+    A run is a maximal sequence of slots slower than HOVER_SPEED_MPS staying within radius_m of
+    its first point (the anchor), at least half a loiter resolution long (shorter ones are plain
+    waypoints). Runs are split at forced boundaries, so a POP or a window start inside a hover
+    falls on the start or end of a loiter; every part keeps the anchor of the whole run, so the
+    vehicle does not move between parts."""
+    n = points_m.shape[0]
+    step = np.linalg.norm(np.diff(points_m, axis=0), axis=1)  # (W,), step[w - 1] is slot w
+    slow = step < HOVER_SPEED_MPS * slot_s
+    min_slots = max(1, math.ceil(0.5 * LOITER_RESOLUTION_S / slot_s - 1e-9))
+    runs: dict[int, tuple[int, int]] = {}
+    a = 0
+    while a < n - 1:
+        if not slow[a]:
+            a += 1
+            continue
+        b = a
+        while b < n - 1 and slow[b] and np.linalg.norm(points_m[b + 1] - points_m[a]) <= radius_m:
+            b += 1
+        if b - a >= min_slots:
+            cuts = [a] + sorted(k for k in forced if a < k < b) + [b]
+            for lo, hi in zip(cuts[:-1], cuts[1:]):
+                runs[lo] = (hi, a)
+        a = max(b, a + 1)
+    return runs
+
+
+def _quantise_speed(v: float, cap_mps: float) -> float:
+    v = min(max(v, MIN_COMMAND_SPEED_MPS), cap_mps)
+    return round(round(v / SPEED_RESOLUTION_MPS) * SPEED_RESOLUTION_MPS, 8)
+
+
+def _leg_errors(
+    start: np.ndarray,
+    depart_s: float,
+    end: np.ndarray,
+    speed_mps: float,
+    pts: np.ndarray,
+    t_pts: np.ndarray,
+    stops_at_end: bool,
+) -> tuple[float, float, float]:
+    """(largest distance of pts from the leg, largest along-track timing error, arrival time)."""
+    d = end - start
+    length = float(math.hypot(d[0], d[1]))
+    duration = leg_duration_s(Leg(length_m=length, speed_mps=speed_mps, stops_at_end=stops_at_end))
+    arrival = depart_s + duration
+    if pts.shape[0] == 0:
+        return 0.0, 0.0, arrival
+    rel = pts - start
+    if length <= ZERO_LEG_M:
+        dist = np.linalg.norm(rel, axis=1)
+        t_pred = np.full(pts.shape[0], arrival)
+    else:
+        e = d / length
+        s = np.clip(rel @ e, 0.0, length)
+        dist = np.linalg.norm(rel - s[:, None] * e, axis=1)
+        t_pred = depart_s + duration * (s / length)
+    return float(dist.max()), float(np.abs(t_pred - t_pts).max()), arrival
+
+
+def thin_path(
+    points_m: np.ndarray,
+    wire_points_m: np.ndarray,
+    times_s: np.ndarray,
+    forced: Collection[int],
+    *,
+    speed_cap_mps: float,
+    tolerances: Tolerances = Tolerances(),
+    thin: bool = True,
+) -> ThinnedPath:
+    """Choose the kept points of one UAV's path and the commanded speed of every leg.
+
+    points_m: planned points (W + 1, 2); wire_points_m: the same after the round trip through
+    MAVLink's 1e-7 degree lat/lon, the positions the vehicle will really be given (legs are built
+    from these, errors measured against the planned ones). forced: boundaries that must be kept
+    (0 and W always are). thin=False keeps every point (one waypoint a slot), for comparison.
+
+    Greedy: from the current vertex, extend the leg to the farthest boundary (not past a forced
+    one or a hover start) at which every planned point in between is within tolerance, with the
+    current speed (no DO_CHANGE_SPEED) or else a new one chosen so the leg ends on time. Times
+    are tracked with the quantised speeds and whole-second holds, so errors cannot pile up
+    unnoticed: a late vertex is caught up on the next leg."""
+    points_m = np.asarray(points_m, dtype=float)
+    wire = np.asarray(wire_points_m, dtype=float)
+    times_s = np.asarray(times_s, dtype=float)
+    last = points_m.shape[0] - 1
+    slot_s = float(times_s[1] - times_s[0]) if last > 0 else 1.0
+    forced_set = {int(k) for k in forced if 0 <= int(k) <= last} | {0, last}
+    runs = hover_runs(points_m, slot_s, forced_set, radius_m=min(0.5, tolerances.position_m / 2))
+    stops = sorted(forced_set | set(runs))  # a leg ends at every forced point and hover start
+    pos_tol, time_tol = tolerances.position_m, tolerances.time_s
+    max_pos = 0.0
+    max_time = 0.0
+    overruns = 0
+
+    def target(j: int) -> np.ndarray:
+        # Where the vehicle is sent for boundary j: a hover part's (whole run's) anchor, or j itself.
+        return wire[runs[j][1]] if j in runs else wire[j]
+
+    def make_vertex(index: int, speed: float | None, arrival: float) -> Vertex:
+        nonlocal max_pos, max_time
+        position = target(index)
+        if index not in runs:
+            return Vertex(index=index, depart_index=index, position_m=position, hold_s=0.0,
+                          speed_mps=speed, arrival_s=arrival, depart_s=arrival)
+        end = runs[index][0]
+        # Leave on the planned time: the hold absorbs an early or late arrival, in whole seconds.
+        hold = max(LOITER_RESOLUTION_S, round((times_s[end] - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
+        depart = arrival + hold
+        max_pos = max(max_pos, float(np.linalg.norm(points_m[index : end + 1] - position, axis=1).max()))
+        max_time = max(max_time, abs(depart - times_s[end]))
+        return Vertex(index=index, depart_index=end, position_m=position, hold_s=float(hold),
+                      speed_mps=speed, arrival_s=arrival, depart_s=depart)
+
+    # Vertex 0 is the mission start: the vehicle is there, at altitude, at t = times_s[0].
+    vertices = [make_vertex(0, None, float(times_s[0]))]
+    current_speed: float | None = None
+    stop_iter = iter(stops)
+    next_stop = next(stop_iter)
+    while vertices[-1].depart_index < last:
+        v0 = vertices[-1]
+        dep = v0.depart_index
+        while next_stop <= dep:
+            next_stop = next(stop_iter)
+        best: tuple[int, float, float | None, float, float, float] | None = None
+        for j in range(dep + 1, next_stop + 1):
+            end = target(j)
+            pts, t_pts = points_m[dep + 1 : j + 1], times_s[dep + 1 : j + 1]
+            length = float(np.linalg.norm(end - v0.position_m))
+            stops_at_end = j in runs or j == last
+            # (speed to fly at, the DO_CHANGE_SPEED value or None for none)
+            candidates: list[tuple[float, float | None]] = []
+            if current_speed is not None or length <= ZERO_LEG_M:
+                # A zero leg takes no time at any speed and needs no speed command.
+                candidates.append((current_speed if current_speed is not None else math.nan, None))
+            if length > ZERO_LEG_M:
+                available = float(times_s[j] - v0.depart_s)
+                exact = _quantise_speed(length / available if available > 0 else math.inf, speed_cap_mps)
+                if exact != current_speed:
+                    candidates.append((exact, exact))
+            found = None
+            for speed, change in candidates:
+                dist, dt, arrival = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
+                if dist <= pos_tol and dt <= time_tol:
+                    found = (j, speed, change, arrival, dist, dt)
+                    break
+            if found is None:
+                if best is None:
+                    # Not even the next point fits (a plan faster than the speed cap, or holds
+                    # that whole seconds cannot match): take it, ending as close to on time as
+                    # the cap allows, and count it.
+                    speed, change = candidates[-1]
+                    dist, dt, arrival = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
+                    best = (j, speed, change, arrival, dist, dt)
+                    overruns += 1
+                break
+            best = found
+            if not thin:
+                break
+        assert best is not None  # the loop runs at least once: dep < next_stop
+        j, _speed, change, arrival, dist, dt = best
+        max_pos, max_time = max(max_pos, dist), max(max_time, dt)
+        if change is not None:
+            current_speed = change
+        vertices.append(make_vertex(j, change, arrival))
+    return ThinnedPath(
+        vertices=tuple(vertices),
+        max_position_error_m=max_pos,
+        max_time_error_s=max_time,
+        forced_overruns=overruns,
+    )
+
+
+# --- predicted times from the items alone -------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionTimes:
+    """When each item of a mission takes effect, s from mission start, NaN before it.
+
+    Mission start (t = 0) is the arrival at the first navigation item after NAV_TAKEOFF, where
+    every UAV is at altitude at its launch point. NAV items: arrival and departure (arrival plus
+    the hold of a loiter or waypoint). Other items act when the vehicle leaves the preceding
+    NAV item (ArduPilot runs DO commands once the previous NAV command is complete): both times
+    are that moment. `speed_mps` is the commanded speed in force on arrival."""
+
+    arrival_s: np.ndarray  # (n_items,)
+    depart_s: np.ndarray  # (n_items,)
+    speed_mps: np.ndarray  # (n_items,)
+    start_index: int
+
+
+def predict_times(
+    items: Sequence[MissionItem],
+    *,
+    leg_model: LegModel = leg_duration_s,
+    distance_m: DistanceModel = geodesic_distance_m,
+    default_speed_mps: float = math.nan,
+) -> MissionTimes:
+    """Predict every item's time from the items alone: leg length (WGS84 geodesic between the
+    items' lat/lon unless `distance_m` says otherwise) over the commanded ground speed.
+
+    default_speed_mps is the vehicle's speed before any DO_CHANGE_SPEED (WPNAV_SPEED); NaN, the
+    default, makes such legs NaN, which a mission from this exporter never has."""
+    n = len(items)
+    arrival = np.full(n, math.nan)
+    depart = np.full(n, math.nan)
+    speeds = np.full(n, math.nan)
+    start = _start_index(items)
+    if start is None:
+        return MissionTimes(arrival_s=arrival, depart_s=depart, speed_mps=speeds, start_index=n)
+    nav = [i for i in range(start, n) if items[i].is_nav and not (items[i].x == 0 and items[i].y == 0)]
+    # Leg lengths in one vectorised call; an item at lat/lon 0, 0 means "here" and adds no leg.
+    lat = np.array([items[i].x for i in nav], dtype=float) / 1e7
+    lon = np.array([items[i].y for i in nav], dtype=float) / 1e7
+    legs = distance_m(lat[:-1], lon[:-1], lat[1:], lon[1:]) if len(nav) > 1 else np.zeros(0)
+    leg_of = {i: float(legs[k - 1]) for k, i in enumerate(nav) if k > 0}
+    nav_positions = {i: k for k, i in enumerate(nav)}
+
+    speed = float(default_speed_mps)
+    t = 0.0
+    for i in range(start, n):
+        it = items[i]
+        if it.command == MAV_CMD_DO_CHANGE_SPEED:
+            if it.param2 > 0:  # ArduPilot: -1 (or 0) keeps the current speed
+                speed = float(it.param2)
+            arrival[i] = depart[i] = t
+        elif it.is_nav:
+            length = leg_of.get(i, 0.0)
+            stops = it.command == MAV_CMD_NAV_LOITER_TIME or _next_nav_is_stop(items, i)
+            turn = _turn_rad(lat, lon, nav_positions.get(i))
+            dur = 0.0 if i == start else leg_model(Leg(length_m=length, speed_mps=speed, stops_at_end=stops, turn_at_end_rad=turn))
+            arrival[i] = t + dur
+            hold = float(it.param1) if it.command in (MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT) else 0.0
+            depart[i] = arrival[i] + max(hold, 0.0)
+            t = float(depart[i])
+        else:
+            arrival[i] = depart[i] = t
+        speeds[i] = speed
+    return MissionTimes(arrival_s=arrival, depart_s=depart, speed_mps=speeds, start_index=start)
+
+
+def _start_index(items: Sequence[MissionItem]) -> int | None:
+    """Index of the mission-start item: the first NAV item after NAV_TAKEOFF (or after home)."""
+    takeoff = next((i for i, it in enumerate(items) if it.command == MAV_CMD_NAV_TAKEOFF), 0)
+    return next((i for i in range(takeoff + 1, len(items)) if items[i].is_nav), None)
+
+
+def _next_nav_is_stop(items: Sequence[MissionItem], i: int) -> bool:
+    nxt = next((items[k] for k in range(i + 1, len(items)) if items[k].is_nav), None)
+    return nxt is None or nxt.command == MAV_CMD_NAV_LAND
+
+
+def _turn_rad(lat: np.ndarray, lon: np.ndarray, k: int | None) -> float:
+    """Heading change at nav point k (flat approximation, for leg models that want it)."""
+    if k is None or k == 0 or k + 1 >= lat.size:
+        return 0.0
+    c = math.cos(math.radians(float(lat[k])))
+    a = math.atan2(float(lat[k] - lat[k - 1]), float(lon[k] - lon[k - 1]) * c)
+    b = math.atan2(float(lat[k + 1] - lat[k]), float(lon[k + 1] - lon[k]) * c)
+    return abs((b - a + math.pi) % (2 * math.pi) - math.pi)
