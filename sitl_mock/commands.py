@@ -1,0 +1,363 @@
+"""The mock's autopilot: modes, arming, COMMAND_LONG / COMMAND_INT / SET_MODE, the simulated
+clock, the flight log, and the telemetry it streams. No sockets: the vehicle's UDP loop
+(sitl_mock.vehicle) feeds it decoded messages with `handle_message(msg, now_s)` and calls
+`step(now_s)` often; both return the pymavlink messages to send.
+
+Clock: simulated time = speedup x (wall time since start). Before a command is applied the flight
+is advanced to the command's own simulated time, so two vehicles told "start" at the same wall
+moment start at the same simulated moment, however the loop is scheduled.
+
+Behaviour, copied from ArduCopter where it has one (custom modes: STABILIZE 0, AUTO 3, GUIDED 4,
+LOITER 5, RTL 6, LAND 9, BRAKE 17):
+
+- MAV_CMD_COMPONENT_ARM_DISARM: arming needs a mission (this project's rule, stricter than
+  ArduCopter) and a mode other than AUTO/LAND; disarming in flight needs the force code 21196.
+  Refusals are COMMAND_ACK FAILED with a STATUSTEXT saying why (ArduPilot's "PreArm: ..." style).
+- Modes by SET_MODE or MAV_CMD_DO_SET_MODE (ACK for both). AUTO needs a mission; entering AUTO in
+  flight runs it (as ArduCopter does), on the ground it waits for MISSION_START. GUIDED and
+  LOITER hold position; LAND lands where the vehicle is.
+- MAV_CMD_NAV_TAKEOFF: GUIDED and armed only; climbs to param7 m above home.
+- MAV_CMD_MISSION_START: armed only; switches to AUTO and runs the mission from param1 (or the
+  current item).
+- MAV_CMD_DO_SET_MISSION_CURRENT: sets the next item (jumps at once while the mission runs).
+- After touchdown the vehicle disarms itself (ArduCopter's auto-disarm), ending the flight.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mission.items import MissionItem
+from sitl_mock import telemetry
+from sitl_mock.flight import (
+    EV_ITEM_REACHED,
+    EV_LANDED,
+    EV_MISSION_COMPLETE,
+    EV_RELAY,
+    EV_SCRIPT_MESSAGE,
+    EV_TAKEOFF_DONE,
+    EV_UNSUPPORTED,
+    FlightError,
+    FlightEvent,
+    FlightModel,
+    FlightParams,
+    Frame,
+    LegModel,
+)
+from sitl_mock.log import FlightLogWriter
+
+Message = Any
+
+STABILIZE = mavlink.COPTER_MODE_STABILIZE
+AUTO = mavlink.COPTER_MODE_AUTO
+GUIDED = mavlink.COPTER_MODE_GUIDED
+LOITER = mavlink.COPTER_MODE_LOITER
+RTL = mavlink.COPTER_MODE_RTL
+LAND = mavlink.COPTER_MODE_LAND
+BRAKE = mavlink.COPTER_MODE_BRAKE
+MODE_NAMES = {STABILIZE: "STABILIZE", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", LAND: "LAND", BRAKE: "BRAKE"}
+
+FORCE_DISARM = 21196  # ArduPilot's magic param2 for arming/disarming without checks
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+FAILED = mavlink.MAV_RESULT_FAILED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+
+# Command-layer log events (beside sitl_mock.flight's).
+EV_ARMED = "armed"
+EV_DISARMED = "disarmed"
+EV_MODE = "mode"
+
+
+class Autopilot:
+    """One vehicle's autopilot behind the UDP loop. `now_s` is the caller's monotonic wall clock."""
+
+    def __init__(
+        self,
+        *,
+        sysid: int,
+        frame: Frame,
+        home: tuple[float, float, float],
+        now_s: float,
+        compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+        params: FlightParams | None = None,
+        leg_model: LegModel | None = None,
+        speedup: float = 1.0,
+        log: FlightLogWriter | None = None,
+        sample_s: float = 0.1,
+        streams: telemetry.Streams | None = None,
+    ) -> None:
+        if not (math.isfinite(speedup) and speedup > 0):
+            raise ValueError(f"speedup must be a positive number, got {speedup!r}")
+        self.sysid = sysid
+        self.compid = compid
+        self.frame = frame
+        self.home = home
+        self.speedup = speedup
+        self.flight = FlightModel(frame=frame, params=params, leg_model=leg_model)
+        self.log = log
+        self.sample_s = sample_s
+        self.streams = streams or telemetry.Streams()
+        self.mode = STABILIZE
+        self.armed = False
+        self._t0 = now_s
+        self._next_sample = 0.0
+        self._given = 0.0
+        self._out: list[Message] = []
+
+    # --- the clock --------------------------------------------------------------------------
+
+    def sim_time(self, now_s: float) -> float:
+        return (now_s - self._t0) * self.speedup
+
+    def _advance(self, now_s: float) -> None:
+        """Fly to the simulated time of now_s, logging a sample every sample_s of simulated time
+        and turning events into log lines and messages."""
+        target = self.sim_time(now_s)
+        f = self.flight
+        # _given is the simulated time handed to the model so far; the model itself runs whole
+        # ticks and carries the rest, so its t_s may trail _given by less than a tick.
+        while self._next_sample <= target:
+            for ev in f.step(max(self._next_sample - self._given, 0.0)):
+                self._on_event(ev)
+            self._given = max(self._given, self._next_sample)
+            self._sample()
+            self._next_sample += self.sample_s
+        if target > self._given:
+            for ev in f.step(target - self._given):
+                self._on_event(ev)
+            self._given = target
+
+    def _sample(self) -> None:
+        if self.log is None:
+            return
+        s = self.flight.state
+        lat, lon = self.frame.to_global_deg(s.x_m, s.y_m)
+        self.log.sample(s, lat, lon)
+
+    def _log_event(self, ev: FlightEvent) -> None:
+        if self.log is not None:
+            self.log.event(ev)
+
+    def _event(self, kind: str, detail: str = "", params: tuple[float, ...] = ()) -> None:
+        s = self.flight.state
+        self._log_event(FlightEvent(t_s=s.t_s, kind=kind, params=params, x_m=s.x_m, y_m=s.y_m, alt_m=s.alt_m, detail=detail))
+
+    def _on_event(self, ev: FlightEvent) -> None:
+        self._log_event(ev)
+        if ev.kind == EV_ITEM_REACHED and ev.seq is not None:
+            self._out.append(mavlink.MAVLink_mission_item_reached_message(seq=ev.seq))
+            self._text(f"Reached command #{ev.seq}")
+        elif ev.kind == EV_TAKEOFF_DONE:
+            self._text("Takeoff complete")
+        elif ev.kind == EV_MISSION_COMPLETE:
+            self._text("Mission complete")
+        elif ev.kind == EV_SCRIPT_MESSAGE:
+            p = ev.params
+            self._text(f"Script message id {p[0]:g} p1 {p[1]:g} p2 {p[2]:g}")
+        elif ev.kind == EV_RELAY:
+            self._text(f"Relay {ev.params[0]:g} set {ev.params[1]:g}")
+        elif ev.kind == EV_UNSUPPORTED:
+            self._text(f"Skipped command #{ev.seq}: not supported", mavlink.MAV_SEVERITY_WARNING)
+        elif ev.kind == EV_LANDED:
+            self._text("Landed")
+            if self.armed:
+                self._disarm("auto-disarm after landing")
+
+    def _text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self._out.append(telemetry.statustext(text, severity))
+
+    def _take(self) -> list[Message]:
+        out, self._out = self._out, []
+        return out
+
+    # --- hooks for the vehicle loop ---------------------------------------------------------
+
+    def step(self, now_s: float) -> list[Message]:
+        """Advance the flight to now_s and return events and due telemetry to send."""
+        self._advance(now_s)
+        s = self.flight.state
+        if self.streams.due("position", now_s):
+            lat, lon = self.frame.to_global_deg(s.x_m, s.y_m)
+            self._out.append(telemetry.global_position_int(s, lat, lon, self.home[2]))
+        if self.streams.due("mission_current", now_s):
+            self._out.append(telemetry.mission_current(s, len(self.flight.mission)))
+        if self.streams.due("battery", now_s):
+            self._out.append(telemetry.battery_status(s))
+        if self.streams.due("sys_status", now_s):
+            self._out.append(telemetry.sys_status(s))
+        return self._take()
+
+    def mission_accepted(self, items: Sequence[MissionItem], now_s: float) -> None:
+        """The mission protocol accepted a whole new mission: fly it from now on."""
+        self._advance(now_s)
+        self.flight.load_mission(list(items))
+        if self.log is not None:
+            self.log.mission(self.flight.state.t_s, list(items))
+
+    def heartbeat_fields(self) -> dict[str, int]:
+        """base_mode, custom_mode, system_status for the vehicle's HEARTBEAT."""
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode in (AUTO, GUIDED):
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.mode == AUTO:
+            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return {"base_mode": base, "custom_mode": self.mode, "system_status": status}
+
+    def handle_message(self, msg: Message, now_s: float) -> list[Message]:
+        """COMMAND_LONG, COMMAND_INT and SET_MODE addressed to us; anything else is ignored."""
+        kind = msg.get_type()
+        if kind not in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+            return []
+        if getattr(msg, "target_system", 0) not in (0, self.sysid):
+            return []
+        if kind != "SET_MODE" and getattr(msg, "target_component", 0) not in (0, self.compid):
+            return []
+        self._advance(now_s)
+        if kind == "SET_MODE":
+            result = self._set_mode(int(msg.base_mode), int(msg.custom_mode))
+            # ArduPilot acknowledges SET_MODE with a COMMAND_ACK whose command is the message id.
+            self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg)
+            return self._take()
+        if kind == "COMMAND_LONG":
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        else:
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        result = self._command(int(msg.command), tuple(float(v) for v in p))
+        self._ack(int(msg.command), result, msg)
+        return self._take()
+
+    def close(self, now_s: float) -> None:
+        """Flush the flight to now_s and close the log."""
+        self._advance(now_s)
+        if self.log is not None:
+            self.log.close()
+
+    # --- commands ---------------------------------------------------------------------------
+
+    def _ack(self, command: int, result: int, msg: Message) -> None:
+        self._out.append(
+            mavlink.MAVLink_command_ack_message(
+                command=command,
+                result=result,
+                progress=0,
+                result_param2=0,
+                target_system=msg.get_srcSystem(),
+                target_component=msg.get_srcComponent(),
+            )
+        )
+
+    def _refuse(self, why: str) -> int:
+        self._text(why, mavlink.MAV_SEVERITY_CRITICAL)
+        return FAILED
+
+    def _command(self, command: int, p: tuple[float, ...]) -> int:
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                return self._arm(force=int(p[1]) == FORCE_DISARM)
+            return self._disarm_cmd(force=int(p[1]) == FORCE_DISARM)
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(int(p[0]), int(p[1]))
+        if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            return self._takeoff(p[6])
+        if command == mavlink.MAV_CMD_MISSION_START:
+            return self._mission_start(int(p[0]))
+        if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            try:
+                self.flight.set_current(int(p[0]))
+            except FlightError as exc:
+                return self._refuse(f"Set mission current: {exc}")
+            return ACCEPTED
+        return UNSUPPORTED
+
+    def _arm(self, *, force: bool) -> int:
+        if self.armed:
+            return ACCEPTED
+        if not self.flight.has_mission() and not force:
+            return self._refuse("PreArm: no mission loaded")
+        if self.mode in (AUTO, LAND) and not force:
+            return self._refuse(f"Arm: not in {MODE_NAMES[self.mode]} mode (use GUIDED)")
+        self.armed = True
+        self._event(EV_ARMED)
+        self._text("Arming motors")
+        return ACCEPTED
+
+    def _disarm_cmd(self, *, force: bool) -> int:
+        if not self.armed:
+            return ACCEPTED
+        if self.flight.state.airborne and not force:
+            return self._refuse("Disarm: vehicle is flying (land first)")
+        if self.flight.state.airborne:
+            # A forced disarm in flight: the mock has no crash model, it just stops the flight.
+            self.flight.land()
+        self._disarm("commanded")
+        return ACCEPTED
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self._event(EV_DISARMED, detail=why)
+        self._text("Disarming motors")
+
+    def _set_mode(self, base_mode: int, custom_mode: int) -> int:
+        if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return self._refuse("Mode change: only custom (ArduCopter) modes are supported")
+        if custom_mode not in MODE_NAMES:
+            return self._refuse(f"Mode change: mode {custom_mode} is not supported by the mock")
+        if custom_mode == AUTO:
+            if not self.flight.has_mission():
+                return self._refuse("Mode change to AUTO failed: no mission loaded")
+            if self.flight.state.airborne and self.armed:
+                self._change_mode(AUTO)
+                if not self.flight.state.mission_running:
+                    self.flight.start_mission()
+                return ACCEPTED
+        self._change_mode(custom_mode)
+        if custom_mode in (GUIDED, LOITER, BRAKE, STABILIZE):
+            self.flight.hold()
+        elif custom_mode == LAND:
+            self.flight.land()
+        return ACCEPTED
+
+    def _change_mode(self, mode: int) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self._event(EV_MODE, detail=MODE_NAMES[mode], params=(float(mode),))
+
+    def _takeoff(self, alt_m: float) -> int:
+        if self.mode != GUIDED:
+            return self._refuse("Takeoff: GUIDED mode required")
+        if not self.armed:
+            return self._refuse("Takeoff: vehicle is disarmed (arm first)")
+        try:
+            self.flight.takeoff(alt_m)
+        except FlightError as exc:
+            return self._refuse(f"Takeoff: {exc}")
+        return ACCEPTED
+
+    def _mission_start(self, first: int) -> int:
+        if not self.armed:
+            return self._refuse("Mission start: vehicle is disarmed (arm first)")
+        if not self.flight.has_mission():
+            return self._refuse("Mission start: no mission loaded")
+        try:
+            if first > 0:
+                self.flight.set_current(first)
+        except FlightError as exc:
+            return self._refuse(f"Mission start: {exc}")
+        self._change_mode(AUTO)
+        self.flight.start_mission()
+        return ACCEPTED
+
+
+def params_header(params: FlightParams) -> dict[str, Any]:
+    """FlightParams as plain JSON for the log header."""
+    return asdict(params)

@@ -1,0 +1,107 @@
+"""Telemetry the mock streams, as pymavlink messages built from a FlightState (no I/O).
+
+What ArduCopter streams and the mock copies: GLOBAL_POSITION_INT (time_boot_ms is the simulated
+clock, as SITL reports it; alt mm AMSL, relative_alt mm above home, velocities cm/s NED),
+MISSION_CURRENT, BATTERY_STATUS (energy_consumed in hJ, the field MAVLink has for energy) and
+SYS_STATUS. Streams run at a rate in *wall* time: at --speedup 100 a 10 Hz simulated stream
+would be 1000 messages a second per vehicle, which loopback carries but a 2-core CI box running
+three vehicles and a GCS does not need; the flight log has the full-rate truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock.flight import FlightState
+
+# MAVLink STATUSTEXT text is 50 characters; longer texts are cut (ArduPilot chunks, we keep one).
+STATUSTEXT_LEN = 50
+
+
+def global_position_int(state: FlightState, lat_deg: float, lon_deg: float, home_alt_m: float) -> mavlink.MAVLink_global_position_int_message:
+    hdg = math.degrees(math.atan2(state.vx_mps, state.vy_mps)) % 360.0 if state.speed_mps > 0.01 else 0.0
+    return mavlink.MAVLink_global_position_int_message(
+        time_boot_ms=int(state.t_s * 1000.0) & 0xFFFFFFFF,
+        lat=int(round(lat_deg * 1e7)),
+        lon=int(round(lon_deg * 1e7)),
+        alt=int(round((home_alt_m + state.alt_m) * 1000.0)),
+        relative_alt=int(round(state.alt_m * 1000.0)),
+        vx=_i16(state.vy_mps * 100.0),  # NED: x north
+        vy=_i16(state.vx_mps * 100.0),  # y east
+        vz=_i16(-state.vz_mps * 100.0),  # z down
+        hdg=int(round(hdg * 100.0)) % 36000,
+    )
+
+
+def mission_current(state: FlightState, total: int) -> mavlink.MAVLink_mission_current_message:
+    # mission_state (MISSION_STATE): 1 no mission, 2 not started, 3 active, 5 complete.
+    if total <= 1:
+        ms = mavlink.MISSION_STATE_NO_MISSION
+    elif state.mission_running:
+        ms = mavlink.MISSION_STATE_ACTIVE
+    else:
+        ms = mavlink.MISSION_STATE_NOT_STARTED
+    return mavlink.MAVLink_mission_current_message(seq=state.current_seq, total=max(total - 1, 0), mission_state=ms, mission_mode=1 if state.mission_running else 0)
+
+
+def battery_status(state: FlightState) -> mavlink.MAVLink_battery_status_message:
+    return mavlink.MAVLink_battery_status_message(
+        id=0,
+        battery_function=mavlink.MAV_BATTERY_FUNCTION_ALL,
+        type=mavlink.MAV_BATTERY_TYPE_LIPO,
+        temperature=32767,  # unknown
+        voltages=[65535] * 10,
+        current_battery=-1,
+        current_consumed=-1,
+        energy_consumed=int(state.energy_j / 100.0),  # hJ
+        battery_remaining=-1,
+    )
+
+
+def sys_status(state: FlightState) -> mavlink.MAVLink_sys_status_message:
+    return mavlink.MAVLink_sys_status_message(
+        onboard_control_sensors_present=0,
+        onboard_control_sensors_enabled=0,
+        onboard_control_sensors_health=0,
+        load=0,
+        voltage_battery=65535,
+        current_battery=-1,
+        battery_remaining=-1,
+        drop_rate_comm=0,
+        errors_comm=0,
+        errors_count1=0,
+        errors_count2=0,
+        errors_count3=0,
+        errors_count4=0,
+    )
+
+
+def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_statustext_message:
+    return mavlink.MAVLink_statustext_message(severity=severity, text=text[:STATUSTEXT_LEN].encode("ascii", "replace"))
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+@dataclass
+class Streams:
+    """Wall-clock rate limiter for the periodic streams: `due(name, now_s)` is True at most
+    `hz[name]` times a second."""
+
+    hz: dict[str, float] = field(default_factory=lambda: {"position": 20.0, "mission_current": 2.0, "battery": 2.0, "sys_status": 1.0})
+    _next: dict[str, float] = field(default_factory=dict)
+
+    def due(self, name: str, now_s: float) -> bool:
+        rate = self.hz.get(name, 0.0)
+        if rate <= 0:
+            return False
+        nxt = self._next.get(name, -math.inf)
+        if now_s < nxt:
+            return False
+        # Catch up without bursts after a stall: the next slot is one period from now.
+        self._next[name] = max(nxt + 1.0 / rate, now_s) if now_s - nxt < 1.0 / rate else now_s + 1.0 / rate
+        return True
