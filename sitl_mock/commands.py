@@ -109,6 +109,7 @@ class Autopilot:
         self._t0 = now_s
         self._next_sample = 0.0
         self._given = 0.0
+        self._disarm_due = False
         self._out: list[Message] = []
 
     # --- the clock --------------------------------------------------------------------------
@@ -133,6 +134,10 @@ class Autopilot:
             for ev in f.step(target - self._given):
                 self._on_event(ev)
             self._given = target
+        if self._disarm_due:
+            self._disarm_due = False
+            if self.armed:
+                self._disarm("auto-disarm after landing")
 
     def _sample(self) -> None:
         if self.log is None:
@@ -167,8 +172,8 @@ class Autopilot:
             self._text(f"Skipped command #{ev.seq}: not supported", mavlink.MAV_SEVERITY_WARNING)
         elif ev.kind == EV_LANDED:
             self._text("Landed")
-            if self.armed:
-                self._disarm("auto-disarm after landing")
+            # Disarm once this batch of events is out (the landing's MISSION_ITEM_REACHED first).
+            self._disarm_due = self.armed
 
     def _text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self._out.append(telemetry.statustext(text, severity))

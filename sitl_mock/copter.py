@@ -1,0 +1,181 @@
+"""The mock copter: the communication layer (`sitl_mock.vehicle.Vehicle`) with the autopilot of
+`sitl_mock.commands` plugged into its hooks, and the flight options of `sitl-mock`.
+
+    sitl-mock ... [--speedup 50] [--log flight.jsonl] [--home LAT,LON,ALT]
+                  [--accel-mps2 2.5] [--wpnav-speed-mps 10] [--propulsion NAME=VALUE ...]
+
+`--home` is where the vehicle boots (SITL's --home, heading omitted): its home and the origin
+of its own local frame. The flight log is written as the vehicle flies and closed on exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from mission.errors import PlannerError, ScenarioError
+from mission.items import MISSION_TYPE_MISSION, MissionItem
+from mission.scenario import Propulsion, default_scenario
+from sitl_mock.commands import Autopilot, params_header
+from sitl_mock.flight import FlightParams
+from sitl_mock.frame import local_frame
+from sitl_mock.log import FlightLogWriter
+from sitl_mock.vehicle import Vehicle, VehicleConfig
+
+#: ArduPilot SITL's default location (DESIGN.md section 2).
+DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
+
+
+class Copter(Vehicle):
+    """A Vehicle that flies: commands, simulated clock, flight log, telemetry."""
+
+    def __init__(
+        self,
+        config: VehicleConfig,
+        *,
+        home: tuple[float, float, float] = DEFAULT_HOME,
+        params: FlightParams | None = None,
+        speedup: float = 1.0,
+        log_path: str | Path | None = None,
+        **kw: Any,
+    ) -> None:
+        super().__init__(config, **kw)
+        params = params or FlightParams()
+        log = FlightLogWriter(log_path, sysid=config.sysid, home=home, speedup=speedup, params=params_header(params)) if log_path else None
+        self.autopilot = Autopilot(
+            sysid=config.sysid,
+            compid=config.compid,
+            frame=local_frame(home[0], home[1]),
+            home=home,
+            now_s=self.started_s,
+            params=params,
+            speedup=speedup,
+            log=log,
+        )
+
+    def _sync(self) -> None:
+        # The communication layer reports these in HEARTBEAT and in mission downloads.
+        self.armed = self.autopilot.armed
+        self.custom_mode = self.autopilot.mode
+        self.mission.current_seq = self.autopilot.flight.state.current_seq
+
+    def handle_message(self, msg: Any, now_s: float) -> None:
+        for reply in self.autopilot.handle_message(msg, now_s):
+            self.send(reply)
+        self._sync()
+
+    def step(self, now_s: float) -> None:
+        for out in self.autopilot.step(now_s):
+            self.send(out)
+        self._sync()
+
+    def mission_changed(self, mission_type: int, items: tuple[MissionItem, ...], now_s: float) -> None:
+        if mission_type == MISSION_TYPE_MISSION:
+            self.autopilot.mission_accepted(items, now_s)
+            self._sync()
+
+    def close(self) -> None:
+        self.autopilot.close(self.clock())
+        super().close()
+
+
+# --- options -------------------------------------------------------------------------------
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts[:3])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT in degrees and metres AMSL, got {text!r}") from None
+    if len(parts) not in (3, 4) or not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT[,HEADING] with a valid latitude and longitude, got {text!r}")
+    return lat, lon, alt
+
+
+_PROPULSION_FIELDS = tuple(f.name for f in fields(Propulsion))
+
+
+def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flight options of the mock vehicle (beside the link options of sitl_mock.__main__)."""
+    g = parser.add_argument_group("flight")
+    g.add_argument("--speedup", type=_positive, default=1.0, help="simulated seconds per wall second (default %(default)s)")
+    g.add_argument("--log", metavar="FILE", help="write the flight log (JSONL) to FILE")
+    g.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT", help="boot location and home (default: ArduPilot SITL's)")
+    g.add_argument("--accel-mps2", type=_positive, default=FlightParams.accel_mps2, help="horizontal acceleration bound (default %(default)s, WPNAV_ACCEL)")
+    g.add_argument("--wpnav-speed-mps", type=_positive, default=FlightParams.default_speed_mps, help="leg speed before any DO_CHANGE_SPEED (default %(default)s)")
+    g.add_argument(
+        "--propulsion",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"energy model constant ({', '.join(_PROPULSION_FIELDS)}; default: the paper scenario's)",
+    )
+
+
+def flight_params(args: argparse.Namespace) -> FlightParams:
+    prop = {f: getattr(default_scenario().propulsion, f) for f in _PROPULSION_FIELDS}
+    for text in args.propulsion:
+        name, sep, value = text.partition("=")
+        if not sep or name not in prop:
+            raise ScenarioError(f"--propulsion {text!r}: expected NAME=VALUE with NAME one of {', '.join(_PROPULSION_FIELDS)}")
+        try:
+            prop[name] = float(value)
+        except ValueError:
+            raise ScenarioError(f"--propulsion {text!r}: {value!r} is not a number") from None
+    try:
+        return FlightParams(accel_mps2=args.accel_mps2, default_speed_mps=args.wpnav_speed_mps, propulsion=Propulsion(**prop))
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sitl_mock.__main__ import add_link_arguments
+
+    parser = argparse.ArgumentParser(prog="sitl-mock", description="A mock ArduPilot-like copter on a MAVLink connection.")
+    add_link_arguments(parser)
+    add_flight_arguments(parser)
+    return parser
+
+
+def copter_from_args(args: argparse.Namespace) -> Copter:
+    from sitl_mock.__main__ import link_config
+
+    return Copter(link_config(args), home=args.home, params=flight_params(args), speedup=args.speedup, log_path=args.log)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sitl_mock.__main__ import serve
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        vehicle = copter_from_args(args)
+    except PlannerError as exc:
+        print(f"sitl-mock: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except OSError as exc:
+        print(f"sitl-mock: error: {exc}", file=sys.stderr)
+        return 2
+    return serve(vehicle)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
