@@ -108,7 +108,7 @@ class PositioningDiagnostics:
     energy_slack_j: float  # E_max - max_n energy_n
     reference_mean_crlb_m2: float | None = None
     reference_ratio: float | None = None  # mean_crlb / reference (<= 1.01 is the goal)
-    reference_coupled_feasible: bool | None = None  # the per-sensor optima also fit together in time
+    reference_certified: bool | None = None  # the reference's branch and bound proved its optimum
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -620,9 +620,9 @@ def _slot_search(
             c_cur, p_cur = _cost_parts(st, slots[None], off[None], detour)
             best = c_cur[0] + p_cur[0]
             cur_crlb = _pop_crlb(st, slots[None], off[None])[0, m]
-            order = np.argsort(table.crlb_m2[m])
+            pick = None
             tried = 0
-            for j in order:
+            for j in np.argsort(table.crlb_m2[m]):
                 k = int(st.cand_pad[m, j])
                 if not np.isfinite(table.crlb_m2[m, j]) or table.crlb_m2[m, j] >= cur_crlb * (1 - 1e-6) or tried >= 3:
                     break
@@ -636,17 +636,77 @@ def _slot_search(
                 o_try = _align_labels(st, s_try, o_try, detour)
                 c, p = _cost_parts(st, s_try[None], o_try[None], detour)
                 if p[0] > 0:
-                    o_try = _polish_offsets(st, s_try, o_try, detour, sensors=np.array([m]))
+                    # The new slot's best offsets clash with the POPs just before or after it in
+                    # time: polish this sensor together with those neighbours.
+                    t_order = np.argsort(s_try, kind="stable")
+                    pos = int(np.flatnonzero(t_order == m)[0])
+                    near = t_order[max(0, pos - 1) : pos + 2]
+                    o_try = _polish_offsets(st, s_try, o_try, detour, sensors=near)
                     c, p = _cost_parts(st, s_try[None], o_try[None], detour)
                 if p[0] <= p_cur[0] and c[0] + p[0] < best * (1 - 1e-9):
                     best = c[0] + p[0]
-                    slots, off = s_try, o_try
-                    changes += 1
-                    changed = True
-                    break
+                    pick = (s_try, o_try)
+            if pick is not None:
+                slots, off = pick
+                changes += 1
+                changed = True
         if not changed:
             break
     return slots, off, changes
+
+
+def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[np.ndarray, np.ndarray] | None:
+    """Best combination of table entries (slot, offsets, auxiliary labels) over all sensors with
+    every POP-to-POP transition feasible, by dynamic programming along time.
+
+    Single-slot moves get stuck where two neighbouring POPs must move together; this search
+    moves them all at once. It needs the sensors' candidate windows to follow one another in
+    time (true when UAV 1 passes each sensor once); returns None otherwise or when no chain of
+    table entries is feasible. Uses each sensor's `top` best table entries."""
+    a = st.n_aux
+    perms = np.array(list(itertools.permutations(range(a))))
+    t_order = np.argsort([np.median(c) for c in st.cand])
+    for i, j in zip(t_order[:-1], t_order[1:]):
+        if st.cand[i].max() >= st.cand[j].min():
+            return None
+    layers = []  # per sensor in time order: slots (S,), offsets (S, A, 2), cost (S,), table index (S,)
+    for m in t_order:
+        js = np.argsort(table.crlb_m2[m])[: min(top, int(st.n_cand[m]))]
+        js = js[np.isfinite(table.crlb_m2[m, js])]
+        sl = np.repeat(st.cand_pad[m, js], perms.shape[0])
+        of = table.off[m, js][:, perms].reshape(-1, a, 2)
+        layers.append((sl, of, np.repeat(table.crlb_m2[m, js], perms.shape[0])))
+    layers = [(np.array([0]), st.launch_off[None], np.zeros(1))] + layers
+    layers.append((np.array([st.slots]), st.land_off[None], np.zeros(1)))
+
+    def feasible(l0: tuple[np.ndarray, ...], l1: tuple[np.ndarray, ...]) -> np.ndarray:
+        dk = l1[0][None, :] - l0[0][:, None]  # (S0, S1)
+        du1 = st.u1[l1[0]][None, :] - st.u1[l0[0]][:, None]  # (S0, S1, 2)
+        ok = dk >= 1
+        for n in range(a):
+            do = l1[1][None, :, n] - l0[1][:, None, n]
+            need = np.linalg.norm(du1 + do, axis=-1) + detour * np.linalg.norm(do, axis=-1)
+            ok &= need <= st.step * dk
+        return ok
+
+    cost = np.zeros(1)
+    back = []
+    for i in range(len(layers) - 1):
+        tot = np.where(feasible(layers[i], layers[i + 1]), cost[:, None], np.inf) + layers[i + 1][2][None, :]
+        back.append(np.argmin(tot, axis=0))
+        cost = tot[back[-1], np.arange(tot.shape[1])]
+    if not np.isfinite(cost[0]):
+        return None
+    pick = [0]
+    for i in range(len(back) - 1, 0, -1):
+        pick.append(int(back[i][pick[-1]]))
+    pick = pick[::-1][:-1]  # state per sensor, time order
+    slots = np.zeros(st.n_sensor, int)
+    off = np.zeros((st.n_sensor, a, 2))
+    for pos, m in enumerate(t_order):
+        slots[m] = layers[pos + 1][0][pick[pos]]
+        off[m] = layers[pos + 1][1][pick[pos]]
+    return slots, off
 
 
 # --- auxiliary labels ------------------------------------------------------------------------
@@ -865,16 +925,21 @@ def check_trajectories(scenario: Scenario, positions_m: np.ndarray, *, tol: floa
 
 @dataclass(frozen=True, kw_only=True)
 class ReferenceResult:
-    """Per-sensor optimum found with a much larger budget, ignoring the coupling between sensors
-    (time between POPs, distinct slots): a lower bound on the coupled problem's optimum when each
-    per-sensor search is global. coupled_feasible says whether those per-sensor optima also fit
-    together, in which case the bound is attained."""
+    """The large-budget optimum of the same problem (same candidates, penalties, detour allowance).
+
+    lower_bound_m2: the best any configuration can reach, from exhaustive per-(sensor, slot)
+    searches that ignore the coupling between sensors; mean_crlb_m2: the best coupled-feasible
+    configuration found by branch and bound over slot combinations in order of that bound.
+    certified: the search stopped because no untried combination's bound beats mean_crlb_m2."""
 
     mean_crlb_m2: float
+    lower_bound_m2: float
+    uncoupled_mean_crlb_m2: float
+    certified: bool
+    combinations: int
     crlb_m2: np.ndarray  # (M,)
     slots: np.ndarray  # (M,)
     offsets_m: np.ndarray  # (M, A, 2)
-    coupled_feasible: bool
 
 
 def reference_positioning(
@@ -882,26 +947,31 @@ def reference_positioning(
     uav1_positions_m: np.ndarray,
     *,
     options: PositioningOptions = PositioningOptions(),
-    popsize: int = 40,
-    maxiter: int = 400,
+    popsize: int = 30,
+    maxiter: int = 300,
+    max_combinations: int = 200,
 ) -> ReferenceResult:
-    """For every sensor and every distinct candidate position of UAV 1: scipy's
-    differential_evolution over the auxiliary (distance, angle) pairs (separation as a penalty),
-    then the same SLSQP epigraph polish. Exhaustive over slots, so the only approximation is DE
-    finding each small (2 (N - 1) dimensional) problem's global optimum."""
+    """Independent of the PSO: for every sensor and every distinct candidate position of UAV 1,
+    scipy's differential_evolution over the auxiliary (distance, angle) pairs (separation as a
+    penalty) and an SLSQP epigraph polish: a table of per-(sensor, slot) optima. Then branch
+    and bound over slot combinations, cheapest bound first: the table's offsets with labels
+    aligned, polished with the coupling (time between POPs, distinct slots) in place."""
+    import heapq
+
     u1 = np.asarray(uav1_positions_m, dtype=float)
     st = _make_setup(scenario, u1, options, options.detour)
     a = st.n_aux
-    best_c = np.full(st.n_sensor, np.inf)
-    best_s = np.zeros(st.n_sensor, int)
-    best_o = np.zeros((st.n_sensor, a, 2))
+    lb = np.full(st.cand_pad.shape, np.inf)
+    tab_off = np.zeros(st.cand_pad.shape + (a, 2))
     seeds = np.random.SeedSequence(scenario.optimiser.seed + 7919).spawn(st.n_sensor)
     for m in range(st.n_sensor):
         cands = st.cand[m]
-        _, first = np.unique(np.round(u1[cands], 6), axis=0, return_index=True)
+        key = np.round(u1[cands], 6)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
         rng = np.random.default_rng(seeds[m])
-        for k in cands[np.sort(first)]:
-            base = u1[k]
+        solved: dict[int, tuple[float, np.ndarray]] = {}
+        for u in range(first.size):
+            base = u1[cands[first[u]]]
             sx, sy = st.sx[m : m + 1], st.sy[m : m + 1]
 
             def f(z: np.ndarray, base: np.ndarray = base, sx: np.ndarray = sx, sy: np.ndarray = sy) -> np.ndarray:
@@ -912,30 +982,79 @@ def reference_positioning(
                 uy = np.concatenate([np.full((1, zz.shape[0], 1), base[1]), (base[1] + oy).T[..., None]])
                 c = _worst_crlb(ux, uy, sx, sy, st.h2, st.sigma)[:, 0]
                 for i, j in itertools.combinations(range(a), 2):
-                    dist = np.hypot(ox[:, i] - ox[:, j], oy[:, i] - oy[:, j])
-                    c = c + st.penalty * np.maximum(0.0, st.sep - dist)
+                    c = c + st.penalty * np.maximum(0.0, st.sep - np.hypot(ox[:, i] - ox[:, j], oy[:, i] - oy[:, j]))
                 return c
 
-            bounds = [(st.d_lo, st.d_hi), (-math.pi, math.pi)] * a
             res = optimize.differential_evolution(
-                f, bounds, popsize=popsize, maxiter=maxiter, tol=1e-10, polish=False, vectorized=True, rng=rng
+                f,
+                [(st.d_lo, st.d_hi), (-math.pi, math.pi)] * a,
+                popsize=popsize,
+                maxiter=maxiter,
+                tol=1e-10,
+                polish=False,
+                vectorized=True,
+                updating="deferred",
+                rng=rng,
             )
             z = res.x.reshape(a, 2)
             o = np.stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])], axis=-1)
-            # Polish this one sensor at this slot (the others do not matter: no coupling here).
-            s_full = np.full(st.n_sensor, k)
-            o_full = np.repeat(o[None], st.n_sensor, axis=0)
-            o_pol = _polish_offsets(st, s_full, o_full, 0.0, sensors=np.array([m]), coupled=False)[m]
+            s_full = np.full(st.n_sensor, cands[first[u]])
+            o_pol = _polish_offsets(st, s_full, np.repeat(o[None], st.n_sensor, 0), 0.0, sensors=np.array([m]), coupled=False)[m]
             c = float(_pop_crlb(st, s_full[None], np.repeat(o_pol[None], st.n_sensor, 0)[None])[0, m])
-            if c < best_c[m]:
-                best_c[m], best_s[m], best_o[m] = c, k, o_pol
-    crlb, pen = _cost_parts(st, best_s[None], best_o[None], options.detour)
+            solved[u] = (c, o_pol)
+        for j in range(cands.size):
+            lb[m, j], tab_off[m, j] = solved[int(inverse[j])]
+
+    # Branch and bound over slot combinations, in increasing order of the sum of bounds.
+    order = np.argsort(lb, axis=1)
+    srt = np.take_along_axis(lb, order, axis=1)
+    start = (0,) * st.n_sensor
+    heap = [(float(srt[:, 0].sum()), start)]
+    seen = {start}
+    best = (np.inf, None, None)
+    combos = 0
+    bound = float(srt[:, 0].mean())
+    certified = False
+    while heap:
+        total, idx = heapq.heappop(heap)
+        bound = total / st.n_sensor
+        if bound >= best[0] * (1 - 1e-9):
+            certified = True
+            break
+        if combos >= max_combinations:
+            break
+        combos += 1
+        jj = order[np.arange(st.n_sensor), list(idx)]
+        slots = st.cand_pad[np.arange(st.n_sensor), jj]
+        off = tab_off[np.arange(st.n_sensor), jj]
+        if np.unique(slots).size == st.n_sensor:
+            off = _align_labels(st, slots, off, st.detour)
+            c, p = _cost_parts(st, slots[None], off[None], st.detour)
+            if p[0] > 0:
+                off = _polish_offsets(st, slots, off, st.detour)
+                c, p = _cost_parts(st, slots[None], off[None], st.detour)
+            if p[0] == 0 and c[0] < best[0]:
+                best = (float(c[0]), slots, off)
+        for m in range(st.n_sensor):
+            if idx[m] + 1 < st.n_cand[m]:
+                nxt = idx[:m] + (idx[m] + 1,) + idx[m + 1 :]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    heapq.heappush(heap, (float(sum(srt[k, nxt[k]] for k in range(st.n_sensor))), nxt))
+    if not heap and not certified and best[1] is not None:
+        certified, bound = True, best[0]
+    if best[1] is None:
+        raise InfeasibleError("positioning reference: no coupled-feasible slot combination found within the budget")
+    _, slots, off = best
     return ReferenceResult(
-        mean_crlb_m2=float(best_c.mean()),
-        crlb_m2=best_c,
-        slots=best_s,
-        offsets_m=best_o,
-        coupled_feasible=bool(pen[0] == 0.0),
+        mean_crlb_m2=best[0],
+        lower_bound_m2=min(bound, best[0]),
+        uncoupled_mean_crlb_m2=float(srt[:, 0].mean()),
+        certified=certified,
+        combinations=combos,
+        crlb_m2=_pop_crlb(st, slots[None], off[None])[0],
+        slots=slots,
+        offsets_m=off,
     )
 
 
@@ -954,14 +1073,15 @@ def _configure(
     if table is None or not opts.slot_search:
         return slots, off, notes
     c0, p0 = _cost_parts(st, slots[None], off[None], detour)
-    j = np.argmin(table.crlb_m2, axis=1)
-    s_t = st.cand_pad[np.arange(st.n_sensor), j]
-    o_t = _align_labels(st, s_t, table.off[np.arange(st.n_sensor), j], detour)
-    o_t = _polish_offsets(st, s_t, o_t, detour)
-    c1, p1 = _cost_parts(st, s_t[None], o_t[None], detour)
-    if c1[0] + p1[0] < c0[0] + p0[0]:
-        slots, off = s_t, o_t
-        notes.append("the per-sensor best slots (candidate table) beat the PSO's particle")
+    chain = _chain_dp(st, table, detour)
+    if chain is not None:
+        s_t, o_t = chain
+        o_t = _polish_offsets(st, s_t, o_t, detour)
+        c1, p1 = _cost_parts(st, s_t[None], o_t[None], detour)
+        if c1[0] + p1[0] < c0[0] + p0[0]:
+            gain = 1 - (c1[0] + p1[0]) / (c0[0] + p0[0])
+            slots, off = s_t, o_t
+            notes.append(f"the time-chain search over the candidate table beat the PSO's particle by {100 * gain:.2f}%")
     slots, off, changes = _slot_search(st, slots, off, detour, table)
     if changes:
         notes.append(f"slot search moved {changes} POP(s) of UAV 1 to another nearby slot")
@@ -1073,7 +1193,7 @@ def solve_positioning(
     if options.reference:
         progress(Progress(stage="reference", step=0, total=1, message="large-budget reference (slow)"))
         ref = reference_positioning(scenario, u1, options=options)
-        ref_mean, ref_ratio, ref_feasible = ref.mean_crlb_m2, mean_crlb / ref.mean_crlb_m2, ref.coupled_feasible
+        ref_mean, ref_ratio, ref_feasible = ref.mean_crlb_m2, mean_crlb / ref.mean_crlb_m2, ref.certified
     e_max = scenario.uavs.energy_budget_j
     diag = PositioningDiagnostics(
         pso_history_cost=history,
@@ -1090,7 +1210,7 @@ def solve_positioning(
         energy_slack_j=float(e_max - energy.max()),
         reference_mean_crlb_m2=ref_mean,
         reference_ratio=ref_ratio,
-        reference_coupled_feasible=ref_feasible,
+        reference_certified=ref_feasible,
     )
     return PositioningResult(
         positions_m=positions,
