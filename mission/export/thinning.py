@@ -237,6 +237,10 @@ def thin_path(
     while vertices[-1].depart_index < last:
         v0 = vertices[-1]
         dep = v0.depart_index
+        if dep in runs and dep != v0.index:
+            # A hover split at a forced point: the next part starts where this one ends, in place.
+            vertices.append(make_vertex(dep, None, v0.depart_s))
+            continue
         while next_stop <= dep:
             next_stop = next(stop_iter)
         best: tuple[int, float, float | None, float, float, float] | None = None

@@ -1,0 +1,61 @@
+"""`gcs export PLAN -o DIR [--formats ...]`: plan.json -> per-UAV missions and map/schedule files."""
+
+from __future__ import annotations
+
+import argparse
+
+from mission.errors import ExportError
+from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, prepare_export
+from mission.export.thinning import Tolerances
+from mission.plan import Plan
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write each UAV's mission (.waypoints, .plan), plan.geojson and wakeup.csv from a plan.json",
+    )
+    p.add_argument("plan", help="plan.json (or the folder holding it)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--formats",
+        default=",".join(ALL_FORMATS),
+        metavar="LIST",
+        help=f"comma-separated subset of {','.join(ALL_FORMATS)} (default: all)",
+    )
+    p.add_argument(
+        "--wakeup",
+        choices=WAKEUP_COMMANDS,
+        default="script",
+        help="wake-up command: DO_SEND_SCRIPT_MESSAGE (script, default) or DO_SET_RELAY (relay)",
+    )
+    p.add_argument("--position-tolerance", type=float, default=1.0, metavar="M", help="thinning: path within M metres (default 1)")
+    p.add_argument("--time-tolerance", type=float, default=0.25, metavar="S", help="thinning: timing within S seconds (default 0.25)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = Plan.load(args.plan)
+    if not (args.position_tolerance >= 0 and args.time_tolerance >= 0):  # also rejects NaN
+        raise ExportError("tolerances must be >= 0")
+    tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance)
+    export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
+    paths = export.write(args.output)
+    for line in summary_lines(export):
+        print(line)
+    for path in paths:
+        print(f"wrote           {path}")
+    return 0
+
+
+def summary_lines(export: Export) -> list[str]:
+    """One line per UAV: item count, kept points and the thinning's largest errors."""
+    out = []
+    for m in export.missions:
+        p = m.path
+        out.append(
+            f"uav{m.uav_id:<2} {m.role:<10} {len(m.items):4d} items, {len(p.vertices):4d} points kept; "
+            f"path within {p.max_position_error_m:.2f} m, timing within {p.max_time_error_s:.3f} s"
+            + (f"; {p.forced_overruns} leg(s) over tolerance" if p.forced_overruns else "")
+        )
+    return out
