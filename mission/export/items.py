@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mission.errors import ExportError
-from mission.export.thinning import ThinnedPath, Tolerances, Vertex, thin_path
+from mission.export.thinning import ThinnedPath, Tolerances, thin_path
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -237,4 +237,4 @@ def _nav(command: int, lat_e7: int, lon_e7: int, alt_m: float, *, param1: float 
     )
 
 
-__all__ = ["WAKEUP_COMMANDS", "UavMission", "Vertex", "build_missions", "wire_positions_m"]
+__all__ = ["WAKEUP_COMMANDS", "UavMission", "build_missions", "wire_positions_m"]
