@@ -43,6 +43,10 @@ from mission.plan import Plan, WakeWindow
 from sitl_mock.flight import EV_ARRIVED, EV_LAND_START, EV_RELAY, EV_SCRIPT_MESSAGE, Frame
 from sitl_mock.log import FlightLog
 
+#: Distances this close count as equal when tying an item to a boundary: above the wire rounding
+#: (about 1 cm), below the 0.2 m a slot that the exporter does not call hovering moves.
+_TIE_M = 0.05
+
 _POSITIONAL = (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND)
 
 
@@ -181,7 +185,8 @@ def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: 
 
     Items are in flight order and so are their boundaries: each match is searched from the
     previous one on (after a hold, from where the hold ends). Among the consecutive boundaries
-    within radius_m the nearest wins, so a kept point beats its slow-moving neighbours; an item
+    within radius_m the nearest wins (the first of near-equals: a hover), so a kept point beats
+    its slow-moving neighbours; an item
     at the same place as the hold before it (a hover split at a POP) takes the boundary where
     that hold ends."""
     pts = np.asarray(points_m, dtype=float)
@@ -203,12 +208,13 @@ def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: 
             while w < n and d[w] > radius_m:
                 w += 1
             if w < n:
-                best = w
+                lo = w
                 while w + 1 < n and d[w + 1] <= radius_m:
                     w += 1
-                    if d[w] < d[best] - 1e-9:
-                        best = w
-                match = best
+                run = d[lo : w + 1]
+                # The nearest, but the first of equals: a hover repeats one point over several
+                # boundaries (equal up to the 1e-7 degree rounding) and the item is its arrival.
+                match = lo + int(np.flatnonzero(run <= run.min() + _TIE_M)[0])
         if match is None:
             out.append(ItemMatch(seq=it.seq, boundary=None, distance_m=float(d[pointer:].min()) if pointer < n else float("inf")))
             continue

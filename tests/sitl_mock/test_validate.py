@@ -197,11 +197,13 @@ def test_bad_geometry_at_a_pop_breaks_positioning() -> None:
 
 
 def test_match_waypoints_ties_items_to_boundaries() -> None:
-    path = np.array([[0.0, 0], [10, 0], [10.3, 0], [10.3, 0], [10.3, 0], [20, 0], [30, 0], [0, 0]])
+    path = np.array([[0.0, 0], [10, 0], [10.3, 0], [10.3, 0], [10.3, 0.004], [20, 0], [30, 0], [0, 0]])
     items = [
         MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=0),
         item(1, path[0]),
-        item(2, path[2], MAV_CMD_NAV_LOITER_TIME, p1=1.0),  # nearest beats the neighbour 0.3 m off
+        # nearest beats the neighbour 0.3 m off; of a hover's equal points (4 is 4 mm nearer
+        # than 2 after the rounding) the first is the arrival
+        item(2, path[4], MAV_CMD_NAV_LOITER_TIME, p1=1.0),
         item(3, path[2], MAV_CMD_NAV_LOITER_TIME, p1=1.0),  # same place after a hold: where it ends
         item(4, path[6]),
         item(5, np.array([500.0, 0.0])),  # on no planned point
