@@ -1,0 +1,71 @@
+"""`gcs replay DIR`: fly DIR's plan on mock vehicles (one process per UAV) and check every limit.
+
+Exit status 0 when every check passes, 1 when one fails (each failed check is named on stderr),
+2 on bad input (no plan.json, no missions, a bad option).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from mission.errors import PlanFileError
+from sitl_mock.validate import Options, failed
+
+from gcs.replay import DEFAULT_BASE_PORT, ReplayConfig, format_table, replay
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="fly a plan's missions on mock vehicles and validate every limit")
+    p.add_argument("dir", metavar="DIR", help="folder with plan.json and the exported uav<N>.waypoints (and wakeup.csv)")
+    p.add_argument("--speedup", type=_positive, default=100.0, help="simulated seconds per wall second (default %(default)g)")
+    p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="UDP port of UAV 1; UAV i uses base + 10 (i - 1) (default %(default)s)")
+    p.add_argument("--accel-mps2", type=_positive, default=2.5, help="the vehicles' acceleration bound (default %(default)g, WPNAV_ACCEL)")
+    p.add_argument("--timing-tolerance", type=_positive, default=1.0, metavar="S", help="arrival time limit at POPs and waypoints (default %(default)g s)")
+    p.add_argument("--wait-landing", action="store_true", help="fly on until every UAV has landed and disarmed")
+    p.add_argument("--no-plot", action="store_true", help="do not draw replay.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0 < args.base_port < 65536:
+        raise PlanFileError(f"--base-port {args.base_port} is not a UDP port")
+    config = ReplayConfig(
+        speedup=args.speedup,
+        base_port=args.base_port,
+        accel_mps2=args.accel_mps2,
+        wait_landing=args.wait_landing,
+        plot=not args.no_plot,
+        options=Options(timing_tolerance_s=args.timing_tolerance),
+    )
+
+    def progress(message: str) -> None:
+        if not args.quiet:
+            print(f"[replay] {message}", file=sys.stderr, flush=True)
+
+    result = replay(args.dir, config, progress=progress)
+    print(format_table(result.checks), end="")
+    print(
+        f"replayed in {result.wall_s:.2f} s wall ({result.start_wall_s:.2f} s to start the vehicles, "
+        f"{result.flight_wall_s:.2f} s of flight); {result.flown_sim_s:.1f} s simulated, "
+        f"achieved speed-up {result.achieved_speedup:.1f}; mission starts within {result.start_spread_s:.3f} s"
+    )
+    for path in result.files:
+        print(f"wrote           {path}")
+    bad = failed(result.checks)
+    if bad:
+        names = ", ".join(f"{c.name} ({c.subject})" for c in bad)
+        print(f"gcs replay: {len(bad)} check(s) failed: {names}", file=sys.stderr)
+        return 1
+    return 0

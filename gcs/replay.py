@@ -1,0 +1,581 @@
+"""`gcs replay DIR`: fly a planned mission on mock vehicles and check every limit of the plan.
+
+One `python -m sitl_mock` process per UAV on loopback (UAV i on UDP base_port + 10 (i - 1),
+sysid i, booted at its launch point), each mission uploaded with the GCS transfer code and read
+back, then: GUIDED, arm, take off to the plan's altitude, and once every UAV is at altitude one
+MISSION_START to each, back to back (the synchronised mission start, t = 0 of the plan). The
+telemetry is recorded; when every UAV has reached its landing point (or has landed and disarmed,
+with `wait_landing`) the vehicles are stopped, their flight logs read, and
+`sitl_mock.validate` checks them against plan.json.
+
+Inputs in DIR: plan.json, uav<N>.waypoints (from `gcs export`), wakeup.csv (optional; the
+authoritative wake-up schedule, else the plan's). Outputs: DIR/replay.json (every check: value,
+limit, pass), DIR/replay.png (planned vs flown paths), DIR/replay/ (flight logs, telemetry and
+vehicle stderr per UAV). Progress goes to the `progress` callback (stderr in the CLI).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mission.errors import LinkError, PlanFileError, PlannerError
+from mission.export.wakeup import read_wakeup_csv
+from mission.export.waypoints import read_waypoints
+from mission.fileio import write_atomic
+from mission.geo import LocalFrame
+from mission.items import MAV_CMD_NAV_LAND, NAV_COMMANDS, MissionItem
+from mission.plan import Plan, WakeWindow
+from mission.scenario import Propulsion
+from sitl_mock.frame import GeoFrame
+from sitl_mock.log import read_flight_log
+from sitl_mock.validate import Check, FlownUav, Options, failed, flown_from_log, validate
+
+from gcs.link import Link
+
+REPLAY_FORMAT = "wsn-mission-replay"
+REPLAY_VERSION = 1
+DEFAULT_BASE_PORT = 14550
+PORT_STEP = 10  # DESIGN.md section 4: vehicle i on 14550 + 10 i
+GUIDED = mavlink.COPTER_MODE_GUIDED
+
+Progress = Callable[[str], None]
+
+
+class ReplayError(PlannerError):
+    """The replay could not be flown (a vehicle refused a command, did not start, timed out).
+    A flight that did not happen is a failed check of the plan: exit status 1."""
+
+    exit_status = 1
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayConfig:
+    speedup: float = 100.0
+    base_port: int = DEFAULT_BASE_PORT
+    host: str = "127.0.0.1"
+    accel_mps2: float = 2.5
+    wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
+    options: Options = field(default_factory=Options)
+    plot: bool = True
+    command_timeout_s: float = 3.0  # wall time for a COMMAND_ACK (three sends)
+    vehicle_module: str = "sitl_mock.copter"  # `python -m sitl_mock` once its __main__ builds a Copter
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayResult:
+    checks: tuple[Check, ...]
+    wall_s: float  # whole replay: process start to flight logs read
+    start_wall_s: float  # process start until every vehicle answered
+    flight_wall_s: float  # mission start until every UAV was done
+    flown_sim_s: float  # simulated seconds from mission start to the last log line, longest UAV
+    achieved_speedup: float  # flown_sim_s / flight_wall_s: what the vehicles' clocks achieved
+    start_spread_s: float  # largest difference between the UAVs' mission-start instants (wall x speedup)
+    files: tuple[Path, ...]
+
+    @property
+    def passed(self) -> bool:
+        return not failed(self.checks)
+
+
+# --- vehicles ------------------------------------------------------------------------------
+
+
+@dataclass
+class _Vehicle:
+    """One vehicle process and what the GCS knows of it from telemetry."""
+
+    uav_id: int
+    sysid: int
+    port: int
+    mission: list[MissionItem]
+    home: tuple[float, float, float]
+    log_path: Path
+    proc: subprocess.Popen[bytes] | None = None
+    stderr_path: Path | None = None
+    link: Link | None = None
+    telemetry: IO[str] | None = None
+    heard: bool = False
+    armed: bool = False
+    status: int = 0
+    rel_alt_m: float = 0.0
+    reached: set[int] = field(default_factory=set)
+    acks: dict[int, int] = field(default_factory=dict)
+    texts: list[str] = field(default_factory=list)
+    clock_origin_s: float = math.inf
+
+    @property
+    def end_seq(self) -> int | None:
+        """The item whose completion ends the mission period: the last NAV item before NAV_LAND
+        (the waypoint at the landing point), or the last NAV item when there is no landing."""
+        nav = [it.seq for it in self.mission if it.seq > 0 and it.command in NAV_COMMANDS]
+        land = [it.seq for it in self.mission if it.command == MAV_CMD_NAV_LAND]
+        if land:
+            before = [s for s in nav if s < land[0]]
+            return before[-1] if before else land[0]
+        return nav[-1] if nav else None
+
+
+def _read_missions(out: Path, plan: Plan) -> list[list[MissionItem]]:
+    missions = []
+    for u in plan.uavs:
+        path = out / f"uav{u.id}.waypoints"
+        if not path.exists():
+            raise PlanFileError(f"{path}: no such mission file (run `gcs export {out}` first)")
+        items = read_waypoints(path)
+        if len(items) < 2:
+            raise PlanFileError(f"{path}: the mission has no items beyond home")
+        missions.append(items)
+    return missions
+
+
+def _windows(out: Path, plan: Plan) -> list[WakeWindow]:
+    path = out / "wakeup.csv"
+    if not path.exists():
+        return plan.wake_windows()
+    return [
+        WakeWindow(sensor=r.sensor, first_slot=r.first_slot, last_slot=r.last_slot, start_s=r.start_s, end_s=r.end_s)
+        for r in read_wakeup_csv(path)
+    ]
+
+
+def _propulsion_args(p: Propulsion) -> list[str]:
+    out = []
+    for name in ("blade_profile_w", "induced_w", "tip_speed_mps", "induced_velocity_mps", "fuselage_drag_ratio", "air_density_kgpm3", "rotor_solidity", "rotor_area_m2"):
+        out.append(f"--propulsion={name}={getattr(p, name)!r}")
+    return out
+
+
+def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path) -> None:
+    v.stderr_path = work / f"uav{v.uav_id}.stderr"
+    argv = [
+        sys.executable,
+        "-m",
+        cfg.vehicle_module,
+        "--listen",
+        f"udpin:{cfg.host}:{v.port}",
+        "--sysid",
+        str(v.sysid),
+        "--speedup",
+        repr(cfg.speedup),
+        "--log",
+        str(v.log_path),
+        f"--home={v.home[0]!r},{v.home[1]!r},{v.home[2]!r}",  # "=": a negative latitude is not an option
+        "--accel-mps2",
+        repr(cfg.accel_mps2),
+        *_propulsion_args(plan.scenario.propulsion),
+    ]
+    with v.stderr_path.open("wb") as err:
+        v.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+
+
+def _wait_listening(vehicles: Sequence[_Vehicle], timeout_s: float) -> None:
+    """Each vehicle prints one line on stderr once its socket is open."""
+    end = time.monotonic() + timeout_s
+    pending = list(vehicles)
+    while pending:
+        for v in list(pending):
+            assert v.proc is not None and v.stderr_path is not None
+            text = v.stderr_path.read_text(encoding="utf-8", errors="replace")
+            if "listening on" in text:
+                pending.remove(v)
+            elif v.proc.poll() is not None:
+                raise ReplayError(f"uav {v.uav_id}: the vehicle process exited with status {v.proc.returncode}: {text.strip()[-300:]}")
+        if pending and time.monotonic() > end:
+            raise ReplayError(f"uav {pending[0].uav_id}: the vehicle did not start within {timeout_s:g} s")
+        if pending:
+            time.sleep(0.01)
+
+
+def _stop(vehicles: Sequence[_Vehicle]) -> None:
+    for v in vehicles:
+        if v.proc is not None and v.proc.poll() is None:
+            v.proc.send_signal(signal.SIGTERM)
+    for v in vehicles:
+        if v.proc is not None:
+            try:
+                v.proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                v.proc.kill()
+                v.proc.wait()
+        if v.link is not None:
+            v.link.close()
+            v.link = None
+        if v.telemetry is not None:
+            v.telemetry.close()
+            v.telemetry = None
+
+
+# --- the GCS loop --------------------------------------------------------------------------
+
+_RECORDED = frozenset(
+    {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK"}
+)
+
+
+class _Gcs:
+    """Pumps every vehicle's link: records telemetry, keeps per-vehicle state, sends heartbeats."""
+
+    def __init__(self, vehicles: Sequence[_Vehicle], t0: float, speedup: float) -> None:
+        self.vehicles = list(vehicles)
+        self.t0 = t0
+        self.speedup = speedup
+        self._next_hb = 0.0
+        self.on_message: Callable[[_Vehicle, Any, float], None] | None = None
+
+    def pump(self, timeout_s: float = 0.01) -> None:
+        links = [v.link for v in self.vehicles if v.link is not None]
+        now = time.monotonic()
+        if now >= self._next_hb:
+            for link in links:
+                link.heartbeat()
+            self._next_hb = now + 1.0
+        select.select([lk.fileno() for lk in links], [], [], timeout_s)
+        now = time.monotonic()
+        for v in self.vehicles:
+            if v.link is None:
+                continue
+            for msg in v.link.receive():
+                if msg.get_srcSystem() != v.sysid:
+                    continue
+                self._note(v, msg, now)
+                if self.on_message is not None:
+                    self.on_message(v, msg, now)
+
+    def _note(self, v: _Vehicle, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        v.heard = True  # any message: its telemetry starts before its next 1 Hz heartbeat
+        if kind == "HEARTBEAT":
+            v.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            v.status = int(msg.system_status)
+        elif kind == "GLOBAL_POSITION_INT":
+            v.rel_alt_m = msg.relative_alt / 1000.0
+            # Wall instant of the vehicle's simulated t = 0: the least-delayed sample bounds it.
+            v.clock_origin_s = min(v.clock_origin_s, now - msg.time_boot_ms / 1000.0 / self.speedup)
+        elif kind == "MISSION_ITEM_REACHED":
+            v.reached.add(int(msg.seq))
+        elif kind == "COMMAND_ACK":
+            v.acks[int(msg.command)] = int(msg.result)
+        elif kind == "STATUSTEXT":
+            v.texts.append(str(msg.text))
+        if kind in _RECORDED and v.telemetry is not None:
+            d = msg.to_dict()
+            d.pop("mavpackettype", None)
+            v.telemetry.write(json.dumps({"t_wall_s": round(now - self.t0, 4), "type": kind, **_plain(d)}) + "\n")
+
+    def wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
+        end = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > end:
+                raise ReplayError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+            for v in self.vehicles:
+                if v.proc is not None and v.proc.poll() is not None:
+                    raise ReplayError(f"uav {v.uav_id}: the vehicle process died (status {v.proc.returncode})")
+            self.pump()
+
+    def command(self, cmd: int, params: Sequence[float], *, timeout_s: float, name: str, set_mode: int | None = None) -> None:
+        """Send a command to every vehicle (re-sent until acknowledged) and require ACCEPTED."""
+        key = mavlink.MAVLINK_MSG_ID_SET_MODE if set_mode is not None else cmd
+        for v in self.vehicles:
+            v.acks.pop(key, None)
+        sends = 3
+        for attempt in range(sends):
+            for v in self.vehicles:
+                if key in v.acks or v.link is None:
+                    continue
+                if set_mode is not None:
+                    v.link.send(mavlink.MAVLink_set_mode_message(v.sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, set_mode))
+                else:
+                    p = list(params) + [0.0] * (7 - len(params))
+                    v.link.send(mavlink.MAVLink_command_long_message(v.sysid, 1, cmd, attempt, *p))
+            try:
+                self.wait(lambda: all(key in v.acks for v in self.vehicles), timeout_s / sends, f"{name} acknowledgements")
+                break
+            except ReplayError:
+                if attempt == sends - 1:
+                    missing = [v.uav_id for v in self.vehicles if key not in v.acks]
+                    raise ReplayError(f"uav {', '.join(map(str, missing))}: no answer to {name}") from None
+        for v in self.vehicles:
+            if v.acks[key] != mavlink.MAV_RESULT_ACCEPTED:
+                why = v.texts[-1] if v.texts else "no reason given"
+                raise ReplayError(f"uav {v.uav_id} refused {name} (MAV_RESULT {v.acks[key]}): {why}")
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bytes, bytearray)):
+            v = v.decode("latin-1")
+        elif isinstance(v, float) and not math.isfinite(v):
+            v = None
+        out[k] = v
+    return out
+
+
+def _upload_all(vehicles: Sequence[_Vehicle], gcs: _Gcs, progress: Progress) -> None:
+    """Upload every UAV's mission, concurrently, then read each back and compare.
+
+    Drives the sans-I/O `mission.protocol.MissionClient` (the GCS role the transfer code uses)
+    over the replay's own links, so telemetry keeps being recorded while missions go up."""
+    from mission.items import first_difference
+    from mission.protocol import MissionClient, to_wire
+
+    clients = {v.sysid: MissionClient(target_system=v.sysid) for v in vehicles}
+    by_sysid = {v.sysid: v for v in vehicles}
+
+    def route(v: _Vehicle, msg: Any, now: float) -> None:
+        client = clients[v.sysid]
+        if client.busy and v.link is not None:
+            for reply in client.receive(msg, now):
+                v.link.send(reply)
+
+    def run(start: Callable[[MissionClient, _Vehicle, float], list[Any]], what: str) -> None:
+        now = time.monotonic()
+        for sysid, client in clients.items():
+            v = by_sysid[sysid]
+            assert v.link is not None
+            for msg in start(client, v, now):
+                v.link.send(msg)
+        gcs.on_message = route
+        try:
+            end = time.monotonic() + 30.0
+            while not all(c.done for c in clients.values()):
+                if time.monotonic() > end:
+                    raise ReplayError(f"{what} did not finish within 30 s")
+                gcs.pump(0.005)
+                now = time.monotonic()
+                for sysid, client in clients.items():
+                    link = by_sysid[sysid].link
+                    if link is not None:
+                        for msg in client.poll(now):
+                            link.send(msg)
+        finally:
+            gcs.on_message = None
+        for sysid, client in clients.items():
+            try:
+                client.result()
+            except PlannerError as exc:
+                raise ReplayError(f"uav {by_sysid[sysid].uav_id}: {what} failed: {exc}") from None
+
+    run(lambda c, v, now: c.upload(v.mission, now), "upload")
+    run(lambda c, v, now: c.download(now), "readback")
+    for sysid, client in clients.items():
+        v = by_sysid[sysid]
+        back = list(client.result().items)
+        diff = first_difference([to_wire(it) for it in v.mission], back)
+        if diff is not None:
+            raise ReplayError(f"uav {v.uav_id}: the mission read back differs: {diff}")
+        progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back")
+
+
+# --- the replay ----------------------------------------------------------------------------
+
+
+def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(), *, progress: Progress = lambda _m: None) -> ReplayResult:
+    """Fly DIR's plan on mock vehicles and validate it; raises PlanFileError for bad input and
+    ReplayError when the flight could not be flown. Writes replay.json and replay.png."""
+    out = Path(out_dir)
+    plan = Plan.load(out / "plan.json")
+    missions = _read_missions(out, plan)
+    windows = _windows(out, plan)
+    if not (config.speedup > 0 and math.isfinite(config.speedup)):
+        raise PlanFileError(f"speedup must be a positive number, got {config.speedup}")
+    top_port = config.base_port + PORT_STEP * (len(plan.uavs) - 1)
+    if not (0 < config.base_port and top_port < 65536):
+        raise PlanFileError(f"ports {config.base_port}..{top_port} are not valid UDP ports")
+    work = out / "replay"
+    work.mkdir(parents=True, exist_ok=True)
+    home = plan.scenario.area.home
+    plan_frame = LocalFrame.at(home)
+    vehicles = []
+    for i, (u, items) in enumerate(zip(plan.uavs, missions)):
+        lat, lon = (float(v) for v in plan_frame.to_wgs84(u.launch_m))
+        log_path = work / f"uav{u.id}.jsonl"
+        if log_path.exists():
+            log_path.unlink()  # never validate a previous run's log
+        vehicles.append(
+            _Vehicle(uav_id=u.id, sysid=i + 1, port=config.base_port + PORT_STEP * i, mission=items, home=(lat, lon, home.alt_m), log_path=log_path)
+        )
+    t0 = time.monotonic()
+    progress(f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup {config.speedup:g}")
+    gcs = _Gcs(vehicles, t0, config.speedup)
+    try:
+        for v in vehicles:
+            _start(v, config, plan, work)
+        _wait_listening(vehicles, timeout_s=30.0)
+        for v in vehicles:
+            try:
+                v.link = Link(f"udpout:{config.host}:{v.port}")
+            except LinkError as exc:
+                raise ReplayError(f"uav {v.uav_id}: {exc}") from None
+            v.telemetry = (work / f"uav{v.uav_id}.telemetry.jsonl").open("w", encoding="utf-8")
+        gcs.wait(lambda: all(v.heard and v.status != mavlink.MAV_STATE_BOOT for v in vehicles), 15.0, "every vehicle's heartbeat")
+        t_ready = time.monotonic()
+        progress(f"all vehicles up after {t_ready - t0:.2f} s; uploading")
+        _upload_all(vehicles, gcs, progress)
+        alt = float(plan.uavs[0].altitude_m)
+        gcs.command(0, (), timeout_s=config.command_timeout_s, name="GUIDED mode", set_mode=GUIDED)
+        gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), timeout_s=config.command_timeout_s, name="arming")
+        gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), timeout_s=config.command_timeout_s, name="take-off")
+        climb_wall = alt / 2.5 / config.speedup
+        progress(f"armed; taking off to {alt:g} m")
+        gcs.wait(lambda: all(v.rel_alt_m >= alt - 0.05 for v in vehicles), 10.0 + 3.0 * climb_wall, "every UAV at altitude")
+        # The synchronised start: one MISSION_START to each vehicle, back to back.
+        t_start = time.monotonic()
+        gcs.command(mavlink.MAV_CMD_MISSION_START, (), timeout_s=config.command_timeout_s, name="mission start")
+        progress("missions started")
+        period = plan.slots * plan.slot_s
+        landing_sim = (alt / 1.5 + 30.0) if config.wait_landing else 0.0
+        budget = 10.0 + 3.0 * (period + 30.0 + landing_sim) / config.speedup
+
+        def finished() -> bool:
+            if config.wait_landing:
+                return all(not v.armed and v.end_seq is not None and v.end_seq in v.reached for v in vehicles)
+            return all(v.end_seq is None or v.end_seq in v.reached for v in vehicles)
+
+        try:
+            gcs.wait(finished, budget, "every UAV to reach its landing point")
+        except ReplayError as exc:
+            progress(f"warning: {exc}; validating what was flown")
+        # A little more simulated time so the arrival's own log lines (NAV_LAND's) are written.
+        t_end = time.monotonic()
+        settle = time.monotonic() + 2.0 / config.speedup + 0.05
+        while time.monotonic() < settle:
+            gcs.pump(0.005)
+    finally:
+        _stop(vehicles)
+    progress(f"flown in {t_end - t_start:.2f} s wall; validating")
+    frame = GeoFrame(lat0_deg=home.lat_deg, lon0_deg=home.lon_deg)
+    flown: list[FlownUav] = []
+    logs = []
+    for v in vehicles:
+        log = read_flight_log(v.log_path)
+        logs.append(log)
+        try:
+            flown.append(flown_from_log(log, uav_id=v.uav_id, frame=frame))
+        except ValueError as exc:
+            raise ReplayError(str(exc)) from None
+    starts = [lg.mission_start_s for lg in logs]
+    checks = validate(plan, flown, frame=frame, windows=windows, options=config.options)
+    spread = _start_spread_s(vehicles, starts, config.speedup)
+    wall = time.monotonic() - t0
+    sim = max(float(lg.t_s[-1]) - (s or 0.0) for lg, s in zip(logs, starts) if lg.t_s.size)
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, vehicles))]
+    if config.plot:
+        files.append(plot_paths(plan, flown, out / "replay.png"))
+    return ReplayResult(
+        checks=tuple(checks),
+        wall_s=wall,
+        start_wall_s=t_ready - t0,
+        flight_wall_s=t_end - t_start,
+        flown_sim_s=sim,
+        achieved_speedup=sim / (t_end - t_start) if t_end > t_start else float("nan"),
+        start_spread_s=spread,
+        files=tuple(files),
+    )
+
+
+def _start_spread_s(vehicles: Sequence[_Vehicle], starts: Sequence[float | None], speedup: float) -> float:
+    """How far apart the UAVs' mission starts were, in simulated seconds. Each vehicle's clock
+    starts with its own process; its wall origin is estimated from the telemetry (time_boot_ms
+    against arrival time, least-delayed sample), so this is exact to the loopback latency."""
+    instants = [v.clock_origin_s + s / speedup for v, s in zip(vehicles, starts) if s is not None and math.isfinite(v.clock_origin_s)]
+    if len(instants) < 2:
+        return 0.0
+    return (max(instants) - min(instants)) * speedup
+
+
+def _report_json(
+    plan: Plan,
+    checks: Sequence[Check],
+    config: ReplayConfig,
+    wall_s: float,
+    sim_s: float,
+    start_s: float,
+    flight_s: float,
+    spread_s: float,
+    vehicles: Sequence[_Vehicle],
+) -> str:
+    data = {
+        "format": REPLAY_FORMAT,
+        "version": REPLAY_VERSION,
+        "passed": not failed(checks),
+        "failed": [f"{c.name} ({c.subject})" for c in failed(checks)],
+        "speedup": config.speedup,
+        "accel_mps2": config.accel_mps2,
+        "wall_s": round(wall_s, 4),
+        "start_wall_s": round(start_s, 4),
+        "flight_wall_s": round(flight_s, 4),
+        "flown_sim_s": round(sim_s, 3),
+        "start_spread_s": round(spread_s, 4),
+        "uavs": [
+            {"id": v.uav_id, "sysid": v.sysid, "port": v.port, "items": len(v.mission), "flight_log": str(v.log_path.name)}
+            for v in vehicles
+        ],
+        "checks": [c.to_dict() for c in checks],
+    }
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
+
+
+def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path) -> Path:
+    """Planned (dashed, slot boundaries) vs flown (solid) paths, sensors and POPs, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 6), dpi=110)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    period = plan.slots * plan.slot_s
+    for k, (u, f) in enumerate(zip(plan.uavs, flown)):
+        c = colours[k % len(colours)]
+        ax.plot(u.positions_m[:, 0], u.positions_m[:, 1], "--", color=c, lw=1, label=f"uav {u.id} planned")
+        span = (f.t_s >= 0) & (f.t_s <= (f.end_s if f.end_s is not None else period) + 1e-9)
+        ax.plot(f.xy_m[span, 0], f.xy_m[span, 1], "-", color=c, lw=1.6, alpha=0.8, label=f"uav {u.id} flown")
+    centres = np.array([s.estimate_m for s in plan.sensors]).reshape(-1, 2)
+    ax.scatter(centres[:, 0], centres[:, 1], marker="^", color="k", zorder=3, label="sensors")
+    for s in plan.sensors:
+        if s.pop is not None:
+            ax.scatter(s.pop.positions_m[:, 0], s.pop.positions_m[:, 1], marker="o", facecolors="none", edgecolors="r", zorder=4)
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("planned vs flown paths (circles: POPs)")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def format_table(checks: Sequence[Check]) -> str:
+    """The checks as a plain-text table (stdout)."""
+
+    def num(v: float | None) -> str:
+        if v is None or not math.isfinite(v):
+            return "-"
+        return f"{v:.6g}"
+
+    rows = [("check", "subject", "value", "limit", "unit", "result")]
+    for c in checks:
+        rows.append((c.name, c.subject, num(c.value), ("≥ " if c.lower else "≤ ") + num(c.limit), c.unit, "pass" if c.passed else "FAIL"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines) + "\n"
