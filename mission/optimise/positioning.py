@@ -355,6 +355,27 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     return crlb, pen
 
 
+def _violations(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> list[str]:
+    """Names and amounts of the penalty families one configuration violates (for messages)."""
+    out = []
+    ks, ko, _ = _keys(st, slots[None], off[None])
+    slack = _time_slack(st, ks, ko, detour)[0]
+    if slack.min() < 0:
+        out.append(f"speed between POPs (an auxiliary is {-slack.min():.3g} slots short at V_max)")
+    if np.any(np.diff(ks[0, 1:-1]) == 0):
+        out.append("distinct POP slots")
+    for i, j in itertools.combinations(range(st.n_aux), 2):
+        dist = np.linalg.norm(off[:, i] - off[:, j], axis=-1)
+        if dist.min() < st.sep:
+            out.append(f"separation at a POP ({dist.min():.3g} m < {st.sep:g} m)")
+            break
+    if st.energy_check:
+        e = _blend_energy_j(st, ks, ko)[0].max()
+        if e > st.scenario.uavs.energy_budget_j:
+            out.append(f"energy (an auxiliary needs about {e:.4g} J > E_max {st.scenario.uavs.energy_budget_j:g} J)")
+    return out
+
+
 def _cost(st: _Setup, x: np.ndarray, detour: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     slots, off = _decode(st, x)
     return _cost_parts(st, slots, off, st.detour if detour is None else detour)
@@ -1106,6 +1127,16 @@ def solve_positioning(
     n = scenario.uavs.count
     if n < 3:
         raise InfeasibleError(f"positioning: 2D TDoA needs at least 3 UAVs, uavs.count = {n}")
+    # UAV 1's trajectory is given: if it breaks a limit itself, no auxiliary plan can fix that.
+    speed1 = slot_speeds_mps(u1, scenario.time.slot_s)
+    if speed1.max() > scenario.uavs.max_speed_mps + 1e-6:
+        k = int(np.argmax(speed1))
+        raise InfeasibleError(
+            f"positioning: UAV 1 flies {speed1[k]:.6g} m/s in slot {k + 1} > V_max {scenario.uavs.max_speed_mps:g} m/s"
+        )
+    e1 = float(trajectory_energy_j(u1, scenario.time.slot_s, scenario.propulsion))
+    if e1 > scenario.uavs.energy_budget_j:
+        raise InfeasibleError(f"positioning: UAV 1's trajectory needs energy {e1:.6g} J > E_max {scenario.uavs.energy_budget_j:g} J")
     detour = options.detour
     st = _make_setup(scenario, u1, options, detour)
     repairs: list[str] = []
@@ -1136,11 +1167,9 @@ def solve_positioning(
             _, pen = _cost_parts(st, slots[None], off[None], detour)
             repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
             if pen[0] > 0:
-                parts = _time_slack(st, *_keys(st, slots[None], off[None])[:2], detour)
                 raise InfeasibleError(
-                    "positioning: no POP set found that the auxiliaries can fly between within "
-                    f"V_max = {scenario.uavs.max_speed_mps:g} m/s while keeping min_separation_m = "
-                    f"{scenario.uavs.min_separation_m:g} (worst time slack {parts.min():.3g} slots)"
+                    "positioning: no POP set found within "
+                    + "; ".join(_violations(st, slots, off, detour))
                 )
         off = _align_labels(st, slots, off, detour)
         progress(Progress(stage="trajectory", step=attempt, total=options.max_repairs + 1, message="auxiliary trajectories"))

@@ -1,0 +1,239 @@
+"""Sub-problem 2: POPs by PSO, dependability against a large-budget optimum, auxiliary trajectories
+within every limit at every slot (checked here by code independent of the optimiser)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from mission.errors import InfeasibleError
+from mission.models import worst_case_crlb_m2
+from mission.optimise.positioning import (
+    PositioningOptions,
+    _crlb_samples,
+    check_trajectories,
+    reference_positioning,
+    solve_positioning,
+)
+from mission.optimise.synthetic import synthetic_uav1_trajectory
+from mission.scenario import Scenario, default_scenario
+
+FAST = {"pso_particles": 40, "pso_iterations": 80, "pso_restarts": 2}
+
+
+# --- an independent checker: nothing from mission.optimise ------------------------------------
+
+
+def _power_w(v: np.ndarray, sc: Scenario) -> np.ndarray:
+    p = sc.propulsion
+    blade = p.blade_profile_w * (1 + 3 * v**2 / p.tip_speed_mps**2)
+    induced = p.induced_w * np.sqrt(np.sqrt(1 + v**4 / (4 * p.induced_velocity_mps**4)) - v**2 / (2 * p.induced_velocity_mps**2))
+    parasitic = 0.5 * p.fuselage_drag_ratio * p.air_density_kgpm3 * p.rotor_solidity * p.rotor_area_m2 * v**3
+    return blade + induced + parasitic
+
+
+def independent_violations(sc: Scenario, pos: np.ndarray, u1: np.ndarray) -> list[str]:
+    u = sc.uavs
+    bad = []
+    n, w1, _ = pos.shape
+    assert (n, w1) == (u.count, sc.time.slots + 1)
+    if not np.array_equal(pos[0], u1):
+        bad.append("UAV 1 changed")
+    for k in range(n):
+        if np.hypot(*(pos[k, 0] - sc.launch_points_m()[k])) > 1e-6:
+            bad.append(f"launch {k}")
+        if np.hypot(*(pos[k, -1] - sc.landing_points_m()[k])) > 1e-6:
+            bad.append(f"landing {k}")
+        step = np.hypot(np.diff(pos[k, :, 0]), np.diff(pos[k, :, 1])) / sc.time.slot_s
+        if np.any(step > u.max_speed_mps + 1e-6):
+            bad.append(f"speed {k}: {step.max()}")
+        energy = sc.time.slot_s * _power_w(step, sc).sum()
+        if energy > u.energy_budget_j:
+            bad.append(f"energy {k}: {energy}")
+        if k:
+            r = np.hypot(*(pos[k] - pos[0]).T)
+            if np.any(r > u.max_range_m + 1e-6):
+                bad.append(f"range {k}: {r.max()}")
+    for i, j in itertools.combinations(range(n), 2):
+        d = np.hypot(*(pos[i] - pos[j]).T)
+        if np.any(d < u.min_separation_m - 1e-6):
+            bad.append(f"separation {i},{j}: {d.min()}")
+    return bad
+
+
+# --- known optimum ---------------------------------------------------------------------------
+
+
+def _hover_case() -> tuple[Scenario, np.ndarray]:
+    """UAV 1 flies to a point above the one sensor, hovers, flies on: every candidate POP has
+    UAV 1 overhead, so the optimum is the hand-derived one of test_models_crlb."""
+    sc = default_scenario().with_values(
+        time={"slots": 20},
+        sensors={"positions_m": [[100.0, 0.0]], "uncertainty_radius_m": 0.0},
+        uavs={"start_m": [0.0, 0.0], "end_m": [200.0, 0.0]},
+        optimiser={"pso_particles": 40, "pso_iterations": 150, "pso_restarts": 3},
+    )
+    w = np.arange(21)
+    x = np.clip(w * 25.0, 0, 100.0)
+    x = np.where(w >= 16, 100.0 + (w - 16) * 25.0, x)
+    return sc, np.column_stack([x, np.zeros(21)])
+
+
+def test_pso_alone_finds_known_optimum() -> None:
+    sc, u1 = _hover_case()
+    opts = PositioningOptions(polish=False, slot_search=False)
+    res = solve_positioning(sc, u1, options=opts)
+    d = sc.uavs.max_range_m - opts.margin_m
+    want = 0.5 * (1 + 100.0**2 / d**2) * (2 + math.sqrt(3))
+    assert res.mean_crlb_m2 == pytest.approx(want, rel=2e-3)
+    pop = res.pops[0].positions_m
+    off = pop[1:] - pop[0]
+    assert_allclose(np.hypot(*off.T), d, atol=0.2)
+    ang = abs(math.degrees(math.atan2(off[0, 1], off[0, 0]) - math.atan2(off[1, 1], off[1, 0]))) % 360
+    assert min(ang, 360 - ang) == pytest.approx(74.457, abs=1.5)
+    hist = res.diagnostics.pso_history_cost
+    assert hist.shape == (3, 151)
+    assert np.all(np.diff(hist, axis=1) <= 0)  # a global best never gets worse
+
+
+def test_polished_result_hits_known_optimum_tightly() -> None:
+    sc, u1 = _hover_case()
+    res = solve_positioning(sc, u1)
+    d = sc.uavs.max_range_m - PositioningOptions().margin_m
+    assert res.mean_crlb_m2 == pytest.approx(0.5 * (1 + 100.0**2 / d**2) * (2 + math.sqrt(3)), rel=1e-6)
+
+
+# --- dependability ---------------------------------------------------------------------------
+
+
+def test_within_one_percent_of_large_budget_optimum() -> None:
+    sc = default_scenario().with_values(
+        time={"slots": 50},
+        sensors={"positions_m": [[200.0, 80.0], [420.0, -60.0]]},
+        uavs={"end_m": [600.0, 0.0]},
+        optimiser=FAST,
+    )
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    res = solve_positioning(sc, u1)
+    ref = reference_positioning(sc, u1, popsize=15, maxiter=150)
+    assert ref.certified
+    assert res.mean_crlb_m2 <= 1.01 * ref.mean_crlb_m2
+    assert res.mean_crlb_m2 >= ref.lower_bound_m2 * (1 - 1e-6)
+
+
+def test_fast_crlb_matches_models() -> None:
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(4, 7, 3, 2)) * 40  # (particles, sensors, N, 2)
+    centres = rng.normal(size=(3, 2)) * 20
+    from mission.models import circle_samples_m
+
+    smp = circle_samples_m(centres, 10.0)
+    # positions (N, P, M) as the swarm lays them out
+    p = np.transpose(u[:, :3], (2, 0, 1, 3))  # (N, P, M=3, 2)
+    got = _crlb_samples(p[..., 0], p[..., 1], smp[..., 0], smp[..., 1], 1e4, 0.8).max(axis=-1)
+    want = worst_case_crlb_m2(u[:, :3], centres, radius_m=10.0, height_diff_m=100.0, range_noise_std_m=0.8)
+    assert_allclose(got, want, rtol=1e-9)
+
+
+# --- every limit at every slot ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_paper_scenario_limits(n: int) -> None:
+    sc = default_scenario().with_values(uavs={"count": n}, optimiser=FAST)
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    res = solve_positioning(sc, u1)
+    pos = res.positions_m
+    assert pos.shape == (n, 101, 2)
+    assert independent_violations(sc, pos, u1) == []
+    assert check_trajectories(sc, pos) == []
+    slots = [p.slot for p in res.pops]
+    assert len(set(slots)) == len(slots)
+    for m, p in enumerate(res.pops):
+        assert p.t_s == p.slot * sc.time.slot_s
+        assert_allclose(p.positions_m, pos[:, p.slot])
+    want = worst_case_crlb_m2(
+        np.stack([p.positions_m for p in res.pops]),
+        sc.sensor_positions_m(),
+        radius_m=sc.sensors.uncertainty_radius_m,
+        height_diff_m=sc.uavs.altitude_m,
+        range_noise_std_m=sc.positioning.range_noise_std_m,
+    )
+    assert_allclose(res.crlb_m2, want, rtol=1e-9)
+    assert res.mean_crlb_m2 == pytest.approx(want.mean())
+    # More auxiliaries can only help: roughly 2 sigma^2 / (N a^2) scaling.
+    assert res.mean_crlb_m2 < {3: 9.0, 4: 3.8, 5: 2.9}[n]
+    assert_allclose(res.max_speed_mps, np.hypot(*np.diff(pos, axis=1).T).T.max(axis=1) / sc.time.slot_s)
+
+
+def test_uav1_circling_at_full_speed() -> None:
+    """UAV 1 never slows down and turns all the time (30 m/s on a 150 m circle): an auxiliary
+    that keeps a body-frame offset on the outside would exceed V_max; ours must not."""
+    w = 60
+    phi = np.arange(w + 1) * 30.0 / 150.0
+    u1 = np.column_stack([400 + 150 * np.cos(phi), 150 * np.sin(phi)])
+    # Chord per slot is 2 R sin(0.1) < 30 m: just under V_max.
+    sensors = [[400 + 165 * math.cos(a), 165 * math.sin(a)] for a in (2.0, 5.5)] + [[400 + 130 * math.cos(9.0), 130 * math.sin(9.0)]]
+    sc = default_scenario().with_values(
+        time={"slots": w},
+        sensors={"positions_m": sensors},
+        uavs={
+            "launch_m": [list(u1[0]), list(u1[0] + [0, 15]), list(u1[0] + [0, -15])],
+            "land_m": [list(u1[-1]), list(u1[-1] + [0, 15]), list(u1[-1] + [0, -15])],
+        },
+        optimiser=FAST,
+    )
+    res = solve_positioning(sc, u1)
+    assert independent_violations(sc, res.positions_m, u1) == []
+
+
+# --- infeasible -------------------------------------------------------------------------------
+
+
+def test_two_uavs_is_infeasible() -> None:
+    sc = default_scenario().with_values(uavs={"count": 2})
+    with pytest.raises(InfeasibleError, match="3 UAVs"):
+        solve_positioning(sc, synthetic_uav1_trajectory(sc))
+
+
+def test_energy_budget_names_energy() -> None:
+    sc = default_scenario().with_values(uavs={"energy_budget_j": 20e3}, optimiser=FAST)
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)  # UAV 1 alone needs about 27 kJ
+    with pytest.raises(InfeasibleError, match="UAV 1.*energy"):
+        solve_positioning(sc, u1)
+
+
+def test_binding_energy_budget_is_met_or_named() -> None:
+    """E_max just above UAV 1's need: the PSO's energy penalty is live (flying flat out for T
+    would exceed it). Either every UAV fits, or the error names energy; never a violating plan."""
+    sc0 = default_scenario().with_values(optimiser=FAST)
+    u1 = synthetic_uav1_trajectory(sc0, pass_offset_m=15.0)
+    from mission.models import trajectory_energy_j
+
+    e1 = float(trajectory_energy_j(u1, 1.0, sc0.propulsion))
+    sc = sc0.with_values(uavs={"energy_budget_j": e1 * 1.02})
+    try:
+        res = solve_positioning(sc, u1)
+    except InfeasibleError as exc:
+        assert "energy" in str(exc)
+    else:
+        assert independent_violations(sc, res.positions_m, u1) == []
+        assert res.energy_j.max() <= sc.uavs.energy_budget_j
+
+
+def test_wrong_trajectory_shape() -> None:
+    sc = default_scenario()
+    with pytest.raises(InfeasibleError, match="shape"):
+        solve_positioning(sc, np.zeros((10, 2)))
+
+
+def test_deterministic() -> None:
+    sc, u1 = _hover_case()
+    a = solve_positioning(sc, u1)
+    b = solve_positioning(sc, u1)
+    assert_allclose(a.positions_m, b.positions_m)
+    assert a.mean_crlb_m2 == b.mean_crlb_m2
