@@ -56,6 +56,6 @@ def summary_lines(export: Export) -> list[str]:
         out.append(
             f"uav{m.uav_id:<2} {m.role:<10} {len(m.items):4d} items, {len(p.vertices):4d} points kept; "
             f"path within {p.max_position_error_m:.2f} m, timing within {p.max_time_error_s:.3f} s"
-            + (f"; {p.forced_overruns} leg(s) over tolerance" if p.forced_overruns else "")
+            + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
     return out

@@ -110,7 +110,7 @@ class ThinnedPath:
     vertices: tuple[Vertex, ...]
     max_position_error_m: float  # largest distance of a planned point from the flown path
     max_time_error_s: float  # largest |predicted - planned| time over all planned points
-    forced_overruns: int  # legs kept although over tolerance (no valid leg existed); 0 normally
+    over_tolerance: int  # legs and holds kept although over tolerance (no valid choice existed); 0 normally
 
 
 def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], radius_m: float) -> dict[int, tuple[int, int]]:
@@ -118,28 +118,56 @@ def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], rad
 
     A run is a maximal sequence of slots slower than HOVER_SPEED_MPS staying within radius_m of
     its first point (the anchor), at least half a loiter resolution long (shorter ones are plain
-    waypoints). Runs are split at forced boundaries, so a POP or a window start inside a hover
-    falls on the start or end of a loiter; every part keeps the anchor of the whole run, so the
-    vehicle does not move between parts."""
+    waypoints). ArduPilot holds whole seconds, so a run is then stretched by up to a second at
+    either end, over points still within radius_m of the anchor (the slow tail of the approach
+    and of the departure), to make its length the nearest to a whole number of seconds.
+    Runs are split at forced boundaries, so a POP or a window start inside a hover falls on the
+    start or end of a loiter; every part keeps the anchor of the whole run, so the vehicle does
+    not move between parts."""
     n = points_m.shape[0]
     step = np.linalg.norm(np.diff(points_m, axis=0), axis=1)  # (W,), step[w - 1] is slot w
     slow = step < HOVER_SPEED_MPS * slot_s
     min_slots = max(1, math.ceil(0.5 * LOITER_RESOLUTION_S / slot_s - 1e-9))
+    reach = int(round(LOITER_RESOLUTION_S / slot_s))  # at most a second of stretching
     runs: dict[int, tuple[int, int]] = {}
+    prev_end = -1  # runs never touch: between two of them the vehicle flies a leg
     a = 0
     while a < n - 1:
         if not slow[a]:
             a += 1
             continue
+        anchor = points_m[a]
         b = a
-        while b < n - 1 and slow[b] and np.linalg.norm(points_m[b + 1] - points_m[a]) <= radius_m:
+        while b < n - 1 and slow[b] and np.linalg.norm(points_m[b + 1] - anchor) <= radius_m:
             b += 1
         if b - a >= min_slots:
-            cuts = [a] + sorted(k for k in forced if a < k < b) + [b]
-            for lo, hi in zip(cuts[:-1], cuts[1:]):
-                runs[lo] = (hi, a)
+            near = np.linalg.norm(points_m - anchor, axis=1) <= radius_m
+            lo = a
+            while lo - 1 > prev_end and a - (lo - 1) <= reach and near[lo - 1]:
+                lo -= 1
+            hi = b
+            while hi + 1 <= n - 1 and (hi + 1) - b <= reach and near[hi + 1]:
+                hi += 1
+            # The stretch closest to whole seconds; of equals, the least stretched.
+            best = min(
+                ((x, y) for x in range(lo, a + 1) for y in range(b, hi + 1)),
+                key=lambda xy: (_off_whole_seconds((xy[1] - xy[0]) * slot_s), (a - xy[0]) + (xy[1] - b)),
+            )
+            start, end = best
+            cuts = [start] + sorted(k for k in forced if start < k < end) + [end]
+            for c0, c1 in zip(cuts[:-1], cuts[1:]):
+                runs[c0] = (c1, a)
+            prev_end = end
+            a = end + 1
+            continue
         a = max(b, a + 1)
     return runs
+
+
+def _off_whole_seconds(duration_s: float) -> float:
+    """How far a hold of duration_s is from ArduPilot's whole seconds (rounded to 1e-9 s)."""
+    q = duration_s / LOITER_RESOLUTION_S
+    return round(abs(q - round(q)) * LOITER_RESOLUTION_S, 9)
 
 
 def _quantise_speed(v: float, cap_mps: float) -> float:
@@ -215,7 +243,7 @@ def thin_path(
         return wire[runs[j][1]] if j in runs else wire[j]
 
     def make_vertex(index: int, speed: float | None, arrival: float) -> Vertex:
-        nonlocal max_pos, max_time
+        nonlocal max_pos, max_time, overruns
         position = target(index)
         if index not in runs:
             return Vertex(index=index, depart_index=index, position_m=position, hold_s=0.0,
@@ -225,7 +253,10 @@ def thin_path(
         hold = max(LOITER_RESOLUTION_S, round((times_s[end] - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
         depart = arrival + hold
         max_pos = max(max_pos, float(np.linalg.norm(points_m[index : end + 1] - position, axis=1).max()))
-        max_time = max(max_time, abs(depart - times_s[end]))
+        late = abs(depart - times_s[end])
+        max_time = max(max_time, late)
+        if late > time_tol:  # a hold that whole seconds cannot match (a part of a split hover)
+            overruns += 1
         return Vertex(index=index, depart_index=end, position_m=position, hold_s=float(hold),
                       speed_mps=speed, arrival_s=arrival, depart_s=depart)
 
@@ -238,7 +269,8 @@ def thin_path(
         v0 = vertices[-1]
         dep = v0.depart_index
         if dep in runs and dep != v0.index:
-            # A hover split at a forced point: the next part starts where this one ends, in place.
+            # A hover split at a forced point: the next part starts where this one ends, at the
+            # same anchor (runs that are not parts of one hover never touch).
             vertices.append(make_vertex(dep, None, v0.depart_s))
             continue
         while next_stop <= dep:
@@ -288,7 +320,7 @@ def thin_path(
         vertices=tuple(vertices),
         max_position_error_m=max_pos,
         max_time_error_s=max_time,
-        forced_overruns=overruns,
+        over_tolerance=overruns,
     )
 
 

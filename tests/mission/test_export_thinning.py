@@ -114,9 +114,19 @@ def test_hover_runs_detects_and_splits() -> None:
     # A forced boundary inside the hover splits it; both parts keep the first anchor.
     assert hover_runs(pts, 1.0, {5}, radius_m=0.5) == {3: (5, 3), 5: (7, 3)}
     # Creeping at 0.15 m/s cannot be commanded (below ArduCopter's minimum waypoint speed): it
-    # becomes a chain of holds, each as long as the creep stays within the radius (3 x 0.15 m).
+    # becomes holds as long as the creep stays within the radius (3 x 0.15 m), one slot's leg
+    # apart (holds never touch, so the vehicle never jumps between two anchors).
     creep = np.column_stack([np.arange(11) * 0.15, np.zeros(11)])
-    assert hover_runs(creep, 1.0, set(), radius_m=0.5) == {0: (3, 0), 3: (6, 3), 6: (9, 6), 9: (10, 9)}
+    assert hover_runs(creep, 1.0, set(), radius_m=0.5) == {0: (3, 0), 4: (7, 4), 8: (10, 8)}
+    # Stretched towards whole seconds over the slow tails: at 0.1 s slots, still at x = 1 m over
+    # boundaries 20..33 (1.3 s, a 1 s hold would leave 0.3 s late), approached and left at
+    # 0.5 m/s. Seven more slots within 0.5 m of the anchor make it exactly 2 s.
+    xs = np.r_[np.arange(20) * 0.05, [1.0] * 14, 1.0 + np.arange(1, 21) * 0.05]
+    pts = np.column_stack([xs, np.zeros_like(xs)])
+    ((start, (end, anchor)),) = hover_runs(pts, 0.1, set(), radius_m=0.5).items()
+    assert anchor == 20 and start <= 20 and end >= 33
+    assert round((end - start) * 0.1, 9) == 2.0
+    assert np.abs(xs[start : end + 1] - 1.0).max() <= 0.5
     # Shorter than half the loiter resolution (whole seconds) is no hover: 4 slots of 0.1 s.
     short = np.column_stack([np.r_[0.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 3.0], np.zeros(8)])
     assert hover_runs(short, 0.1, set(), radius_m=0.5) == {}
@@ -186,7 +196,7 @@ def test_random_smooth_paths_stay_within_tolerance(seed: int, tol: Tolerances) -
     steps = np.column_stack([np.cos(heading), np.sin(heading)]) * speed[:, None]
     pts = np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
     path = thin_path(pts, pts, t, {25, 70}, speed_cap_mps=30.0, tolerances=tol)
-    assert path.forced_overruns == 0
+    assert path.over_tolerance == 0
     assert path.max_position_error_m <= tol.position_m + 1e-9
     assert path.max_time_error_s <= tol.time_s + 1e-9
     _check(pts, t, path, tol)
