@@ -44,6 +44,8 @@ LOITER_RESOLUTION_S = 1.0
 #: DO_CHANGE_SPEED resolution. 1 cm/s moves an arrival by less than 1 ms on a 100 m leg, and a
 #: value with two decimals survives the 8-decimal .waypoints format exactly.
 SPEED_RESOLUTION_MPS = 0.01
+#: Keep the current speed for a leg only if it ends within this fraction of the time tolerance.
+REUSE_SPEED_FRACTION = 0.2
 #: Legs shorter than this take no time (a loiter followed by a waypoint at the same place).
 ZERO_LEG_M = 1e-6
 
@@ -222,7 +224,8 @@ def thin_path(
 
     Greedy: from the current vertex, extend the leg to the farthest boundary (not past a forced
     one or a hover start) at which every planned point in between is within tolerance, with the
-    current speed (no DO_CHANGE_SPEED) or else a new one chosen so the leg ends on time. Times
+    current speed (no DO_CHANGE_SPEED; only if the leg then ends within REUSE_SPEED_FRACTION of
+    the time tolerance) or else a new one chosen so the leg ends on time. Times
     are tracked with the quantised speeds and whole-second holds, so errors cannot pile up
     unnoticed: a late vertex is caught up on the next leg."""
     points_m = np.asarray(points_m, dtype=float)
@@ -294,7 +297,11 @@ def thin_path(
             found = None
             for speed, change in candidates:
                 dist, dt, arrival = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
-                if dist <= pos_tol and dt <= time_tol:
+                # Keeping the current speed saves a DO_CHANGE_SPEED (not a waypoint: those are
+                # what slow a copter) only if the leg still ends nearly on time, so the
+                # tolerance is left for merging legs rather than spent on drift.
+                late = abs(arrival - times_s[j]) if change is None and length > ZERO_LEG_M else 0.0
+                if dist <= pos_tol and dt <= time_tol and late <= REUSE_SPEED_FRACTION * time_tol:
                     found = (j, speed, change, arrival, dist, dt)
                     break
             if found is None:

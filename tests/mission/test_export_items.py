@@ -139,8 +139,10 @@ def test_predicted_times_agree_with_the_plan(missions) -> None:  # type: ignore[
             if planned is None:
                 assert i < t.start_index
                 continue
-            assert abs(t.arrival_s[i] - planned) <= TOL.time_s, (m.uav_id, i)
-            assert abs(t.depart_s[i] - planned_dep) <= TOL.time_s, (m.uav_id, i)
+            # Kept points are reached nearly on time: the speed is kept from leg to leg only while
+            # that drifts less than a fifth of the tolerance, which is left for merging legs.
+            assert abs(t.arrival_s[i] - planned) <= 0.1, (m.uav_id, i)
+            assert abs(t.depart_s[i] - planned_dep) <= 0.1, (m.uav_id, i)
 
 
 def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
