@@ -195,14 +195,15 @@ def _leg_errors(
         return 0.0, 0.0, arrival
     rel = pts - start
     if length <= ZERO_LEG_M:
-        dist = np.linalg.norm(rel, axis=1)
-        t_pred = np.full(pts.shape[0], arrival)
+        dist2 = np.einsum("ij,ij->i", rel, rel)
+        t_err = np.abs(arrival - t_pts)
     else:
         e = d / length
-        s = np.clip(rel @ e, 0.0, length)
-        dist = np.linalg.norm(rel - s[:, None] * e, axis=1)
-        t_pred = depart_s + duration * (s / length)
-    return float(dist.max()), float(np.abs(t_pred - t_pts).max()), arrival
+        s = np.minimum(np.maximum(rel @ e, 0.0), length)
+        off = rel - s[:, None] * e
+        dist2 = np.einsum("ij,ij->i", off, off)
+        t_err = np.abs(depart_s + duration * (s / length) - t_pts)
+    return math.sqrt(float(dist2.max())), float(t_err.max()), arrival
 
 
 def thin_path(
@@ -282,7 +283,7 @@ def thin_path(
         for j in range(dep + 1, next_stop + 1):
             end = target(j)
             pts, t_pts = points_m[dep + 1 : j + 1], times_s[dep + 1 : j + 1]
-            length = float(np.linalg.norm(end - v0.position_m))
+            length = math.hypot(float(end[0] - v0.position_m[0]), float(end[1] - v0.position_m[1]))
             stops_at_end = j in runs or j == last
             # (speed to fly at, the DO_CHANGE_SPEED value or None for none)
             candidates: list[tuple[float, float | None]] = []
