@@ -5,7 +5,8 @@ Layout of every UAV's mission (seq: item):
     0        home: NAV_WAYPOINT, frame GLOBAL, the UAV's launch point, altitude AMSL (ArduPilot
              overwrites it with its own home on upload; other readers take it as the home)
     1        NAV_TAKEOFF to the scenario altitude at the launch point
-    2        NAV_WAYPOINT at the launch point: the mission start, t = 0 (every UAV at altitude)
+    2        NAV_WAYPOINT at the launch point: the mission start, t = 0 (every UAV at altitude;
+             a NAV_LOITER_TIME instead when the UAV starts by hovering)
     ...      per kept point: [DO_CHANGE_SPEED for the leg into it, when the speed changes]
              NAV_WAYPOINT (pass-through) or NAV_LOITER_TIME (hover, whole seconds), then
              UAV 1's wake-up command(s) for the windows opening there

@@ -254,3 +254,18 @@ def test_hover_with_a_window_opening_at_its_start_and_a_pop_inside() -> None:
     loiters = [i for i, it in enumerate(m.items) if it.command == MAV_CMD_NAV_LOITER_TIME]
     assert t.depart_s[loiters] == pytest.approx([6.0, 8.0, 9.0], abs=1e-3)
     assert len({(m.items[i].x, m.items[i].y) for i in loiters}) == 1  # the parts do not move
+
+
+def test_relay_windows_of_the_synthetic_plan(plan: Plan) -> None:
+    (m, *aux) = build_missions(plan, wakeup_command="relay")
+    t = predict_times(m.items)
+    relays = [(i, it) for i, it in enumerate(m.items) if it.command == MAV_CMD_DO_SET_RELAY]
+    expected = sorted(
+        [(w.start_s, w.sensor - 1, 1.0) for w in plan.wake_windows()] + [(w.end_s, w.sensor - 1, 0.0) for w in plan.wake_windows()]
+    )
+    got = sorted((round(float(t.arrival_s[i])), it.param1, it.param2) for i, it in relays)
+    assert got == [(round(ts), inst, on) for ts, inst, on in expected]
+    for i, _ in relays:
+        assert abs(t.arrival_s[i] - m.planned_s[i]) <= TOL.time_s  # type: ignore[operator]
+        assert m.items[i - 1].is_nav or m.items[i - 1].command == MAV_CMD_DO_SET_RELAY
+    assert all(it.command != MAV_CMD_DO_SET_RELAY for a in aux for it in a.items)
