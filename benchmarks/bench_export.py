@@ -30,12 +30,13 @@ sys.path.insert(0, str(ROOT / "tests" / "mission"))  # the synthetic plans live 
 from export_plans import synthetic_plan  # noqa: E402
 
 from mission.export import build_missions, prepare_export  # noqa: E402
-from mission.export.thinning import predict_times  # noqa: E402
+from mission.export.items import UavMission  # noqa: E402
+from mission.export.thinning import DistanceModel, predict_times  # noqa: E402
 from mission.geo import ardupilot_distance_m  # noqa: E402
 from mission.plan import Plan  # noqa: E402
 
 
-def _item_time_error(m, distance=None) -> float:  # type: ignore[no-untyped-def]
+def _item_time_error(m: UavMission, distance: DistanceModel | None = None) -> float:
     t = predict_times(m.items) if distance is None else predict_times(m.items, distance_m=distance)
     errs = [
         max(abs(a - p), abs(d - pd))

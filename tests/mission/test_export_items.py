@@ -9,7 +9,7 @@ import pytest
 from export_plans import straight_plan, synthetic_plan
 
 from mission.errors import ExportError
-from mission.export.items import build_missions
+from mission.export.items import UavMission, build_missions
 from mission.export.thinning import Tolerances, predict_times
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
@@ -36,7 +36,7 @@ def plan() -> Plan:
 
 
 @pytest.fixture(scope="module")
-def missions(plan: Plan):  # type: ignore[no-untyped-def]
+def missions(plan: Plan) -> tuple[UavMission, ...]:
     return build_missions(plan)
 
 
@@ -107,7 +107,7 @@ def test_pop_outside_the_plan_is_an_error(plan: Plan) -> None:
         build_missions(bad)
 
 
-def test_layout_of_every_mission(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
+def test_layout_of_every_mission(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     assert [m.uav_id for m in missions] == [1, 2, 3]
     for m, uav in zip(missions, plan.uavs):
         items = m.items
@@ -132,7 +132,7 @@ def test_layout_of_every_mission(plan: Plan, missions) -> None:  # type: ignore[
         assert loiters and all(float(it.param1).is_integer() for it in loiters)  # ArduPilot: whole seconds
 
 
-def test_predicted_times_agree_with_the_plan(missions) -> None:  # type: ignore[no-untyped-def]
+def test_predicted_times_agree_with_the_plan(missions: tuple[UavMission, ...]) -> None:
     for m in missions:
         t = predict_times(m.items)
         for i, (planned, planned_dep) in enumerate(zip(m.planned_s, m.planned_depart_s)):
@@ -145,7 +145,7 @@ def test_predicted_times_agree_with_the_plan(missions) -> None:  # type: ignore[
             assert abs(t.depart_s[i] - planned_dep) <= 0.1, (m.uav_id, i)
 
 
-def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
+def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     # From the items alone (lat/lon back to metres, times by predict_times): every planned point
     # within 1 m of the mission's polyline; at its planned time the vehicle is within
     # 1 m + v * 0.25 s of it (cross-track plus along-track tolerance).
@@ -170,7 +170,7 @@ def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions) -> Non
         assert np.linalg.norm(at - pts, axis=1).max() <= TOL.position_m + v_max * TOL.time_s
 
 
-def test_pops_are_items_at_their_time(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
+def test_pops_are_items_at_their_time(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     frame = LocalFrame.at(plan.scenario.area.home)
     for n, m in enumerate(missions):
         t = predict_times(m.items)
@@ -186,7 +186,7 @@ def test_pops_are_items_at_their_time(plan: Plan, missions) -> None:  # type: ig
             assert near, (m.uav_id, s.id)
 
 
-def test_wakeups_follow_the_waypoint_where_the_window_opens(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
+def test_wakeups_follow_the_waypoint_where_the_window_opens(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     m = missions[0]
     t = predict_times(m.items)
     frame = LocalFrame.at(plan.scenario.area.home)
@@ -202,7 +202,7 @@ def test_wakeups_follow_the_waypoint_where_the_window_opens(plan: Plan, missions
         assert abs(t.arrival_s[seq] - w.start_s) <= TOL.time_s
 
 
-def test_thinning_reduces_items_and_one_waypoint_a_slot_without_it(plan: Plan, missions) -> None:  # type: ignore[no-untyped-def]
+def test_thinning_reduces_items_and_one_waypoint_a_slot_without_it(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     raw = build_missions(plan, thin=False)
     moving_slots = [(np.linalg.norm(np.diff(u.positions_m, axis=0), axis=1) >= 0.2).sum() for u in plan.uavs]
     for m, r, moving in zip(missions, raw, moving_slots):

@@ -10,6 +10,7 @@ import pytest
 from mission.export.thinning import (
     LOITER_RESOLUTION_S,
     Leg,
+    ThinnedPath,
     Tolerances,
     hover_runs,
     leg_duration_s,
@@ -133,7 +134,7 @@ def test_hover_runs_detects_and_splits() -> None:
     assert hover_runs(short, 0.2, set(), radius_m=0.5) == {2: (6, 2)}
 
 
-def _check(points: np.ndarray, times: np.ndarray, path, tol: Tolerances) -> None:  # type: ignore[no-untyped-def]
+def _check(points: np.ndarray, times: np.ndarray, path: ThinnedPath, tol: Tolerances) -> None:
     """Independent of thin_path's own bookkeeping: every planned point within tol of the flown
     polyline, and passed (along the leg, at the leg's speed) within tol of its time."""
     verts = path.vertices
