@@ -18,7 +18,10 @@ Pipeline (`solve_positioning`):
    which also grows with the amount of violation so the swarm is led back to feasibility.
    Several independent swarms ("restarts") are evaluated together in one numpy batch.
 2. Local polish of the best particle: SLSQP on the smooth epigraph form of the min-max CRLB,
-   POP slots fixed; then a per-sensor search over the other candidate slots.
+   POP slots fixed. A table of every (sensor, candidate slot)'s own optimum (small swarms, one
+   batch) then feeds a dynamic programme along time that picks slots and offsets for all
+   sensors at once with every transition feasible, and a per-sensor slot search; the best
+   configuration is polished again. (A single PSO run was up to 12% off; this makes it dependable.)
 3. Auxiliary labels re-assigned per POP (the CRLB does not depend on which auxiliary is where)
    to shorten the flights between POPs.
 4. Trajectories: a convex programme (cvxpy, Clarabel) over each auxiliary's *offset* from UAV 1,
@@ -45,7 +48,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import optimize
