@@ -15,12 +15,18 @@ V_max, data in units of B tau (bits per slot per bit/s/Hz), energy by the hover 
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import os
+import sys
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
+from scipy.sparse import csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
@@ -31,6 +37,7 @@ LENGTH_UNIT_M = 100.0
 # Tangents at q -> 0 have infinite slope (the sqrt in the worst-case distance); a floor keeps the
 # bound finite. Any tangent of a convex function is still a lower bound, so only tightness suffers.
 Q_FLOOR_M2 = 1e-2
+ENERGY_MARGIN = 0.02  # of the gap between E_max and the least energy, kept free by initial paths
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,6 +60,8 @@ class CollectionResult:
     initial: str  # which initial trajectory won
     starts: dict[str, float] = field(default_factory=dict)  # min data (relaxed) reached from each start
     rounding: str = "milp"
+    sca_steps: int = 0  # trajectory solves over all starts and the fixed-schedule steps
+    sca_builds: int = 0  # times a cvxpy problem was built (1 with DPP; every step when rebuilding)
 
     @property
     def min_data_bits(self) -> float:
@@ -84,36 +93,65 @@ def _rate_and_slope(scenario: Scenario, q_m2: np.ndarray) -> tuple[np.ndarray, n
 # --- schedule: LP (sP1-1) and exact binary MILP ------------------------------------------------
 
 
+# Weight of total data beside the max-min objective. The max-min LP is degenerate: slots a sensor
+# does not need go to any sensor at all, and a different one each iteration. A tiny reward for
+# total data hands them to the sensor with the best rate, which keeps schedules near the sensors
+# and stable from one iteration to the next (and the DPP pattern settled), and costs no min data.
+TOTAL_DATA_WEIGHT = 1e-6
+
+
+def _slot_matrices(m: int, w: int) -> tuple[csr_array, csr_array]:
+    """Sparse maps from x (flattened sensor-major, M W entries) to per-sensor sums and per-slot sums."""
+    cols = np.arange(m * w)
+    per_sensor = csr_array((np.ones(m * w), (np.repeat(np.arange(m), w), cols)), shape=(m, m * w))
+    per_slot = csr_array((np.ones(m * w), (np.tile(np.arange(w), m), cols)), shape=(w, m * w))
+    return per_sensor, per_slot
+
+
 def schedule_lp(rates: np.ndarray) -> tuple[np.ndarray, float]:
     """max lambda s.t. sum_w R[m,w] x[m,w] >= lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
 
     rates (M, W) in any unit; returns x (M, W) and lambda in the same unit (per slot)."""
     m, w = rates.shape
     n = m * w
-    c = np.zeros(n + 1)
-    c[-1] = -1.0
+    per_sensor, per_slot = _slot_matrices(m, w)
+    scale = max(float(rates.max()), 1e-300)
+    c = np.concatenate([-TOTAL_DATA_WEIGHT * rates.ravel() / scale / w, [-1.0 / scale]])
     # -sum_w R x + lambda <= 0 for every sensor; sum_m x <= 1 for every slot.
-    a_data = np.zeros((m, n + 1))
-    for j in range(m):
-        a_data[j, j * w : (j + 1) * w] = -rates[j]
-    a_data[:, -1] = 1.0
-    a_slot = np.zeros((w, n + 1))
-    for j in range(m):
-        a_slot[np.arange(w), j * w + np.arange(w)] = 1.0
+    a_data = hstack([-(per_sensor.multiply(rates.ravel()[None, :])), csr_array(np.ones((m, 1)))])
+    a_slot = hstack([per_slot, csr_array((w, 1))])
     res = linprog(
         c,
-        A_ub=np.vstack([a_data, a_slot]),
+        A_ub=vstack([a_data, a_slot]).tocsc(),
         b_ub=np.concatenate([np.zeros(m), np.ones(w)]),
         bounds=[(0.0, 1.0)] * n + [(0.0, None)],
         method="highs",
     )
     if res.status != 0:
         raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
-    x = res.x[:n].reshape(m, w)
-    return np.clip(x, 0.0, 1.0), float(res.x[-1])
+    x = np.clip(res.x[:n].reshape(m, w), 0.0, 1.0)
+    return x, float((rates * x).sum(axis=1).min())
 
 
-def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 5.0) -> tuple[np.ndarray, str]:
+@contextlib.contextmanager
+def _native_stdout_to_stderr() -> Iterator[None]:
+    """HiGHS's MIP solver prints debug lines from C++ straight to file descriptor 1 whatever its
+    output options say; stdout carries results, so send them to stderr while it runs."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 3.0) -> tuple[np.ndarray, str]:
     """One sensor per slot maximising the minimum data: a MILP (HiGHS) on the given rates.
 
     The full MILP is slow to prove (the max-min objective has many symmetric optima), and the LP
@@ -125,7 +163,7 @@ def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: flo
     owner = relaxed.argmax(axis=0)
     whole = relaxed.max(axis=0) > 1 - 1e-7
     unsettled = ~whole | np.concatenate([[False], owner[1:] != owner[:-1]]) | np.concatenate([owner[:-1] != owner[1:], [False]])
-    reach = 3  # slots either side of an unsettled slot that may change hands
+    reach = 2  # slots either side of an unsettled slot that may change hands
     free_mask = unsettled.copy()
     for k in range(1, reach + 1):
         free_mask[k:] |= unsettled[:-k]
@@ -153,13 +191,14 @@ def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: flo
     a_data[:, -1] = -1.0
     a_slot = np.zeros((free.size, n + 1))
     a_slot[[slot_index[int(s_)] for s_ in ps], np.arange(n)] = 1.0
-    res = milp(
-        c,
-        constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],
-        integrality=np.concatenate([np.ones(n), [0]]),
-        bounds=Bounds(np.zeros(n + 1), np.concatenate([np.ones(n), [np.inf]])),
-        options={"time_limit": time_limit_s, "mip_rel_gap": 1e-7},
-    )
+    with _native_stdout_to_stderr():
+        res = milp(
+            c,
+            constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],
+            integrality=np.concatenate([np.ones(n), [0]]),
+            bounds=Bounds(np.zeros(n + 1), np.concatenate([np.ones(n), [np.inf]])),
+            options={"time_limit": time_limit_s, "mip_rel_gap": 1e-6},
+        )
     if res.x is None:
         x[owner[free], free] = 1.0
         return x, "argmax"
@@ -332,7 +371,9 @@ def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> n
     """Blend `traj` toward the least-energy `fallback` until it meets E_max (speed stays within
     V_max: a convex combination of two feasible paths is feasible for the speed limit)."""
     tau, p = scenario.time.slot_s, scenario.propulsion
-    e_max = scenario.uavs.energy_budget_j
+    # A little inside the budget: an SCA step started on the boundary has no strictly feasible
+    # point in its first linearisation and the conic solver can fail on it.
+    e_max = scenario.uavs.energy_budget_j - ENERGY_MARGIN * (scenario.uavs.energy_budget_j - min_energy_j(scenario))
     if trajectory_energy_j(traj, tau, p) <= e_max:
         return traj
     lo, hi = 0.0, 1.0
@@ -379,7 +420,10 @@ def check_feasible(scenario: Scenario) -> None:
 class TrajectoryStep:
     """sP1-4 as one DPP problem per scenario: Parameters carry the tangent points and the schedule.
 
-    Variables (scaled): U (W + 1, 2) positions / 100 m, sig (W,) the induced-power slack, lam."""
+    Variables (scaled): U (W + 1, 2) positions / 100 m, sig (W,) the induced-power slack, lam.
+    The cubic and inverse-square terms use exact power cones: cvxpy's default SOC approximation
+    of them made the DPP compile 4x slower. A sparse schedule Parameter was tried and dropped: its
+    pattern moves as BCD reassigns slots, and each recompile cost more than the one dense compile."""
 
     def __init__(self, scenario: Scenario, *, rebuild: bool = False) -> None:
         self.scenario = scenario
@@ -399,8 +443,10 @@ class TrajectoryStep:
         self.Vl = cp.Parameter((w, 2), name="v_l")
         self.Kv = cp.Parameter(w, name="k_v")
         self._problem = self._build(self.C, self.K, self.Sl, self.Vl, self.Kv)
-        if not rebuild and not self._problem.is_dcp(dpp=True):
+        if not self._problem.is_dcp(dpp=True):
             raise AssertionError("trajectory SCA problem is not DPP")
+        self.solves = 0
+        self.builds = 1
 
     def _build(self, C, K, Sl, Vl, Kv) -> cp.Problem:  # noqa: N803 (math names)
         s = self.scenario
@@ -416,7 +462,7 @@ class TrajectoryStep:
         quad = C @ q - 2 * cp.sum(cp.multiply(self.sensors_u, C @ U[1:]), axis=1)
         blade = pr.blade_profile_w * (self.w + 3 * vmax**2 / pr.tip_speed_mps**2 * cp.sum(cp.square(V)))
         c_par = 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
-        parasitic = c_par * vmax**3 * cp.sum(cp.power(speed, 3))
+        parasitic = c_par * vmax**3 * cp.sum(cp.power(speed, 3, approx=False))
         energy = tau * (blade + parasitic + pr.induced_w * cp.sum(sig)) / self.e_scale
         cons = [
             U[0] == np.asarray(s.uavs.start_m) / LENGTH_UNIT_M,
@@ -424,7 +470,7 @@ class TrajectoryStep:
             speed <= 1.0,
             energy <= s.uavs.energy_budget_j / self.e_scale,
             # (P6a) with the affine lower bound of ||v||^2 at v^l (DESIGN.md: eq. 25 as printed is not convex).
-            Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2),
+            Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
             K - quad >= lam,
         ]
         return cp.Problem(cp.Maximize(lam), cons)
@@ -443,16 +489,20 @@ class TrajectoryStep:
         slope = -df * LENGTH_UNIT_M**2  # per scaled unit^2, positive
         c = schedule * slope
         k = (schedule * (f - df * np.maximum(q_m2, Q_FLOOR_M2))).sum(axis=1) - (self.sensors_u**2).sum(axis=1) * c.sum(axis=1)
-        values = {"C": c, "K": k, "Sl": sig_l, "Vl": v, "Kv": -(sig_l**2) - self.a_ind * x2}
+        kv = -(sig_l**2) - self.a_ind * x2
         if self.rebuild:
-            consts = {name: cp.Constant(val) for name, val in values.items()}
-            problem = self._build(consts["C"], consts["K"], consts["Sl"], consts["Vl"], consts["Kv"])
+            problem = self._build(*(cp.Constant(val) for val in (c, k, sig_l, v, kv)))
+            self.builds += 1
         else:
-            self.C.value, self.K.value, self.Sl.value = c, k, sig_l
-            self.Vl.value, self.Kv.value = v, values["Kv"]
+            self.C.value, self.K.value, self.Sl.value, self.Vl.value, self.Kv.value = c, k, sig_l, v, kv
             problem = self._problem
+        self.solves += 1
         try:
-            problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():
+                # An inaccurate answer is handled below: it is used only if the exact objective,
+                # recomputed in numpy by the caller, improves; cvxpy's warning would say it twice.
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
             raise SolverError(f"trajectory SCA: Clarabel failed: {exc}") from None
         if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
@@ -505,7 +555,12 @@ def _run_bcd(
     x, lam = schedule_lp(_data_units(scenario, u))
     history = [lam]
     for it in range(1, opt.bcd_iterations + 1):
-        u_new = _project_limits(scenario, step.solve(u, x))
+        try:
+            u_new = _project_limits(scenario, step.solve(u, x))
+        except SolverError:
+            if it == 1:
+                raise
+            break  # a failed step late in the descent ends it; the last iterate is exact and feasible
         if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
             break  # solver round-off beyond the budget: keep the last exact point
         x_new, lam_new = schedule_lp(_data_units(scenario, u_new))
@@ -536,7 +591,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         "straight": _fit_energy(scenario, straight_trajectory(scenario), fallback),
     }
     step = TrajectoryStep(scenario, rebuild=rebuild)
-    runs = {}
+    runs: dict[str, tuple[np.ndarray, np.ndarray, list[float]]] = {}
     for label, init in inits.items():
         runs[label] = _run_bcd(scenario, step, init, label, progress)
     best = max(runs, key=lambda k: runs[k][2][-1])
@@ -548,7 +603,10 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     data_rounded = (rates * x_bin).sum(axis=1) * unit_bits
     # A few trajectory steps with the binary schedule fixed recover what rounding lost.
     for _ in range(5):
-        u_new = _project_limits(scenario, step.solve(u, x_bin))
+        try:
+            u_new = _project_limits(scenario, step.solve(u, x_bin))
+        except SolverError:
+            break
         if trajectory_energy_j(u_new, tau, pr) > scenario.uavs.energy_budget_j:
             break
         new = (_data_units(scenario, u_new) * x_bin).sum(axis=1)
@@ -596,6 +654,8 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         initial=best,
         starts={k: v[2][-1] * unit_bits for k, v in runs.items()},
         rounding=how,
+        sca_steps=step.solves,
+        sca_builds=step.builds,
     )
 
 

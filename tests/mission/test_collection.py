@@ -10,7 +10,15 @@ import pytest
 
 from gcs.cli import main
 from mission.errors import InfeasibleError
-from mission.optimise.collection import TrajectoryStep, min_energy_j, schedule_binary, schedule_lp, solve_collection
+from mission.models import worst_case_rates_bps
+from mission.optimise.collection import (
+    TrajectoryStep,
+    min_energy_j,
+    schedule_binary,
+    schedule_lp,
+    solve_collection,
+    visit_trajectory,
+)
 
 
 def _power_w(v: float) -> float:
@@ -54,9 +62,16 @@ def test_binary_schedule_small_instance_by_hand() -> None:
     assert how in ("milp", "lp-integral")
 
 
-def test_trajectory_step_is_dpp(paper_scenario) -> None:
-    step = TrajectoryStep(paper_scenario)
+def test_trajectory_step_is_dpp_and_built_once(paper_scenario) -> None:
+    s = paper_scenario
+    step = TrajectoryStep(s)
+    u = visit_trajectory(s)
+    x, _ = schedule_lp(worst_case_rates_bps(s, u[1:]))
+    u1 = step.solve(u, x)
     assert step._problem.is_dcp(dpp=True)
+    x1, _ = schedule_lp(worst_case_rates_bps(s, u1[1:]))
+    step.solve(u1, x1)  # new tangents and schedule: re-solved, not rebuilt
+    assert (step.solves, step.builds) == (2, 1)
 
 
 def test_output_constraints_hold_exactly(paper_scenario, paper_result) -> None:
