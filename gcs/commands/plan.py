@@ -7,7 +7,9 @@ import dataclasses
 import time
 from pathlib import Path
 
+from gcs.commands.export import summary_lines as export_summary_lines
 from gcs.progress import StderrProgress
+from mission.export import ALL_FORMATS, prepare_export
 from mission.plan import Plan
 from mission.planner import make_plan
 from mission.scenario import default_scenario, load_scenario
@@ -18,6 +20,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: the built-in paper scenario)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--no-export", action="store_true", help="write plan.json only, no mission files")
+    p.add_argument(
+        "--formats",
+        default=",".join(ALL_FORMATS),
+        metavar="LIST",
+        help=f"export formats, comma-separated subset of {','.join(ALL_FORMATS)} (default: all)",
+    )
     p.set_defaults(func=run)
 
 
@@ -44,9 +53,17 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
     plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})
+    # Render the missions before writing anything, so a failure leaves no partial output.
+    export = None if args.no_export else prepare_export(plan, args.formats)
     out = Path(args.output)
-    path = plan.save(out / "plan.json")
+    paths = [plan.save(out / "plan.json")]
+    if export is not None:
+        paths += export.write(out)
     for line in summary_lines(plan):
         print(line)
-    print(f"wrote           {path}")
+    if export is not None:
+        for line in export_summary_lines(export):
+            print(line)
+    for path in paths:
+        print(f"wrote           {path}")
     return 0
