@@ -83,7 +83,7 @@ class ReplayResult:
     flight_wall_s: float  # mission start until every UAV was done
     flown_sim_s: float  # simulated seconds from mission start to the last log line, longest UAV
     achieved_speedup: float  # flown_sim_s / flight_wall_s: what the vehicles' clocks achieved
-    start_spread_s: float  # largest difference between the UAVs' mission-start instants (wall x speedup)
+    start_spread_s: float  # largest difference between the UAVs' mission-start instants, simulated s
     files: tuple[Path, ...]
 
     @property
@@ -115,7 +115,6 @@ class _Vehicle:
     reached: set[int] = field(default_factory=set)
     acks: dict[int, int] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
-    clock_origin_s: float = math.inf
 
     @property
     def end_seq(self) -> int | None:
@@ -159,7 +158,7 @@ def _propulsion_args(p: Propulsion) -> list[str]:
     return out
 
 
-def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path) -> None:
+def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_s: float) -> None:
     v.stderr_path = work / f"uav{v.uav_id}.stderr"
     argv = [
         sys.executable,
@@ -176,6 +175,7 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path) -> None:
         f"--home={v.home[0]!r},{v.home[1]!r},{v.home[2]!r}",  # "=": a negative latitude is not an option
         "--accel-mps2",
         repr(cfg.accel_mps2),
+        f"--clock-origin={clock_origin_s!r}",
         *_propulsion_args(plan.scenario.propulsion),
     ]
     with v.stderr_path.open("wb") as err:
@@ -263,8 +263,6 @@ class _Gcs:
             v.status = int(msg.system_status)
         elif kind == "GLOBAL_POSITION_INT":
             v.rel_alt_m = msg.relative_alt / 1000.0
-            # Wall instant of the vehicle's simulated t = 0: the least-delayed sample bounds it.
-            v.clock_origin_s = min(v.clock_origin_s, now - msg.time_boot_ms / 1000.0 / self.speedup)
         elif kind == "MISSION_ITEM_REACHED":
             v.reached.add(int(msg.seq))
         elif kind == "COMMAND_ACK":
@@ -274,7 +272,8 @@ class _Gcs:
         if kind in _RECORDED and v.telemetry is not None:
             d = msg.to_dict()
             d.pop("mavpackettype", None)
-            v.telemetry.write(json.dumps({"t_wall_s": round(now - self.t0, 4), "type": kind, **_plain(d)}) + "\n")
+            # "msg", not "type": HEARTBEAT and BATTERY_STATUS have a field called type
+            v.telemetry.write(json.dumps({"t_wall_s": round(now - self.t0, 4), "msg": kind, **_plain(d)}) + "\n")
 
     def wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
         end = time.monotonic() + timeout_s
@@ -414,7 +413,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     gcs = _Gcs(vehicles, t0, config.speedup)
     try:
         for v in vehicles:
-            _start(v, config, plan, work)
+            _start(v, config, plan, work, t0)
         _wait_listening(vehicles, timeout_s=30.0)
         for v in vehicles:
             try:
@@ -461,6 +460,12 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     frame = GeoFrame(lat0_deg=home.lat_deg, lon0_deg=home.lon_deg)
     flown: list[FlownUav] = []
     logs = []
+    # Every vehicle's simulated clock started at t0, so the logs share one time base. Each log
+    # is still read from its own mission start: a vehicle process scheduled a few milliseconds
+    # late handles MISSION_START late, and at --speedup 100 that is seconds of simulated time, an
+    # artefact of the mock (a real copter's link latency is milliseconds of real time). The
+    # spread of the starts is measured and reported instead (start_spread_s, start_delays_s).
+    t_zero = (t_start - t0) * config.speedup
     for v in vehicles:
         log = read_flight_log(v.log_path)
         logs.append(log)
@@ -470,10 +475,11 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
             raise ReplayError(str(exc)) from None
     starts = [lg.mission_start_s for lg in logs]
     checks = validate(plan, flown, frame=frame, windows=windows, options=config.options)
-    spread = _start_spread_s(vehicles, starts, config.speedup)
+    spread = _start_spread_s(starts)
     wall = time.monotonic() - t0
-    sim = max(float(lg.t_s[-1]) - (s or 0.0) for lg, s in zip(logs, starts) if lg.t_s.size)
-    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, vehicles))]
+    sim = max(float(lg.t_s[-1]) - t_zero for lg in logs if lg.t_s.size)
+    delays = [None if st is None else st - t_zero for st in starts]
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, delays, vehicles))]
     if config.plot:
         files.append(plot_paths(plan, flown, out / "replay.png"))
     return ReplayResult(
@@ -488,14 +494,10 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     )
 
 
-def _start_spread_s(vehicles: Sequence[_Vehicle], starts: Sequence[float | None], speedup: float) -> float:
-    """How far apart the UAVs' mission starts were, in simulated seconds. Each vehicle's clock
-    starts with its own process; its wall origin is estimated from the telemetry (time_boot_ms
-    against arrival time, least-delayed sample), so this is exact to the loopback latency."""
-    instants = [v.clock_origin_s + s / speedup for v, s in zip(vehicles, starts) if s is not None and math.isfinite(v.clock_origin_s)]
-    if len(instants) < 2:
-        return 0.0
-    return (max(instants) - min(instants)) * speedup
+def _start_spread_s(starts: Sequence[float | None]) -> float:
+    """How far apart the UAVs' mission starts were, simulated seconds (the logs share a clock)."""
+    known = [s for s in starts if s is not None]
+    return max(known) - min(known) if len(known) > 1 else 0.0
 
 
 def _report_json(
@@ -507,6 +509,7 @@ def _report_json(
     start_s: float,
     flight_s: float,
     spread_s: float,
+    delays_s: Sequence[float | None],
     vehicles: Sequence[_Vehicle],
 ) -> str:
     data = {
@@ -521,6 +524,7 @@ def _report_json(
         "flight_wall_s": round(flight_s, 4),
         "flown_sim_s": round(sim_s, 3),
         "start_spread_s": round(spread_s, 4),
+        "start_delays_s": [None if d is None else round(d, 4) for d in delays_s],
         "uavs": [
             {"id": v.uav_id, "sysid": v.sysid, "port": v.port, "items": len(v.mission), "flight_log": str(v.log_path.name)}
             for v in vehicles

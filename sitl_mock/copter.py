@@ -41,6 +41,7 @@ class Copter(Vehicle):
         params: FlightParams | None = None,
         speedup: float = 1.0,
         log_path: str | Path | None = None,
+        clock_origin_s: float | None = None,
         **kw: Any,
     ) -> None:
         super().__init__(config, **kw)
@@ -51,7 +52,9 @@ class Copter(Vehicle):
             compid=config.compid,
             frame=local_frame(home[0], home[1]),
             home=home,
-            now_s=self.started_s,
+            # Simulated t = 0 at clock_origin_s (a monotonic instant): vehicles started by one
+            # replay share it, so their flight logs are on one time base.
+            now_s=self.started_s if clock_origin_s is None else clock_origin_s,
             params=params,
             speedup=speedup,
             log=log,
@@ -116,6 +119,13 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--speedup", type=_positive, default=1.0, help="simulated seconds per wall second (default %(default)s)")
     g.add_argument("--log", metavar="FILE", help="write the flight log (JSONL) to FILE")
     g.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT", help="boot location and home (default: ArduPilot SITL's)")
+    g.add_argument(
+        "--clock-origin",
+        type=float,
+        default=None,
+        metavar="S",
+        help="time.monotonic() instant of simulated t = 0 (default: start-up); vehicles given one share a time base",
+    )
     g.add_argument("--accel-mps2", type=_positive, default=FlightParams.accel_mps2, help="horizontal acceleration bound (default %(default)s, WPNAV_ACCEL)")
     g.add_argument("--wpnav-speed-mps", type=_positive, default=FlightParams.default_speed_mps, help="leg speed before any DO_CHANGE_SPEED (default %(default)s)")
     g.add_argument(
@@ -155,7 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
 def copter_from_args(args: argparse.Namespace) -> Copter:
     from sitl_mock.__main__ import link_config
 
-    return Copter(link_config(args), home=args.home, params=flight_params(args), speedup=args.speedup, log_path=args.log)
+    return Copter(
+        link_config(args), home=args.home, params=flight_params(args), speedup=args.speedup, log_path=args.log, clock_origin_s=args.clock_origin
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,8 +15,9 @@ What it flies (ArduCopter's AUTO semantics, simplified where the note says so):
   passed through without stopping; every other item ends in a stop (hold, loiter, land, last item).
 - The along-track speed is decided by a `LegModel` (below). The default, `AsWrittenLegModel`,
   flies what the mission says: the DO_CHANGE_SPEED ground speed (persisting until the next one;
-  the default is WPNAV_SPEED, 10 m/s), approached with a bounded acceleration, braking only for a
-  stop. Turns at pass-through waypoints are taken without slowing. Issue 8 replaces this model
+  the default is WPNAV_SPEED, 10 m/s) with a bounded acceleration, speeding up after a waypoint
+  and slowing before one when the next leg is slower or stops. Turns at pass-through waypoints
+  are taken without slowing. Issue 8 replaces this model
   with ArduCopter's (jerk, speed cap, a leg planned so the copter could stop at the end of the next).
 - DO commands run when the preceding NAV item completes, as in ArduPilot's AP_Mission: a
   DO_CHANGE_SPEED right after waypoint k sets the speed of the leg that leaves k, and a wake-up
@@ -170,9 +171,11 @@ class LegModel(Protocol):
 
 @dataclass(kw_only=True)
 class AsWrittenLegModel:
-    """The mission as written: commanded speed, |acceleration| <= accel_mps2, brake only to stop.
+    """The mission as written: the commanded speeds, |acceleration| <= accel_mps2.
 
-    A leg from rest to a stop, of length L >= v^2 / a at speed v, takes L / v + v / a."""
+    Speeds up after a waypoint (the DO_CHANGE_SPEED runs there), slows down before it when the
+    next leg is slower or ends in a stop, so every leg is entered at no more than its commanded
+    speed. A leg from rest to a stop, of length L >= v^2 / a at speed v, takes L / v + v / a."""
 
     accel_mps2: float = 2.5
 
@@ -183,23 +186,29 @@ class AsWrittenLegModel:
         a = self.accel_mps2
         v = state.speed_mps
         target = path[0].speed_mps if path else 0.0
-        # Distance to the first stop along the path ahead: the speed must allow braking within it.
-        to_stop = 0.0
-        stops = False
-        for leg in path:
-            to_stop += leg.length_m
-            if leg.stop_at_end:
-                stops = True
-                break
         new = min(target, v + a * dt_s) if v <= target else max(target, v - a * dt_s)
-        if stops:
-            # Braking curve v^2 = 2 a d, evaluated where the vehicle will be at the end of the tick,
-            # so the speed reaches zero at the stop.
-            # Solving v1^2 = 2 a (d - (v + v1) dt / 2) for v1 puts the braking exactly on the curve.
-            c = 2.0 * a * max(to_stop - 0.5 * v * dt_s, 0.0)
-            new = min(new, 0.5 * (-a * dt_s + math.sqrt((a * dt_s) ** 2 + 4.0 * c)))
+        # Braking curves v^2 = v_k^2 + 2 a d toward every slower point ahead (the entry of a
+        # slower leg, the first stop), evaluated where the vehicle will be at the end of the tick:
+        # solving v1^2 = v_k^2 + 2 a (d - (v + v1) dt / 2) for v1 lands exactly on the curve.
+        ahead = 0.0
+        for k, leg in enumerate(path):
+            if k > 0 and leg.speed_mps < new:
+                # Never below v_k: once past the point the vehicle may fly at v_k (the curve
+                # alone would stop it dead at a point crossed within this tick).
+                new = min(new, max(leg.speed_mps, self._on_curve(leg.speed_mps, ahead, v, dt_s)))
+            ahead += leg.length_m
+            if leg.stop_at_end:
+                new = min(new, self._on_curve(0.0, ahead, v, dt_s))
+                break
+            if ahead > new * new / (2.0 * a) + new * dt_s:
+                break  # beyond braking distance: nothing further can bind
         new = max(new, 0.0)
         return AlongTrack(speed_mps=new, accel_mps2=(new - v) / dt_s)
+
+    def _on_curve(self, v_end: float, distance_m: float, v: float, dt_s: float) -> float:
+        a = self.accel_mps2
+        c = v_end * v_end + 2.0 * a * max(distance_m - 0.5 * v * dt_s, 0.0)
+        return 0.5 * (-a * dt_s + math.sqrt((a * dt_s) ** 2 + 4.0 * c))
 
 
 # --- the model ------------------------------------------------------------------------------
@@ -274,6 +283,8 @@ class FlightModel:
         self._target_alt = self._alt
         self._events: list[FlightEvent] = []
         self._event_t: float | None = None  # exact time of the arrival being processed, if any
+        self._power_v = math.nan
+        self._power_p = 0.0
 
     # --- queries ------------------------------------------------------------------------------
 
@@ -404,9 +415,17 @@ class FlightModel:
         if self._airborne() or alt0 > 0.0:
             # Midpoint rule for the level-flight power, plus the climb term (none for descent).
             v_mid = 0.5 * (v0 + self._v)
-            power = float(propulsion_power_w(v_mid, self.params.propulsion))
+            power = self._power_w(v_mid)
             power += self.params.weight_n * max(self._vz, 0.0)
             self._energy += power * dt
+
+    def _power_w(self, speed_mps: float) -> float:
+        """propulsion_power_w, remembering the last speed: hover and cruise ticks repeat it, and
+        a numpy call per tick is most of the mock's CPU at high speed-up."""
+        if speed_mps != self._power_v:
+            self._power_v = speed_mps
+            self._power_p = float(propulsion_power_w(speed_mps, self.params.propulsion))
+        return self._power_p
 
     # --- mission logic (AP_Mission-like) --------------------------------------------------------
 
@@ -574,8 +593,12 @@ class FlightModel:
                 self._complete_nav(self._current, at=done)
         elif nav == "hold":
             if t_end >= self._hold_until - 1e-9:
-                self._event_t = self._hold_until
-                self._complete_nav(self._current, at=t_end)
+                self._event_t = done_at = self._hold_until
+                self._complete_nav(self._current, at=done_at)
+                rest = t_end - done_at
+                if self._nav == "leg" and rest > 1e-9:
+                    # Leave at the hold's end, not the tick's: holds are many, ticks would add up.
+                    self._fly_leg(rest, t_end)
         elif nav == "descend":
             self._descend(dt, t_end)
         elif nav == "leg":

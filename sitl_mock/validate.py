@@ -133,28 +133,32 @@ def wake_sensor(kind: str, params: tuple[float, ...]) -> int | None:
     return None
 
 
-def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame) -> FlownUav:
-    """A flight log in mission time and the plan's frame (`frame` is the plan's local frame)."""
-    start = log.mission_start_s
-    if start is None:
+def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame, start_s: float | None = None) -> FlownUav:
+    """A flight log in mission time and the plan's frame (`frame` is the plan's local frame).
+
+    start_s: the simulated instant of the common mission start (t = 0), when the logs share a
+    time base; by default the vehicle's own mission start (then its start delay is invisible)."""
+    if log.mission_start_s is None:
         raise ValueError(f"uav {uav_id}: the flight log has no mission start")
+    own_start = log.mission_start_s
+    start = own_start if start_s is None else start_s
     xy = np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(log.lat_deg, log.lon_deg)], dtype=float).reshape(-1, 2)
     mission = log.mission_at(start)
     arrivals: dict[int, float] = {}
     for e in log.events:
-        if e.kind == EV_ARRIVED and e.seq is not None and e.t_s >= start and e.seq not in arrivals:
+        if e.kind == EV_ARRIVED and e.seq is not None and e.t_s >= own_start and e.seq not in arrivals:
             arrivals[e.seq] = e.t_s - start
     wakes = []
     for e in log.events:
         sensor = wake_sensor(e.kind, e.params)
-        if sensor is not None and e.t_s >= start:
+        if sensor is not None and e.t_s >= own_start:
             wakes.append(WakeCommand(sensor=sensor, t_s=e.t_s - start, uav=uav_id))
     end_s = None
     land = [it.seq for it in mission if it.command == MAV_CMD_NAV_LAND]
     if land and land[0] in arrivals:
         end_s = arrivals[land[0]]
     else:
-        starts = [e.t_s - start for e in log.events if e.kind == EV_LAND_START and e.t_s >= start]
+        starts = [e.t_s - start for e in log.events if e.kind == EV_LAND_START and e.t_s >= own_start]
         end_s = starts[0] if starts else None
     return FlownUav(
         id=uav_id,

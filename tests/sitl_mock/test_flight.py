@@ -140,14 +140,34 @@ def test_pass_through_waypoints_keep_the_speed_even_round_a_corner() -> None:
     assert m.state.y_m == pytest.approx(500.0, abs=0.02)
 
 
-def test_speed_change_persists_and_is_ramped_after_the_waypoint() -> None:
-    # 500 m at 10 m/s (ramp 4 s): at 500 m at t = 2 + 50 = 52 s. DO_CHANGE_SPEED 5 runs there:
-    # 2 s and 15 m to slow to 5, 480 m at 5 m/s (96 s), 2 s and 5 m to stop: 152 s.
-    items = mission(at(0, 0), speed(10.0), at(500, 0), speed(5.0), at(1000, 0))
+def test_a_faster_leg_is_ramped_up_after_the_waypoint() -> None:
+    # 500 m at 5 m/s (ramp 2 s, 5 m): at 500 m at t = 1 + 100 = 101 s. DO_CHANGE_SPEED 10 runs
+    # there: 2 s and 15 m to reach 10 m/s, 465 m at 10 m/s (46.5 s), 4 s and 20 m to stop:
+    # 101 + 2 + 46.5 + 4 = 153.5 s.
+    items = mission(at(0, 0), speed(5.0), at(500, 0), speed(10.0), at(1000, 0))
     m, ev = fly(items, 160.0)
     arrived = times(ev, EV_ARRIVED)
-    assert arrived[4] == pytest.approx(52.0, abs=0.03)
-    assert arrived[6] == pytest.approx(152.0, abs=0.05)
+    assert arrived[4] == pytest.approx(101.0, abs=0.03)
+    assert arrived[6] == pytest.approx(153.5, abs=0.05)
+
+
+def test_a_slower_leg_is_entered_at_its_speed() -> None:
+    # 500 m at 10 m/s, slowing to 5 m/s before the waypoint (2 s over 15 m): at 500 m at
+    # t = 4 + 46.5 + 2 = 52.5 s (ramp, cruise, slowing); then 495 m at 5 m/s and 2 s to stop: 153.5 s.
+    items = mission(at(0, 0), speed(10.0), at(500, 0), speed(5.0), at(1000, 0))
+    speeds = {}
+    m = FlightModel(frame=FRAME, start_alt_m=100.0)
+    m.load_mission(items)
+    m.start_mission()
+    ev = []
+    for _ in range(1600):
+        ev += m.step(0.1)
+        speeds[round(m.state.t_s, 1)] = m.state.speed_mps
+    arrived = times(ev, EV_ARRIVED)
+    assert arrived[4] == pytest.approx(52.5, abs=0.03)
+    assert arrived[6] == pytest.approx(153.5, abs=0.05)
+    assert speeds[52.6] == pytest.approx(5.0, abs=1e-6)  # entered the slow leg at its speed
+    assert speeds[50.0] == pytest.approx(10.0, abs=1e-6)  # the slowing began 2 s before
 
 
 def test_acceleration_is_a_parameter() -> None:
