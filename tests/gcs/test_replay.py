@@ -1,0 +1,161 @@
+"""`gcs replay` end to end: real vehicle processes, real UDP on loopback (ports 16200-16399),
+plans that pass and hand-edited missions that must fail the named check."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli import main
+from mission.export import export_plan
+from mission.export.waypoints import read_waypoints, write_waypoints
+from mission.geo import LocalFrame
+from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, deg_to_e7
+from mission.models import worst_case_crlb_m2
+from mission.plan import Plan
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mission"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from export_plans import synthetic_plan  # noqa: E402  (the exporter's hand-built 3-UAV plan, 25 m/s)
+from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's limits)
+
+# The exporter times its legs at constant speed with instantaneous speed changes (its leg model,
+# to be replaced in issue 8), and the paper's plans change speed by up to 30 m/s within one slot.
+# Replays that must pass therefore fly the missions as written: an acceleration bound far above
+# any speed step of the missions. At ArduCopter's 2.5 m/s^2 they miss their times (tested below).
+AS_WRITTEN_ACCEL = "1000"
+SPEEDUP = "100"
+
+
+def write_dir(tmp: Path, plan: Plan) -> Path:
+    plan.save(tmp / "plan.json")
+    export_plan(plan, tmp)
+    return tmp
+
+
+def replay(out: Path, port: int, *extra: str) -> tuple[int, dict]:
+    code = main(["replay", str(out), "--base-port", str(port), "--speedup", SPEEDUP, "-q", *extra])
+    return code, json.loads((out / "replay.json").read_text())
+
+
+def failed(report: dict) -> set[tuple[str, str]]:
+    return {(c["name"], c["subject"]) for c in report["checks"] if not c["pass"]}
+
+
+@pytest.fixture(scope="module")
+def gentle() -> Plan:
+    return gentle_plan()
+
+
+def test_three_uavs_fly_a_hand_built_plan_and_every_check_passes(tmp_path: Path, gentle: Plan, capsys) -> None:
+    out = write_dir(tmp_path, gentle)
+    code, report = replay(out, 16200, "--accel-mps2", AS_WRITTEN_ACCEL)
+    printed = capsys.readouterr().out
+    assert code == 0, failed(report)
+    assert report["passed"] and report["failed"] == []
+    names = {c["name"] for c in report["checks"]}
+    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning"}
+    by = {(c["name"], c["subject"]): c for c in report["checks"]}
+    # what was flown is what was planned, measured: POPs on time, CRLB close to plan, range below 50 m
+    assert by["timing", "POP of sensor 2"]["value"] < 0.5
+    assert by["positioning", "sensor 2"]["value"] <= gentle.sensors[1].crlb_m2 * 1.02
+    assert by["range", "uav 2"]["value"] == pytest.approx(30.0, abs=1.0)
+    assert by["separation", "all"]["value"] == pytest.approx(np.hypot(15, 25), abs=1.0)
+    assert abs(by["energy", "uav 1"]["value"] - gentle.uavs[0].energy_j) < 0.03 * gentle.uavs[0].energy_j
+    assert by["data", "sensor 1"]["value"] == pytest.approx(gentle.sensors[0].data_bits, rel=0.01)
+    assert report["start_spread_s"] < 5.0  # simulated s: tens of ms of scheduling at x100
+    assert "positioning" in printed and "FAIL" not in printed
+    assert (out / "replay.png").stat().st_size > 10_000
+    for i in (1, 2, 3):
+        assert (out / "replay" / f"uav{i}.jsonl").stat().st_size > 0
+        lines = (out / "replay" / f"uav{i}.telemetry.jsonl").read_text().splitlines()
+        kinds = {json.loads(line)["msg"] for line in lines}
+        assert {"GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK"} <= kinds
+
+
+# The built-in plan sits exactly on its range (49.995 m of 50) and separation limits at some
+# slots, and the exported missions may stray 1 m and 0.25 s from the plan (the exporter's thinning
+# tolerances), so the flown range and separation come out a metre or two over: a plan without
+# margin. Those two may fail, by a little; everything else must pass.
+PLAN_WITHOUT_MARGIN = {"range", "separation"}
+
+
+def test_the_built_in_scenario_plan_replays(tmp_path: Path) -> None:
+    assert main(["plan", "-o", str(tmp_path), "-q"]) == 0  # plans and exports the missions
+    plan = Plan.load(tmp_path / "plan.json")
+    code, report = replay(tmp_path, 16240, "--accel-mps2", AS_WRITTEN_ACCEL)
+    names = {c["name"] for c in report["checks"]}
+    assert {"timing", "speed", "energy", "wake-up", "data"} <= names
+    if len(plan.uavs) > 1:
+        assert {"range", "separation", "positioning"} <= names
+    bad = {c["name"] for c in report["checks"] if not c["pass"]}
+    assert bad <= PLAN_WITHOUT_MARGIN, failed(report)
+    assert code == (1 if bad else 0)
+    for c in report["checks"]:
+        if c["name"] in PLAN_WITHOUT_MARGIN:
+            assert abs(c["value"] - c["limit"]) < 3.0 or c["pass"], c
+
+
+def test_at_arducopters_acceleration_the_paper_speeds_miss_their_times(tmp_path: Path, capsys) -> None:
+    out = write_dir(tmp_path, synthetic_plan(uavs=1))  # 25 m/s legs with 3 s speed ramps
+    code, report = replay(out, 16360, "--no-plot")  # default --accel-mps2 2.5
+    assert code == 1
+    bad = failed(report)
+    assert ("timing", "uav 1") in bad
+    assert "timing (uav 1)" in capsys.readouterr().err
+
+
+def test_a_45_mps_leg_and_a_lowered_energy_budget_fail_speed_and_energy(tmp_path: Path, gentle: Plan, capsys) -> None:
+    out = write_dir(tmp_path, gentle)
+    uav1 = read_waypoints(out / "uav1.waypoints")
+    k = next(i for i, it in enumerate(uav1) if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 9)
+    uav1[k] = replace(uav1[k], param2=45.0)
+    write_waypoints(out / "uav1.waypoints", uav1)
+    data = json.loads((out / "plan.json").read_text())
+    data["scenario"]["uavs"]["energy_budget_j"] = 0.9 * min(u.energy_j for u in gentle.uavs)
+    (out / "plan.json").write_text(json.dumps(data))
+
+    code, report = replay(out, 16320, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot")
+    assert code == 1
+    bad = failed(report)
+    by = {(c["name"], c["subject"]): c for c in report["checks"]}
+    assert ("speed", "uav 1") in bad and by["speed", "uav 1"]["value"] == pytest.approx(45.0, abs=0.01)
+    assert ("speed", "uav 2") not in bad and ("speed", "uav 3") not in bad
+    assert {("energy", "uav 1"), ("energy", "uav 2"), ("energy", "uav 3")} <= bad
+    err = capsys.readouterr().err
+    assert "speed (uav 1)" in err and "energy (uav 2)" in err
+
+
+def test_an_auxiliary_pushed_80_m_away_fails_range(tmp_path: Path, gentle: Plan, capsys) -> None:
+    out = write_dir(tmp_path, gentle)
+    frame = LocalFrame.at(gentle.scenario.area.home)
+    uav2 = read_waypoints(out / "uav2.waypoints")
+    nav = [i for i, it in enumerate(uav2) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) and i > 2]
+    for i in nav[len(nav) // 3 : 2 * len(nav) // 3]:  # the middle third, 80 m further north
+        x, y = frame.to_local([uav2[i].lat_deg, uav2[i].lon_deg])
+        lat, lon = frame.to_wgs84([x, y + 80.0])
+        uav2[i] = replace(uav2[i], x=deg_to_e7(lat), y=deg_to_e7(lon))
+    write_waypoints(out / "uav2.waypoints", uav2)
+
+    code, report = replay(out, 16280, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot")
+    assert code == 1
+    bad = failed(report)
+    by = {(c["name"], c["subject"]): c for c in report["checks"]}
+    assert ("range", "uav 2") in bad and by["range", "uav 2"]["value"] > 80.0
+    assert ("range", "uav 3") not in bad and ("speed", "uav 1") not in bad
+    assert "range (uav 2)" in capsys.readouterr().err
+
+
+def test_bad_input_is_exit_status_2(tmp_path: Path, capsys) -> None:
+    assert main(["replay", str(tmp_path / "nothing"), "--base-port", "16390"]) == 2
+    assert "no such plan file" in capsys.readouterr().err
+    plan = synthetic_plan(slots=10, uavs=3)
+    plan.save(tmp_path / "plan.json")
+    assert main(["replay", str(tmp_path), "--base-port", "16390"]) == 2
+    assert "uav1.waypoints: no such mission file" in capsys.readouterr().err
+    assert main(["replay", str(tmp_path), "--speedup", "-3"]) == 2
