@@ -145,7 +145,7 @@ class Plan:
         return {
             "format": PLAN_FORMAT,
             "version": PLAN_VERSION,
-            "scenario": self.scenario.to_dict(),
+            "scenario": _json_infinities(self.scenario.to_dict()),
             "uavs": [
                 {
                     "id": u.id,
@@ -275,6 +275,15 @@ class Plan:
         if not isinstance(data, dict):
             raise PlanFileError(f"{p}: not a plan file")
         return cls.from_dict(data, source=str(p))
+
+
+def _json_infinities(value: Any) -> Any:
+    """JSON has no infinity; scenario fields that allow one ("no limit") are written as "inf"."""
+    if isinstance(value, dict):
+        return {k: _json_infinities(v) for k, v in value.items()}
+    if isinstance(value, float) and value == math.inf:
+        return "inf"
+    return value
 
 
 def _jsonable(value: Any) -> Any:

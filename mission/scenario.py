@@ -45,6 +45,7 @@ class _F:
     lo: float | None = None  # inclusive lower bound
     hi: float | None = None  # inclusive upper bound
     gt: float | None = None  # exclusive lower bound
+    allow_inf: bool = False  # +inf means "no limit"
 
 
 SPEC: dict[str, dict[str, _F]] = {
@@ -64,6 +65,13 @@ SPEC: dict[str, dict[str, _F]] = {
         "count": _F("int", 3, "number of UAVs N (UAV 1 collects; N >= 3 for 2D TDoA)", lo=1, hi=16),
         "altitude_m": _F("float", 100.0, "flight altitude H above home", gt=0),
         "max_speed_mps": _F("float", 30.0, "maximum horizontal speed V_max", gt=0),
+        "max_accel_mps2": _F(
+            "float",
+            math.inf,
+            "maximum horizontal acceleration between slots (inf: none, as the paper; ArduCopter: 2.5)",
+            gt=0,
+            allow_inf=True,
+        ),
         "max_range_m": _F("float", 50.0, "maximum distance R_max of an auxiliary UAV to UAV 1", gt=0),
         "energy_budget_j": _F("float", 700e3, "propulsion energy budget E_max per UAV", gt=0),
         "min_separation_m": _F("float", 10.0, "minimum horizontal distance between any two UAVs", lo=0),
@@ -149,6 +157,7 @@ class Uavs:
     count: int
     altitude_m: float
     max_speed_mps: float
+    max_accel_mps2: float
     max_range_m: float
     energy_budget_j: float
     min_separation_m: float
@@ -306,6 +315,8 @@ def _unknown(what: str, name: str, valid: Mapping[str, Any]) -> str:
 
 
 def _check_number(path: str, value: Any, spec: _F) -> float | int:
+    if spec.allow_inf and value == "inf":  # JSON has no infinity: plan.json writes it as a string
+        value = math.inf
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f"{path}: expected a number, got {type(value).__name__} {value!r}")
     if spec.kind == "int":
@@ -315,7 +326,7 @@ def _check_number(path: str, value: Any, spec: _F) -> float | int:
             value = int(value)
     else:
         value = float(value)
-        if not math.isfinite(value):
+        if not math.isfinite(value) and not (spec.allow_inf and value == math.inf):
             raise ScenarioError(f"{path}: must be a finite number, got {value!r}")
     if spec.gt is not None and not value > spec.gt:
         raise ScenarioError(f"{path}: must be greater than {spec.gt:g}, got {value:g}")
@@ -473,6 +484,8 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
         text = repr(value)
         return text if ("." in text or "e" in text or "inf" in text or "nan" in text) else text + ".0"
     return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import os
 import sys
 import warnings
@@ -243,19 +244,28 @@ def _speed_profile_min_energy(scenario: Scenario, distance_m: float) -> np.ndarr
 
 
 def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None) -> np.ndarray:
-    """Start to end on the straight line; constant speed unless slot speeds are given. (W + 1, 2)."""
+    """Start to end on the straight line in exactly T, (W + 1, 2). With slot speeds given, at
+    those; else at rest at both ends, a trapezoid at the acceleration limit (constant speed when
+    there is none)."""
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
-    w = scenario.time.slots
+    w, tau = scenario.time.slots, scenario.time.slot_s
     d = float(np.linalg.norm(end - start))
-    if speeds_mps is None:
-        frac = np.linspace(0.0, 1.0, w + 1)
-    else:
-        s = np.concatenate([[0.0], np.cumsum(speeds_mps)])
-        frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
     if d == 0:
         return np.tile(start, (w + 1, 1))
-    return start + frac[:, None] * (end - start)
+    if speeds_mps is not None:
+        s = np.concatenate([[0.0], np.cumsum(speeds_mps)])
+        frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
+        return start + frac[:, None] * (end - start)
+    t_total = w * tau
+    a = scenario.uavs.max_accel_mps2
+    if math.isinf(a):
+        v = d / t_total
+    else:
+        # T = d / v + v / a  ->  v^2 - a T v + a d = 0, the smaller root.
+        disc = max((a * t_total) ** 2 - 4 * a * d, 0.0)
+        v = (a * t_total - math.sqrt(disc)) / 2
+    return _sample_timeline(np.vstack([start, end]), np.zeros(2), v, a, np.arange(w + 1) * tau)
 
 
 def visit_order(start: np.ndarray, end: np.ndarray, points: np.ndarray) -> list[int]:
@@ -310,29 +320,62 @@ def visit_order(start: np.ndarray, end: np.ndarray, points: np.ndarray) -> list[
     return order
 
 
-def _sample_timeline(knots_m: np.ndarray, hold_s: np.ndarray, speed_mps: float, times_s: np.ndarray) -> np.ndarray:
-    """Positions at `times_s` of a vehicle flying the polyline `knots_m` at `speed_mps`, holding
-    hold_s[k] at knot k."""
-    t_knots = [0.0]
-    p_knots = [knots_m[0]]
+def _leg_time_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
+    """Rest-to-rest time over a leg: a trapezoid (or triangle) at the acceleration limit."""
+    if math.isinf(accel_mps2):
+        return length_m / speed_mps
+    if length_m >= speed_mps**2 / accel_mps2:
+        return length_m / speed_mps + speed_mps / accel_mps2
+    return 2 * math.sqrt(length_m / accel_mps2)
+
+
+def _leg_distance_m(t_s: np.ndarray, length_m: float, speed_mps: float, accel_mps2: float) -> np.ndarray:
+    """Distance flown after t_s on a rest-to-rest leg (see _leg_time_s)."""
+    total = _leg_time_s(length_m, speed_mps, accel_mps2)
+    t = np.clip(t_s, 0.0, total)
+    if math.isinf(accel_mps2):
+        return speed_mps * t
+    peak = min(speed_mps, math.sqrt(length_m * accel_mps2))
+    t_acc = peak / accel_mps2
+    up = 0.5 * accel_mps2 * np.minimum(t, t_acc) ** 2
+    cruise = peak * np.clip(t - t_acc, 0.0, total - 2 * t_acc)
+    down_t = np.clip(t - (total - t_acc), 0.0, t_acc)
+    down = peak * down_t - 0.5 * accel_mps2 * down_t**2
+    return np.minimum(up + cruise + down, length_m)
+
+
+def _sample_timeline(
+    knots_m: np.ndarray, hold_s: np.ndarray, speed_mps: float, accel_mps2: float, times_s: np.ndarray
+) -> np.ndarray:
+    """Positions at `times_s` of a vehicle flying the polyline `knots_m`, each leg rest to rest at
+    `speed_mps` and `accel_mps2`, holding hold_s[k] at knot k. Slot-average speeds then stay
+    within the speed limit and change by at most accel tau between slots."""
+    out = np.tile(knots_m[-1], (times_s.size, 1)).astype(float)
+    t0 = 0.0
+    done = np.zeros(times_s.size, dtype=bool)
     for k in range(len(knots_m)):
         if hold_s[k] > 0:
-            t_knots.append(t_knots[-1] + hold_s[k])
-            p_knots.append(knots_m[k])
+            sel = ~done & (times_s < t0 + hold_s[k])
+            out[sel] = knots_m[k]
+            done |= sel
+            t0 += hold_s[k]
         if k + 1 < len(knots_m):
-            leg = float(np.linalg.norm(knots_m[k + 1] - knots_m[k]))
-            t_knots.append(t_knots[-1] + leg / speed_mps)
-            p_knots.append(knots_m[k + 1])
-    t = np.asarray(t_knots)
-    p = np.asarray(p_knots)
-    tt = np.clip(times_s, 0.0, t[-1])
-    return np.column_stack([np.interp(tt, t, p[:, 0]), np.interp(tt, t, p[:, 1])])
+            seg = knots_m[k + 1] - knots_m[k]
+            length = float(np.linalg.norm(seg))
+            dur = _leg_time_s(length, speed_mps, accel_mps2) if length > 0 else 0.0
+            sel = ~done & (times_s < t0 + dur)
+            if length > 0 and sel.any():
+                frac = _leg_distance_m(times_s[sel] - t0, length, speed_mps, accel_mps2) / length
+                out[sel] = knots_m[k] + frac[:, None] * seg
+            done |= sel
+            t0 += dur
+    return out
 
 
 def visit_trajectory(scenario: Scenario) -> np.ndarray:
-    """A path through the sensors in the shortest order, flown at near V_max with the spare time
-    spent hovering over each sensor equally; detours shrunk toward the start-end line when the
-    path is longer than V_max T allows. (W + 1, 2)."""
+    """A path through the sensors in the shortest order, each leg flown rest to rest at near
+    V_max within the acceleration limit, the spare time spent hovering over each sensor equally;
+    detours shrunk toward the start-end line when the path takes longer than T. (W + 1, 2)."""
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
     sensors = scenario.sensor_positions_m()
@@ -348,23 +391,26 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
     def knots(alpha: float) -> np.ndarray:
         return np.vstack([start, proj + alpha * (pts - proj), end])
 
-    def length(alpha: float) -> float:
-        return float(np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1).sum())
+    accel = scenario.uavs.max_accel_mps2
+
+    def flight_s(alpha: float) -> float:
+        legs = np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1)
+        return float(sum(_leg_time_s(float(L), speed, accel) for L in legs if L > 0))
 
     alpha = 1.0
-    if length(1.0) > speed * t_total:
+    if flight_s(1.0) > t_total:
         lo, hi = 0.0, 1.0
         for _ in range(50):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if length(mid) <= speed * t_total else (lo, mid)
+            lo, hi = (mid, hi) if flight_s(mid) <= t_total else (lo, mid)
         alpha = lo
     kn = knots(alpha)
-    spare = max(t_total - length(alpha) / speed, 0.0)
+    spare = max(t_total - flight_s(alpha), 0.0)
     hold = np.zeros(len(kn))
     hold[1:-1] = spare / max(len(pts), 1)
     if len(pts) == 0:
         hold[0] = spare
-    return _sample_timeline(kn, hold, speed, np.arange(w + 1) * tau)
+    return _sample_timeline(kn, hold, speed, accel, np.arange(w + 1) * tau)
 
 
 def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -406,6 +452,16 @@ def check_feasible(scenario: Scenario) -> None:
             f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s x "
             f"{scenario.time.duration_s:g} s = {reach:.1f} m; raise uavs.max_speed_mps or the time slots"
         )
+    a = scenario.uavs.max_accel_mps2
+    if not math.isinf(a):
+        t_total, vmax = scenario.time.duration_s, scenario.uavs.max_speed_mps
+        reach_a = vmax * (t_total - vmax / a) if vmax / a <= t_total / 2 else a * t_total**2 / 4
+        if d > reach_a * (1 + 1e-12):
+            raise InfeasibleError(
+                f"acceleration: from rest to rest within {t_total:g} s at uavs.max_accel_mps2 = {a:g} m/s^2 and "
+                f"V_max = {vmax:g} m/s a UAV covers {reach_a:.1f} m, less than the start-to-end {d:.1f} m; "
+                f"raise the acceleration, the speed or the time slots"
+            )
     e_min = min_energy_j(scenario)
     if scenario.uavs.energy_budget_j < e_min:
         raise InfeasibleError(
@@ -473,6 +529,16 @@ class TrajectoryStep:
             Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
             K - quad >= lam,
         ]
+        a = s.uavs.max_accel_mps2
+        if not math.isinf(a):
+            # Slot speeds change by at most a tau; the vehicle starts and ends at rest, so the first
+            # and last slot average at most a tau / 2.
+            dv = a * tau / vmax
+            cons += [
+                cp.norm(V[1:] - V[:-1], axis=1) <= dv,
+                cp.norm(V[0]) <= dv / 2,
+                cp.norm(V[self.w - 1]) <= dv / 2,
+            ]
         return cp.Problem(cp.Maximize(lam), cons)
 
     def solve(self, positions_m: np.ndarray, schedule: np.ndarray) -> np.ndarray:
@@ -521,24 +587,34 @@ def _data_units(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
     return worst_case_rates_bps(scenario, positions_m[1:]) / scenario.radio.bandwidth_hz
 
 
-def _project_limits(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
-    """Remove solver round-off: scale any slot step that exceeds V_max tau by a hair back onto it.
+def _within_limits(scenario: Scenario, positions_m: np.ndarray) -> bool:
+    """Speed and acceleration limits of the slot model, exactly (no tolerance)."""
+    tau = scenario.time.slot_s
+    v = np.diff(positions_m, axis=0) / tau
+    if (np.linalg.norm(v, axis=1) > scenario.uavs.max_speed_mps).any():
+        return False
+    a = scenario.uavs.max_accel_mps2
+    if math.isinf(a):
+        return True
+    return bool(
+        (np.linalg.norm(np.diff(v, axis=0), axis=1) <= a * tau).all()
+        and np.linalg.norm(v[0]) <= a * tau / 2
+        and np.linalg.norm(v[-1]) <= a * tau / 2
+    )
 
-    Clarabel's answers satisfy the constraints to about 1e-8 relative; the output must hold them
-    exactly. Steps are shrunk toward the straight chord between fixed ends by a tiny blend."""
-    vmax_step = scenario.uavs.max_speed_mps * scenario.time.slot_s
-    steps = np.linalg.norm(np.diff(positions_m, axis=0), axis=1)
-    worst = steps.max() / vmax_step if steps.size else 0.0
-    if worst <= 1.0:
+
+def _project_limits(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
+    """Remove solver round-off: Clarabel's answers meet the constraints to about 1e-8 relative,
+    the output must meet them exactly. The straight trapezoid meets them (checked up front) and
+    the limits are convex, so a blend of the two does; the largest feasible blend weight, found
+    by bisection, is 1 - O(1e-8)."""
+    if _within_limits(scenario, positions_m):
         return positions_m
     line = straight_trajectory(scenario)
-    # The chord is feasible (checked up front) and a blend of feasible paths is feasible, so the
-    # largest feasible blend weight is found by bisection; it is 1 - O(1e-8).
     lo, hi = 0.0, 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        cand = mid * positions_m + (1 - mid) * line
-        lo, hi = (mid, hi) if (np.linalg.norm(np.diff(cand, axis=0), axis=1) <= vmax_step).all() else (lo, mid)
+        lo, hi = (mid, hi) if _within_limits(scenario, mid * positions_m + (1 - mid) * line) else (lo, mid)
     return lo * positions_m + (1 - lo) * line
 
 
@@ -585,7 +661,10 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     unit_bits = scenario.radio.bandwidth_hz * tau
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
-    fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start))))
+    if math.isinf(scenario.uavs.max_accel_mps2):
+        fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start))))
+    else:  # mixing two speeds jumps between them; the trapezoid is near the least energy anyway
+        fallback = straight_trajectory(scenario)
     inits = {
         "visit": _fit_energy(scenario, visit_trajectory(scenario), fallback),
         "straight": _fit_energy(scenario, straight_trajectory(scenario), fallback),

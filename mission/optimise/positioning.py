@@ -841,6 +841,9 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     s_sep1 = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)]
     pairs = list(itertools.combinations(range(a), 2))
     s_pair = [cp.Variable(w_count + 1, nonneg=True) for _ in pairs]
+    accel = sc.uavs.max_accel_mps2
+    limit_accel = not math.isinf(accel) and w_count >= 2
+    s_acc = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)] if limit_accel else []
     p_step = cp.Parameter((w_count, 2))
     p_acc = cp.Parameter((max(w_count - 1, 1), 2))
     p_mask = cp.Parameter((w_count + 1, 2))
@@ -860,6 +863,17 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
         if w_count >= 2:
             obj = obj + cp.sum_squares(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc)
         obj = obj + slack_weight * (cp.sum(s_speed[n]) + cp.sum(s_sep1[n]))
+        if limit_accel:
+            # Same slot model as UAV 1's: slot speeds change by at most a tau, and the UAV starts
+            # and ends at rest (first and last slot average at most a tau / 2). In metres per slot.
+            dv = accel * sc.time.slot_s**2 * (1 - 1e-6)
+            step = o[n][1:] - o[n][:-1] + p_step
+            cons += [
+                cp.norm(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc, 2, axis=1) <= dv + s_acc[n][1:-1],
+                cp.norm(step[0]) <= dv / 2 + s_acc[n][0],
+                cp.norm(step[w_count - 1]) <= dv / 2 + s_acc[n][w_count],
+            ]
+            obj = obj + slack_weight * cp.sum(s_acc[n])
     for q, (i, j) in enumerate(pairs):
         cons.append(cp.sum(cp.multiply(p_ep[q], o[i] - o[j]), axis=1) >= sep - s_pair[q])
         obj = obj + slack_weight * cp.sum(s_pair[q])
@@ -892,6 +906,7 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
             "speed": max(float(np.max(s.value)) for s in s_speed),
             "separation from UAV 1": max(float(np.max(s.value)) for s in s_sep1),
             "separation between auxiliaries": max((float(np.max(s.value)) for s in s_pair), default=0.0),
+            "acceleration": max((float(np.max(s.value)) for s in s_acc), default=0.0),
         }
         last = worst
         if max(worst.values()) <= 1e-7:

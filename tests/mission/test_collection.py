@@ -158,3 +158,25 @@ def test_cli_infeasible_writes_nothing(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert "energy" in err and "Traceback" not in err
     assert not (out / "plan.json").exists()
+
+
+def test_acceleration_limit_holds_and_costs_data(paper_scenario, paper_result) -> None:
+    s = paper_scenario.with_values(uavs={"max_accel_mps2": 2.5})
+    r = solve_collection(s)
+    u = r.positions_m
+    v = [(u[w] - u[w - 1]) / 1.0 for w in range(1, 101)]
+    dv = [math.hypot(*(v[k] - v[k - 1])) for k in range(1, 100)]
+    assert max(dv) <= 2.5 * 1.0
+    # At rest before the first slot and after the last: half a slot of acceleration at most.
+    assert math.hypot(*v[0]) <= 1.25 and math.hypot(*v[-1]) <= 1.25
+    assert max(math.hypot(*x) for x in v) <= 30.0
+    # A limit can only cost data, and the paper's 0 -> 30 m/s in one slot is now out of reach.
+    assert r.min_data_bits < paper_result.min_data_bits
+    assert r.min_data_bits >= s.sensors.min_data_bits
+
+
+def test_acceleration_reach_is_checked_up_front(paper_scenario) -> None:
+    # From rest to rest at 0.3 m/s^2 in 100 s a UAV covers at most a T^2 / 4 = 750 m < 1000 m.
+    s = paper_scenario.with_values(uavs={"max_accel_mps2": 0.3})
+    with pytest.raises(InfeasibleError, match="acceleration: .* covers 750.0 m"):
+        solve_collection(s)
