@@ -81,6 +81,9 @@ class ReplayResult:
     wall_s: float  # whole replay: process start to flight logs read
     start_wall_s: float  # process start until every vehicle answered
     flight_wall_s: float  # mission start until every UAV was done
+    upload_wall_s: float  # concurrent upload and readback of every mission
+    takeoff_wall_s: float  # GUIDED, arm, take-off, climb to altitude
+    validate_wall_s: float  # stopping the vehicles, reading the logs, the checks (and the plot)
     flown_sim_s: float  # simulated seconds from mission start to the last log line, longest UAV
     achieved_speedup: float  # flown_sim_s / flight_wall_s: what the vehicles' clocks achieved
     start_spread_s: float  # largest difference between the UAVs' mission-start instants, simulated s
@@ -424,7 +427,9 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         gcs.wait(lambda: all(v.heard and v.status != mavlink.MAV_STATE_BOOT for v in vehicles), 15.0, "every vehicle's heartbeat")
         t_ready = time.monotonic()
         progress(f"all vehicles up after {t_ready - t0:.2f} s; uploading")
+        t_up = time.monotonic()
         _upload_all(vehicles, gcs, progress)
+        t_armed = time.monotonic()
         alt = float(plan.uavs[0].altitude_m)
         gcs.command(0, (), timeout_s=config.command_timeout_s, name="GUIDED mode", set_mode=GUIDED)
         gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), timeout_s=config.command_timeout_s, name="arming")
@@ -456,6 +461,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
             gcs.pump(0.005)
     finally:
         _stop(vehicles)
+    t_stop = time.monotonic()
     progress(f"flown in {t_end - t_start:.2f} s wall; validating")
     frame = GeoFrame(lat0_deg=home.lat_deg, lon0_deg=home.lon_deg)
     flown: list[FlownUav] = []
@@ -487,6 +493,9 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         wall_s=wall,
         start_wall_s=t_ready - t0,
         flight_wall_s=t_end - t_start,
+        upload_wall_s=t_armed - t_up,
+        takeoff_wall_s=t_start - t_armed,
+        validate_wall_s=time.monotonic() - t_end,
         flown_sim_s=sim,
         achieved_speedup=sim / (t_end - t_start) if t_end > t_start else float("nan"),
         start_spread_s=spread,

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from sitl_mock.flight import Frame
 
 # WGS84 mean radius; the fallback only needs to be self-consistent.
@@ -57,6 +59,10 @@ class GeoFrame:
     def to_global_deg(self, x_m: float, y_m: float) -> tuple[float, float]:
         ll = self._frame().to_wgs84([x_m, y_m])
         return float(ll[0]), float(ll[1])
+
+    def to_local_m_array(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
+        """Vectorised to_local_m: (K,) latitudes and longitudes -> (K, 2) metres."""
+        return self._frame().to_local(np.stack([np.asarray(lat_deg, float), np.asarray(lon_deg, float)], axis=-1)).reshape(-1, 2)
 
 
 def local_frame(lat0_deg: float, lon0_deg: float) -> Frame:

@@ -142,7 +142,11 @@ def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame, start_s: float 
         raise ValueError(f"uav {uav_id}: the flight log has no mission start")
     own_start = log.mission_start_s
     start = own_start if start_s is None else start_s
-    xy = np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(log.lat_deg, log.lon_deg)], dtype=float).reshape(-1, 2)
+    many = getattr(frame, "to_local_m_array", None)  # vectorised when the frame has it
+    if many is not None:
+        xy = np.asarray(many(log.lat_deg, log.lon_deg), dtype=float).reshape(-1, 2)
+    else:
+        xy = np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(log.lat_deg, log.lon_deg)], dtype=float).reshape(-1, 2)
     mission = log.mission_at(start)
     arrivals: dict[int, float] = {}
     for e in log.events:

@@ -1,0 +1,87 @@
+"""The mock copter process over real UDP on loopback (port 16050): refusals said in STATUSTEXT,
+modes in HEARTBEAT, options checked."""
+
+from __future__ import annotations
+
+import select
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs.link import Link
+from sitl_mock.copter import main
+from sitl_mock.log import read_flight_log
+
+PORT = 16050
+
+
+@pytest.fixture
+def vehicle(tmp_path: Path) -> Iterator[tuple[Link, Path]]:
+    log = tmp_path / "flight.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl_mock.copter", "--listen", f"udpin:127.0.0.1:{PORT}", "--sysid", "3", "--speedup", "20", "--log", str(log)],
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stderr is not None
+    assert b"listening on" in proc.stderr.readline()
+    link = Link(f"udpout:127.0.0.1:{PORT}")
+    try:
+        yield link, log
+    finally:
+        link.close()
+        proc.terminate()
+        proc.wait(timeout=5)
+        proc.stderr.close()
+
+
+def exchange(link: Link, msg, until, timeout_s: float = 3.0) -> list:
+    """Send msg (re-sending our heartbeat so the vehicle knows us), collect until until(seen)."""
+    link.heartbeat()
+    link.send(msg)
+    seen: list = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not until(seen):
+        select.select([link.fileno()], [], [], 0.05)
+        seen += link.receive()
+    return seen
+
+
+def acked(cmd: int):
+    return lambda seen: any(m.get_type() == "COMMAND_ACK" and m.command == cmd for m in seen)
+
+
+def test_refusals_over_udp_say_why_and_modes_show_in_the_heartbeat(vehicle) -> None:
+    link, log = vehicle
+    arm = mavlink.MAVLink_command_long_message(3, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    seen = exchange(link, arm, acked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM))
+    (ack,) = [m for m in seen if m.get_type() == "COMMAND_ACK"]
+    assert ack.result == mavlink.MAV_RESULT_FAILED
+    assert "PreArm: no mission loaded" in [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+    start = mavlink.MAVLink_command_long_message(3, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+    seen = exchange(link, start, acked(mavlink.MAV_CMD_MISSION_START))
+    assert [m.result for m in seen if m.get_type() == "COMMAND_ACK"] == [mavlink.MAV_RESULT_FAILED]
+    assert any("disarmed" in m.text for m in seen if m.get_type() == "STATUSTEXT")
+    seen = exchange(link, mavlink.MAVLink_set_mode_message(3, 1, mavlink.COPTER_MODE_GUIDED), lambda s: any(m.get_type() == "HEARTBEAT" and m.custom_mode == 4 for m in s))
+    hb = [m for m in seen if m.get_type() == "HEARTBEAT"][-1]
+    assert hb.custom_mode == mavlink.COPTER_MODE_GUIDED and hb.type == mavlink.MAV_TYPE_QUADROTOR
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    positions = [m for m in seen if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert positions and positions[-1].lat == -353632610 and positions[-1].relative_alt == 0
+    # the flight log has the mode change with its simulated time
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and not read_flight_log(log).events_of("mode"):
+        time.sleep(0.05)
+    (mode,) = read_flight_log(log).events_of("mode")
+    assert mode.detail == "GUIDED" and mode.t_s > 0
+
+
+def test_bad_options_are_exit_status_2(capsys) -> None:
+    assert main(["--speedup", "0"]) == 2
+    assert main(["--home", "91,0,0"]) == 2
+    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 1}", "--propulsion", "warp=9"]) == 2
+    assert "warp=9" in capsys.readouterr().err
