@@ -6,9 +6,9 @@ flight, logs read, validation), its parts, the achieved speed-up of the flight (
 seconds per wall second), the spread of the mission starts, and the checks that failed. The goal
 (issue 6): under 5 s wall at --speedup 50 or more with every check passing.
 
-The missions are flown as written (--accel-mps2 1000): the paper's plan changes speed by up to
-30 m/s within one slot. Run: python benchmarks/bench_replay.py [--speedups 50,100] [--accel 1000]
-[--base-port 16500]
+The vehicles' acceleration bound is the replay's default (the plan has none: the missions are
+flown as written, 1000 m/s^2; the paper's plan changes speed by up to 30 m/s within one slot).
+Run: python benchmarks/bench_replay.py [--speedups 50,100] [--accel A] [--base-port 16500]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from sitl_mock.validate import failed
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedups", default="50,100", help="comma-separated speed-ups (default %(default)s)")
-    ap.add_argument("--accel", type=float, default=1000.0, help="the vehicles' acceleration bound, m/s^2 (default %(default)g)")
+    ap.add_argument("--accel", type=float, default=None, help="the vehicles' acceleration bound, m/s^2 (default: the replay's)")
     ap.add_argument("--base-port", type=int, default=16500)
     ap.add_argument("--repeat", type=int, default=1, help="replays per speed-up (the best wall time is shown)")
     args = ap.parse_args()

@@ -50,6 +50,9 @@ REPLAY_FORMAT = "wsn-mission-replay"
 REPLAY_VERSION = 1
 DEFAULT_BASE_PORT = 14550
 PORT_STEP = 10  # DESIGN.md section 4: vehicle i on 14550 + 10 i
+#: A bound far above any speed step of a mission (a plan without an acceleration limit changes
+#: speed by up to V_max within one slot): speed changes take a tick (0.02 s) or less.
+AS_WRITTEN_ACCEL_MPS2 = 1000.0
 GUIDED = mavlink.COPTER_MODE_GUIDED
 
 Progress = Callable[[str], None]
@@ -67,7 +70,9 @@ class ReplayConfig:
     speedup: float = 100.0
     base_port: int = DEFAULT_BASE_PORT
     host: str = "127.0.0.1"
-    accel_mps2: float = 2.5
+    # The vehicles' acceleration bound; None: the plan's own (scenario uavs.max_accel_mps2), or,
+    # when the plan has none (the paper's), AS_WRITTEN_ACCEL_MPS2: the missions flown as written.
+    accel_mps2: float | None = None
     wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
     options: Options = field(default_factory=Options)
     plot: bool = True
@@ -161,6 +166,13 @@ def _propulsion_args(p: Propulsion) -> list[str]:
     return out
 
 
+def _accel_mps2(cfg: ReplayConfig, plan: Plan) -> float:
+    if cfg.accel_mps2 is not None:
+        return cfg.accel_mps2
+    a = plan.scenario.uavs.max_accel_mps2
+    return a if math.isfinite(a) else AS_WRITTEN_ACCEL_MPS2
+
+
 def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_s: float) -> None:
     v.stderr_path = work / f"uav{v.uav_id}.stderr"
     argv = [
@@ -177,7 +189,7 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         str(v.log_path),
         f"--home={v.home[0]!r},{v.home[1]!r},{v.home[2]!r}",  # "=": a negative latitude is not an option
         "--accel-mps2",
-        repr(cfg.accel_mps2),
+        repr(_accel_mps2(cfg, plan)),
         f"--clock-origin={clock_origin_s!r}",
         *_propulsion_args(plan.scenario.propulsion),
     ]
@@ -412,7 +424,10 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
             _Vehicle(uav_id=u.id, sysid=i + 1, port=config.base_port + PORT_STEP * i, mission=items, home=(lat, lon, home.alt_m), log_path=log_path)
         )
     t0 = time.monotonic()
-    progress(f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup {config.speedup:g}")
+    progress(
+        f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup "
+        f"{config.speedup:g}, acceleration bound {_accel_mps2(config, plan):g} m/s^2"
+    )
     gcs = _Gcs(vehicles, t0, config.speedup)
     try:
         for v in vehicles:
@@ -527,7 +542,7 @@ def _report_json(
         "passed": not failed(checks),
         "failed": [f"{c.name} ({c.subject})" for c in failed(checks)],
         "speedup": config.speedup,
-        "accel_mps2": config.accel_mps2,
+        "accel_mps2": _accel_mps2(config, plan),
         "wall_s": round(wall_s, 4),
         "start_wall_s": round(start_s, 4),
         "flight_wall_s": round(flight_s, 4),

@@ -30,7 +30,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dir", metavar="DIR", help="folder with plan.json and the exported uav<N>.waypoints (and wakeup.csv)")
     p.add_argument("--speedup", type=_positive, default=100.0, help="simulated seconds per wall second (default %(default)g)")
     p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="UDP port of UAV 1; UAV i uses base + 10 (i - 1) (default %(default)s)")
-    p.add_argument("--accel-mps2", type=_positive, default=2.5, help="the vehicles' acceleration bound (default %(default)g, WPNAV_ACCEL)")
+    p.add_argument(
+        "--accel-mps2",
+        type=_positive,
+        default=None,
+        help="the vehicles' acceleration bound (default: the plan's uavs.max_accel_mps2, or 1000 = as written "
+        "when it has none; 2.5 flies like a stock ArduCopter)",
+    )
     p.add_argument("--timing-tolerance", type=_positive, default=1.0, metavar="S", help="arrival time limit at POPs and waypoints (default %(default)g s)")
     p.add_argument("--wait-landing", action="store_true", help="fly on until every UAV has landed and disarmed")
     p.add_argument("--no-plot", action="store_true", help="do not draw replay.png")

@@ -88,7 +88,8 @@ PLAN_WITHOUT_MARGIN = {"range", "separation"}
 def test_the_built_in_scenario_plan_replays(tmp_path: Path) -> None:
     assert main(["plan", "-o", str(tmp_path), "-q"]) == 0  # plans and exports the missions
     plan = Plan.load(tmp_path / "plan.json")
-    code, report = replay(tmp_path, 16240, "--accel-mps2", AS_WRITTEN_ACCEL)
+    code, report = replay(tmp_path, 16240)  # the plan has no acceleration limit: flown as written
+    assert report["accel_mps2"] == 1000.0
     names = {c["name"] for c in report["checks"]}
     assert {"timing", "speed", "energy", "wake-up", "data"} <= names
     if len(plan.uavs) > 1:
@@ -103,7 +104,7 @@ def test_the_built_in_scenario_plan_replays(tmp_path: Path) -> None:
 
 def test_at_arducopters_acceleration_the_paper_speeds_miss_their_times(tmp_path: Path, capsys) -> None:
     out = write_dir(tmp_path, synthetic_plan(uavs=1))  # 25 m/s legs with 3 s speed ramps
-    code, report = replay(out, 16360, "--no-plot")  # default --accel-mps2 2.5
+    code, report = replay(out, 16360, "--no-plot", "--accel-mps2", "2.5")  # a stock ArduCopter's WPNAV_ACCEL
     assert code == 1
     bad = failed(report)
     assert ("timing", "uav 1") in bad
