@@ -237,7 +237,11 @@ class Autopilot:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         else:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-        result = self._command(int(msg.command), tuple(float(v) for v in p))
+        try:
+            result = self._command(int(msg.command), tuple(float(v) for v in p))
+        except (ValueError, OverflowError):  # NaN or infinite where a number of items or a mode is due
+            self._text(f"Command {int(msg.command)}: invalid parameter", mavlink.MAV_SEVERITY_WARNING)
+            result = DENIED
         self._ack(int(msg.command), result, msg)
         return self._take()
 

@@ -476,6 +476,8 @@ class FlightModel:
         else:
             x, y = self.frame.to_local_m(item.lat_deg, item.lon_deg)
         alt = 0.0 if item.command == MAV_CMD_NAV_LAND else float(item.z)
+        if not math.isfinite(alt):  # a NaN altitude (the wire allows it) keeps the current one
+            alt = self._alt
         return x, y, alt
 
     def _stops_at(self, index: int) -> bool:

@@ -228,7 +228,8 @@ def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: 
             continue
         out.append(ItemMatch(seq=it.seq, boundary=match, distance_m=float(d[match])))
         hold = float(it.param1) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
-        pointer = min(match + int(round(hold / slot_s)), n - 1)
+        hold = hold if math.isfinite(hold) and hold > 0 else 0.0
+        pointer = min(match + int(round(min(hold, n * slot_s) / slot_s)), n - 1)
         prev_xy, prev_hold = xy, hold > 0
     return out
 

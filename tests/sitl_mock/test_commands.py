@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -163,3 +165,21 @@ def test_start_happens_at_the_commands_own_simulated_time() -> None:
     command(a, mavlink.MAV_CMD_MISSION_START, now=101.0)
     command(b, mavlink.MAV_CMD_MISSION_START, now=101.0)
     assert a.flight.state.t_s == pytest.approx(b.flight.state.t_s, abs=0.021)
+
+
+def test_garbage_parameters_never_break_the_autopilot() -> None:
+    # Every command the autopilot knows, with NaN, infinities and huge values: an ACK each
+    # time, never an exception (an exception would end the vehicle's loop).
+    ap = autopilot()
+    ap.mission_accepted(MISSION, 100.0)
+    rng = np.random.default_rng(5)
+    values = [float("nan"), float("inf"), -float("inf"), 1e30, -1e30, 0.0, 1.0, 4.0, 21196.0]
+    cmds = [400, 176, 22, 300, 224, 31999]
+    now = 100.0
+    for _ in range(300):
+        now += 0.01
+        p = [float(v) for v in rng.choice(values, 7)]
+        result, _ = command(ap, int(rng.choice(cmds)), *p, now=now)
+        assert result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED)
+        ap.step(now)
+    assert math.isfinite(ap.flight.state.energy_j) and math.isfinite(ap.flight.state.x_m)
