@@ -570,9 +570,10 @@ def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path) -> Path:
     period = plan.slots * plan.slot_s
     for k, (u, f) in enumerate(zip(plan.uavs, flown)):
         c = colours[k % len(colours)]
-        ax.plot(u.positions_m[:, 0], u.positions_m[:, 1], "--", color=c, lw=1, label=f"uav {u.id} planned")
         span = (f.t_s >= 0) & (f.t_s <= (f.end_s if f.end_s is not None else period) + 1e-9)
-        ax.plot(f.xy_m[span, 0], f.xy_m[span, 1], "-", color=c, lw=1.6, alpha=0.8, label=f"uav {u.id} flown")
+        # flown wide and pale underneath, planned thin and dashed on top: where they agree both show
+        ax.plot(f.xy_m[span, 0], f.xy_m[span, 1], "-", color=c, lw=4, alpha=0.35, label=f"uav {u.id} flown")
+        ax.plot(u.positions_m[:, 0], u.positions_m[:, 1], "--", color=c, lw=1, zorder=3, label=f"uav {u.id} planned")
     centres = np.array([s.estimate_m for s in plan.sensors]).reshape(-1, 2)
     ax.scatter(centres[:, 0], centres[:, 1], marker="^", color="k", zorder=3, label="sensors")
     for s in plan.sensors:
