@@ -143,8 +143,11 @@ def test_an_auxiliary_pushed_80_m_away_fails_range(tmp_path: Path, gentle: Plan,
         uav2[i] = replace(uav2[i], x=deg_to_e7(lat), y=deg_to_e7(lon))
     write_waypoints(out / "uav2.waypoints", uav2)
 
-    code, report = replay(out, 16280, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot")
+    code, report = replay(out, 16280, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot", "--wait-landing")
     assert code == 1
+    for i in (1, 2, 3):  # flown to touchdown: every vehicle landed and disarmed itself
+        kinds = [json.loads(line).get("kind") for line in (out / "replay" / f"uav{i}.jsonl").read_text().splitlines()]
+        assert kinds.index("landed") < kinds.index("disarmed")
     bad = failed(report)
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     assert ("range", "uav 2") in bad and by["range", "uav 2"]["value"] > 80.0
