@@ -16,7 +16,6 @@ from mission.export import export_plan
 from mission.export.waypoints import read_waypoints, write_waypoints
 from mission.geo import LocalFrame
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, deg_to_e7
-from mission.models import worst_case_crlb_m2
 from mission.plan import Plan
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mission"))
