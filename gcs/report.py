@@ -73,3 +73,412 @@ def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str],
     fig.suptitle(f"{title}: {len(rows)} runs")
     fig.tight_layout()
     return _save(fig, path)
+
+
+# --- the reproduction ---------------------------------------------------------------------------------
+
+from dataclasses import dataclass, field  # noqa: E402
+
+from mission.studies import (  # noqa: E402
+    Claim,
+    CollectionStudy,
+    Convergence,
+    DistanceStudy,
+    NoiseStudy,
+    PositioningStudy,
+    PowerCurve,
+    ReproductionSettings,
+    SimpleCase,
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Reproduction:
+    """Everything the report shows: the studies' numbers, the claims, the runs behind them."""
+
+    settings: ReproductionSettings
+    power: PowerCurve
+    distance: DistanceStudy
+    simple: SimpleCase
+    deployments: tuple[CollectionStudy, ...]
+    horizons: tuple[CollectionStudy, ...]
+    energies: tuple[CollectionStudy, ...]
+    failed_energies: tuple[tuple[float, str], ...]  # (E_max, error) of E_max runs that did not plan
+    positioning: PositioningStudy
+    convergence: Convergence
+    noise: NoiseStudy
+    claims: tuple[Claim, ...]
+    e_min_j: float
+    rows: tuple[Mapping[str, str], ...]  # results rows of the sweep runs
+    wall_s: float
+    workers: str
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _circle(ax: Any, c: np.ndarray, r: float, **kw: Any) -> None:
+    t = np.linspace(0, 2 * np.pi, 80)
+    ax.plot(c[0] + r * np.cos(t), c[1] + r * np.sin(t), **kw)
+
+
+def _sensors(ax: Any, sensors: np.ndarray, r: float) -> None:
+    ax.scatter(sensors[:, 0], sensors[:, 1], marker="^", color="k", zorder=5, label="sensors")
+    for j, s in enumerate(sensors):
+        _circle(ax, s, r, color="k", lw=0.6, alpha=0.5)
+        ax.annotate(f"S{j + 1}", s, textcoords="offset points", xytext=(4, 4), fontsize=8)
+
+
+def fig_power(p: PowerCurve, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(p.speed_mps, p.total_w, "k", lw=2, label="total")
+    ax.plot(p.speed_mps, p.blade_w, label="blade profile")
+    ax.plot(p.speed_mps, p.induced_w, label="induced")
+    ax.plot(p.speed_mps, p.parasitic_w, label="parasitic")
+    ax.scatter([p.min_power_speed_mps], [p.min_power_w], color="k", zorder=5)
+    ax.set_xlabel("speed V (m/s)")
+    ax.set_ylabel("power (W)")
+    ax.set_title("Fig. 2: propulsion power")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_distance(d: DistanceStudy, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(d.distance_m, d.rmse_m, "o-", label=f"RMSE, Monte Carlo ({d.trials} trials)")
+    ax.plot(d.distance_m, d.sqrt_crlb_m, "s--", label="sqrt(CRLB)")
+    x = np.linspace(d.distance_m.min(), d.distance_m.max(), 100)
+    ax.plot(x, np.polyval(d.linear_coef, x), ":", label=f"linear fit, R$^2$ = {d.linear_r2:.3f}")
+    ax.plot(x, np.polyval(d.quadratic_coef, x), "-.", label=f"quadratic fit, R$^2$ = {d.quadratic_r2:.3f}")
+    ax.set_xlabel("horizontal distance UAV 1 - sensor (m)")
+    ax.set_ylabel("positioning error (m)")
+    ax.set_title(f"Fig. 3: RMSE vs distance (sigma = {d.range_noise_std_m:g} m)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_simple(s: SimpleCase, r_u: float, path: Path) -> Path:
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
+    _circle(a, s.uav1_m, s.max_range_m, color="tab:blue", ls="--", lw=0.8, label="R_max around UAV 1")
+    _circle(a, s.sensor_m, r_u, color="k", lw=0.8)
+    a.scatter(*s.sensor_m, marker="^", color="k", label="sensor")
+    a.scatter(*s.pops_m[0], s=60, color="tab:blue", label="UAV 1 POP")
+    a.scatter(s.pops_m[1:, 0], s.pops_m[1:, 1], s=60, color="tab:orange", label="auxiliary POPs")
+    a.set_aspect("equal")
+    a.set_xlabel("x (m)")
+    a.set_ylabel("y (m)")
+    a.set_title(f"Fig. 5(a): optimal POPs, CRLB {s.crlb_m2:.2f} m$^2$")
+    a.legend(fontsize=8)
+    a.grid(alpha=0.3)
+    b.plot(np.arange(s.history_cost.size), s.history_cost)
+    b.set_xlabel("PSO iteration")
+    b.set_ylabel("best cost: worst-case CRLB (m$^2$)")
+    b.set_title("Fig. 5(b): convergence")
+    b.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_deployment(c: CollectionStudy, r_u: float, number: int, path: Path) -> Path:
+    fig, (a, b, r) = plt.subplots(1, 3, figsize=(16, 4.5))
+    u = c.positions_m
+    a.plot(u[:, 0], u[:, 1], ".-", ms=3, label="UAV 1")
+    a.plot([u[0, 0], u[-1, 0]], [u[0, 1], u[-1, 1]], ":", color="gray", label="straight line")
+    _sensors(a, c.sensors_m, r_u)
+    a.set_aspect("equal")
+    a.set_title(f"Fig. {number}(a): UAV 1 trajectory ({c.label})")
+    a.set_xlabel("x (m)")
+    a.set_ylabel("y (m)")
+    a.legend(fontsize=8)
+    t = (np.arange(c.sensor_per_slot.size) + 0.5) * c.slot_s
+    b.step(t, c.sensor_per_slot, where="mid")
+    b.set_yticks(range(0, c.sensors_m.shape[0] + 1))
+    b.set_yticklabels(["none"] + [f"S{j + 1}" for j in range(c.sensors_m.shape[0])])
+    b.set_xlabel("t (s)")
+    b.set_title(f"Fig. {number}(b): schedule (slots: {', '.join(str(int(x)) for x in c.slots_per_sensor)})")
+    b.grid(alpha=0.3)
+    for j in range(c.rates_bps.shape[0]):
+        r.plot(t, c.rates_bps[j] / 1e6, lw=0.7, alpha=0.5, label=f"S{j + 1} (if served)")
+    r.plot(t, c.rate_bps / 1e6, "k", lw=1.5, label="served")
+    r.set_xlabel("t (s)")
+    r.set_ylabel("worst-case rate (Mbit/s)")
+    r.set_title(f"Fig. {number}(c): instantaneous rate")
+    r.legend(fontsize=7)
+    r.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_trajectories(studies: Sequence[CollectionStudy], labels: Sequence[str], r_u: float, title: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for c, lab in zip(studies, labels):
+        ax.plot(c.positions_m[:, 0], c.positions_m[:, 1], ".-", ms=2, label=lab)
+    if studies:
+        _sensors(ax, studies[0].sensors_m, r_u)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_data(horizons: Sequence[CollectionStudy], labels: Sequence[str], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    m = horizons[0].data_bits.size if horizons else 0
+    width = 0.8 / max(len(horizons), 1)
+    for k, (c, lab) in enumerate(zip(horizons, labels)):
+        x = np.arange(m) + (k - (len(horizons) - 1) / 2) * width
+        bars = ax.bar(x, c.data_bits / 1e6, width, label=f"{lab} (mean {c.data_bits.mean() / 1e6:.0f})")
+        ax.axhline(c.data_bits.mean() / 1e6, color=bars.patches[0].get_facecolor(), ls="--", lw=0.8)
+    ax.set_xticks(np.arange(m))
+    ax.set_xticklabels([f"S{j + 1}" for j in range(m)])
+    ax.set_ylabel("data uploaded (Mbit, worst case)")
+    ax.set_title("Fig. 9: data per sensor and the mean (dashed)")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig_speeds(energies: Sequence[CollectionStudy], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for c in energies:
+        t = (np.arange(c.speeds_mps.size) + 0.5) * c.slot_s
+        ax.plot(t, c.speeds_mps, label=f"E_max {c.energy_budget_j / 1e3:.1f} kJ (mean {c.mean_speed_mps:.1f} m/s)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("UAV 1 speed (m/s)")
+    ax.set_title("Fig. 11: UAV 1 speed for different E_max")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    for n in range(p.positions_m.shape[0]):
+        ax.plot(p.positions_m[n, :, 0], p.positions_m[n, :, 1], lw=1, label=f"UAV {n + 1}")
+    for m in range(p.pops_m.shape[0]):
+        pts = p.pops_m[m]
+        ax.plot(np.append(pts[:, 0], pts[0, 0]), np.append(pts[:, 1], pts[0, 1]), "k-", lw=0.6)
+        ax.scatter(pts[:, 0], pts[:, 1], s=25, color="red", zorder=6, label="POPs" if m == 0 else None)
+    _sensors(ax, p.sensors_m, r_u)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"Fig. 12: trajectories and POPs (mean CRLB {p.mean_crlb_m2:.2f} m$^2$)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_convergence(c: Convergence, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r, h in enumerate(c.history_cost):
+        ax.plot(h, lw=2 if r == c.best_restart else 0.8, label=f"swarm {r + 1}" + (" (best)" if r == c.best_restart else ""))
+    ax.axhline(c.final_mean_crlb_m2, color="k", ls="--", lw=0.8, label=f"after polish {c.final_mean_crlb_m2:.2f}")
+    ax.set_yscale("log")
+    ax.set_xlabel("PSO iteration")
+    ax.set_ylabel("best cost: mean CRLB + penalties (m$^2$)")
+    ax.set_title("Fig. 13: convergence of sub-problem 2")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_noise(n: NoiseStudy, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for j in range(n.rmse_m.shape[1]):
+        line, = ax.plot(n.noise_std_m, n.rmse_m[:, j], "o-", ms=3, label=f"S{j + 1}")
+        ax.plot(n.noise_std_m, n.sqrt_crlb_m[:, j], "--", lw=0.7, color=line.get_color())
+    ax.plot(n.noise_std_m, n.mean_rmse_m, "k-", lw=2, label="mean")
+    ax.axhline(1.0, color="gray", ls=":", label="1 m")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("range-difference noise sigma (m)")
+    ax.set_ylabel("RMSE (m); dashed: sqrt(CRLB)")
+    ax.set_title(f"Fig. 14: error vs noise ({n.trials} trials)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
+FIGURES: tuple[tuple[str, str], ...] = (
+    ("fig02_power.png", "Fig. 2: propulsion power and its three parts against speed"),
+    ("fig03_rmse_distance.png", "Fig. 3: RMSE and sqrt(CRLB) against the UAV 1-sensor distance"),
+    ("fig05_simple_case.png", "Fig. 5: simple case, optimal POPs and PSO convergence"),
+    ("fig06_deployment1.png", "Fig. 6: deployment 1, trajectory, schedule, rate"),
+    ("fig07_deployment2.png", "Fig. 7: deployment 2, trajectory, schedule, rate"),
+    ("fig08_trajectories_T.png", "Fig. 8: UAV 1 trajectories for T = 50, 100, 200 s"),
+    ("fig09_data_T.png", "Fig. 9: data per sensor and the mean for each T"),
+    ("fig10_trajectories_Emax.png", "Fig. 10: UAV 1 trajectories for different E_max"),
+    ("fig11_speed_Emax.png", "Fig. 11: UAV 1 speed for different E_max"),
+    ("fig12_all_uavs.png", "Fig. 12: all UAVs' trajectories and POPs"),
+    ("fig13_convergence.png", "Fig. 13: PSO convergence on the paper scenario"),
+    ("fig14_error_noise.png", "Fig. 14: positioning error against noise"),
+)
+
+
+def draw_figures(r: Reproduction, out: Path, r_u: float) -> list[Path]:
+    t_labels = [f"T = {c.positions_m.shape[0] - 1} slots" for c in r.horizons]
+    e_labels = [f"E_max {c.energy_budget_j / 1e3:.1f} kJ" + (" (binds)" if c.energy_active else "") for c in r.energies]
+    names = [n for n, _ in FIGURES]
+    return [
+        fig_power(r.power, out / names[0]),
+        fig_distance(r.distance, out / names[1]),
+        fig_simple(r.simple, r_u, out / names[2]),
+        fig_deployment(r.deployments[0], r_u, 6, out / names[3]),
+        fig_deployment(r.deployments[1], r_u, 7, out / names[4]),
+        fig_trajectories(r.horizons, t_labels, r_u, "Fig. 8: UAV 1 trajectories with different T", out / names[5]),
+        fig_data(r.horizons, t_labels, out / names[6]),
+        fig_trajectories(r.energies, e_labels, r_u, "Fig. 10: UAV 1 trajectories for different E_max", out / names[7]),
+        fig_speeds(r.energies, out / names[8]),
+        fig_all_uavs(r.positioning, r_u, out / names[9]),
+        fig_convergence(r.convergence, out / names[10]),
+        fig_noise(r.noise, out / names[11]),
+    ]
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    esc = lambda x: str(x).replace("|", "\\|")  # noqa: E731
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(esc(x) for x in row) + " |" for row in rows]
+    return lines
+
+
+def _holds(c: Claim) -> str:
+    return {True: "yes", False: "no", None: "conditional"}[c.holds]
+
+
+def report_markdown(r: Reproduction) -> str:
+    s = r.settings
+    L: list[str] = [
+        "# Reproduction of the paper's figures",
+        "",
+        f"Mode: {'quick' if s.quick else 'full'}; wall time {r.wall_s:.1f} s on {r.workers}. "
+        "Every number below is measured by this run (`gcs reproduce`); the figures are the PNGs beside this file.",
+        "Scenario: the paper's Table I with the decisions of DESIGN.md section 3 (Zeng et al.'s propulsion constants, "
+        "range-difference noise sigma = 1 m, uncertainty radius 10 m, distinct launch points).",
+        "",
+        "## Claims",
+        "",
+    ]
+    L += _md_table(
+        ["fig.", "paper claim", "what we measured", "holds?"],
+        [(c.figure, c.claim, c.measured, f"**{_holds(c)}**: {c.verdict}") for c in r.claims],
+    )
+    p = r.power
+    d = r.distance
+    L += [
+        "",
+        "## Fig. 2: propulsion power",
+        "",
+        "![Fig. 2](fig02_power.png)",
+        "",
+        f"Hover {p.hover_w:.2f} W; least power {p.min_power_w:.2f} W at {p.min_power_speed_mps:.1f} m/s; "
+        f"{p.power_at_vmax_w:.2f} W at V_max = {p.speed_mps.max():g} m/s.",
+        "",
+        "## Fig. 3: RMSE against the UAV 1-sensor distance",
+        "",
+        "![Fig. 3](fig03_rmse_distance.png)",
+        "",
+        f"UAV 1 at the origin, the sensor at (d, 0), the two auxiliaries at R_max at the angles (a {s.angle_step_deg:g} degree grid) "
+        f"that minimise the CRLB for each d; sigma = {d.range_noise_std_m:g} m, {d.trials} trials, Chan + Gauss-Newton ML estimator.",
+        f"Linear fit R^2 = {d.linear_r2:.4f}, quadratic R^2 = {d.quadratic_r2:.4f}: "
+        + (
+            "the growth is almost linear, as the paper says."
+            if d.almost_linear
+            else "the growth is **not** almost linear: it is flat near UAV 1 (the 100 m altitude dominates the ranges) and "
+            "steepens with distance, a convex curve that a quadratic fits far better."
+        ),
+        "",
+    ]
+    L += _md_table(["d (m)", "RMSE (m)", "sqrt(CRLB) (m)"], [(f"{a:g}", f"{b:.3f}", f"{c:.3f}") for a, b, c in zip(d.distance_m, d.rmse_m, d.sqrt_crlb_m)])
+    sc = r.simple
+    L += [
+        "",
+        "## Fig. 5: the simple case",
+        "",
+        "![Fig. 5](fig05_simple_case.png)",
+        "",
+        f"u1 = (0, 0), s = (20, 100), N = 3, R_max = {sc.max_range_m:g} m, the sensor's uncertainty radius as in Table I. "
+        f"Auxiliary POPs: {', '.join(f'({x:.1f}, {y:.1f})' for x, y in sc.pops_m[1:])} m, at {', '.join(f'{x:.2f}' for x in sc.aux_distance_m)} m "
+        f"from UAV 1. PSO best cost {sc.first_cost:.3g} -> {sc.history_cost[-1]:.3g} m^2; worst-case CRLB after polish {sc.crlb_m2:.3f} m^2.",
+        "",
+    ]
+    for k, (c, num) in enumerate(zip(r.deployments, (6, 7))):
+        L += [
+            f"## Fig. {num}: deployment {k + 1}",
+            "",
+            f"![Fig. {num}](fig0{num}_deployment{k + 1}.png)",
+            "",
+        ]
+        L += _md_table(
+            ["sensor", "position (m)", "closest approach (m)", "from straight line (m)", "slots", "data (Mbit)"],
+            [
+                (f"S{j + 1}", f"({c.sensors_m[j, 0]:.0f}, {c.sensors_m[j, 1]:.0f})", f"{c.closest_m[j]:.1f}", f"{c.straight_m[j]:.1f}", int(c.slots_per_sensor[j]), f"{c.data_bits[j] / 1e6:.1f}")
+                for j in range(c.sensors_m.shape[0])
+            ],
+        )
+        L += ["", f"UAV 1 energy {c.energy_j / 1e3:.2f} kJ of {c.energy_budget_j / 1e3:.0f} kJ, mean speed {c.mean_speed_mps:.2f} m/s.", ""]
+    L += ["## Figs. 8-9: mission period T", "", "![Fig. 8](fig08_trajectories_T.png)", "", "![Fig. 9](fig09_data_T.png)", ""]
+    L += _md_table(
+        ["T (slots)", "mean closest approach (m)", "min data (Mbit)", "mean data (Mbit)", "energy (kJ)"],
+        [(c.positions_m.shape[0] - 1, f"{c.closest_m.mean():.1f}", f"{c.data_bits.min() / 1e6:.1f}", f"{c.data_bits.mean() / 1e6:.1f}", f"{c.energy_j / 1e3:.2f}") for c in r.horizons],
+    )
+    L += [
+        "",
+        "## Figs. 10-11: energy budget E_max",
+        "",
+        "![Fig. 10](fig10_trajectories_Emax.png)",
+        "",
+        "![Fig. 11](fig11_speed_Emax.png)",
+        "",
+        f"With Zeng et al.'s constants UAV 1 needs at least {r.e_min_j / 1e3:.2f} kJ to fly start to end in "
+        f"{r.horizons[1].positions_m.shape[0] - 1 if len(r.horizons) > 1 else '?'} slots (min_energy_j), and the unconstrained plan "
+        f"uses {max(r.energies, key=lambda c: c.energy_budget_j).energy_j / 1e3:.2f} kJ: **E_max = 700 kJ never binds**. "
+        "The sweep therefore runs E_max from just above the least feasible energy upward, where it binds, plus 700 kJ.",
+        "",
+    ]
+    L += _md_table(
+        ["E_max (kJ)", "binds", "used (kJ)", "mean speed (m/s)", "path (m)", "min data (Mbit)"],
+        [(f"{c.energy_budget_j / 1e3:.1f}", "yes" if c.energy_active else "no", f"{c.energy_j / 1e3:.2f}", f"{c.mean_speed_mps:.2f}", f"{c.path_length_m:.0f}", f"{c.data_bits.min() / 1e6:.1f}") for c in r.energies],
+    )
+    for e, err in r.failed_energies:
+        L.append(f"| {e / 1e3:.1f} | - | infeasible: {err} | | | |")
+    pos, n = r.positioning, r.noise
+    L += [
+        "",
+        "## Figs. 12-14: positioning",
+        "",
+        "![Fig. 12](fig12_all_uavs.png)",
+        "",
+        "![Fig. 13](fig13_convergence.png)",
+        "",
+        "![Fig. 14](fig14_error_noise.png)",
+        "",
+        f"Mean worst-case CRLB {pos.mean_crlb_m2:.3f} m^2 at sigma = {pos.range_noise_std_m:g} m. Auxiliary-UAV 1 distances at the POPs "
+        f"{pos.aux_distance_m.min():.2f}-{pos.aux_distance_m.max():.2f} m (R_max {pos.max_range_m:g} m). "
+        f"Fig. 14 puts the true sensor at its rough position and draws {n.trials} noise realisations per sigma at the plan's POPs; "
+        f"RMSE = {n.rmse_per_sigma:.3f} sigma, so 1 m needs sigma <= {n.sigma_for_1m:.2f} m.",
+        "",
+    ]
+    L += _md_table(
+        ["sigma (m)", *[f"S{j + 1} RMSE (m)" for j in range(n.rmse_m.shape[1])], "mean (m)"],
+        [(f"{s_:g}", *[f"{x:.3f}" for x in n.rmse_m[k]], f"{n.mean_rmse_m[k]:.3f}") for k, s_ in enumerate(n.noise_std_m)],
+    )
+    L += ["", "## Runs", "", "The sweep runs behind Figs. 6-13 (also in runs.csv; plans in plans/<label>/plan.json):", ""]
+    L += _md_table(
+        ["label", "run id", "status", "min data (Mbit)", "mean CRLB (m^2)", "UAV 1 energy (kJ)", "solve (s)"],
+        [
+            (
+                row["label"],
+                row["run_id"],
+                row["status"],
+                f"{_float(row['min_data_bits']) / 1e6:.1f}",
+                row["mean_crlb_m2"] and f"{_float(row['mean_crlb_m2']):.3f}",
+                f"{_float(row['uav1_energy_j']) / 1e3:.2f}",
+                f"{_float(row['solve_s']):.1f}",
+            )
+            for row in r.rows
+        ],
+    )
+    L.append("")
+    return "\n".join(L)

@@ -174,7 +174,7 @@ def submit_runs(
 
     futures = {}
     for run in runs:
-        fut = client.submit(execute_run, run, keep_plan=keep_plan, replay=replay, plans_dir=plans_dir, key=f"run-{run.run_id}", pure=False)
+        fut = client.submit(execute_run, run, keep_plan=keep_plan, replay=replay, plans_dir=plans_dir, key=f"run-{run.index}-{run.run_id}", pure=False)
         futures[fut.key] = (fut, run)
     out: dict[int, RunOutcome] = {}
     for fut in as_completed([f for f, _ in futures.values()]):

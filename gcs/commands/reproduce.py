@@ -1,0 +1,177 @@
+"""`gcs reproduce -o DIR [--quick]`: the paper's figures from our code, and a report of its claims.
+
+The multi-run figures (two deployments, T, E_max) are sweep runs on Dask (gcs.sweep), and the
+single studies (Fig. 3's Monte Carlo, Fig. 5's simple case, Fig. 13's convergence) are tasks
+on the same cluster. Writes DIR/fig*.png, DIR/report.md, DIR/numbers.json (the numbers behind
+the claims), DIR/runs.csv (one row per sweep run) and DIR/plans/<label>/plan.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.commands.sweep import add_cluster_options
+from gcs.sweep import ProgressBar, RunOutcome, _csv_line, dask_client, submit_runs
+from mission.errors import PlannerError
+from mission.fileio import write_atomic
+from mission.optimise.collection import min_energy_j
+from mission.plan import Plan
+from mission.scenario import default_scenario
+from mission.studies import (
+    Claim,
+    claims,
+    collection_study,
+    convergence,
+    distance_study,
+    noise_study,
+    positioning_study,
+    power_curve,
+    reproduction_runs,
+    reproduction_settings,
+    simple_case,
+)
+from mission.sweep import columns
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper's figures as PNGs and DIR/report.md with its claims checked")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--quick", action="store_true", help="fewer Monte Carlo trials and grid points (under a minute)")
+    add_cluster_options(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def _claim_dict(c: Claim) -> dict[str, Any]:
+    return {"figure": c.figure, "claim": c.claim, "measured": c.measured, "holds": c.holds, "verdict": c.verdict, "numbers": _jsonable(dict(c.numbers))}
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.report import FIGURES, Reproduction, draw_figures, report_markdown
+
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(f"[reproduce] {message}", file=sys.stderr, flush=True)
+
+    settings = reproduction_settings(args.quick)
+    base = default_scenario()
+    runs = reproduction_runs(base, settings)
+    # Equal scenarios (T = 100 s and E_max = 700 kJ are the same UAV 1 plan) are planned once.
+    unique: dict[str, Any] = {}
+    for r in runs:
+        unique.setdefault(r.run_id, r)
+    out = Path(args.output)
+    t0 = time.perf_counter()
+    by_id: dict[str, RunOutcome] = {}
+    with dask_client(workers=args.workers, scheduler=args.scheduler) as client:
+        workers = len(client.scheduler_info().get("workers", {}))
+        say(f"{len(unique)} plans and 3 studies on {workers} Dask worker(s)")
+        simple_f = client.submit(simple_case, base, pure=False, key="fig5-simple-case")
+        dist_f = client.submit(
+            distance_study, base, settings.distances_m, trials=settings.distance_trials, seed=settings.seed,
+            angle_step_deg=settings.angle_step_deg, pure=False, key="fig3-distance",
+        )
+        first = runs[0]  # deployment 1: the paper scenario, behind Figs. 12-14
+        conv_f: list[Any] = []
+        bar = ProgressBar(len(unique), quiet=args.quiet)
+
+        def on_done(o: RunOutcome) -> None:
+            by_id[o.run_id] = o
+            bar(o)
+            if o.run_id == first.run_id and o.plan is not None:
+                # Fig. 13 needs the PSO history, which make_plan does not keep: rerun sub-problem 2
+                # on this plan's UAV 1 path (same seed, same swarms) while the other plans run.
+                conv_f.append(client.submit(convergence, o.plan.scenario, o.plan.uavs[0].positions_m, pure=False, key="fig13-convergence"))
+
+        submit_runs(client, list(unique.values()), keep_plan=True, on_done=on_done)
+        plans: dict[str, Plan] = {}
+        outcomes: dict[str, RunOutcome] = {}
+        for r in runs:
+            o = by_id[r.run_id]
+            outcomes[r.label] = o
+            if o.plan is not None:
+                plans[r.label] = o.plan
+        for label in ["deployment-1", "deployment-2"] + [r.label for r in runs if r.label.startswith("T-")]:
+            if label not in plans:
+                raise PlannerError(f"reproduce: run {label} did not plan: {outcomes[label].row['error']}")
+        plan1 = plans["deployment-1"]
+        say("Monte Carlo of Fig. 14 at the POPs")
+        noise = noise_study(plan1, settings.noise_std_m, trials=settings.noise_trials, seed=settings.seed)
+        simple = simple_f.result()
+        dist = dist_f.result()
+        conv = conv_f[0].result()
+    deployments = (collection_study(plans["deployment-1"], "deployment 1"), collection_study(plans["deployment-2"], "deployment 2"))
+    horizons = tuple(collection_study(plans[r.label], r.label) for r in runs if r.label.startswith("T-"))
+    e_runs = sorted((r for r in runs if r.label.startswith("E-")), key=lambda r: r.scenario.uavs.energy_budget_j)
+    energies = tuple(collection_study(plans[r.label], r.label) for r in e_runs if r.label in plans)
+    failed_e = tuple((r.scenario.uavs.energy_budget_j, outcomes[r.label].row["error"]) for r in e_runs if r.label not in plans)
+    pos = positioning_study(plan1)
+    cl = claims(distance=dist, deployments=deployments, horizons=horizons, energies=energies, positioning=pos, simple=simple, conv=conv, noise=noise)
+    rows = tuple({**outcomes[r.label].row, "label": r.label, "index": str(r.index)} for r in runs)
+    wall = time.perf_counter() - t0
+    rep = Reproduction(
+        settings=settings,
+        power=power_curve(base),
+        distance=dist,
+        simple=simple,
+        deployments=deployments,
+        horizons=horizons,
+        energies=energies,
+        failed_energies=failed_e,
+        positioning=pos,
+        convergence=conv,
+        noise=noise,
+        claims=cl,
+        e_min_j=min_energy_j(base),
+        rows=rows,
+        wall_s=wall,
+        workers=f"{workers} Dask worker(s)" + (f" at {args.scheduler}" if args.scheduler else " (local cluster)"),
+    )
+    say("drawing figures")
+    paths = draw_figures(rep, out, base.sensors.uncertainty_radius_m)
+    fields = sorted({f for r in runs for f, _ in r.values})
+    cols = columns(fields)
+    paths.append(write_atomic(out / "runs.csv", "".join(_csv_line(cols, row) for row in [{c: c for c in cols}, *rows])))
+    for label, plan in plans.items():
+        paths.append(plan.save(out / "plans" / label / "plan.json"))
+    numbers = {
+        "mode": "quick" if args.quick else "full",
+        "wall_s": wall,
+        "workers": workers,
+        "claims": [_claim_dict(c) for c in cl],
+        "fig2": {"hover_w": rep.power.hover_w, "min_power_w": rep.power.min_power_w, "min_power_speed_mps": rep.power.min_power_speed_mps, "power_at_vmax_w": rep.power.power_at_vmax_w},
+        "fig3": {"distance_m": dist.distance_m, "rmse_m": dist.rmse_m, "sqrt_crlb_m": dist.sqrt_crlb_m, "linear_r2": dist.linear_r2, "quadratic_r2": dist.quadratic_r2, "trials": dist.trials},
+        "fig5": {"pops_m": simple.pops_m, "crlb_m2": simple.crlb_m2, "history_cost": simple.history_cost},
+        "fig13": {"history_cost": conv.history_cost, "best_restart": conv.best_restart, "final_mean_crlb_m2": conv.final_mean_crlb_m2},
+        "fig14": {"noise_std_m": noise.noise_std_m, "rmse_m": noise.rmse_m, "mean_rmse_m": noise.mean_rmse_m, "sigma_for_1m": noise.sigma_for_1m, "trials": noise.trials},
+        "e_min_j": rep.e_min_j,
+        "figures": [name for name, _ in FIGURES],
+    }
+    paths.append(write_atomic(out / "numbers.json", json.dumps(_jsonable(numbers), indent=1, allow_nan=True) + "\n"))
+    paths.append(write_atomic(out / "report.md", report_markdown(rep)))
+    print(f"reproduced      {len(FIGURES)} figures, {len(unique)} plans, {len(cl)} claims in {wall:.1f} s ({'quick' if args.quick else 'full'})")
+    for c in cl:
+        print(f"claim           [{ {True: 'yes', False: 'no', None: 'cond'}[c.holds]:>4}] Fig. {c.figure}: {c.claim}")
+    for path in paths:
+        if path.suffix != ".json" or path.name == "numbers.json":
+            print(f"wrote           {path}")
+    return 0
