@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -289,11 +289,14 @@ def validate(
             if abs(err) >= abs(worst[0]):
                 worst = (err, f"item {m.seq} at t = {f.arrivals[m.seq]:.2f} s, planned {m.boundary * tau:.2f} s")
         boundary_time[u.id] = errs
-        value: float | None = abs(worst[0]) if matches and not problems else None
+        # The largest error measured; an item that sits on no planned point, or was never reached,
+        # fails the check whatever the others measured (the mission is not the plan's).
+        value: float | None = abs(worst[0]) if errs else None
         detail = "; ".join(problems[:3] + ([worst[1]] if worst[1] else []))
         if not matches:
             detail = "no positional mission items"
-        checks.append(_upper("timing", f"uav {u.id}", value if value is not None else None, options.timing_tolerance_s, "s", detail))
+        check = _upper("timing", f"uav {u.id}", value, options.timing_tolerance_s, "s", detail)
+        checks.append(replace(check, passed=False) if problems or not matches else check)
     for s in plan.sensors:
         if s.pop is None:
             continue

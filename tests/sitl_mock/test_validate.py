@@ -211,3 +211,15 @@ def test_match_waypoints_ties_items_to_boundaries() -> None:
     ]
     m = match_waypoints(items, path, 1.0, FRAME)
     assert [(x.seq, x.boundary) for x in m] == [(1, 0), (2, 2), (3, 3), (4, 6), (5, None), (6, 7)]
+
+
+def test_an_item_on_no_planned_point_fails_timing_with_the_measured_value() -> None:
+    f = perfect(2)
+    moved = list(f.mission)
+    moved[2] = item(moved[2].seq, np.array([55.0, 60.0]))  # boundary 5's waypoint, 45 m off
+    checks = run(replace(f, mission=tuple(moved)))
+    (t,) = [c for c in checks if (c.name, c.subject) == ("timing", "uav 2")]
+    assert not t.passed and t.value == pytest.approx(0.0) and "from every planned point" in t.detail
+    # the POP at boundary 5 has no waypoint of UAV 2 any more
+    (pop,) = [c for c in checks if (c.name, c.subject) == ("timing", "POP of sensor 1")]
+    assert not pop.passed and pop.value is None and "uav 2" in pop.detail
