@@ -334,11 +334,25 @@ def validate(
             )
         )
 
-    # range of every auxiliary to UAV 1 at every slot boundary.
+    # range of every auxiliary to UAV 1 at every slot boundary (the plan's constraint); the detail
+    # also gives the worst between boundaries, on a 0.1 s grid.
+    fine_t = np.arange(0.0, times[-1] + 1e-9, 0.1)
+    fine = np.stack([f.position_at(fine_t) for f in uavs])  # (N, K, 2)
     d1 = np.linalg.norm(flown_pts[1:] - flown_pts[:1], axis=-1)  # (N - 1, W + 1)
+    d1_fine = np.linalg.norm(fine[1:] - fine[:1], axis=-1)
     for k, u in enumerate(plan.uavs[1:]):
         w = int(np.argmax(d1[k]))
-        checks.append(_upper("range", f"uav {u.id}", float(d1[k, w]), sc.uavs.max_range_m, "m", f"at slot boundary {w} (t = {times[w]:g} s)"))
+        j = int(np.argmax(d1_fine[k]))
+        checks.append(
+            _upper(
+                "range",
+                f"uav {u.id}",
+                float(d1[k, w]),
+                sc.uavs.max_range_m,
+                "m",
+                f"at slot boundary {w} (t = {times[w]:g} s); between boundaries up to {d1_fine[k, j]:.2f} m (t = {fine_t[j]:.1f} s)",
+            )
+        )
 
     # separation between any two UAVs at every slot boundary.
     n = flown_pts.shape[0]
@@ -351,8 +365,17 @@ def validate(
                 if d[w] < best[0]:
                     best = (float(d[w]), i, j, w)
         dmin, i, j, w = best
+        cont = min(float(np.linalg.norm(fine[a] - fine[b], axis=-1).min()) for a in range(n) for b in range(a + 1, n))
         checks.append(
-            _lower("separation", "all", dmin, sc.uavs.min_separation_m, "m", f"uav {plan.uavs[i].id} and uav {plan.uavs[j].id} at slot boundary {w} (t = {times[w]:g} s)")
+            _lower(
+                "separation",
+                "all",
+                dmin,
+                sc.uavs.min_separation_m,
+                "m",
+                f"uav {plan.uavs[i].id} and uav {plan.uavs[j].id} at slot boundary {w} (t = {times[w]:g} s); "
+                f"between boundaries down to {cont:.2f} m",
+            )
         )
 
     # wake-up command times vs the schedule.
