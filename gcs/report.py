@@ -317,7 +317,7 @@ FIGURES: tuple[tuple[str, str], ...] = (
 
 
 def draw_figures(r: Reproduction, out: Path, r_u: float) -> list[Path]:
-    t_labels = [f"T = {c.positions_m.shape[0] - 1} slots" for c in r.horizons]
+    t_labels = [f"T = {c.duration_s:g} s" for c in r.horizons]
     e_labels = [f"E_max {c.energy_budget_j / 1e3:.1f} kJ" + (" (binds)" if c.energy_active else "") for c in r.energies]
     names = [n for n, _ in FIGURES]
     return [
@@ -362,7 +362,7 @@ def report_markdown(r: Reproduction) -> str:
     ]
     L += _md_table(
         ["fig.", "paper claim", "what we measured", "holds?"],
-        [(c.figure, c.claim, c.measured, f"**{_holds(c)}**: {c.verdict}") for c in r.claims],
+        [(c.figure, c.claim, c.measured, f"**{_holds(c)}** {c.verdict}") for c in r.claims],
     )
     p = r.power
     d = r.distance
@@ -420,8 +420,8 @@ def report_markdown(r: Reproduction) -> str:
         L += ["", f"UAV 1 energy {c.energy_j / 1e3:.2f} kJ of {c.energy_budget_j / 1e3:.0f} kJ, mean speed {c.mean_speed_mps:.2f} m/s.", ""]
     L += ["## Figs. 8-9: mission period T", "", "![Fig. 8](fig08_trajectories_T.png)", "", "![Fig. 9](fig09_data_T.png)", ""]
     L += _md_table(
-        ["T (slots)", "mean closest approach (m)", "min data (Mbit)", "mean data (Mbit)", "energy (kJ)"],
-        [(c.positions_m.shape[0] - 1, f"{c.closest_m.mean():.1f}", f"{c.data_bits.min() / 1e6:.1f}", f"{c.data_bits.mean() / 1e6:.1f}", f"{c.energy_j / 1e3:.2f}") for c in r.horizons],
+        ["T (s)", "mean distance while serving (m)", "mean closest approach (m)", "min data (Mbit)", "mean data (Mbit)", "energy (kJ)"],
+        [(f"{c.duration_s:g}", f"{np.nanmean(c.service_m):.1f}", f"{c.closest_m.mean():.1f}", f"{c.data_bits.min() / 1e6:.1f}", f"{c.data_bits.mean() / 1e6:.1f}", f"{c.energy_j / 1e3:.2f}") for c in r.horizons],
     )
     L += [
         "",
@@ -432,7 +432,7 @@ def report_markdown(r: Reproduction) -> str:
         "![Fig. 11](fig11_speed_Emax.png)",
         "",
         f"With Zeng et al.'s constants UAV 1 needs at least {r.e_min_j / 1e3:.2f} kJ to fly start to end in "
-        f"{r.horizons[1].positions_m.shape[0] - 1 if len(r.horizons) > 1 else '?'} slots (min_energy_j), and the unconstrained plan "
+        f"{r.energies[0].duration_s:g} s (min_energy_j), and the unconstrained plan "
         f"uses {max(r.energies, key=lambda c: c.energy_budget_j).energy_j / 1e3:.2f} kJ: **E_max = 700 kJ never binds**. "
         "The sweep therefore runs E_max from just above the least feasible energy upward, where it binds, plus 700 kJ.",
         "",

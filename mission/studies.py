@@ -299,6 +299,8 @@ class CollectionStudy:
     slots_per_sensor: np.ndarray  # (M,)
     closest_m: np.ndarray  # (M,) closest horizontal approach of UAV 1 to each sensor
     straight_m: np.ndarray  # (M,) distance of each sensor from the straight start-end line
+    service_m: np.ndarray  # (M,) mean horizontal distance UAV 1 - sensor over the slots serving it
+    duration_s: float  # T
     speeds_mps: np.ndarray  # (W,)
     mean_speed_mps: float
     path_length_m: float
@@ -317,6 +319,9 @@ def collection_study(plan: Plan, label: str = "") -> CollectionStudy:
     speeds = slot_speeds_mps(u, sc.time.slot_s)
     closest = np.linalg.norm(u[None, :, :] - sensors[:, None, :], axis=-1).min(axis=1)
     straight = _point_segment_distance_m(sensors, np.asarray(sc.uavs.start_m), np.asarray(sc.uavs.end_m))
+    # Slot w is served from u[w] (DESIGN.md time indexing), hence u[1:].
+    dist = np.linalg.norm(u[None, 1:, :] - sensors[:, None, :], axis=-1)  # (M, W)
+    service = np.array([dist[j, sched == j + 1].mean() if (sched == j + 1).any() else np.nan for j in range(sensors.shape[0])])
     return CollectionStudy(
         label=label,
         slot_s=sc.time.slot_s,
@@ -329,6 +334,8 @@ def collection_study(plan: Plan, label: str = "") -> CollectionStudy:
         slots_per_sensor=np.array([(sched == j + 1).sum() for j in range(sensors.shape[0])]),
         closest_m=closest,
         straight_m=straight,
+        service_m=service,
+        duration_s=sc.time.duration_s,
         speeds_mps=speeds,
         mean_speed_mps=float(speeds.mean()),
         path_length_m=float(speeds.sum() * sc.time.slot_s),
@@ -462,10 +469,6 @@ class Claim:
     numbers: Mapping[str, float]
 
 
-def _yes(b: bool) -> str:
-    return "yes" if b else "no"
-
-
 SERVICE_RATIO = 1.5  # "roughly equal" service time: the longest at most 1.5 x the shortest
 
 
@@ -493,7 +496,7 @@ def claims(
                 f"{distance.distance_m[-1]:g} m; linear R^2 = {distance.linear_r2:.4f}, quadratic R^2 = {distance.quadratic_r2:.4f}"
             ),
             holds=distance.almost_linear,
-            verdict=_yes(distance.almost_linear) + f" (criterion: linear R^2 >= {LINEAR_R2})",
+            verdict=f"(criterion: linear R^2 >= {LINEAR_R2})",
             numbers={"linear_r2": distance.linear_r2, "quadratic_r2": distance.quadratic_r2},
         )
     )
@@ -510,7 +513,7 @@ def claims(
             claim="UAV 1's trajectory approaches the sensors",
             measured=parts,
             holds=all(closer),
-            verdict=_yes(all(closer)) + " (every sensor closer than the straight start-end line)",
+            verdict="(criterion: every sensor closer than to the straight start-end line)",
             numbers={f"{d.label}.closest_mean_m": float(d.closest_m.mean()) for d in deployments},
         )
     )
@@ -527,22 +530,25 @@ def claims(
             claim="the communication time with each sensor is roughly the same",
             measured=parts,
             holds=ok,
-            verdict=_yes(ok) + f" (criterion: max/min <= {SERVICE_RATIO})",
+            verdict=f"(criterion: max/min <= {SERVICE_RATIO})",
             numbers={f"{d.label}.service_ratio": r for d, r in zip(deployments, ratios)},
         )
     )
-    # Fig. 8
-    means = [float(h.closest_m.mean()) for h in horizons]
+    # Fig. 8: UAV 1 overflies every sensor already at T = 100 s (closest approach 0), so "closer"
+    # is measured where it matters for the rate: the mean distance while serving each sensor.
+    means = [float(np.nanmean(h.service_m)) for h in horizons]
     mono = all(b < a for a, b in zip(means, means[1:]))
     out.append(
         Claim(
             figure="8",
             claim="with a larger T, UAV 1 flies closer to the sensors",
-            measured="mean closest approach "
-            + ", ".join(f"{m:.1f} m at T = {h.positions_m.shape[0] - 1:d} slots" for m, h in zip(means, horizons)),
+            measured="mean UAV 1-sensor distance while serving it "
+            + ", ".join(f"{m:.1f} m at T = {h.duration_s:g} s" for m, h in zip(means, horizons))
+            + "; closest approach "
+            + ", ".join(f"{h.closest_m.mean():.1f} m" for h in horizons),
             holds=mono,
-            verdict=_yes(mono) + " (strictly decreasing in T)",
-            numbers={f"T{h.positions_m.shape[0] - 1}.closest_mean_m": m for m, h in zip(means, horizons)},
+            verdict="(criterion: the serving distance strictly decreases with T)",
+            numbers={f"T{h.duration_s:g}.service_mean_m": m for m, h in zip(means, horizons)},
         )
     )
     # Fig. 9: data
@@ -553,25 +559,41 @@ def claims(
             figure="9",
             claim="more time, more data: the data per sensor (and the mean) grow with T",
             measured="min / mean data "
-            + ", ".join(f"{h.data_bits.min() / 1e6:.1f} / {h.data_bits.mean() / 1e6:.1f} Mbit at T = {h.positions_m.shape[0] - 1:d}" for h in horizons),
+            + ", ".join(f"{h.data_bits.min() / 1e6:.1f} / {h.data_bits.mean() / 1e6:.1f} Mbit at T = {h.duration_s:g} s" for h in horizons),
             holds=mono_d,
-            verdict=_yes(mono_d) + " (min data strictly increasing in T)",
-            numbers={f"T{h.positions_m.shape[0] - 1}.min_data_bits": float(h.data_bits.min()) for h in horizons},
+            verdict="(criterion: min data strictly increasing in T)",
+            numbers={f"T{h.duration_s:g}.min_data_bits": float(h.data_bits.min()) for h in horizons},
         )
     )
-    # Figs. 10-11
+    # Figs. 10-11. Over the range where E_max binds, more energy buys speed; without the limit
+    # UAV 1 hovers over the sensors, and hovering (P_0 + P_i) costs more than cruising near 10 m/s,
+    # so the unconstrained plan need not be the fastest.
     binding = [e for e in energies if e.energy_active]
     free = [e for e in energies if not e.energy_active]
-    speeds = [e.mean_speed_mps for e in energies]
-    mono_v = all(b >= a * (1 - 1e-3) for a, b in zip(speeds, speeds[1:]))
+    speeds = [e.mean_speed_mps for e in binding]
+    mono_v = len(binding) >= 2 and all(b >= a * (1 - 1e-3) for a, b in zip(speeds, speeds[1:]))
+    fastest = max(energies, key=lambda e: e.mean_speed_mps)
+    beyond = [e for e in free if e.mean_speed_mps < fastest.mean_speed_mps * (1 - 1e-3)]
     out.append(
         Claim(
             figure="10-11",
             claim="with more energy E_max, UAV 1 flies faster and a longer path",
             measured="mean speed / path "
-            + ", ".join(f"{e.mean_speed_mps:.2f} m/s / {e.path_length_m:.0f} m at {e.energy_budget_j / 1e3:.1f} kJ" for e in energies),
-            holds=mono_v,
-            verdict=_yes(mono_v) + f" (non-decreasing; E_max binds in {len(binding)} of {len(energies)} runs)",
+            + ", ".join(
+                f"{e.mean_speed_mps:.2f} m/s / {e.path_length_m:.0f} m at {e.energy_budget_j / 1e3:.1f} kJ" + ("" if e.energy_active else " (not binding)")
+                for e in energies
+            ),
+            holds=(None if beyond else True) if mono_v else False,  # None: holds only where E_max binds
+            verdict=(
+                f"while E_max binds ({len(binding)} of {len(energies)} runs) speed "
+                + ("rises with it" if mono_v else "does not rise monotonically")
+                + (
+                    f"; the unconstrained plans are slower ({', '.join(f'{e.mean_speed_mps:.2f}' for e in beyond)} vs "
+                    f"{fastest.mean_speed_mps:.2f} m/s): they hover over the sensors, and hovering costs more than cruising"
+                    if beyond
+                    else ""
+                )
+            ),
             numbers={f"E{e.energy_budget_j:.0f}.mean_speed_mps": e.mean_speed_mps for e in energies},
         )
     )
@@ -587,7 +609,7 @@ def claims(
                 + (f", not at {min(e.energy_budget_j for e in free) / 1e3:.1f} kJ" if free else "")
             ),
             holds=top.energy_active,
-            verdict=_yes(top.energy_active) + ": with Zeng et al.'s constants 700 kJ never binds in 100 s",
+            verdict="with Zeng et al.'s constants 700 kJ never binds in 100 s",
             numbers={"E_free.energy_j": top.energy_j},
         )
     )
@@ -602,7 +624,7 @@ def claims(
                 f"simple case (Fig. 5): {', '.join(f'{x:.1f}' for x in simple.aux_distance_m)} m"
             ),
             holds=positioning.at_range_fraction >= 0.9,
-            verdict=_yes(positioning.at_range_fraction >= 0.9) + f" (criterion: 90% of them at >= {AT_RANGE:g} R_max)",
+            verdict=f"(criterion: 90% of them at >= {AT_RANGE:g} R_max)",
             numbers={"at_range_fraction": positioning.at_range_fraction},
         )
     )
@@ -615,11 +637,11 @@ def claims(
             claim="the CRLB (PSO best cost) decreases significantly over the iterations",
             measured=(
                 f"paper scenario: best swarm {best[0]:.3g} -> {best[-1]:.3g} m^2 ({100 * drop:.0f}% lower; after polish "
-                f"{conv.final_mean_crlb_m2:.3g}); simple case {simple.history_cost[0]:.3g} -> {simple.history_cost[-1]:.3g} m^2 "
+                f"{conv.final_mean_crlb_m2:.2f}); simple case {simple.history_cost[0]:.3g} -> {simple.history_cost[-1]:.3g} m^2 "
                 f"({100 * drop5:.0f}% lower)"
             ),
             holds=bool(drop > 0.1 and drop5 >= 0),
-            verdict=_yes(bool(drop > 0.1 and drop5 >= 0)) + " (criterion: > 10% lower on the paper scenario)",
+            verdict="(criterion: > 10% lower on the paper scenario)",
             numbers={"pso_drop": drop, "simple_pso_drop": drop5},
         )
     )
@@ -631,7 +653,7 @@ def claims(
             claim="the positioning error grows with the noise",
             measured="mean RMSE " + ", ".join(f"{r:.3f} m at sigma {s:g} m" for s, r in zip(noise.noise_std_m, noise.mean_rmse_m)),
             holds=grows,
-            verdict=_yes(grows) + " (strictly increasing)",
+            verdict="(criterion: mean RMSE strictly increasing in sigma)",
             numbers={f"sigma{s:g}.mean_rmse_m": float(r) for s, r in zip(noise.noise_std_m, noise.mean_rmse_m)},
         )
     )
@@ -645,7 +667,7 @@ def claims(
                 f"against log(sigma^2) R^2 = {noise.log_variance_r2:.4f}"
             ),
             holds=log_better,
-            verdict=_yes(log_better) + ": the error is proportional to sigma (the square root of the variance)",
+            verdict="the error is proportional to sigma, the square root of the variance" if not log_better else "(criterion: log fit better than linear)",
             numbers={"rmse_per_sigma": noise.rmse_per_sigma, "linear_r2": noise.linear_r2, "log_variance_r2": noise.log_variance_r2},
         )
     )
