@@ -90,7 +90,7 @@ class ReplayResult:
     takeoff_wall_s: float  # GUIDED, arm, take-off, climb to altitude
     validate_wall_s: float  # stopping the vehicles, reading the logs, the checks (and the plot)
     flown_sim_s: float  # simulated seconds from mission start to the last log line, longest UAV
-    achieved_speedup: float  # flown_sim_s / flight_wall_s: what the vehicles' clocks achieved
+    achieved_speedup: float  # simulated mission period (start to the last UAV at its landing point) / flight_wall_s
     start_spread_s: float  # largest difference between the UAVs' mission-start instants, simulated s
     files: tuple[Path, ...]
 
@@ -500,7 +500,12 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     wall = time.monotonic() - t0
     sim = max(float(lg.t_s[-1]) - t_zero for lg in logs if lg.t_s.size)
     delays = [None if st is None else st - t_zero for st in starts]
-    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, delays, vehicles))]
+    # The mission as flown (start to the last UAV at its landing point) per wall second of flight,
+    # the end seen through telemetry: what a user waits for, not the clock's nominal rate.
+    ends = [f.end_s for f in flown if f.end_s is not None]
+    mission_sim = max(ends) if ends else sim
+    achieved = mission_sim / (t_end - t_start) if t_end > t_start else float("nan")
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, achieved, delays, vehicles))]
     if config.plot:
         files.append(plot_paths(plan, flown, out / "replay.png"))
     return ReplayResult(
@@ -512,7 +517,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         takeoff_wall_s=t_start - t_armed,
         validate_wall_s=time.monotonic() - t_end,
         flown_sim_s=sim,
-        achieved_speedup=sim / (t_end - t_start) if t_end > t_start else float("nan"),
+        achieved_speedup=achieved,
         start_spread_s=spread,
         files=tuple(files),
     )
@@ -533,6 +538,7 @@ def _report_json(
     start_s: float,
     flight_s: float,
     spread_s: float,
+    achieved: float,
     delays_s: Sequence[float | None],
     vehicles: Sequence[_Vehicle],
 ) -> str:
@@ -547,6 +553,7 @@ def _report_json(
         "start_wall_s": round(start_s, 4),
         "flight_wall_s": round(flight_s, 4),
         "flown_sim_s": round(sim_s, 3),
+        "achieved_speedup": round(achieved, 2) if math.isfinite(achieved) else None,
         "start_spread_s": round(spread_s, 4),
         "start_delays_s": [None if d is None else round(d, 4) for d in delays_s],
         "uavs": [
