@@ -100,6 +100,7 @@ GLOBAL_FRAMES = frozenset(
 SUPPORTED_FRAMES = GLOBAL_FRAMES | {mavlink.MAV_FRAME_MISSION}
 
 _MAX_COUNT = 0xFFFF  # MISSION_COUNT.count is a uint16
+_FLOAT32_MAX = 3.4028234663852886e38
 
 
 def result_name(code: int) -> str:
@@ -581,9 +582,10 @@ class MissionClient:
         for index, item in enumerate(ev.items):
             if item.seq != index:
                 raise LocalProtocolError(f"item {index} has seq {item.seq}: items must be numbered 0..n-1 in order")
-            to_wire(item)  # raises for values float32 cannot carry
+            if not all(abs(v) <= _FLOAT32_MAX or not math.isfinite(v) for v in (item.param1, item.param2, item.param3, item.param4, item.z)):
+                to_wire(item)  # raises, naming the item
         self._begin("upload", ev.mission_type, now_s)
-        self._items = tuple(replace(i, mission_type=ev.mission_type) for i in ev.items)
+        self._items = tuple(i if i.mission_type == ev.mission_type else replace(i, mission_type=ev.mission_type) for i in ev.items)
         self._highest = -1
         self._last_sent_seq = -1
         self._send_count(now_s)
