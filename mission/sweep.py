@@ -334,7 +334,8 @@ def _num(x: float | None) -> str:
     return "" if x is None else repr(float(x))
 
 
-def _base_row(run: SweepRun) -> dict[str, str]:
+def run_fields(run: SweepRun) -> dict[str, str]:
+    """The row cells that name a run: run_id, index, label and the swept fields' values."""
     row = {"run_id": run.run_id, "index": str(run.index), "label": run.label}
     for f, v in run.values:
         row[f] = json.dumps(v) if isinstance(v, (list, dict)) else _fmt(v)
@@ -346,7 +347,7 @@ def plan_row(run: SweepRun, plan: Plan, *, solve_s: float, replay: str = "") -> 
     s = plan.summary
     mean_crlb = s.get("mean_crlb_m2")
     return {
-        **_base_row(run),
+        **run_fields(run),
         "status": STATUS_OK,
         "min_data_bits": _num(s["min_data_bits"]),
         "required_data_bits": _num(plan.scenario.sensors.min_data_bits),
@@ -369,7 +370,7 @@ def error_row(run: SweepRun, exc: BaseException, *, solve_s: float) -> dict[str,
     row = {c: "" for c in RESULT_COLUMNS}
     row.update(
         {
-            **_base_row(run),
+            **run_fields(run),
             "status": status,
             "required_data_bits": _num(run.scenario.sensors.min_data_bits),
             "energy_budget_j": _num(run.scenario.uavs.energy_budget_j),
@@ -393,6 +394,7 @@ __all__ = [
     "expand",
     "make_run",
     "columns",
+    "run_fields",
     "plan_row",
     "error_row",
 ]

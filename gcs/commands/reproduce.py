@@ -37,7 +37,7 @@ from mission.studies import (
     reproduction_settings,
     simple_case,
 )
-from mission.sweep import columns
+from mission.sweep import columns, run_fields
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -126,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
     failed_e = tuple((r.scenario.uavs.energy_budget_j, outcomes[r.label].row["error"]) for r in e_runs if r.label not in plans)
     pos = positioning_study(plan1)
     cl = claims(distance=dist, deployments=deployments, horizons=horizons, energies=energies, positioning=pos, simple=simple, conv=conv, noise=noise)
-    rows = tuple({**outcomes[r.label].row, "label": r.label, "index": str(r.index)} for r in runs)
+    # A shared outcome (T = 100 s is E_max = 700 kJ) is listed under each run with that run's own fields.
+    fields = sorted({f for r in runs for f, _ in r.values})
+    rows = tuple({**{k: v for k, v in outcomes[r.label].row.items() if k not in fields}, **run_fields(r)} for r in runs)
     wall = time.perf_counter() - t0
     rep = Reproduction(
         settings=settings,
@@ -148,7 +150,6 @@ def run(args: argparse.Namespace) -> int:
     )
     say("drawing figures")
     paths = draw_figures(rep, out, base.sensors.uncertainty_radius_m)
-    fields = sorted({f for r in runs for f, _ in r.values})
     cols = columns(fields)
     paths.append(write_atomic(out / "runs.csv", "".join(_csv_line(cols, row) for row in [{c: c for c in cols}, *rows])))
     for label, plan in plans.items():
