@@ -251,6 +251,10 @@ class _Gcs:
         self._next_hb = 0.0
         self.on_message: Callable[[_Vehicle, Any, float], None] | None = None
 
+    def announce(self) -> None:
+        """A GCS heartbeat on every link at the next pump."""
+        self._next_hb = 0.0
+
     def pump(self, timeout_s: float = 0.01) -> None:
         links = [v.link for v in self.vehicles if v.link is not None]
         now = time.monotonic()
@@ -339,60 +343,21 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _upload_all(vehicles: Sequence[_Vehicle], gcs: _Gcs, progress: Progress) -> None:
-    """Upload every UAV's mission, concurrently, then read each back and compare.
+def _upload_all(vehicles: Sequence[_Vehicle], host: str, progress: Progress) -> None:
+    """Upload every UAV's mission with the GCS transfer code (gcs.transfer, issue 5): all
+    vehicles at once, each upload done only after MISSION_ACK and an identical readback."""
+    from gcs.transfer import Job, run_jobs
 
-    Drives the sans-I/O `mission.protocol.MissionClient` (the GCS role the transfer code uses)
-    over the replay's own links, so telemetry keeps being recorded while missions go up."""
-    from mission.items import first_difference
-    from mission.protocol import MissionClient, to_wire
-
-    clients = {v.sysid: MissionClient(target_system=v.sysid) for v in vehicles}
-    by_sysid = {v.sysid: v for v in vehicles}
-
-    def route(v: _Vehicle, msg: Any, now: float) -> None:
-        client = clients[v.sysid]
-        if client.busy and v.link is not None:
-            for reply in client.receive(msg, now):
-                v.link.send(reply)
-
-    def run(start: Callable[[MissionClient, _Vehicle, float], list[Any]], what: str) -> None:
-        now = time.monotonic()
-        for sysid, client in clients.items():
-            v = by_sysid[sysid]
-            assert v.link is not None
-            for msg in start(client, v, now):
-                v.link.send(msg)
-        gcs.on_message = route
-        try:
-            end = time.monotonic() + 30.0
-            while not all(c.done for c in clients.values()):
-                if time.monotonic() > end:
-                    raise ReplayError(f"{what} did not finish within 30 s")
-                gcs.pump(0.005)
-                now = time.monotonic()
-                for sysid, client in clients.items():
-                    link = by_sysid[sysid].link
-                    if link is not None:
-                        for msg in client.poll(now):
-                            link.send(msg)
-        finally:
-            gcs.on_message = None
-        for sysid, client in clients.items():
-            try:
-                client.result()
-            except PlannerError as exc:
-                raise ReplayError(f"uav {by_sysid[sysid].uav_id}: {what} failed: {exc}") from None
-
-    run(lambda c, v, now: c.upload(v.mission, now), "upload")
-    run(lambda c, v, now: c.download(now), "readback")
-    for sysid, client in clients.items():
-        v = by_sysid[sysid]
-        back = list(client.result().items)
-        diff = first_difference([to_wire(it) for it in v.mission], back)
-        if diff is not None:
-            raise ReplayError(f"uav {v.uav_id}: the mission read back differs: {diff}")
-        progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back")
+    jobs = [
+        Job(label=f"uav {v.uav_id}", url=f"udpout:{host}:{v.port}", operation="upload", items=tuple(v.mission), target_system=v.sysid)
+        for v in vehicles
+    ]
+    for v, outcome in zip(vehicles, run_jobs(jobs)):
+        if outcome.error is not None:
+            raise ReplayError(f"uav {v.uav_id}: upload failed: {outcome.error}")
+        if not outcome.verified:
+            raise ReplayError(f"uav {v.uav_id}: the upload was not read back")
+        progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back in {outcome.duration_s:.2f} s ({outcome.retries} re-sends)")
 
 
 # --- the replay ----------------------------------------------------------------------------
@@ -443,7 +408,10 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         t_ready = time.monotonic()
         progress(f"all vehicles up after {t_ready - t0:.2f} s; uploading")
         t_up = time.monotonic()
-        _upload_all(vehicles, gcs, progress)
+        _upload_all(vehicles, config.host, progress)
+        # The vehicles forget a GCS address that has been quiet (pymavlink's udpin client
+        # timeout); the upload ran on the transfer code's own links, so announce ours again now.
+        gcs.announce()
         t_armed = time.monotonic()
         alt = float(plan.uavs[0].altitude_m)
         gcs.command(0, (), timeout_s=config.command_timeout_s, name="GUIDED mode", set_mode=GUIDED)
