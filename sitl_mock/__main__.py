@@ -82,6 +82,9 @@ def link_config(args: argparse.Namespace) -> VehicleConfig:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sitl-mock", description="A mock ArduPilot-like copter on a MAVLink connection.")
     add_link_arguments(parser)
+    from sitl_mock.copter import add_flight_arguments  # the flight options (issue 6)
+
+    add_flight_arguments(parser)
     return parser
 
 
@@ -110,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse printed a one-line usage error
         return int(exc.code or 0)
     try:
-        vehicle = Vehicle(link_config(args))
+        from sitl_mock.copter import copter_from_args  # the Vehicle that flies its mission (issue 6)
+
+        vehicle: Vehicle = copter_from_args(args)
     except PlannerError as exc:
         print(f"sitl-mock: error: {exc}", file=sys.stderr)
         return exc.exit_status
