@@ -77,7 +77,7 @@ class ReplayConfig:
     options: Options = field(default_factory=Options)
     plot: bool = True
     command_timeout_s: float = 3.0  # wall time for a COMMAND_ACK (three sends)
-    vehicle_module: str = "sitl_mock.copter"  # `python -m sitl_mock` once its __main__ builds a Copter
+    vehicle_module: str = "sitl_mock"
 
 
 @dataclass(frozen=True, kw_only=True)

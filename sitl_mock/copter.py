@@ -1,5 +1,5 @@
-"""The mock copter: the communication layer (`sitl_mock.vehicle.Vehicle`) with the autopilot of
-`sitl_mock.commands` plugged into its hooks, and the flight options of `sitl-mock`.
+"""The mock copter behind `sitl-mock`: the communication layer (`sitl_mock.vehicle.Vehicle`)
+with the autopilot of `sitl_mock.commands` plugged into its hooks, and the flight options.
 
     sitl-mock ... [--speedup 50] [--log flight.jsonl] [--home LAT,LON,ALT]
                   [--accel-mps2 2.5] [--wpnav-speed-mps 10] [--propulsion NAME=VALUE ...]

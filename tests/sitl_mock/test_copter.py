@@ -1,5 +1,5 @@
-"""The mock copter process over real UDP on loopback (port 16050): refusals said in STATUSTEXT,
-modes in HEARTBEAT, options checked."""
+"""`python -m sitl_mock` (the flying mock copter) over real UDP on loopback (port 16050):
+refusals said in STATUSTEXT, modes in HEARTBEAT, options checked."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import Link
-from sitl_mock.copter import main
+from sitl_mock.__main__ import main
 from sitl_mock.log import read_flight_log
 
 PORT = 16050
@@ -24,7 +24,7 @@ PORT = 16050
 def vehicle(tmp_path: Path) -> Iterator[tuple[Link, Path]]:
     log = tmp_path / "flight.jsonl"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sitl_mock.copter", "--listen", f"udpin:127.0.0.1:{PORT}", "--sysid", "3", "--speedup", "20", "--log", str(log)],
+        [sys.executable, "-m", "sitl_mock", "--listen", f"udpin:127.0.0.1:{PORT}", "--sysid", "3", "--speedup", "20", "--log", str(log)],
         stderr=subprocess.PIPE,
     )
     assert proc.stderr is not None
