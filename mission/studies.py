@@ -565,15 +565,25 @@ def claims(
             numbers={f"T{h.duration_s:g}.min_data_bits": float(h.data_bits.min()) for h in horizons},
         )
     )
-    # Figs. 10-11. Over the range where E_max binds, more energy buys speed; without the limit
-    # UAV 1 hovers over the sensors, and hovering (P_0 + P_i) costs more than cruising near 10 m/s,
-    # so the unconstrained plan need not be the fastest.
+    # Figs. 10-11. Where E_max binds tightly, more energy buys speed; beyond some budget UAV 1
+    # spends the extra on hovering over the sensors (P_0 + P_i = 168 W costs more than cruising
+    # near 10 m/s), so the mean speed peaks and falls again towards the unconstrained plan.
     binding = [e for e in energies if e.energy_active]
-    free = [e for e in energies if not e.energy_active]
-    speeds = [e.mean_speed_mps for e in binding]
-    mono_v = len(binding) >= 2 and all(b >= a * (1 - 1e-3) for a, b in zip(speeds, speeds[1:]))
-    fastest = max(energies, key=lambda e: e.mean_speed_mps)
-    beyond = [e for e in free if e.mean_speed_mps < fastest.mean_speed_mps * (1 - 1e-3)]
+    speeds = [e.mean_speed_mps for e in energies]
+    k = int(np.argmax(speeds))
+    rising = all(b >= a * (1 - 1e-3) for a, b in zip(speeds[: k + 1], speeds[1 : k + 1]))
+    overall = all(b >= a * (1 - 1e-3) for a, b in zip(speeds, speeds[1:]))
+    peak = energies[k]
+    holds_v: bool | None = True if overall else (None if rising and k >= 1 else False)
+    if overall:
+        verdict_v = "(criterion: mean speed non-decreasing in E_max)"
+    elif holds_v is None:
+        verdict_v = (
+            f"only up to E_max = {peak.energy_budget_j / 1e3:.1f} kJ (fastest, {peak.mean_speed_mps:.2f} m/s); above it the mean speed "
+            f"falls to {speeds[-1]:.2f} m/s: the extra energy buys hovering over the sensors, not speed"
+        )
+    else:
+        verdict_v = "(criterion: mean speed non-decreasing in E_max)"
     out.append(
         Claim(
             figure="10-11",
@@ -582,31 +592,24 @@ def claims(
             + ", ".join(
                 f"{e.mean_speed_mps:.2f} m/s / {e.path_length_m:.0f} m at {e.energy_budget_j / 1e3:.1f} kJ" + ("" if e.energy_active else " (not binding)")
                 for e in energies
-            ),
-            holds=(None if beyond else True) if mono_v else False,  # None: holds only where E_max binds
-            verdict=(
-                f"while E_max binds ({len(binding)} of {len(energies)} runs) speed "
-                + ("rises with it" if mono_v else "does not rise monotonically")
-                + (
-                    f"; the unconstrained plans are slower ({', '.join(f'{e.mean_speed_mps:.2f}' for e in beyond)} vs "
-                    f"{fastest.mean_speed_mps:.2f} m/s): they hover over the sensors, and hovering costs more than cruising"
-                    if beyond
-                    else ""
-                )
-            ),
+            )
+            + f"; E_max binds in {len(binding)} of {len(energies)} runs",
+            holds=holds_v,
+            verdict=verdict_v,
             numbers={f"E{e.energy_budget_j:.0f}.mean_speed_mps": e.mean_speed_mps for e in energies},
         )
     )
     top = max(energies, key=lambda e: e.energy_budget_j)
+    free = [e for e in energies if not e.energy_active]
     out.append(
         Claim(
             figure="10-11",
             claim="E_max = 500-700 kJ shapes the trajectory (the paper compares them)",
             measured=(
                 f"at E_max = {top.energy_budget_j / 1e3:.0f} kJ UAV 1 uses {top.energy_j / 1e3:.2f} kJ "
-                f"(slack {(top.energy_budget_j - top.energy_j) / 1e3:.1f} kJ); E_max binds only below "
-                f"about {max((e.energy_budget_j for e in binding), default=float('nan')) / 1e3:.1f} kJ in our runs"
-                + (f", not at {min(e.energy_budget_j for e in free) / 1e3:.1f} kJ" if free else "")
+                f"(slack {(top.energy_budget_j - top.energy_j) / 1e3:.1f} kJ); in our runs E_max binds up to "
+                f"{max((e.energy_budget_j for e in binding), default=float('nan')) / 1e3:.1f} kJ"
+                + (f" and no longer from {min(e.energy_budget_j for e in free) / 1e3:.1f} kJ" if free else "")
             ),
             holds=top.energy_active,
             verdict="with Zeng et al.'s constants 700 kJ never binds in 100 s",

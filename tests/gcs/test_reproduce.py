@@ -137,9 +137,14 @@ def test_energy_claims_recomputed_from_runs_csv(reproduced: tuple[Path, float]) 
     measured, holds = _claim(out, "with more energy E_max")
     for e, v, _ in speeds:
         assert f"{v:.2f} m/s" in measured and f"at {e / 1e3:.1f} kJ" in measured
-    binding = [v for _, v, b in speeds if b]
-    assert len(binding) >= 2
-    if not all(b >= a * (1 - 1e-3) for a, b in zip(binding, binding[1:])):
+    assert sum(b for _, _, b in speeds) >= 2  # the sweep covers budgets that bind
+    v = [x for _, x, _ in speeds]
+    k = int(np.argmax(v))
+    if all(b >= a * (1 - 1e-3) for a, b in zip(v, v[1:])):
+        assert holds.startswith("**yes**")
+    elif k >= 1 and all(b >= a * (1 - 1e-3) for a, b in zip(v[: k + 1], v[1 : k + 1])):
+        assert holds.startswith("**conditional**") and f"only up to E_max = {speeds[k][0] / 1e3:.1f} kJ" in holds
+    else:
         assert holds.startswith("**no**")
 
 
