@@ -13,7 +13,7 @@ import sys
 from mission.errors import PlannerError
 
 # Subcommand modules, in the order `gcs --help` lists them.
-COMMANDS = ("scenario", "plan", "export", "replay", "reproduce", "sweep")
+COMMANDS = ("scenario", "plan", "export", "upload", "download", "replay", "reproduce", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -89,14 +89,16 @@ class Link:
                 raise LinkError(f"{self.url}: {exc}") from exc
             if not data:
                 break
-            good, bad = parse(self.mav, bytes(data) if not isinstance(data, str) else data.encode("latin-1"))
+            good, bad = parse(self.mav, bytes(data) if not isinstance(data, str) else data.encode("latin-1"), datagram=not self._stream)
             for frame in bad:
                 if "signature" in str(getattr(frame, "reason", "")):
                     self.signature_rejects += 1
                 else:
                     self.bad_frames += 1
             for msg in good:
-                if msg.get_signed():
+                # get_signed() is only true for a verified signature; the header flag tells an
+                # unsigned GCS that the vehicle signs (and so will ignore us)
+                if msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED:
                     self.signed_frames_seen += 1
             out.extend(good)
         return out

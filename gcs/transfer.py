@@ -63,6 +63,7 @@ class Outcome:
     rtt_s: float | None = None
     verified: bool = False
     system: int | None = None
+    transfer_s: float = 0.0  # from the vehicle's heartbeat to the end (duration_s includes the wait)
 
     @property
     def ok(self) -> bool:
@@ -95,6 +96,7 @@ class _Task:
         self.phase = "heartbeat"  # heartbeat -> operation -> readback -> done
         self.saw_boot = False
         self.first: TransferResult | None = None
+        self.operation_started_s: float | None = None
         self.outcome: Outcome | None = None
 
     @property
@@ -128,6 +130,7 @@ class _Task:
             rtt_s=client.rtt.srtt_s if client else None,
             verified=verified,
             system=client.target.system if client else None,
+            transfer_s=now_s - self.operation_started_s if self.operation_started_s is not None else 0.0,
         )
         self.phase = "done"
 
@@ -156,6 +159,7 @@ class _Task:
             progress=lambda p: self.report(self.job.label, p),
         )
         self.phase = "operation"
+        self.operation_started_s = now_s
         job = self.job
         if job.operation == "upload":
             self._send_all(self.client.upload(job.items, now_s, mission_type=job.mission_type))

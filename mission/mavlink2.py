@@ -36,25 +36,35 @@ def new_mavlink(system: int, component: int, file: Any = None) -> mavlink.MAVLin
     return mav
 
 
-def parse(mav: mavlink.MAVLink, data: bytes) -> tuple[list[Any], list[Any]]:
+def parse(mav: mavlink.MAVLink, data: bytes, *, datagram: bool = True) -> tuple[list[Any], list[Any]]:
     """Messages in `data` as (good, bad): bad are BAD_DATA records (garbage, wrong CRC, wrong or
     missing signature), whose `reason` says which.
+
+    With `datagram` (UDP), a frame never spans datagrams, so the parser starts afresh on each:
+    otherwise a garbage header announcing a long frame would swallow the valid frames of the
+    next datagrams. For a byte stream (TCP) pass datagram=False.
 
     pymavlink's robust parser turns almost everything into BAD_DATA, but a malformed payload can
     still raise from deep inside struct or string decoding. Whatever it raises, the frame is
     counted bad and the parser starts afresh: a vehicle must not be taken down by bytes."""
+    if datagram and mav.buf_len():
+        _reset(mav)
     try:
         messages = mav.parse_buffer(data) or []
     except Exception as exc:  # noqa: BLE001 - untrusted input; see docstring
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        mav.have_prefix_error = False
+        _reset(mav)
         bad = mavlink.MAVLink_bad_data(bytearray(data[:64]), f"parser raised {type(exc).__name__}: {exc}")
         return [], [bad]
     good = [m for m in messages if m.get_type() != "BAD_DATA"]
     bad = [m for m in messages if m.get_type() == "BAD_DATA"]
     return good, bad
+
+
+def _reset(mav: mavlink.MAVLink) -> None:
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
 
 
 def signing_key(text: str) -> bytes:

@@ -314,10 +314,15 @@ class Vehicle:
         self.step(now)
 
     def _recv(self) -> bytes:
+        known = len(getattr(self.conn, "clients", ()))
         try:
             data = self.conn.recv()
         except OSError:  # e.g. ICMP port unreachable surfacing on a UDP socket
             return b""
+        if len(getattr(self.conn, "clients", ())) > known:
+            # A GCS we had not heard from: greet it now rather than at the next 1 Hz beat, so
+            # it need not wait up to a second to learn who we are.
+            self._next_heartbeat_s = self.clock()
         return data if isinstance(data, bytes) else data.encode("latin-1")
 
     def _handle_datagram(self, datagram: bytes, now_s: float) -> None:

@@ -1,0 +1,137 @@
+"""`gcs upload`: upload missions over MAVLink, verify each by reading it back.
+
+    gcs upload FILE.waypoints --connect URL
+    gcs upload DIR --connect URL1 --connect URL2 ...     (DIR/uav1.waypoints to URL1, ...)
+
+All vehicles are served at once. Success is reported per vehicle only after MISSION_ACK
+ACCEPTED and an identical readback; a failure is one line on stderr naming the vehicle and what
+went wrong (exit 2 for a link, protocol or timeout error, 1 for a readback mismatch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from gcs.transfer import DEFAULT_HEARTBEAT_TIMEOUT_S, Job, Outcome, TransferOptions, run_jobs
+from mission.errors import PlanFileError
+from mission.export.waypoints import read_waypoints
+from mission.mavlink2 import signing_key
+from mission.progress import Progress
+from mission.protocol import SPEC_RETRIES, SPEC_TIMEOUT_S, TransferConfig
+
+#: Missions at least this long get progress lines on stderr.
+PROGRESS_MIN_ITEMS = 100
+PROGRESS_PERIOD_S = 0.5
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {value}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected >= 0, got {value}")
+    return value
+
+
+def add_transfer_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared by upload and download."""
+    p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)")
+    p.add_argument("--timeout", type=_positive, default=SPEC_TIMEOUT_S, metavar="S", help="per-step timeout and ceiling of the adaptive one (default %(default)s s, the spec's)")
+    p.add_argument("--retries", type=_count, default=SPEC_RETRIES, metavar="N", help="give up a step after (1 + N) x timeout without progress (default %(default)s)")
+    p.add_argument("--spec-timing", action="store_true", help="the spec's fixed timeouts and one request at a time (no adaptive timing, no pipelining)")
+    p.add_argument("--heartbeat-timeout", type=_positive, default=DEFAULT_HEARTBEAT_TIMEOUT_S, metavar="S", help="wait this long for a vehicle's heartbeat (default %(default)s s)")
+    p.add_argument("--target-system", type=int, metavar="ID", help="talk to this system id (default: the first vehicle heard)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+
+
+def transfer_options(args: argparse.Namespace) -> TransferOptions:
+    config = TransferConfig(timeout_s=args.timeout, retries=args.retries, adaptive=not args.spec_timing, window=1 if args.spec_timing else TransferConfig().window)
+    key = signing_key(args.signing_key) if args.signing_key is not None else None
+    return TransferOptions(config=config, heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key)
+
+
+class ProgressPrinter:
+    """Progress per vehicle on stderr: large missions only, at most every PROGRESS_PERIOD_S."""
+
+    def __init__(self, *, quiet: bool, command: str) -> None:
+        self.quiet = quiet
+        self.command = command
+        self.last: dict[tuple[str, str], float] = {}
+
+    def __call__(self, label: str, progress: Progress) -> None:
+        if self.quiet or progress.total < PROGRESS_MIN_ITEMS:
+            return
+        key = (label, progress.stage)
+        now = time.monotonic()
+        final = progress.step >= progress.total
+        if not final and now - self.last.get(key, -1e9) < PROGRESS_PERIOD_S:
+            return
+        self.last[key] = now
+        print(f"gcs {self.command}: {label}: {progress.stage} {progress.step}/{progress.total}", file=sys.stderr, flush=True)
+
+
+def report_outcomes(command: str, outcomes: list[Outcome]) -> int:
+    """One result line per vehicle on stdout, one error line per failure on stderr; the exit
+    status of the first failure (0 when all succeeded)."""
+    status = 0
+    for o in outcomes:
+        if o.error is None:
+            what = "uploaded and verified" if o.verified else ("uploaded" if o.job.operation == "upload" else "downloaded")
+            rtt = f", rtt {o.rtt_s * 1000:.1f} ms" if o.rtt_s is not None else ""
+            print(f"{o.job.label} {o.job.url}: {what} {len(o.items)} items in {o.transfer_s:.2f} s, {o.retries} retries{rtt}")
+        else:
+            print(f"gcs {command}: error: {o.job.label} ({o.job.url}): {o.error}", file=sys.stderr)
+            if status == 0:
+                status = o.error.exit_status
+    return status
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("upload", help="upload .waypoints missions over MAVLink (with readback verification)")
+    p.add_argument("path", metavar="FILE|DIR", help="a .waypoints file (one vehicle) or a directory with uav1.waypoints, uav2.waypoints, ...")
+    p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection (pymavlink syntax, e.g. udpout:127.0.0.1:14550); repeat per vehicle")
+    p.add_argument("--no-verify", action="store_true", help="skip the readback (success after MISSION_ACK ACCEPTED alone)")
+    add_transfer_arguments(p)
+    p.set_defaults(func=run)
+
+
+def missions_for(path: Path, urls: list[str]) -> list[tuple[str, Path]]:
+    """(label, file) per URL: a file goes to the one URL, a directory's uavN.waypoints to URL N."""
+    if path.is_dir():
+        pairs = [(f"uav{i}", path / f"uav{i}.waypoints") for i in range(1, len(urls) + 1)]
+        missing = [str(f) for _, f in pairs if not f.is_file()]
+        if missing:
+            raise PlanFileError(f"{len(urls)} vehicles given but no {missing[0]} (expected uav1.waypoints .. uav{len(urls)}.waypoints in {path})")
+        return pairs
+    if not path.exists():
+        raise PlanFileError(f"{path}: no such mission file or directory")
+    if len(urls) != 1:
+        raise PlanFileError(f"one mission file goes to one vehicle, got {len(urls)} --connect; give a directory of uavN.waypoints for several")
+    return [(path.stem, path)]
+
+
+def run(args: argparse.Namespace) -> int:
+    options = transfer_options(args)
+    jobs = []
+    for (label, file), url in zip(missions_for(Path(args.path), args.connect), args.connect):
+        items = read_waypoints(file)
+        jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system))
+    outcomes = run_jobs(jobs, options, report=ProgressPrinter(quiet=args.quiet, command="upload"))
+    return report_outcomes("upload", outcomes)
+
+
+
