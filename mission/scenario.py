@@ -75,6 +75,13 @@ SPEC: dict[str, dict[str, _F]] = {
         "max_range_m": _F("float", 50.0, "maximum distance R_max of an auxiliary UAV to UAV 1", gt=0),
         "energy_budget_j": _F("float", 700e3, "propulsion energy budget E_max per UAV", gt=0),
         "min_separation_m": _F("float", 10.0, "minimum horizontal distance between any two UAVs", lo=0),
+        "tracking_margin_m": _F(
+            "float",
+            2.5,
+            "planned paths keep this far inside the range and separation limits, for waypoint thinning "
+            "(1 m per UAV) and tracking errors of the flown missions",
+            lo=0,
+        ),
         "start_m": _F("point", [0.0, 0.0], "UAV 1 launch point u_s"),
         "end_m": _F("point", [1000.0, 0.0], "UAV 1 landing point u_e"),
         "aux_offset_m": _F(
@@ -161,6 +168,7 @@ class Uavs:
     max_range_m: float
     energy_budget_j: float
     min_separation_m: float
+    tracking_margin_m: float
     start_m: tuple[float, float]
     end_m: tuple[float, float]
     aux_offset_m: float

@@ -194,11 +194,13 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
     samples = circle_samples_m(sensors, scenario.sensors.uncertainty_radius_m, opts.rings, opts.per_ring)
     r_max = scenario.uavs.max_range_m
     d_min = scenario.uavs.min_separation_m
-    d_lo = d_min + opts.margin_m
-    d_hi = r_max - opts.margin_m
+    track = scenario.uavs.tracking_margin_m
+    d_lo = d_min + track + opts.margin_m
+    d_hi = r_max - track - opts.margin_m
     if d_lo > d_hi:
         raise InfeasibleError(
-            f"positioning: uavs.min_separation_m = {d_min:g} leaves no room within uavs.max_range_m = {r_max:g}"
+            f"positioning: uavs.min_separation_m = {d_min:g} plus twice uavs.tracking_margin_m = {track:g} "
+            f"leaves no room within uavs.max_range_m = {r_max:g}"
         )
     p = scenario.propulsion
     v_max = scenario.uavs.max_speed_mps
@@ -822,7 +824,9 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
-    margin = 0.5 * (st.d_lo - sc.uavs.min_separation_m)  # half the POP margin: POPs stay strictly feasible
+    # The tracking margin in full, and half the POP margin beyond it: POPs stay strictly feasible.
+    track = sc.uavs.tracking_margin_m
+    margin = track + 0.5 * (st.d_lo - sc.uavs.min_separation_m - track)
     r_lim = sc.uavs.max_range_m - margin
     sep = sc.uavs.min_separation_m + margin
     # A copter may fly exactly V_max (UAV 1 often does); aim a hair below so solver tolerance

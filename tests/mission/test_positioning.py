@@ -87,7 +87,7 @@ def test_pso_alone_finds_known_optimum() -> None:
     sc, u1 = _hover_case()
     opts = PositioningOptions(polish=False, slot_search=False)
     res = solve_positioning(sc, u1, options=opts)
-    d = sc.uavs.max_range_m - opts.margin_m
+    d = sc.uavs.max_range_m - sc.uavs.tracking_margin_m - opts.margin_m
     want = 0.5 * (1 + 100.0**2 / d**2) * (2 + math.sqrt(3))
     assert res.mean_crlb_m2 == pytest.approx(want, rel=2e-3)
     pop = res.pops[0].positions_m
@@ -103,7 +103,7 @@ def test_pso_alone_finds_known_optimum() -> None:
 def test_polished_result_hits_known_optimum_tightly() -> None:
     sc, u1 = _hover_case()
     res = solve_positioning(sc, u1)
-    d = sc.uavs.max_range_m - PositioningOptions().margin_m
+    d = sc.uavs.max_range_m - sc.uavs.tracking_margin_m - PositioningOptions().margin_m
     assert res.mean_crlb_m2 == pytest.approx(0.5 * (1 + 100.0**2 / d**2) * (2 + math.sqrt(3)), rel=1e-6)
 
 
@@ -165,8 +165,10 @@ def test_paper_scenario_limits(n: int) -> None:
     )
     assert_allclose(res.crlb_m2, want, rtol=1e-9)
     assert res.mean_crlb_m2 == pytest.approx(want.mean())
-    # More auxiliaries can only help: roughly 2 sigma^2 / (N a^2) scaling.
-    assert res.mean_crlb_m2 < {3: 9.0, 4: 3.8, 5: 2.9}[n]
+    # More auxiliaries can only help: roughly 2 sigma^2 / (N a^2) scaling, where the reachable
+    # radius a is R_max less the tracking margin.
+    shrink = (sc.uavs.max_range_m / (sc.uavs.max_range_m - sc.uavs.tracking_margin_m)) ** 2
+    assert res.mean_crlb_m2 < {3: 9.0, 4: 3.8, 5: 2.9}[n] * shrink
     assert_allclose(res.max_speed_mps, np.hypot(*np.diff(pos, axis=1).T).T.max(axis=1) / sc.time.slot_s)
 
 
