@@ -123,6 +123,13 @@ SPEC: dict[str, dict[str, _F]] = {
     "optimiser": {
         "bcd_iterations": _F("int", 30, "maximum BCD iterations l_max", lo=1, hi=10_000),
         "bcd_tolerance": _F("float", 1e-4, "stop BCD when the relative gain of an iteration is below this", lo=0),
+        "collector_accel_share": _F(
+            "float",
+            0.6,
+            "share of uavs.max_accel_mps2 UAV 1's plan may use; the rest lets auxiliaries move between POPs",
+            gt=0,
+            hi=1,
+        ),
         "pso_particles": _F("int", 50, "PSO population N_p", lo=2, hi=100_000),
         "pso_iterations": _F("int", 200, "PSO iterations r_max", lo=1, hi=100_000),
         "pso_restarts": _F("int", 4, "independent PSO runs; the best is polished locally", lo=1, hi=1000),
@@ -131,6 +138,18 @@ SPEC: dict[str, dict[str, _F]] = {
 }
 
 _SECTION_ORDER = tuple(SPEC)
+
+#: Named starting points; a scenario file picks one with a top-level `preset = "NAME"` and
+#: overrides any field. "paper" is Table I as the paper has it (30 m/s, no acceleration limit),
+#: which no stock copter can fly; "arducopter" is a stock ArduCopter quad (WPNAV_SPEED near its
+#: 10 m/s airframe cap, WPNAV_ACCEL 2.5 m/s^2) with a mission period long enough at that speed.
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {},
+    "arducopter": {
+        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5},
+        "time": {"slots": 250},
+    },
+}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -224,6 +243,7 @@ class Propulsion:
 class Optimiser:
     bcd_iterations: int
     bcd_tolerance: float
+    collector_accel_share: float
     pso_particles: int
     pso_iterations: int
     pso_restarts: int
@@ -396,6 +416,19 @@ def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario") -> Scenar
     naming the field and what is wrong."""
     if not isinstance(data, Mapping):
         raise ScenarioError("scenario: expected a table of sections")
+    if "preset" in data:
+        preset = data["preset"]
+        if not isinstance(preset, str) or preset not in PRESETS:
+            raise ScenarioError(f"preset: {_unknown('preset', str(preset), PRESETS)}")
+        merged: dict[str, Any] = {sec: dict(vals) for sec, vals in PRESETS[preset].items()}
+        for section, values in data.items():
+            if section == "preset":
+                continue
+            if isinstance(values, Mapping) and isinstance(merged.get(section), dict):
+                merged[section].update(values)
+            else:
+                merged[section] = values
+        data = merged
     for section in data:
         if section not in SPEC:
             raise ScenarioError(_unknown("section", section, SPEC))
@@ -477,9 +510,12 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{p}: {exc}") from None
 
 
-def default_scenario() -> Scenario:
-    """The paper's Table I with the decisions of DESIGN.md section 3."""
-    return parse_scenario({}, name="paper")
+def default_scenario(preset: str = "paper") -> Scenario:
+    """A built-in scenario: "paper" (Table I with the decisions of DESIGN.md section 3) or
+    another of PRESETS."""
+    if preset not in PRESETS:
+        raise ScenarioError(f"preset: {_unknown('preset', preset, PRESETS)}")
+    return parse_scenario({"preset": preset}, name=preset)
 
 
 def _toml_value(value: Any) -> str:
@@ -525,6 +561,7 @@ __all__ = [
     "Scenario",
     "Home",
     "SPEC",
+    "PRESETS",
     "parse_scenario",
     "load_scenario",
     "default_scenario",

@@ -12,13 +12,14 @@ from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
 from mission.plan import Plan
 from mission.planner import make_plan
-from mission.scenario import default_scenario, load_scenario
+from mission.scenario import PRESETS, default_scenario, load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="optimise a scenario (default: the paper's) and write DIR/plan.json")
     p.add_argument("scenario", nargs="?", help="scenario TOML file (default: the built-in paper scenario)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="built-in scenario when no file is given (default: paper)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-export", action="store_true", help="write plan.json only, no mission files")
     p.add_argument(
@@ -49,7 +50,7 @@ def summary_lines(plan: Plan) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
     plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})

@@ -73,6 +73,14 @@ class CollectionResult:
         return self.energy_budget_j - self.energy_j
 
 
+def collector_accel_mps2(scenario: Scenario) -> float:
+    """The acceleration UAV 1's plan may use. With auxiliaries it keeps only a share of the limit:
+    an auxiliary's acceleration is UAV 1's plus that of its offset, so a UAV 1 at the limit would
+    leave the auxiliaries none to move between POPs."""
+    a = scenario.uavs.max_accel_mps2
+    return a * scenario.optimiser.collector_accel_share if scenario.uavs.count > 1 else a
+
+
 # --- the worst-case rate as a function of the squared horizontal distance --------------------
 
 
@@ -258,7 +266,7 @@ def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None
         frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
         return start + frac[:, None] * (end - start)
     t_total = w * tau
-    a = scenario.uavs.max_accel_mps2
+    a = collector_accel_mps2(scenario)
     if math.isinf(a):
         v = d / t_total
     else:
@@ -391,7 +399,7 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
     def knots(alpha: float) -> np.ndarray:
         return np.vstack([start, proj + alpha * (pts - proj), end])
 
-    accel = scenario.uavs.max_accel_mps2
+    accel = collector_accel_mps2(scenario)
 
     def flight_s(alpha: float) -> float:
         legs = np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1)
@@ -452,13 +460,14 @@ def check_feasible(scenario: Scenario) -> None:
             f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s x "
             f"{scenario.time.duration_s:g} s = {reach:.1f} m; raise uavs.max_speed_mps or the time slots"
         )
-    a = scenario.uavs.max_accel_mps2
+    a = collector_accel_mps2(scenario)
     if not math.isinf(a):
         t_total, vmax = scenario.time.duration_s, scenario.uavs.max_speed_mps
         reach_a = vmax * (t_total - vmax / a) if vmax / a <= t_total / 2 else a * t_total**2 / 4
         if d > reach_a * (1 + 1e-12):
             raise InfeasibleError(
-                f"acceleration: from rest to rest within {t_total:g} s at uavs.max_accel_mps2 = {a:g} m/s^2 and "
+                f"acceleration: from rest to rest within {t_total:g} s at {a:g} m/s^2 (UAV 1's share of "
+                f"uavs.max_accel_mps2) and "
                 f"V_max = {vmax:g} m/s a UAV covers {reach_a:.1f} m, less than the start-to-end {d:.1f} m; "
                 f"raise the acceleration, the speed or the time slots"
             )
@@ -529,7 +538,7 @@ class TrajectoryStep:
             Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
             K - quad >= lam,
         ]
-        a = s.uavs.max_accel_mps2
+        a = collector_accel_mps2(s)
         if not math.isinf(a):
             # Slot speeds change by at most a tau; the vehicle starts and ends at rest, so the first
             # and last slot average at most a tau / 2.
@@ -593,7 +602,7 @@ def _within_limits(scenario: Scenario, positions_m: np.ndarray) -> bool:
     v = np.diff(positions_m, axis=0) / tau
     if (np.linalg.norm(v, axis=1) > scenario.uavs.max_speed_mps).any():
         return False
-    a = scenario.uavs.max_accel_mps2
+    a = collector_accel_mps2(scenario)
     if math.isinf(a):
         return True
     return bool(
@@ -661,7 +670,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     unit_bits = scenario.radio.bandwidth_hz * tau
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
-    if math.isinf(scenario.uavs.max_accel_mps2):
+    if math.isinf(collector_accel_mps2(scenario)):
         fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start))))
     else:  # mixing two speeds jumps between them; the trapezoid is near the least energy anyway
         fallback = straight_trajectory(scenario)

@@ -153,6 +153,7 @@ class _Setup:
     d_hi: float
     sep: float  # separation required at a POP (d_min + margin)
     step: float  # V_max tau
+    offset_accel_mps2: float  # acceleration UAV 1 leaves its auxiliaries for offset changes (inf: no limit)
     slots: int  # W
     slot_s: float
     launch_off: np.ndarray  # (A, 2) auxiliary launch points relative to UAV 1's
@@ -183,6 +184,32 @@ def pop_candidates(uav1_positions_m: np.ndarray, sensors_m: np.ndarray, *, searc
         keep = order[d[order] <= d[order[0]] + search_m][:max_candidates]
         out.append(inner[keep])
     return tuple(out)
+
+
+def _offset_accel_mps2(scenario: Scenario, u1: np.ndarray) -> float:
+    """Acceleration an auxiliary has for changing its offset from UAV 1: the limit less the most
+    UAV 1 itself uses (inf when there is no limit)."""
+    a = scenario.uavs.max_accel_mps2
+    if math.isinf(a):
+        return math.inf
+    tau = scenario.time.slot_s
+    v = np.diff(u1, axis=0) / tau
+    used = float(np.linalg.norm(np.diff(v, axis=0), axis=1).max(initial=0.0)) / tau
+    return max(a - used, 0.0)
+
+
+def _need_slots(st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float) -> np.ndarray:
+    """Slots an auxiliary needs to change its offset from UAV 1 by `do` (..., 2) while UAV 1 moves
+    by `du1`: at V_max with the detour allowance beta ||do||, and, under an acceleration limit, rest
+    to rest in offset space with the acceleration UAV 1 leaves free (2 sqrt(||do|| / b))."""
+    dn = np.linalg.norm(do, axis=-1)
+    need = (np.linalg.norm(du1 + do, axis=-1) + detour * dn) / st.step
+    b = st.offset_accel_mps2
+    if math.isfinite(b):
+        with np.errstate(divide="ignore"):
+            t_acc = np.where(dn > 0, 2.0 * np.sqrt(dn / b) if b > 0 else np.inf, 0.0)
+        need = np.maximum(need, t_acc / st.slot_s)
+    return need
 
 
 def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, detour: float) -> _Setup:
@@ -224,6 +251,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         d_hi=d_hi,
         sep=d_lo,
         step=v_max * scenario.time.slot_s,
+        offset_accel_mps2=_offset_accel_mps2(scenario, u1),
         slots=scenario.time.slots,
         slot_s=scenario.time.slot_s,
         launch_off=launch[1:] - u1[0],
@@ -319,8 +347,7 @@ def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np
     dk = np.diff(ks, axis=1)  # (P, M + 1)
     du1 = np.diff(st.u1[ks], axis=1)  # (P, M + 1, 2)
     do = np.diff(ko, axis=1)  # (P, M + 1, A, 2)
-    dp = np.linalg.norm(du1[:, :, None, :] + do, axis=-1)
-    return dk[..., None] - (dp + detour * np.linalg.norm(do, axis=-1)) / st.step
+    return dk[..., None] - _need_slots(st, du1[:, :, None, :], do, detour)
 
 
 def _blend_energy_j(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
@@ -711,8 +738,7 @@ def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[
         ok = dk >= 1
         for n in range(a):
             do = l1[1][None, :, n] - l0[1][:, None, n]
-            need = np.linalg.norm(du1 + do, axis=-1) + detour * np.linalg.norm(do, axis=-1)
-            ok &= need <= st.step * dk
+            ok &= _need_slots(st, du1, do, detour) <= dk
         return ok
 
     cost = np.zeros(1)
@@ -754,8 +780,7 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
         o_a, o_b = states[j][:, None], states[j + 1][None, :]  # (Qa, 1, A, 2), (1, Qb, A, 2)
         do = o_b - o_a
         du1 = st.u1[ks[j + 1]] - st.u1[ks[j]]
-        dp = np.linalg.norm(du1 + do, axis=-1)
-        slack = (ks[j + 1] - ks[j]) - (dp + detour * np.linalg.norm(do, axis=-1)) / st.step
+        slack = (ks[j + 1] - ks[j]) - _need_slots(st, du1, do, detour)
         return (big * np.maximum(0.0, -slack) + (do**2).sum(axis=-1)).sum(axis=-1)
 
     cost = np.zeros(1)

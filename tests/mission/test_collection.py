@@ -176,7 +176,8 @@ def test_acceleration_limit_holds_and_costs_data(paper_scenario, paper_result) -
 
 
 def test_acceleration_reach_is_checked_up_front(paper_scenario) -> None:
-    # From rest to rest at 0.3 m/s^2 in 100 s a UAV covers at most a T^2 / 4 = 750 m < 1000 m.
-    s = paper_scenario.with_values(uavs={"max_accel_mps2": 0.3})
+    # From rest to rest at 0.3 m/s^2 in 100 s a UAV covers at most a T^2 / 4 = 750 m < 1000 m
+    # (UAV 1 alone: with auxiliaries it keeps only its share of the limit).
+    s = paper_scenario.with_values(uavs={"max_accel_mps2": 0.3, "count": 1})
     with pytest.raises(InfeasibleError, match="acceleration: .* covers 750.0 m"):
         solve_collection(s)

@@ -1,0 +1,64 @@
+"""Presets and whole plans under a copter's acceleration limit, checked slot by slot."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission.errors import ScenarioError
+from mission.planner import make_plan
+from mission.scenario import default_scenario, load_scenario
+
+
+def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
+    s = default_scenario("arducopter")
+    assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.time.slots) == (10.0, 2.5, 250)
+    assert math.isinf(default_scenario().uavs.max_accel_mps2)  # the paper has no acceleration limit
+    f = tmp_path / "s.toml"
+    f.write_text('preset = "arducopter"\n[time]\nslots = 300\n')
+    t = load_scenario(f)
+    assert (t.uavs.max_speed_mps, t.time.slots) == (10.0, 300)
+    f.write_text('preset = "ardu"\n')
+    with pytest.raises(ScenarioError, match="did you mean 'arducopter'"):
+        load_scenario(f)
+
+
+@pytest.fixture(scope="module")
+def copter_plan():
+    s = default_scenario("arducopter").with_values(
+        sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}
+    )
+    return s, make_plan(s)
+
+
+def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) -> None:
+    s, plan = copter_plan
+    tau, vmax, amax = s.time.slot_s, s.uavs.max_speed_mps, s.uavs.max_accel_mps2
+    pos = plan.positions_m()
+    assert pos.shape == (3, 161, 2)
+    for n in range(3):
+        v = [(pos[n, w] - pos[n, w - 1]) / tau for w in range(1, 161)]
+        assert max(math.hypot(*x) for x in v) <= vmax + 1e-6
+        assert max(math.hypot(*(v[k] - v[k - 1])) for k in range(1, 160)) / tau <= amax + 1e-6
+        # The mission starts and ends with every UAV at rest (hovering at its launch or landing point).
+        assert math.hypot(*v[0]) <= amax * tau / 2 + 1e-6 and math.hypot(*v[-1]) <= amax * tau / 2 + 1e-6
+    for w in range(161):
+        for n in (1, 2):
+            assert math.dist(pos[n, w], pos[0, w]) <= s.uavs.max_range_m + 1e-6
+        for i, k in itertools.combinations(range(3), 2):
+            assert math.dist(pos[i, w], pos[k, w]) >= s.uavs.min_separation_m - 1e-6
+    # UAV 1 leaves the auxiliaries a share of the acceleration for their moves between POPs.
+    v1 = np.diff(pos[0], axis=0) / tau
+    assert np.linalg.norm(np.diff(v1, axis=0), axis=1).max() / tau <= amax * s.optimiser.collector_accel_share + 1e-6
+
+
+def test_pops_are_on_the_trajectories(copter_plan) -> None:
+    _, plan = copter_plan
+    pos = plan.positions_m()
+    for sensor in plan.sensors:
+        assert sensor.pop is not None and sensor.crlb_m2 is not None and np.isfinite(sensor.crlb_m2)
+        assert np.allclose(sensor.pop.positions_m, pos[:, sensor.pop.slot])
