@@ -35,7 +35,7 @@ def load() -> str:
     return f"load {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
 
-def sweep_throughput(workers: int) -> tuple[float, float, dict[str, int]]:
+def sweep_throughput(workers: int) -> tuple[float, float, dict[str, int], list[str]]:
     runs = expand(parse_sweep(SWEEP))
     assert len(runs) == 40
     t0 = time.perf_counter()
@@ -44,9 +44,14 @@ def sweep_throughput(workers: int) -> tuple[float, float, dict[str, int]]:
         outcomes = submit_runs(client, runs)
         t2 = time.perf_counter()
     counts: dict[str, int] = {}
+    errors: dict[str, int] = {}
     for o in outcomes:
         counts[o.row["status"]] = counts.get(o.row["status"], 0) + 1
-    return t1 - t0, t2 - t1, counts
+        if o.row["error"]:
+            # the numbers differ per run; the cause is the text before the first digit
+            cause = o.row["error"].split(" needs ")[0][:90]
+            errors[cause] = errors.get(cause, 0) + 1
+    return t1 - t0, t2 - t1, counts, [f"{n} x {e}" for e, n in errors.items()]
 
 
 def reproduce_wall(quick: bool) -> float:
@@ -66,13 +71,15 @@ def main() -> None:
     rates: dict[int, float] = {}
     for n in (int(x) for x in args.workers.split(",")):
         before = load()
-        start, wall, counts = sweep_throughput(n)
+        start, wall, counts, errors = sweep_throughput(n)
         rates[n] = 40 / wall * 60
         print(
             f"sweep 40 runs, {n} worker(s): {wall:6.1f} s ({rates[n]:5.1f} runs/min; cluster start {start:.1f} s); "
             f"{counts}; {before} -> {load()}",
             flush=True,
         )
+        for e in errors:
+            print(f"    not ok: {e}", flush=True)
     if 1 in rates and len(rates) > 1:
         for n, r in rates.items():
             if n != 1:

@@ -160,6 +160,8 @@ def fig_distance(d: DistanceStudy, path: Path) -> Path:
 def fig_simple(s: SimpleCase, r_u: float, path: Path) -> Path:
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
     _circle(a, s.uav1_m, s.max_range_m, color="tab:blue", ls="--", lw=0.8, label="R_max around UAV 1")
+    if s.usable_range_m < s.max_range_m:
+        _circle(a, s.uav1_m, s.usable_range_m, color="tab:blue", ls=":", lw=0.6, label="less the tracking margin")
     _circle(a, s.sensor_m, r_u, color="k", lw=0.8)
     a.scatter(*s.sensor_m, marker="^", color="k", label="sensor")
     a.scatter(*s.pops_m[0], s=60, color="tab:blue", label="UAV 1 POP")
@@ -398,7 +400,7 @@ def report_markdown(r: Reproduction) -> str:
         "",
         "![Fig. 5](fig05_simple_case.png)",
         "",
-        f"u1 = (0, 0), s = (20, 100), N = 3, R_max = {sc.max_range_m:g} m, the sensor's uncertainty radius as in Table I. "
+        f"u1 = (0, 0), s = (20, 100), N = 3, R_max = {sc.max_range_m:g} m (usable {sc.usable_range_m:g} m), the sensor's uncertainty radius as in Table I. "
         f"Auxiliary POPs: {', '.join(f'({x:.1f}, {y:.1f})' for x, y in sc.pops_m[1:])} m, at {', '.join(f'{x:.2f}' for x in sc.aux_distance_m)} m "
         f"from UAV 1. PSO best cost {sc.first_cost:.3g} -> {sc.history_cost[-1]:.3g} m^2; worst-case CRLB after polish {sc.crlb_m2:.3f} m^2.",
         "",
@@ -455,7 +457,8 @@ def report_markdown(r: Reproduction) -> str:
         "![Fig. 14](fig14_error_noise.png)",
         "",
         f"Mean worst-case CRLB {pos.mean_crlb_m2:.3f} m^2 at sigma = {pos.range_noise_std_m:g} m. Auxiliary-UAV 1 distances at the POPs "
-        f"{pos.aux_distance_m.min():.2f}-{pos.aux_distance_m.max():.2f} m (R_max {pos.max_range_m:g} m). "
+        f"{pos.aux_distance_m.min():.2f}-{pos.aux_distance_m.max():.2f} m (R_max {pos.max_range_m:g} m; the planner keeps "
+        f"uavs.tracking_margin_m inside it, so {pos.usable_range_m:g} m is as far as it goes). "
         f"Fig. 14 puts the true sensor at its rough position and draws {n.trials} noise realisations per sigma at the plan's POPs; "
         f"RMSE = {n.rmse_per_sigma:.3f} sigma, so 1 m needs sigma <= {n.sigma_for_1m:.2f} m.",
         "",

@@ -11,7 +11,7 @@ Shapes: W slots, M sensors, N UAVs; positions (N, W + 1, 2) or (W + 1, 2) for UA
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,7 @@ class ReproductionSettings:
     energy_free_j: float  # plus this budget (the paper's 700 kJ, which does not bind)
     second_deployment_seed: int  # Fig. 7: random five-sensor layout
     angle_step_deg: float  # Fig. 3: auxiliary angle grid
+    robustness_seeds: tuple[int, ...] = ()  # further random layouts the claims are checked on
     seed: int = 0
 
 
@@ -74,6 +75,7 @@ def reproduction_settings(quick: bool) -> ReproductionSettings:
         energy_free_j=700e3,
         second_deployment_seed=1,
         angle_step_deg=5.0,
+        robustness_seeds=(11, 12, 13, 14, 15, 16),
     )
 
 
@@ -95,6 +97,12 @@ def reproduction_runs(base: Scenario, settings: ReproductionSettings) -> tuple[S
     for f in settings.energy_factors:
         add(f"E-{f:g}x", [("uavs.count", 1), ("uavs.energy_budget_j", float(round(f * e_min, 1)))])
     add(f"E-{settings.energy_free_j / 1e3:g}kJ", [("uavs.count", 1), ("uavs.energy_budget_j", settings.energy_free_j)])
+    # One figure deployment could be luck: the layout-dependent claims are checked on more.
+    for seed in settings.robustness_seeds:
+        layout = [("sensors.count", 5), ("sensors.seed", seed)]
+        add(f"layout-{seed}", layout)
+        for t in settings.horizons_s:
+            add(f"layout-{seed}-T-{t:g}", [("uavs.count", 1), *layout, ("time.slots", int(round(t / slot_s)))])
     return tuple(runs)
 
 
@@ -239,6 +247,7 @@ class SimpleCase:
     first_cost: float
     final_cost: float
     max_range_m: float
+    usable_range_m: float
 
 
 SIMPLE_UAV1_M = (0.0, 0.0)
@@ -271,6 +280,7 @@ def simple_case(base: Scenario) -> SimpleCase:
         first_cost=float(hist[0]),
         final_cost=float(res.mean_crlb_m2),
         max_range_m=sc.uavs.max_range_m,
+        usable_range_m=usable_range_m(sc),
     )
 
 
@@ -358,11 +368,18 @@ class PositioningStudy:
     mean_crlb_m2: float
     aux_distance_m: np.ndarray  # (M, N - 1) auxiliary to UAV 1 at each POP
     max_range_m: float
-    at_range_fraction: float  # of the auxiliary POP distances within 5% of R_max
+    usable_range_m: float  # R_max less the planner's tracking margin: the farthest a POP may be
+    at_range_fraction: float  # of the auxiliary POP distances within 5% of the usable range
     range_noise_std_m: float  # the sigma the plan was made for (its CRLBs are at this sigma)
 
 
-AT_RANGE = 0.95  # "spread to R_max": at least 95% of it
+AT_RANGE = 0.95  # "spread to R_max": at least 95% of the usable range
+
+
+def usable_range_m(scenario: Scenario) -> float:
+    """R_max less the tracking margin the planner keeps inside it (DESIGN.md: flown paths need
+    room for thinning and tracking errors), i.e. the largest auxiliary distance it can choose."""
+    return scenario.uavs.max_range_m - float(getattr(scenario.uavs, "tracking_margin_m", 0.0))
 
 
 def positioning_study(plan: Plan) -> PositioningStudy:
@@ -370,6 +387,7 @@ def positioning_study(plan: Plan) -> PositioningStudy:
     pops = np.stack([s.pop.positions_m for s in plan.sensors if s.pop is not None])
     dist = np.linalg.norm(pops[:, 1:] - pops[:, :1], axis=-1)
     r = sc.uavs.max_range_m
+    usable = usable_range_m(sc)
     return PositioningStudy(
         positions_m=plan.positions_m(),
         sensors_m=sc.sensor_positions_m(),
@@ -379,7 +397,8 @@ def positioning_study(plan: Plan) -> PositioningStudy:
         mean_crlb_m2=float(plan.summary["mean_crlb_m2"]),
         aux_distance_m=dist,
         max_range_m=r,
-        at_range_fraction=float((dist >= AT_RANGE * r).mean()),
+        usable_range_m=usable,
+        at_range_fraction=float((dist >= AT_RANGE * usable - 1e-6).mean()),
         range_noise_std_m=sc.positioning.range_noise_std_m,
     )
 
@@ -461,6 +480,7 @@ class Claim:
     """One claim of the paper beside what we measured. `holds`: True, False, or None for a
     claim that holds only under a condition stated in `verdict`."""
 
+    key: str  # stable name of the claim ("approach", "horizon", ...)
     figure: str
     claim: str
     measured: str
@@ -470,6 +490,62 @@ class Claim:
 
 
 SERVICE_RATIO = 1.5  # "roughly equal" service time: the longest at most 1.5 x the shortest
+
+
+@dataclass(frozen=True, kw_only=True)
+class LayoutStudy:
+    """A further random layout: its full plan's UAV 1 and POPs, and UAV 1 for each T."""
+
+    label: str
+    collection: CollectionStudy
+    positioning: PositioningStudy
+    horizons: tuple[CollectionStudy, ...]
+
+
+def _approaches(c: CollectionStudy) -> bool:
+    return bool((c.closest_m < c.straight_m).all())
+
+
+def _service_ratio(c: CollectionStudy) -> float:
+    return float(c.slots_per_sensor.max() / max(c.slots_per_sensor.min(), 1))
+
+
+def _serving_distances(hs: Sequence[CollectionStudy]) -> list[float]:
+    return [float(np.nanmean(h.service_m)) for h in hs]
+
+
+def _strictly_down(x: Sequence[float]) -> bool:
+    return all(b < a for a, b in zip(x, x[1:]))
+
+
+def _strictly_up(x: Sequence[float]) -> bool:
+    return all(b > a for a, b in zip(x, x[1:]))
+
+
+# Per layout-dependent claim: does it hold on one layout?
+_LAYOUT_CHECKS = {
+    "approach": lambda L: _approaches(L.collection),
+    "service": lambda L: _service_ratio(L.collection) <= SERVICE_RATIO,
+    "horizon": lambda L: _strictly_down(_serving_distances(L.horizons)),
+    "data_T": lambda L: _strictly_up([float(h.data_bits.min()) for h in L.horizons]),
+    "spread": lambda L: L.positioning.at_range_fraction >= 0.9,
+}
+
+
+def _with_layouts(c: Claim, layouts: Sequence[LayoutStudy]) -> Claim:
+    """A claim that holds on the figure's layout but not on every further one is conditional."""
+    check = _LAYOUT_CHECKS.get(c.key)
+    if check is None or not layouts:
+        return c
+    ok = [bool(check(L)) for L in layouts]
+    failed = [L.label for L, o in zip(layouts, ok) if not o]
+    measured = c.measured + f"; holds on {sum(ok)} of {len(ok)} further random layouts" + (f" (not {', '.join(failed)})" if failed else "")
+    holds = c.holds
+    verdict = c.verdict
+    if c.holds is True and failed:
+        holds = None
+        verdict = f"on the figure's layout{'s' if c.key in ('approach', 'service') else ''} {c.verdict}, but not on every random layout"
+    return replace(c, measured=measured, holds=holds, verdict=verdict, numbers={**c.numbers, "layouts_holding": float(sum(ok)), "layouts": float(len(ok))})
 
 
 def claims(
@@ -482,14 +558,17 @@ def claims(
     simple: SimpleCase,
     conv: Convergence,
     noise: NoiseStudy,
+    layouts: Sequence[LayoutStudy] = (),
 ) -> tuple[Claim, ...]:
-    """Every claim checked, with the numbers behind each verdict (also in `numbers`)."""
+    """Every claim checked, with the numbers behind each verdict (also in `numbers`); the
+    layout-dependent ones also on `layouts`."""
     out: list[Claim] = []
 
     # Fig. 3
     out.append(
         Claim(
             figure="3",
+            key="fig3_linear",
             claim='RMSE grows "almost linearly" with the UAV 1-sensor horizontal distance, 10-100 m',
             measured=(
                 f"RMSE {distance.rmse_m[0]:.3f} m at {distance.distance_m[0]:g} m to {distance.rmse_m[-1]:.3f} m at "
@@ -510,6 +589,7 @@ def claims(
     out.append(
         Claim(
             figure="6-7",
+            key="approach",
             claim="UAV 1's trajectory approaches the sensors",
             measured=parts,
             holds=all(closer),
@@ -527,6 +607,7 @@ def claims(
     out.append(
         Claim(
             figure="6-7",
+            key="service",
             claim="the communication time with each sensor is roughly the same",
             measured=parts,
             holds=ok,
@@ -541,6 +622,7 @@ def claims(
     out.append(
         Claim(
             figure="8",
+            key="horizon",
             claim="with a larger T, UAV 1 flies closer to the sensors",
             measured="mean UAV 1-sensor distance while serving it "
             + ", ".join(f"{m:.1f} m at T = {h.duration_s:g} s" for m, h in zip(means, horizons))
@@ -557,6 +639,7 @@ def claims(
     out.append(
         Claim(
             figure="9",
+            key="data_T",
             claim="more time, more data: the data per sensor (and the mean) grow with T",
             measured="min / mean data "
             + ", ".join(f"{h.data_bits.min() / 1e6:.1f} / {h.data_bits.mean() / 1e6:.1f} Mbit at T = {h.duration_s:g} s" for h in horizons),
@@ -587,6 +670,7 @@ def claims(
     out.append(
         Claim(
             figure="10-11",
+            key="energy_speed",
             claim="with more energy E_max, UAV 1 flies faster and a longer path",
             measured="mean speed / path "
             + ", ".join(
@@ -604,6 +688,7 @@ def claims(
     out.append(
         Claim(
             figure="10-11",
+            key="energy_700",
             claim="E_max = 500-700 kJ shapes the trajectory (the paper compares them)",
             measured=(
                 f"at E_max = {top.energy_budget_j / 1e3:.0f} kJ UAV 1 uses {top.energy_j / 1e3:.2f} kJ "
@@ -620,14 +705,16 @@ def claims(
     out.append(
         Claim(
             figure="12",
+            key="spread",
             claim="auxiliary UAVs spread as far as possible, to R_max",
             measured=(
                 f"auxiliary-UAV 1 distance at the POPs: {positioning.aux_distance_m.min():.1f}-{positioning.aux_distance_m.max():.1f} m "
-                f"(R_max {positioning.max_range_m:g} m); {100 * positioning.at_range_fraction:.0f}% within 5% of R_max; "
+                f"(R_max {positioning.max_range_m:g} m, of which the planner may use {positioning.usable_range_m:g} m); "
+                f"{100 * positioning.at_range_fraction:.0f}% within 5% of that; "
                 f"simple case (Fig. 5): {', '.join(f'{x:.1f}' for x in simple.aux_distance_m)} m"
             ),
             holds=positioning.at_range_fraction >= 0.9,
-            verdict=f"(criterion: 90% of them at >= {AT_RANGE:g} R_max)",
+            verdict=f"(criterion: 90% of them at >= {AT_RANGE:g} x the usable range)",
             numbers={"at_range_fraction": positioning.at_range_fraction},
         )
     )
@@ -637,6 +724,7 @@ def claims(
     out.append(
         Claim(
             figure="5, 13",
+            key="pso",
             claim="the CRLB (PSO best cost) decreases significantly over the iterations",
             measured=(
                 f"paper scenario: best swarm {best[0]:.3g} -> {best[-1]:.3g} m^2 ({100 * drop:.0f}% lower; after polish "
@@ -653,6 +741,7 @@ def claims(
     out.append(
         Claim(
             figure="14",
+            key="noise_grows",
             claim="the positioning error grows with the noise",
             measured="mean RMSE " + ", ".join(f"{r:.3f} m at sigma {s:g} m" for s, r in zip(noise.noise_std_m, noise.mean_rmse_m)),
             holds=grows,
@@ -664,6 +753,7 @@ def claims(
     out.append(
         Claim(
             figure="14",
+            key="noise_log",
             claim="the error shows a logarithmic growth with the noise variance",
             measured=(
                 f"RMSE = {noise.rmse_per_sigma:.3f} sigma: fit against sigma R^2 = {noise.linear_r2:.4f}, "
@@ -680,6 +770,7 @@ def claims(
     out.append(
         Claim(
             figure="14, conclusion",
+            key="meter_level",
             claim='"meter-level positioning accuracy with only three UAVs"',
             measured=(
                 f"mean RMSE 1 m at sigma = {noise.sigma_for_1m:.2f} m; at sigma = {sig0:g} m (the plan's) {at_default:.2f} m; "
@@ -690,7 +781,7 @@ def claims(
             numbers={"sigma_for_1m": noise.sigma_for_1m, "rmse_at_sigma1_m": at_default},
         )
     )
-    return tuple(out)
+    return tuple(_with_layouts(c, layouts) for c in out)
 
 
 __all__ = [
@@ -710,10 +801,12 @@ __all__ = [
     "collection_study",
     "PositioningStudy",
     "positioning_study",
+    "usable_range_m",
     "Convergence",
     "convergence",
     "NoiseStudy",
     "noise_study",
     "Claim",
+    "LayoutStudy",
     "claims",
 ]

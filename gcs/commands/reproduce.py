@@ -26,6 +26,7 @@ from mission.plan import Plan
 from mission.scenario import default_scenario
 from mission.studies import (
     Claim,
+    LayoutStudy,
     claims,
     collection_study,
     convergence,
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
             outcomes[r.label] = o
             if o.plan is not None:
                 plans[r.label] = o.plan
-        for label in ["deployment-1", "deployment-2"] + [r.label for r in runs if r.label.startswith("T-")]:
+        for label in ["deployment-1", "deployment-2"] + [r.label for r in runs if r.label.startswith("T-")]:  # the figures need these
             if label not in plans:
                 raise PlannerError(f"reproduce: run {label} did not plan: {outcomes[label].row['error']}")
         plan1 = plans["deployment-1"]
@@ -125,7 +126,22 @@ def run(args: argparse.Namespace) -> int:
     energies = tuple(collection_study(plans[r.label], r.label) for r in e_runs if r.label in plans)
     failed_e = tuple((r.scenario.uavs.energy_budget_j, outcomes[r.label].row["error"]) for r in e_runs if r.label not in plans)
     pos = positioning_study(plan1)
-    cl = claims(distance=dist, deployments=deployments, horizons=horizons, energies=energies, positioning=pos, simple=simple, conv=conv, noise=noise)
+    layouts = []
+    for seed in settings.robustness_seeds:
+        labels = [f"layout-{seed}"] + [f"layout-{seed}-T-{t:g}" for t in settings.horizons_s]
+        if all(lab in plans for lab in labels):  # a layout that did not plan is listed in runs.csv, not checked
+            layouts.append(
+                LayoutStudy(
+                    label=f"layout {seed}",
+                    collection=collection_study(plans[labels[0]], labels[0]),
+                    positioning=positioning_study(plans[labels[0]]),
+                    horizons=tuple(collection_study(plans[lab], lab) for lab in labels[1:]),
+                )
+            )
+    cl = claims(
+        distance=dist, deployments=deployments, horizons=horizons, energies=energies, positioning=pos,
+        simple=simple, conv=conv, noise=noise, layouts=layouts,
+    )
     # A shared outcome (T = 100 s is E_max = 700 kJ) is listed under each run with that run's own fields.
     fields = sorted({f for r in runs for f, _ in r.values})
     rows = tuple({**{k: v for k, v in outcomes[r.label].row.items() if k not in fields}, **run_fields(r)} for r in runs)

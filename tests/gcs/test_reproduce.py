@@ -170,6 +170,7 @@ def test_auxiliaries_at_range_recomputed(reproduced: tuple[Path, float]) -> None
     d = np.array([np.linalg.norm(s.pop.positions_m[1:] - s.pop.positions_m[0], axis=1) for s in plan.sensors if s.pop])
     measured, holds = _claim(out, "auxiliary UAVs spread")
     assert f"{d.min():.1f}-{d.max():.1f} m" in measured
-    frac = float((d >= 0.95 * plan.scenario.uavs.max_range_m).mean())
-    assert f"{100 * frac:.0f}% within 5% of R_max" in measured
+    usable = plan.scenario.uavs.max_range_m - plan.scenario.uavs.tracking_margin_m
+    frac = float((d >= 0.95 * usable - 1e-6).mean())
+    assert f"{100 * frac:.0f}% within 5% of that" in measured
     assert holds.startswith("**yes**" if frac >= 0.9 else "**no**")

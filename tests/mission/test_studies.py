@@ -119,6 +119,25 @@ def test_reproduction_runs() -> None:
 def test_simple_case_spreads_to_range() -> None:
     s = simple_case(default_scenario().with_values(optimiser={"pso_restarts": 1, "pso_iterations": 60}))
     assert_allclose(s.pops_m[0], [0.0, 0.0])
-    assert_allclose(s.aux_distance_m, s.max_range_m, atol=0.1)
+    assert_allclose(s.aux_distance_m, s.usable_range_m, atol=0.1)
+    assert s.usable_range_m == s.max_range_m - default_scenario().uavs.tracking_margin_m
     assert s.history_cost[-1] <= s.history_cost[0]
     assert s.final_cost <= s.history_cost[-1] + 1e-9
+
+
+def test_a_claim_that_fails_on_a_further_layout_becomes_conditional() -> None:
+    import dataclasses
+
+    from mission.studies import Claim, LayoutStudy, _with_layouts
+
+    c = collection_study(_line_plan(), "line")  # closest approach == distance from the line: does not approach
+    closer = dataclasses.replace(c, closest_m=np.array([5.0]))
+    pos = None  # not used by the "approach" check
+    claim = Claim(key="approach", figure="6-7", claim="approaches", measured="m", holds=True, verdict="(criterion)", numbers={})
+    both = _with_layouts(claim, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=()),  # type: ignore[arg-type]
+                                 LayoutStudy(label="b", collection=c, positioning=pos, horizons=())])  # type: ignore[arg-type]
+    assert both.holds is None and "holds on 1 of 2 further random layouts (not b)" in both.measured
+    one = _with_layouts(claim, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=())])  # type: ignore[arg-type]
+    assert one.holds is True and "holds on 1 of 1" in one.measured
+    no = dataclasses.replace(claim, holds=False)
+    assert _with_layouts(no, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=())]).holds is False  # type: ignore[arg-type]
