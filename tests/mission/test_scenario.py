@@ -102,3 +102,10 @@ def test_gcs_scenario_prints_loadable_toml(capsys, tmp_path: Path) -> None:
     path.write_text(text)
     assert load_scenario(path).to_dict() == default_scenario().to_dict()
     assert math.isclose(load_scenario(path).uavs.energy_budget_j, 700e3)
+
+
+def test_example_scenarios_load() -> None:
+    examples = sorted(p for p in (Path(__file__).parents[2] / "examples").glob("*.toml") if not p.name.startswith("sweep"))
+    assert len(examples) >= 3
+    for path in examples:
+        load_scenario(path)
