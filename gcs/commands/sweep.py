@@ -84,6 +84,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"sweep           {spec.name}: {len(runs)} run(s) over {', '.join(spec.fields) or 'no fields'}")
     print(f"this time       {len(outcomes)} run(s) in {wall:.1f} s" + (f" ({60 * len(outcomes) / wall:.1f} runs/min)" if outcomes and wall > 0 else "") + f"; {skipped} already done (skipped)")
     print(f"status          {counts[STATUS_OK]} ok, {counts[STATUS_INFEASIBLE]} infeasible, {counts[STATUS_ERROR]} error")
+    if replay:
+        flown = [r["replay"] for r in rows if r["replay"]]
+        passed = sum(x == "passed" for x in flown)
+        print(f"replay          {passed} passed, {len(flown) - passed} failed or not flown, of {len(flown)} replayed plans")
     for r in rows:
         if r["status"] == STATUS_ERROR:
             print(f"error           run {r['run_id']}: {r['error']}")

@@ -80,10 +80,12 @@ def test_resume_skips_done_runs_and_tolerates_a_truncated_line(swept: tuple[Path
     capsys.readouterr()
     assert main(["sweep", str(f), "-o", str(out), "--workers", "1", "-q", "--no-plots"]) == 0
     assert "0 run(s)" in capsys.readouterr().out and results.read_text() == before
-    # Kill mid-write: drop the last row and leave half of it behind, without a newline.
+    # Kill mid-write: a row lost, half of it left behind without a newline. (An infeasible run:
+    # cheap to redo, the resume logic is the same for any row.)
     lines = before.splitlines(keepends=True)
-    lost = next(csv.reader([lines[-1]]))[0]
-    results.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    k = next(i for i, line in enumerate(lines) if ",infeasible," in line)
+    lost = next(csv.reader([lines[k]]))[0]
+    results.write_text("".join(lines[:k] + lines[k + 1 :]) + lines[k][: len(lines[k]) // 2])
     assert main(["sweep", str(f), "-o", str(out), "--workers", "1", "-q", "--no-plots"]) == 0
     text = capsys.readouterr().out
     assert "this time       1 run(s)" in text and "5 already done (skipped)" in text
@@ -115,3 +117,17 @@ def test_results_file_refuses_another_sweeps_columns(tmp_path: Path) -> None:
     ResultsFile(p, columns(["time.slots"]))
     with pytest.raises(ScenarioError, match="differ from this sweep's"):
         ResultsFile(p, columns(["uavs.count"]))
+
+
+def test_replayed_sweep_flies_each_plan_on_mock_vehicles(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "rep.toml"
+    f.write_text(
+        '[sweep]\nreplay = true\n[base.optimiser]\npso_restarts = 1\npso_iterations = 20\npso_particles = 20\n'
+        '[grid]\n"uavs.max_range_m" = [50.0]\n'
+    )
+    assert main(["sweep", str(f), "-o", str(tmp_path / "out"), "--workers", "1", "-q", "--no-plots", "--save-plans"]) == 0
+    (row,) = _rows(tmp_path / "out" / "results.csv")
+    assert row["status"] == "ok" and row["replay"] == "passed", row
+    assert "replay          1 passed" in capsys.readouterr().out
+    kept = tmp_path / "out" / "plans" / row["run_id"]
+    assert (kept / "plan.json").is_file() and (kept / "replay.json").is_file()
