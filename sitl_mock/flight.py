@@ -17,8 +17,14 @@ What it flies (ArduCopter's AUTO semantics, simplified where the note says so):
   flies what the mission says: the DO_CHANGE_SPEED ground speed (persisting until the next one;
   the default is WPNAV_SPEED, 10 m/s) with a bounded acceleration, speeding up after a waypoint
   and slowing before one when the next leg is slower or stops. Turns at pass-through waypoints
-  are taken without slowing. Issue 8 replaces this model
+  are taken without slowing. `accel_mps2 = inf` is no limit: the speeds step at the waypoints,
+  the exporter's own timing model. Issue 8 replaces this model
   with ArduCopter's (jerk, speed cap, a leg planned so the copter could stop at the end of the next).
+- Integration is exact in continuous time: a tick is split wherever something happens inside
+  it (an arrival, a hold's end, a change of the leg model's acceleration), and the rest of the
+  tick is flown from there by the new leg's own speed profile. Ticks only sample the flight, so
+  arrival times do not depend on `tick_s` (the 0.02 s tick used to cost up to ~0.01 s per
+  speed change at the replay's 1000 m/s^2: 0.04 s over the paper plan).
 - DO commands run when the preceding NAV item completes, as in ArduPilot's AP_Mission: a
   DO_CHANGE_SPEED right after waypoint k sets the speed of the leg that leaves k, and a wake-up
   command (DO_SEND_SCRIPT_MESSAGE, DO_SET_RELAY) right after waypoint k fires at the arrival at k.
@@ -55,6 +61,13 @@ from mission.scenario import Propulsion, default_scenario
 _LEG_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND})
 _NAV_COMMANDS = _LEG_COMMANDS | {MAV_CMD_NAV_TAKEOFF}
 
+#: A leg with less than this left is flown (m): float round-off of the along-track sums.
+_ARRIVE_M = 1e-12
+#: Time left in a tick below this is none (s).
+_TIME_EPS_S = 1e-12
+#: Pieces per tick before the rest is flown on one answer of the leg model (see FlightModel._fly).
+_MAX_PIECES = 64
+
 # Event kinds (FlightEvent.kind).
 EV_TAKEOFF_DONE = "takeoff_done"  # GUIDED take-off reached its altitude
 EV_MISSION_START = "mission_start"
@@ -85,7 +98,9 @@ class Frame(Protocol):
 class FlightParams:
     """Airframe and navigation parameters; defaults are ArduCopter's stock values where it has one."""
 
-    accel_mps2: float = 2.5  # WPNAV_ACCEL 250 cm/s^2: bound on along-track acceleration
+    # WPNAV_ACCEL 250 cm/s^2: bound on along-track acceleration; inf is none (speed steps at the
+    # waypoint where a DO_CHANGE_SPEED runs: a plan without an acceleration limit, as written)
+    accel_mps2: float = 2.5
     default_speed_mps: float = 10.0  # WPNAV_SPEED 1000 cm/s: leg speed before any DO_CHANGE_SPEED
     climb_rate_mps: float = 2.5  # WPNAV_SPEED_UP 250 cm/s
     descent_rate_mps: float = 1.5  # WPNAV_SPEED_DN 150 cm/s
@@ -98,7 +113,8 @@ class FlightParams:
     def __post_init__(self) -> None:
         for name in ("accel_mps2", "default_speed_mps", "climb_rate_mps", "descent_rate_mps", "land_speed_mps", "tick_s"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
+            unbounded = name == "accel_mps2" and value == math.inf
+            if not ((math.isfinite(value) or unbounded) and value > 0):
                 raise ValueError(f"FlightParams.{name} must be a positive number, got {value!r}")
 
 
@@ -152,21 +168,34 @@ class LegAhead:
 
 @dataclass(frozen=True, kw_only=True)
 class AlongTrack:
-    """Along-track motion state handed to and returned by a leg model."""
+    """Along-track motion state handed to and returned by a leg model.
+
+    Returned: the speed at the end of the step, the speed being linear in time over it.
+    duration_s: how long that answer holds, at most the dt_s asked for (None: all of it). A model
+    whose acceleration changes inside the step (a commanded speed reached, a braking curve met)
+    answers up to that instant and is asked again for the rest, so nothing is lost to the tick;
+    a duration of 0 with a new speed is a step change (no acceleration limit)."""
 
     speed_mps: float
     accel_mps2: float
+    duration_s: float | None = None
 
 
 class LegModel(Protocol):
     """Decides the along-track speed. The flight model does the geometry, the mission logic and
-    the energy; a leg model only answers "how fast, one tick from now", seeing the path ahead up to
-    its first stop. It may keep state (a jerk-limited model does); `reset` is called whenever the
-    vehicle starts from rest or the path ahead is replaced."""
+    the energy; a leg model only answers "how fast, one step from now", seeing the path ahead up to
+    its first stop. The flight model splits every tick at the end of the current leg (the path
+    ahead then starts at the next leg) and at the answer's duration_s. It may keep state (a
+    jerk-limited model does); `reset` is called whenever the vehicle starts from rest or the
+    path ahead is replaced."""
 
     def reset(self) -> None: ...
 
     def advance(self, state: AlongTrack, path: Sequence[LegAhead], dt_s: float) -> AlongTrack: ...
+
+
+#: Speeds this close to a braking curve or a commanded speed are on it (m/s): float round-off.
+_ON_SPEED_MPS = 1e-9
 
 
 @dataclass(kw_only=True)
@@ -175,7 +204,13 @@ class AsWrittenLegModel:
 
     Speeds up after a waypoint (the DO_CHANGE_SPEED runs there), slows down before it when the
     next leg is slower or ends in a stop, so every leg is entered at no more than its commanded
-    speed. A leg from rest to a stop, of length L >= v^2 / a at speed v, takes L / v + v / a."""
+    speed. A leg from rest to a stop, of length L >= v^2 / a at speed v, takes L / v + v / a.
+
+    Exact in continuous time: the profile is piecewise constant acceleration (+a, 0, -a), and
+    every answer ends where the acceleration changes (the commanded speed reached, the braking
+    curve v^2 = v_k^2 + 2 a d of a slower point met), so the flight does not depend on the tick.
+    accel_mps2 = inf is no limit: the speed steps to the commanded one where the DO_CHANGE_SPEED
+    runs (the waypoint), the exporter's own timing model (mission.export.thinning)."""
 
     accel_mps2: float = 2.5
 
@@ -186,29 +221,53 @@ class AsWrittenLegModel:
         a = self.accel_mps2
         v = state.speed_mps
         target = path[0].speed_mps if path else 0.0
-        new = min(target, v + a * dt_s) if v <= target else max(target, v - a * dt_s)
-        # Braking curves v^2 = v_k^2 + 2 a d toward every slower point ahead (the entry of a
-        # slower leg, the first stop), evaluated where the vehicle will be at the end of the tick:
-        # solving v1^2 = v_k^2 + 2 a (d - (v + v1) dt / 2) for v1 lands exactly on the curve.
+        if math.isinf(a):
+            # A slower leg's speed applies once it is entered: the leg end splits the step.
+            if v != target:
+                return AlongTrack(speed_mps=target, accel_mps2=math.copysign(math.inf, target - v), duration_s=0.0)
+            return AlongTrack(speed_mps=v, accel_mps2=0.0)
+        # The slower points ahead: (distance, speed there) for the entry of every leg slower
+        # than the current speed or target, and the first stop; beyond braking reach nothing binds.
+        top = max(v, target)
+        reach = top * top / (2.0 * a) + top * dt_s
+        points: list[tuple[float, float]] = []
         ahead = 0.0
         for k, leg in enumerate(path):
-            if k > 0 and leg.speed_mps < new:
-                # Never below v_k: once past the point the vehicle may fly at v_k (the curve
-                # alone would stop it dead at a point crossed within this tick).
-                new = min(new, max(leg.speed_mps, self._on_curve(leg.speed_mps, ahead, v, dt_s)))
+            if k > 0 and leg.speed_mps < top:
+                points.append((ahead, leg.speed_mps))
             ahead += leg.length_m
             if leg.stop_at_end:
-                new = min(new, self._on_curve(0.0, ahead, v, dt_s))
+                points.append((ahead, 0.0))
                 break
-            if ahead > new * new / (2.0 * a) + new * dt_s:
-                break  # beyond braking distance: nothing further can bind
-        new = max(new, 0.0)
-        return AlongTrack(speed_mps=new, accel_mps2=(new - v) / dt_s)
-
-    def _on_curve(self, v_end: float, distance_m: float, v: float, dt_s: float) -> float:
-        a = self.accel_mps2
-        c = v_end * v_end + 2.0 * a * max(distance_m - 0.5 * v * dt_s, 0.0)
-        return 0.5 * (-a * dt_s + math.sqrt((a * dt_s) ** 2 + 4.0 * c))
+            if ahead > reach:
+                break
+        # On (or above) a braking curve: brake at a until the point's speed, which the curve
+        # reaches exactly at the point (curves are parallel in v^2 over distance, so the lowest
+        # one binds all the way to its point).
+        bind = min(points, key=lambda p: p[1] * p[1] + 2.0 * a * p[0], default=None)
+        if bind is not None and v >= math.sqrt(bind[1] * bind[1] + 2.0 * a * bind[0]) - _ON_SPEED_MPS:
+            d_k, v_k = bind
+            if v > v_k + _ON_SPEED_MPS:
+                h = min(dt_s, (v - v_k) / a)
+                return AlongTrack(speed_mps=max(v - a * h, v_k), accel_mps2=-a, duration_s=h)
+            # At the point's speed just short of it (round-off): keep it; the leg end splits.
+            return AlongTrack(speed_mps=v_k, accel_mps2=0.0)
+        if v > target + _ON_SPEED_MPS:  # faster than commanded (a lowered speed): slow to it
+            h = min(dt_s, (v - target) / a)
+            return AlongTrack(speed_mps=max(v - a * h, target), accel_mps2=-a, duration_s=h)
+        if v < target - _ON_SPEED_MPS:
+            # Speeding up meets the curve of point k when (v + a t)^2 = v_k^2 + 2 a (d_k - v t - a t^2 / 2).
+            h = min(dt_s, (target - v) / a)
+            for d_k, v_k in points:
+                h = min(h, max((math.sqrt(0.5 * (v * v + v_k * v_k) + a * d_k) - v) / a, 0.0))
+            return AlongTrack(speed_mps=min(v + a * h, target), accel_mps2=a, duration_s=h)
+        # Cruising at the commanded speed until a braking curve is met.
+        h = dt_s
+        if v > 0.0:
+            for d_k, v_k in points:
+                if v_k < v:
+                    h = min(h, max((d_k - (v * v - v_k * v_k) / (2.0 * a)) / v, 0.0))
+        return AlongTrack(speed_mps=target, accel_mps2=0.0, duration_s=h)
 
 
 # --- the model ------------------------------------------------------------------------------
@@ -283,6 +342,8 @@ class FlightModel:
         self._target_alt = self._alt
         self._events: list[FlightEvent] = []
         self._event_t: float | None = None  # exact time of the arrival being processed, if any
+        # Per tick: level-flight energy, duration and end speed of the pieces flown exactly.
+        self._seg_energy, self._seg_s, self._seg_v = 0.0, 0.0, 0.0
         self._power_v = math.nan
         self._power_p = 0.0
 
@@ -391,6 +452,7 @@ class FlightModel:
     def _tick(self, dt: float) -> None:
         alt0, v0 = self._alt, self._v
         t_end = self._t + dt
+        self._seg_energy, self._seg_s, self._seg_v = 0.0, 0.0, v0
         phase = self._phase
         if phase == "takeoff":
             done = self._climb_to(self._target_alt, dt)
@@ -413,11 +475,19 @@ class FlightModel:
         self._t = t_end
         self._vz = (self._alt - alt0) / dt
         if self._airborne() or alt0 > 0.0:
-            # Midpoint rule for the level-flight power, plus the climb term (none for descent).
-            v_mid = 0.5 * (v0 + self._v)
-            power = self._power_w(v_mid)
-            power += self.params.weight_n * max(self._vz, 0.0)
-            self._energy += power * dt
+            # Level-flight power: the pieces of the tick flown exactly (legs and holds, each with
+            # a speed linear in time: midpoint rule), the midpoint rule over the rest; plus the
+            # climb term (none for descent).
+            rest = max(dt - self._seg_s, 0.0)
+            power_j = self._seg_energy + (self._power_w(0.5 * (self._seg_v + self._v)) * rest if rest > 0.0 else 0.0)
+            self._energy += power_j + self.params.weight_n * max(self._vz, 0.0) * dt
+
+    def _segment(self, v0: float, v1: float, h: float) -> None:
+        """Account a piece of the tick of h seconds whose speed went linearly from v0 to v1."""
+        if h > 0.0:
+            self._seg_energy += self._power_w(0.5 * (v0 + v1)) * h
+            self._seg_s += h
+        self._seg_v = v1
 
     def _power_w(self, speed_mps: float) -> float:
         """propulsion_power_w, remembering the last speed: hover and cruise ticks repeat it, and
@@ -576,9 +646,14 @@ class FlightModel:
         if hold > 0:
             self._nav = "hold"
             self._v = 0.0
-            self._hold_until = (self._t if at is None else at) + hold
+            # From the arrival's own instant (a zero-length leg after a hold arrives mid-tick).
+            self._hold_until = (self._now() if at is None else at) + hold
             return
         self._complete_nav(index, at=at)
+
+    def _now(self) -> float:
+        """The instant being processed: an event inside the tick, else the model's time."""
+        return self._event_t if self._event_t is not None else self._t
 
     def _complete_nav(self, index: int, at: float | None = None) -> None:
         self._emit(EV_ITEM_REACHED, seq=index, at=at)
@@ -593,60 +668,73 @@ class FlightModel:
                 self._event_t = done
                 self._emit(EV_ARRIVED, seq=self._current, at=done)
                 self._complete_nav(self._current, at=done)
-        elif nav == "hold":
-            if t_end >= self._hold_until - 1e-9:
-                self._event_t = done_at = self._hold_until
-                self._complete_nav(self._current, at=done_at)
-                rest = t_end - done_at
-                if self._nav == "leg" and rest > 1e-9:
-                    # Leave at the hold's end, not the tick's: holds are many, ticks would add up.
-                    self._fly_leg(rest, t_end)
+        elif nav in ("leg", "hold"):
+            self._fly(t_end - dt, t_end)
         elif nav == "descend":
             self._descend(dt, t_end)
-        elif nav == "leg":
-            self._fly_leg(dt, t_end)
         elif nav == "idle":
             self._brake(dt)
 
-    def _fly_leg(self, dt: float, t_end: float) -> None:
+    def _fly(self, t: float, t_end: float) -> None:
+        """Fly legs and holds from t to t_end exactly: the tick is split at every arrival, hold
+        end and change of the leg model's acceleration, and what is left of it after an
+        arrival is flown on the next leg at that leg's own speed profile (not the old leg's
+        distance), after a hold's end from that instant. Ticks then only sample the flight:
+        arrival times do not depend on tick_s."""
+        pieces = 0
+        while t_end - t > _TIME_EPS_S and self._running and self._phase == "mission":
+            self._event_t = t  # DO items run at the instant they are reached, not the tick's end
+            pieces += 1
+            if self._nav == "hold":
+                if self._hold_until <= t_end + _TIME_EPS_S:
+                    self._segment(0.0, 0.0, max(self._hold_until - t, 0.0))
+                    t = max(self._hold_until, t)
+                    self._event_t = t
+                    self._complete_nav(self._current, at=t)
+                    continue
+                self._segment(0.0, 0.0, t_end - t)
+                return
+            if self._nav != "leg":
+                return  # climb, descend: they start with the next tick (the rest is the midpoint rule)
+            # Past the piece budget (a leg model that keeps answering with zero durations) the
+            # rest of the tick is flown on one answer, so a tick always ends.
+            t = self._leg_piece(t, t_end, whole=pieces > _MAX_PIECES)
+
+    def _leg_piece(self, t: float, t_end: float, *, whole: bool) -> float:
+        """Fly the current leg from t for at most t_end - t, or until it ends; return the time
+        reached (the arrival time when the leg ended inside)."""
         leg = self._leg
         assert leg is not None
+        if self._remaining <= _ARRIVE_M:
+            self._remaining = 0.0
+            self._x, self._y, self._alt = leg.x1, leg.y1, leg.alt1
+            self._arrive(leg.seq, at=t)
+            return t
+        dt = t_end - t
         path = (LegAhead(length_m=self._remaining, speed_mps=self._speed, stop_at_end=leg.stop_at_end), *leg.ahead)
         v0 = self._v
         nxt = self.leg_model.advance(AlongTrack(speed_mps=v0, accel_mps2=self._accel), path, dt)
+        h = dt if whole or nxt.duration_s is None else min(max(float(nxt.duration_s), 0.0), dt)
         v1 = max(nxt.speed_mps, 0.0)
         self._accel = nxt.accel_mps2
-        ds = 0.5 * (v0 + v1) * dt
-        if ds < self._remaining:
+        ds = 0.5 * (v0 + v1) * h
+        if ds < self._remaining - _ARRIVE_M:
             self._remaining -= ds
             self._v = v1
             self._x, self._y, self._alt = leg.point_at(self._remaining)
-            return
-        # The leg ends inside this tick: the arrival time is where the distance runs out (linear
-        # in the tick), and a pass-through carries the rest of the tick's distance into the next leg.
-        frac = self._remaining / ds if ds > 0 else 1.0
-        at = t_end - dt + frac * dt
-        leftover = ds - self._remaining
+            self._segment(v0, v1, h)
+            return t + h
+        # The leg ends inside this piece: where the distance runs out under the linear speed.
+        ta = _time_to_cover_s(self._remaining, v0, v1, h)
+        va = v0 + (v1 - v0) * (ta / h) if h > 0.0 else v1
+        self._segment(v0, va, ta)
         self._x, self._y, self._alt = leg.x1, leg.y1, leg.alt1
         self._remaining = 0.0
-        self._v = v1
-        index = leg.seq
+        self._v = va
+        at = t + ta
         self._event_t = at  # DO items run now (a wake-up fires at the arrival, not the tick's end)
-        self._arrive(index, at=at)
-        guard = 0
-        while self._running and self._nav == "leg" and self._leg is not None and leftover > 0 and guard < 64:
-            guard += 1
-            cur = self._leg
-            if leftover < self._remaining:
-                self._remaining -= leftover
-                self._x, self._y, self._alt = cur.point_at(self._remaining)
-                break
-            leftover -= self._remaining
-            self._remaining = 0.0
-            self._x, self._y, self._alt = cur.x1, cur.y1, cur.alt1
-            self._arrive(cur.seq, at=at)
-            if cur.stop_at_end:
-                break
+        self._arrive(leg.seq, at=at)
+        return at
 
     # --- primitives -----------------------------------------------------------------------------
 
@@ -658,8 +746,12 @@ class FlightModel:
     def _brake(self, dt: float) -> None:
         """Decelerate along the current heading at the acceleration bound, to rest."""
         v0 = self._v
-        v1 = max(v0 - self.params.accel_mps2 * dt, 0.0)
-        ds = 0.5 * (v0 + v1) * dt
+        if v0 <= 0.0:
+            return
+        # Stopping inside the tick covers v0^2 / (2 a), not the tick's trapezoid.
+        t_stop = min(v0 / self.params.accel_mps2, dt)
+        v1 = 0.0 if t_stop < dt else max(v0 - self.params.accel_mps2 * dt, 0.0)
+        ds = 0.5 * (v0 + v1) * t_stop
         self._x += ds * self._hx
         self._y += ds * self._hy
         self._v = v1
@@ -719,6 +811,17 @@ class FlightModel:
                 detail=detail,
             )
         )
+
+
+def _time_to_cover_s(distance_m: float, v0: float, v1: float, h: float) -> float:
+    """Time to cover distance_m when the speed goes linearly from v0 to v1 over h seconds
+    (distance_m <= (v0 + v1) h / 2): the root of v0 t + (v1 - v0) t^2 / (2 h) = distance_m."""
+    if h <= 0.0 or distance_m <= 0.0:
+        return 0.0
+    k = (v1 - v0) / h
+    disc = max(v0 * v0 + 2.0 * k * distance_m, 0.0)
+    denom = v0 + math.sqrt(disc)  # the cancellation-free form of (-v0 + sqrt(disc)) / k
+    return min(2.0 * distance_m / denom, h) if denom > 0.0 else h
 
 
 def stop_time_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:

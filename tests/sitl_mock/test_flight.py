@@ -319,3 +319,104 @@ def test_lookahead_sees_the_speeds_and_the_stop() -> None:
     assert [leg.speed_mps for leg in first] == [10.0, 4.0, 4.0]
     assert [leg.stop_at_end for leg in first] == [False, False, True]
     assert math.isclose(first[0].length_m, 100.0, abs_tol=0.2)
+
+
+# --- exact in continuous time: ticks only sample the flight ----------------------------------
+
+FAST = 1000.0  # m/s^2: the replay's large bound, where a tick (0.02 s) is a 20 m/s speed step
+
+
+def _fly_at(items: list[MissionItem], seconds: float, *, accel: float, tick: float):
+    model = FlightModel(frame=FRAME, params=FlightParams(accel_mps2=accel, tick_s=tick), start_alt_m=100.0)
+    return fly(items, seconds, model=model)
+
+
+def _leg_m(items: list[MissionItem], i: int, j: int) -> float:
+    """Length of the leg from item i to item j as flown: after the 1e-7 degree rounding of the
+    points (up to 1 cm, a millisecond at 10 m/s), so hand-derived times can be held to 1e-9 s."""
+    (xi, yi), (xj, yj) = (FRAME.to_local_m(items[k].lat_deg, items[k].lon_deg) for k in (i, j))
+    return math.hypot(xj - xi, yj - yi)
+
+
+def test_speed_steps_inside_a_tick_lose_no_time() -> None:
+    # At 1000 m/s^2 from rest: 0 -> 30 m/s in 0.03 s over 0.45 m; slowing 30 -> 10 before the
+    # waypoint at 100 m in 0.02 s over 0.4 m; the rest at 30 m/s: arrival 0.03 + 99.15 / 30 +
+    # 0.02 = 3.355 s. Then 100 m at 10 m/s: 0.01 s and 0.05 m to stop, 99.95 m at 10 m/s: 13.36 s.
+    # Every speed change and both arrivals fall inside ticks; the times are exact at any tick.
+    items = mission(at(0, 0), speed(30.0), at(100, 0), speed(10.0), at(200, 0))
+    l1, l2 = _leg_m(items, 2, 4), _leg_m(items, 4, 6)
+    t4 = 0.03 + (l1 - 0.45 - 0.4) / 30.0 + 0.02
+    t6 = t4 + (l2 - 0.05) / 10.0 + 0.01
+    assert abs(t4 - 3.355) < 1e-3 and abs(t6 - 13.36) < 2e-3
+    for tick in (0.02, 0.007, 0.001):
+        _, ev = _fly_at(items, 20.0, accel=FAST, tick=tick)
+        arrived = times(ev, EV_ARRIVED)
+        assert arrived[4] == pytest.approx(t4, abs=1e-9), tick
+        assert arrived[6] == pytest.approx(t6, abs=1e-9), tick
+
+
+def test_a_tick_ending_a_leg_flies_its_rest_on_the_next_leg_at_that_legs_speed() -> None:
+    # 30 m/s onto a 5 m/s leg at 1000 m/s^2 (what is left of the tick is flown on the next leg's
+    # own speed profile, not as the old leg's distance): 10 m from rest at 30 then slowing to 5:
+    # 0.03 s over 0.45 m, 0.025 s over 0.4375 m; then 10 m at 5 m/s to rest: 0.005 s, 0.0125 m.
+    items = mission(at(0, 0), speed(30.0), at(10, 0), speed(5.0), at(20, 0))
+    t4 = 0.03 + (_leg_m(items, 2, 4) - 0.45 - 0.4375) / 30.0 + 0.025
+    t6 = t4 + (_leg_m(items, 4, 6) - 0.0125) / 5.0 + 0.005
+    _, ev = _fly_at(items, 5.0, accel=FAST, tick=0.02)
+    arrived = times(ev, EV_ARRIVED)
+    assert arrived[4] == pytest.approx(t4, abs=1e-9)
+    assert arrived[6] == pytest.approx(t6, abs=1e-9)
+
+
+def test_a_hold_at_the_point_of_the_hold_before_starts_at_its_exact_end() -> None:
+    # Two loiters at one point (a hover split at a POP): the second holds from the first's end,
+    # which falls inside a tick, not from the tick's start. L = 100 m at 10 m/s, 2.5 m/s^2:
+    # L / 10 + 4 s from rest to rest, then 3 s and 2 s of holds, then 100 m more.
+    items = mission(
+        at(0, 0), speed(10.0), at(100, 0, MAV_CMD_NAV_LOITER_TIME, p1=3.0), at(100, 0, MAV_CMD_NAV_LOITER_TIME, p1=2.0), at(200, 0)
+    )
+    t4 = _leg_m(items, 2, 4) / 10.0 + 4.0
+    t6 = t4 + 5.0 + _leg_m(items, 5, 6) / 10.0 + 4.0
+    # 1e-6 s: the last micrometres of a stop at 2.5 m/s^2 are flown at almost no speed, so the
+    # float round-off of the along-track sums (1e-11 m) is up to 1e-7 s of arrival time there.
+    for tick in (0.02, 0.003):
+        _, ev = fly(items, 50.0, model=FlightModel(frame=FRAME, params=FlightParams(tick_s=tick), start_alt_m=100.0))
+        reached = times(ev, EV_ITEM_REACHED)
+        assert reached[4] == pytest.approx(t4 + 3.0, abs=1e-6), tick
+        assert reached[5] == pytest.approx(t4 + 5.0, abs=1e-6), tick
+        assert times(ev, EV_ARRIVED)[6] == pytest.approx(t6, abs=1e-6), tick
+
+
+def test_without_an_acceleration_limit_the_mission_is_flown_as_written() -> None:
+    # accel inf: each leg takes length / commanded speed, the speed steps at the waypoint where
+    # the DO_CHANGE_SPEED runs, and a loiter stops dead. 300 m at 30 m/s (10 s), 121 m at
+    # 12.1 m/s (10 s) to a 7 s loiter, 200 m at 20 m/s (10 s): the exporter's timing model.
+    items = mission(
+        at(0, 0), speed(30.0), at(300, 0), speed(12.1), at(300, 121, MAV_CMD_NAV_LOITER_TIME, p1=7.0), speed(20.0), at(100, 121)
+    )
+    m = FlightModel(frame=FRAME, params=FlightParams(accel_mps2=math.inf), start_alt_m=100.0)
+    m.load_mission(items)
+    m.start_mission()
+    ev, speeds = [], {}
+    for _ in range(400):
+        ev += m.step(0.1)
+        speeds[round(m.state.t_s, 1)] = m.state.speed_mps
+    arrived, reached = times(ev, EV_ARRIVED), times(ev, EV_ITEM_REACHED)
+    # FRAME is spherical: 1e-7 degree rounding of the points moves them by < 1 cm (< 1 ms).
+    assert arrived[4] == pytest.approx(10.0, abs=1e-3)
+    assert arrived[6] == pytest.approx(20.0, abs=1e-3)
+    assert reached[6] == pytest.approx(27.0, abs=1e-3)
+    assert arrived[8] == pytest.approx(37.0, abs=1e-3)
+    assert speeds[9.9] == 30.0 and speeds[10.1] == 12.1 and speeds[20.1] == 0.0 and speeds[27.1] == 20.0
+    # Energy: cruise power times each leg's time, hovering in the loiter and after the end.
+    p = {v: float(propulsion_power_w(v, PROP)) for v in (30.0, 12.1, 20.0)}
+    expected = 10 * p[30.0] + 10 * p[12.1] + 7 * HOVER_W + 10 * p[20.0] + 3 * HOVER_W
+    assert m.state.energy_j == pytest.approx(expected, rel=1e-4)
+
+
+def test_an_unbounded_acceleration_is_accepted_and_nan_is_not() -> None:
+    assert FlightParams(accel_mps2=math.inf).accel_mps2 == math.inf
+    with pytest.raises(ValueError, match="accel_mps2"):
+        FlightParams(accel_mps2=math.nan)
+    with pytest.raises(ValueError, match="tick_s"):
+        FlightParams(tick_s=math.inf)
