@@ -368,5 +368,9 @@ class Autopilot:
 
 
 def params_header(params: FlightParams) -> dict[str, Any]:
-    """FlightParams as plain JSON for the log header."""
-    return asdict(params)
+    """FlightParams as plain JSON for the log header; an unbounded acceleration (inf, which
+    JSON cannot hold) is written as null."""
+    out = asdict(params)
+    if math.isinf(out["accel_mps2"]):
+        out["accel_mps2"] = None
+    return out

@@ -99,6 +99,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def _accel(text: str) -> float:
+    """A positive acceleration bound, or inf for none (a plan without an acceleration limit)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
+    if not (value > 0 and not math.isnan(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive number or inf, got {text}")
+    return value
+
+
 def _home(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     try:
@@ -126,7 +137,12 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="time.monotonic() instant of simulated t = 0 (default: start-up); vehicles given one share a time base",
     )
-    g.add_argument("--accel-mps2", type=_positive, default=FlightParams.accel_mps2, help="horizontal acceleration bound (default %(default)s, WPNAV_ACCEL)")
+    g.add_argument(
+        "--accel-mps2",
+        type=_accel,
+        default=FlightParams.accel_mps2,
+        help="horizontal acceleration bound (default %(default)s, WPNAV_ACCEL); inf: none, speeds change at the waypoint as written",
+    )
     g.add_argument("--wpnav-speed-mps", type=_positive, default=FlightParams.default_speed_mps, help="leg speed before any DO_CHANGE_SPEED (default %(default)s)")
     g.add_argument(
         "--propulsion",

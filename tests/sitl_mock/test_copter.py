@@ -85,3 +85,19 @@ def test_bad_options_are_exit_status_2(capsys) -> None:
     assert main(["--home", "91,0,0"]) == 2
     assert main(["--listen", f"udpin:127.0.0.1:{PORT + 1}", "--propulsion", "warp=9"]) == 2
     assert "warp=9" in capsys.readouterr().err
+
+
+def test_an_unbounded_acceleration_flies_and_logs_as_null(tmp_path: Path) -> None:
+    # The replay flies a plan without an acceleration limit with --accel-mps2 inf; the log header
+    # (strict JSON, no Infinity) says null. NaN is no bound at all: refused.
+    from sitl_mock.copter import build_parser, copter_from_args
+
+    log = tmp_path / "flight.jsonl"
+    args = build_parser().parse_args(["--listen", f"udpin:127.0.0.1:{PORT + 2}", "--accel-mps2", "inf", "--log", str(log)])
+    copter = copter_from_args(args)
+    try:
+        assert copter.autopilot.flight.params.accel_mps2 == float("inf")
+    finally:
+        copter.close()
+    assert read_flight_log(log).params["accel_mps2"] is None
+    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 3}", "--accel-mps2", "nan"]) == 2
