@@ -24,7 +24,7 @@ pso_iterations = 30
 pso_particles = 20
 
 [grid]
-"time.slots" = [60, 100]
+"time.slots" = [80, 100]
 # 5 kJ is below the least energy of either period: infeasible, and recorded as such
 "uavs.energy_budget_j" = [5e3, 20e3, 700e3]
 """
