@@ -31,14 +31,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--position-tolerance", type=float, default=1.0, metavar="M", help="thinning: path within M metres (default 1)")
     p.add_argument("--time-tolerance", type=float, default=0.25, metavar="S", help="thinning: timing within S seconds (default 0.25)")
+    p.add_argument(
+        "--sync-tolerance",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="thinning: every planned point within M metres of the vehicle at its planned time (default 1; inf: off)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
-    if not (args.position_tolerance >= 0 and args.time_tolerance >= 0):  # also rejects NaN
+    if not (args.position_tolerance >= 0 and args.time_tolerance >= 0 and args.sync_tolerance >= 0):  # also rejects NaN
         raise ExportError("tolerances must be >= 0")
-    tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance)
+    tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance, sync_m=args.sync_tolerance)
     export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
     paths = export.write(args.output)
     for line in summary_lines(export):
@@ -55,7 +62,8 @@ def summary_lines(export: Export) -> list[str]:
         p = m.path
         out.append(
             f"uav{m.uav_id:<2} {m.role:<10} {len(m.items):4d} items, {len(p.vertices):4d} points kept; "
-            f"path within {p.max_position_error_m:.2f} m, timing within {p.max_time_error_s:.3f} s"
+            f"path within {p.max_position_error_m:.2f} m, timing within {p.max_time_error_s:.3f} s, "
+            f"at the planned times within {p.max_sync_error_m:.2f} m"
             + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
     return out

@@ -2,8 +2,16 @@
 
 A plan has one point a slot; flying one waypoint a slot makes a copter crawl (DESIGN.md
 section 6), so consecutive legs are merged while every planned point stays within
-`Tolerances.position_m` of the flown path and is passed within `Tolerances.time_s` of its planned
-time. Forced points (POPs, window starts, the ends, hover starts) are always kept.
+`Tolerances.position_m` of the flown path, is passed within `Tolerances.time_s` of its planned
+time, and is within `Tolerances.sync_m` of where the vehicle is at its planned time. Forced
+points (POPs, window starts, the ends, hover starts) are always kept.
+
+The last is the one the plan's constraints between UAVs need: range to UAV 1 and separation
+hold at every slot *instant*, so what counts is the distance between the planned point and the
+flown position at the same time. The first two alone allow far more: 0.25 s along the track is
+7.5 m at 30 m/s, and the paper plan's range check failed by that (an auxiliary 3-4 m off its
+planned point while UAV 1 stopped at it). The scenario's tracking margin (2.5 m inside range and
+separation) budgets sync_m = 1 m per UAV, 2 m for a pair.
 
 Timing model: MAVLink has no timed waypoint. A leg is flown at the last DO_CHANGE_SPEED ground
 speed, so it takes `leg_duration_s(leg)`, which is length / speed here. That function is the one
@@ -56,9 +64,11 @@ class Tolerances:
 
     position_m: float = 1.0  # distance of every planned point from the flown path
     time_s: float = 0.25  # |predicted - planned| time at every planned point
+    # distance of every planned point from the flown position at its planned time (m); inf: none
+    sync_m: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (self.position_m >= 0 and self.time_s >= 0):
+        if not (self.position_m >= 0 and self.time_s >= 0 and self.sync_m >= 0):
             raise ValueError("tolerances must be >= 0")
 
 
@@ -113,6 +123,8 @@ class ThinnedPath:
     max_position_error_m: float  # largest distance of a planned point from the flown path
     max_time_error_s: float  # largest |predicted - planned| time over all planned points
     over_tolerance: int  # legs and holds kept although over tolerance (no valid choice existed); 0 normally
+    # largest distance of a planned point from the predicted position at its planned time
+    max_sync_error_m: float = 0.0
 
 
 def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], radius_m: float) -> dict[int, tuple[int, int]]:
@@ -185,25 +197,34 @@ def _leg_errors(
     pts: np.ndarray,
     t_pts: np.ndarray,
     stops_at_end: bool,
-) -> tuple[float, float, float]:
-    """(largest distance of pts from the leg, largest along-track timing error, arrival time)."""
+) -> tuple[float, float, float, float]:
+    """(largest distance of pts from the leg, largest along-track timing error, arrival time,
+    largest distance of pts from the vehicle at their planned times)."""
     d = end - start
     length = float(math.hypot(d[0], d[1]))
     duration = leg_duration_s(Leg(length_m=length, speed_mps=speed_mps, stops_at_end=stops_at_end))
     arrival = depart_s + duration
     if pts.shape[0] == 0:
-        return 0.0, 0.0, arrival
+        return 0.0, 0.0, arrival, 0.0
     rel = pts - start
     if length <= ZERO_LEG_M:
         dist2 = np.einsum("ij,ij->i", rel, rel)
         t_err = np.abs(arrival - t_pts)
+        sync2 = dist2
     else:
         e = d / length
         s = np.minimum(np.maximum(rel @ e, 0.0), length)
         off = rel - s[:, None] * e
         dist2 = np.einsum("ij,ij->i", off, off)
         t_err = np.abs(depart_s + duration * (s / length) - t_pts)
-    return math.sqrt(float(dist2.max())), float(t_err.max()), arrival
+        # Where the vehicle is at each planned time: along the leg at its speed; past the end
+        # (an early arrival) it goes on the same way, unless it stops there.
+        along = np.maximum((t_pts - depart_s) * (length / duration), 0.0)
+        if stops_at_end:
+            along = np.minimum(along, length)
+        gap = rel - along[:, None] * e
+        sync2 = np.einsum("ij,ij->i", gap, gap)
+    return math.sqrt(float(dist2.max())), float(t_err.max()), arrival, math.sqrt(float(sync2.max()))
 
 
 def thin_path(
@@ -237,9 +258,10 @@ def thin_path(
     forced_set = {int(k) for k in forced if 0 <= int(k) <= last} | {0, last}
     runs = hover_runs(points_m, slot_s, forced_set, radius_m=min(0.5, tolerances.position_m / 2))
     stops = sorted(forced_set | set(runs))  # a leg ends at every forced point and hover start
-    pos_tol, time_tol = tolerances.position_m, tolerances.time_s
+    pos_tol, time_tol, sync_tol = tolerances.position_m, tolerances.time_s, tolerances.sync_m
     max_pos = 0.0
     max_time = 0.0
+    max_sync = 0.0
     overruns = 0
 
     def target(j: int) -> np.ndarray:
@@ -247,7 +269,7 @@ def thin_path(
         return wire[runs[j][1]] if j in runs else wire[j]
 
     def make_vertex(index: int, speed: float | None, arrival: float) -> Vertex:
-        nonlocal max_pos, max_time, overruns
+        nonlocal max_pos, max_time, max_sync, overruns
         position = target(index)
         if index not in runs:
             return Vertex(index=index, depart_index=index, position_m=position, hold_s=0.0,
@@ -256,7 +278,9 @@ def thin_path(
         # Leave on the planned time: the hold absorbs an early or late arrival, in whole seconds.
         hold = max(LOITER_RESOLUTION_S, round((times_s[end] - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
         depart = arrival + hold
-        max_pos = max(max_pos, float(np.linalg.norm(points_m[index : end + 1] - position, axis=1).max()))
+        hover_off = float(np.linalg.norm(points_m[index : end + 1] - position, axis=1).max())
+        max_pos = max(max_pos, hover_off)
+        max_sync = max(max_sync, hover_off)  # held at the anchor from arrival to departure
         late = abs(depart - times_s[end])
         max_time = max(max_time, late)
         if late > time_tol:  # a hold that whole seconds cannot match (a part of a split hover)
@@ -279,7 +303,7 @@ def thin_path(
             continue
         while next_stop <= dep:
             next_stop = next(stop_iter)
-        best: tuple[int, float, float | None, float, float, float] | None = None
+        best: tuple[int, float, float | None, float, float, float, float] | None = None
         for j in range(dep + 1, next_stop + 1):
             end = target(j)
             pts, t_pts = points_m[dep + 1 : j + 1], times_s[dep + 1 : j + 1]
@@ -297,13 +321,13 @@ def thin_path(
                     candidates.append((exact, exact))
             found = None
             for speed, change in candidates:
-                dist, dt, arrival = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
+                dist, dt, arrival, sync = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
                 # Keeping the current speed saves a DO_CHANGE_SPEED (not a waypoint: those are
                 # what slow a copter) only if the leg still ends nearly on time, so the
                 # tolerance is left for merging legs rather than spent on drift.
                 late = abs(arrival - times_s[j]) if change is None and length > ZERO_LEG_M else 0.0
-                if dist <= pos_tol and dt <= time_tol and late <= REUSE_SPEED_FRACTION * time_tol:
-                    found = (j, speed, change, arrival, dist, dt)
+                if dist <= pos_tol and dt <= time_tol and sync <= sync_tol and late <= REUSE_SPEED_FRACTION * time_tol:
+                    found = (j, speed, change, arrival, dist, dt, sync)
                     break
             if found is None:
                 if best is None:
@@ -311,16 +335,16 @@ def thin_path(
                     # that whole seconds cannot match): take it, ending as close to on time as
                     # the cap allows, and count it.
                     speed, change = candidates[-1]
-                    dist, dt, arrival = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
-                    best = (j, speed, change, arrival, dist, dt)
+                    dist, dt, arrival, sync = _leg_errors(v0.position_m, v0.depart_s, end, speed, pts, t_pts, stops_at_end)
+                    best = (j, speed, change, arrival, dist, dt, sync)
                     overruns += 1
                 break
             best = found
             if not thin:
                 break
         assert best is not None  # the loop runs at least once: dep < next_stop
-        j, _speed, change, arrival, dist, dt = best
-        max_pos, max_time = max(max_pos, dist), max(max_time, dt)
+        j, _speed, change, arrival, dist, dt, sync = best
+        max_pos, max_time, max_sync = max(max_pos, dist), max(max_time, dt), max(max_sync, sync)
         if change is not None:
             current_speed = change
         vertices.append(make_vertex(j, change, arrival))
@@ -329,6 +353,7 @@ def thin_path(
         max_position_error_m=max_pos,
         max_time_error_s=max_time,
         over_tolerance=overruns,
+        max_sync_error_m=max_sync,
     )
 
 

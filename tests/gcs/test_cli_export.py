@@ -37,6 +37,8 @@ def test_export_writes_every_format(plan_file: Path, tmp_path: Path, capsys: pyt
     assert "uav1" in stdout and "8 items" in stdout and f"wrote           {out / 'uav1.waypoints'}" in stdout
     items = read_waypoints(out / "uav1.waypoints")
     assert [it.command for it in items] == [16, 22, 16, 178, 16, 217, 16, 21]
+    # The thinning's errors, the one at the planned times included (exact here: 10 m/s throughout).
+    assert "path within 0.00 m, timing within 0.000 s, at the planned times within 0.00 m" in stdout
 
 
 def test_export_formats_and_folder_argument(plan_file: Path, tmp_path: Path) -> None:
@@ -53,6 +55,7 @@ def test_export_formats_and_folder_argument(plan_file: Path, tmp_path: Path) -> 
         (["export", "{plan}", "-o", "{out}", "--formats", "kml"], "unknown export format 'kml'"),
         (["export", "{plan}", "-o", "{plan}"], "cannot write to"),
         (["export", "{plan}", "-o", "{out}", "--time-tolerance", "-1"], "tolerances must be >= 0"),
+        (["export", "{plan}", "-o", "{out}", "--sync-tolerance", "nan"], "tolerances must be >= 0"),
         (["export", "{bad}", "-o", "{out}"], "cannot read plan"),
     ],
 )

@@ -148,7 +148,8 @@ def test_predicted_times_agree_with_the_plan(missions: tuple[UavMission, ...]) -
 def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions: tuple[UavMission, ...]) -> None:
     # From the items alone (lat/lon back to metres, times by predict_times): every planned point
     # within 1 m of the mission's polyline; at its planned time the vehicle is within
-    # 1 m + v * 0.25 s of it (cross-track plus along-track tolerance).
+    # 1 m + v * 0.25 s of it (cross-track plus along-track tolerance), and within sync_m = 1 m
+    # (what range and separation to the other UAVs need at every slot).
     frame = LocalFrame.at(plan.scenario.area.home)
     times = plan.times_s()
     for m, uav in zip(missions, plan.uavs):
@@ -168,6 +169,8 @@ def test_every_planned_point_is_near_the_flown_path(plan: Plan, missions: tuple[
         at = np.column_stack([np.interp(times, knots_t, knots_xy[:, 0]), np.interp(times, knots_t, knots_xy[:, 1])])
         v_max = max(it.param2 for it in m.items if it.command == MAV_CMD_DO_CHANGE_SPEED)
         assert np.linalg.norm(at - pts, axis=1).max() <= TOL.position_m + v_max * TOL.time_s
+        # + 1 cm: the geodesic leg lengths of predict_times and the 1e-7 degree rounding.
+        assert np.linalg.norm(at - pts, axis=1).max() <= TOL.sync_m + 0.01, m.uav_id
 
 
 def test_pops_are_items_at_their_time(plan: Plan, missions: tuple[UavMission, ...]) -> None:

@@ -151,6 +151,12 @@ def _check(points: np.ndarray, times: np.ndarray, path: ThinnedPath, tol: Tolera
         t_pred = a.depart_s + s / length * (b.arrival_s - a.depart_s)
         assert dist.max() <= tol.position_m + 1e-9
         assert np.abs(t_pred - times[a.depart_index + 1 : b.index + 1]).max() <= tol.time_s + 1e-9
+    # Where the vehicle is at every planned time: the kept points' arrivals and departures,
+    # straight and at constant speed between them (the whole flown path, not one leg's view).
+    t_k = np.array([t for v in verts for t in (v.arrival_s, v.depart_s)])
+    p_k = np.array([v.position_m for v in verts for _ in (0, 1)])
+    flown = np.column_stack([np.interp(times, t_k, p_k[:, 0]), np.interp(times, t_k, p_k[:, 1])])
+    assert np.linalg.norm(flown - points, axis=1).max() <= tol.sync_m + 1e-9
 
 
 def test_straight_constant_speed_collapses_to_one_leg() -> None:
@@ -181,12 +187,41 @@ def test_timing_tolerance_binds_on_a_straight_line_with_changing_speed() -> None
     path = thin_path(pts, pts, t, set(), speed_cap_mps=30.0, tolerances=tol)
     assert len(path.vertices) > 3
     _check(pts, t, path, tol)
-    loose = thin_path(pts, pts, t, set(), speed_cap_mps=30.0, tolerances=Tolerances(position_m=1.0, time_s=100.0))
+    # Only with neither the time nor the place-at-the-time bound does one leg do.
+    loose = thin_path(pts, pts, t, set(), speed_cap_mps=30.0, tolerances=Tolerances(position_m=1.0, time_s=100.0, sync_m=math.inf))
     assert [v.index for v in loose.vertices] == [0, 40]
 
 
+def test_sync_tolerance_binds_where_time_alone_would_not() -> None:
+    # The same ramp at 5 -> 25 m/s: 0.25 s is up to 6 m along the track, so the time tolerance
+    # alone lets the flown position stray metres from the planned one at its planned time (what
+    # range and separation see). sync_m = 1 m keeps every point within 1 m at its time.
+    t = np.arange(41.0)
+    v = 5.0 + 20.0 * t / 40.0
+    x = np.r_[0.0, np.cumsum((v[1:] + v[:-1]) / 2)]
+    pts = np.column_stack([x, np.zeros_like(x)])
+    time_only = Tolerances(sync_m=math.inf)
+    loose = thin_path(pts, pts, t, set(), speed_cap_mps=30.0, tolerances=time_only)
+    assert loose.max_sync_error_m > 2.0  # metres off at the planned time, within 0.25 s
+    _check(pts, t, loose, time_only)
+    tol = Tolerances()
+    path = thin_path(pts, pts, t, set(), speed_cap_mps=30.0, tolerances=tol)
+    assert path.max_sync_error_m <= 1.0 and path.over_tolerance == 0
+    assert len(path.vertices) > len(loose.vertices)
+    _check(pts, t, path, tol)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("tol", [Tolerances(), Tolerances(position_m=0.2, time_s=0.05), Tolerances(position_m=3.0, time_s=1.0)])
+@pytest.mark.parametrize(
+    "tol",
+    [
+        Tolerances(),
+        Tolerances(position_m=0.2, time_s=0.05),
+        Tolerances(position_m=3.0, time_s=1.0),
+        Tolerances(position_m=0.2, time_s=0.05, sync_m=0.2),
+        Tolerances(position_m=3.0, time_s=1.0, sync_m=3.0),
+    ],
+)
 def test_random_smooth_paths_stay_within_tolerance(seed: int, tol: Tolerances) -> None:
     rng = np.random.default_rng(seed)
     n = 120
@@ -200,6 +235,7 @@ def test_random_smooth_paths_stay_within_tolerance(seed: int, tol: Tolerances) -
     assert path.over_tolerance == 0
     assert path.max_position_error_m <= tol.position_m + 1e-9
     assert path.max_time_error_s <= tol.time_s + 1e-9
+    assert path.max_sync_error_m <= tol.sync_m + 1e-9
     _check(pts, t, path, tol)
     kept = {v.index for v in path.vertices}
     assert {0, 25, 70, n} <= kept
