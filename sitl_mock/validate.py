@@ -40,7 +40,8 @@ import numpy as np
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from mission.models import radio_rate_args, rate_bps, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
-from sitl_mock.flight import EV_ARRIVED, EV_LAND_START, EV_RELAY, EV_SCRIPT_MESSAGE, Frame
+from mission.geo import LocalFrame
+from sitl_mock.flight import EV_ARRIVED, EV_ITEM_REACHED, EV_LAND_START, EV_MISSION_START, EV_RELAY, EV_SCRIPT_MESSAGE, Frame
 from sitl_mock.log import FlightLog
 
 #: Distances this close count as equal when tying an item to a boundary: above the wire rounding
@@ -101,7 +102,9 @@ class FlownUav:
     """One UAV's flight in the plan's frame and mission time (0 = its mission start).
 
     t_s (K,), xy_m (K, 2), speed_mps (K,), energy_j (K,); arrivals: seq -> arrival time;
-    end_s: arrival at the landing point (None if never reached)."""
+    end_s: arrival at the landing point (None if never reached). From a flight log, the track
+    holds the samples and the exact vertices (mission start, arrivals, departures: see
+    `flown_from_log`)."""
 
     id: int
     t_s: np.ndarray
@@ -142,11 +145,7 @@ def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame, start_s: float 
         raise ValueError(f"uav {uav_id}: the flight log has no mission start")
     own_start = log.mission_start_s
     start = own_start if start_s is None else start_s
-    many = getattr(frame, "to_local_m_array", None)  # vectorised when the frame has it
-    if many is not None:
-        xy = np.asarray(many(log.lat_deg, log.lon_deg), dtype=float).reshape(-1, 2)
-    else:
-        xy = np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(log.lat_deg, log.lon_deg)], dtype=float).reshape(-1, 2)
+    t, xy, speed, energy = _track(log, frame, own_start)
     mission = log.mission_at(start)
     arrivals: dict[int, float] = {}
     for e in log.events:
@@ -166,16 +165,55 @@ def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame, start_s: float 
         end_s = starts[0] if starts else None
     return FlownUav(
         id=uav_id,
-        t_s=log.t_s - start,
+        t_s=t - start,
         xy_m=xy,
-        speed_mps=log.speed_mps,
-        energy_j=log.energy_j,
+        speed_mps=speed,
+        energy_j=energy,
         mission=mission,
         arrivals=arrivals,
         wake_commands=tuple(wakes),
         end_s=end_s,
         total_energy_j=float(log.energy_j[-1]) if log.energy_j.size else float("nan"),
     )
+
+
+def _to_plan_m(frame: Frame, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
+    many = getattr(frame, "to_local_m_array", None)  # vectorised when the frame has it
+    if many is not None:
+        return np.asarray(many(lat_deg, lon_deg), dtype=float).reshape(-1, 2)
+    return np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(lat_deg, lon_deg)], dtype=float).reshape(-1, 2)
+
+
+#: Events at which the vehicle is at a corner of its path, logged at their exact instant.
+_VERTICES = (EV_MISSION_START, EV_ARRIVED, EV_ITEM_REACHED)
+
+
+def _track(log: FlightLog, frame: Frame, own_start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The flown track in the plan's frame: (t_s (K,), xy_m (K, 2), speed (K,), energy (K,)).
+
+    The samples (every 0.1 s of simulated time, on the vehicle's tick grid, not the plan's
+    slots) plus the vertices: mission start, every arrival and departure, at their exact
+    times and places from the log's events. Interpolating samples alone cuts the corners where
+    the plan changes speed or stops at a slot boundary: a stop from 20 m/s between two samples
+    0.1 s apart reads up to 20 x 0.1 / 4 = 0.5 m off, on the boundary that range and
+    separation check. With the vertices the track is exact where speeds step (no acceleration
+    limit) and off by a t^2 / 8 between samples under a bounded one. Speed and energy at a
+    vertex are interpolated from the samples (they bound the speed check and the energy)."""
+    xy = _to_plan_m(frame, log.lat_deg, log.lon_deg)
+    ev = [e for e in log.events if e.kind in _VERTICES and e.t_s >= own_start]
+    if not ev or log.t_s.size == 0:
+        return log.t_s, xy, log.speed_mps, log.energy_j
+    # Event positions are in the vehicle's own frame (its home); the same geodesy as the
+    # vehicle's (sitl_mock.frame.local_frame) takes them to WGS84, then to the plan's frame.
+    own = LocalFrame(lat0_deg=log.home_lat_deg, lon0_deg=log.home_lon_deg)
+    ll = np.asarray(own.to_wgs84(np.array([[e.x_m, e.y_m] for e in ev], dtype=float)), dtype=float).reshape(-1, 2)
+    ev_t = np.array([e.t_s for e in ev], dtype=float)
+    t = np.concatenate([log.t_s, ev_t])
+    order = np.argsort(t, kind="stable")
+    merged_xy = np.concatenate([xy, _to_plan_m(frame, ll[:, 0], ll[:, 1])])[order]
+    speed = np.concatenate([log.speed_mps, np.interp(ev_t, log.t_s, log.speed_mps)])[order]
+    energy = np.concatenate([log.energy_j, np.interp(ev_t, log.t_s, log.energy_j)])[order]
+    return t[order], merged_xy, speed, energy
 
 
 # --- tying mission items to the plan ------------------------------------------------------

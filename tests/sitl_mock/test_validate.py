@@ -223,3 +223,42 @@ def test_an_item_on_no_planned_point_fails_timing_with_the_measured_value() -> N
     # the POP at boundary 5 has no waypoint of UAV 2 any more
     (pop,) = [c for c in checks if (c.name, c.subject) == ("timing", "POP of sensor 1")]
     assert not pop.passed and pop.value is None and "uav 2" in pop.detail
+
+
+def test_the_flown_track_has_its_exact_corners_not_only_the_10_hz_samples(tmp_path) -> None:
+    # 20 m/s east for 101 m, no acceleration limit, then a 3 s loiter: the stop is at t = 5.05 s,
+    # between the samples at 5.0 s (x = 100 m) and 5.1 s (x = 101 m), which alone read 100.5 m
+    # there. The log's arrival and departure events put the corners at their exact times.
+    from mission.items import MAV_CMD_DO_CHANGE_SPEED
+    from sitl_mock.flight import FlightModel, FlightParams
+    from sitl_mock.frame import GeoFrame, local_frame
+    from sitl_mock.log import FlightLogWriter, read_flight_log
+    from sitl_mock.validate import flown_from_log
+
+    lat0, lon0 = HOME.lat_deg, HOME.lon_deg
+    vehicle = local_frame(lat0, lon0)
+    plan_frame = GeoFrame(lat0_deg=lat0, lon0_deg=lon0)
+
+    def at(x: float, command: int = MAV_CMD_NAV_WAYPOINT, p1: float = 0.0) -> MissionItem:
+        lat, lon = vehicle.to_global_deg(x, 0.0)
+        return MissionItem(seq=-1, command=command, x=deg_to_e7(lat), y=deg_to_e7(lon), z=100.0, param1=p1)
+
+    speed = MissionItem(seq=-1, command=MAV_CMD_DO_CHANGE_SPEED, frame=2, param1=1.0, param2=20.0)
+    items = [it.with_seq(i) for i, it in enumerate([at(0.0), at(0.0), speed, at(101.0, MAV_CMD_NAV_LOITER_TIME, 3.0), at(141.0)])]
+    model = FlightModel(frame=vehicle, params=FlightParams(accel_mps2=float("inf")), start_alt_m=100.0)
+    model.load_mission(items)
+    path = tmp_path / "flight.jsonl"
+    with FlightLogWriter(path, sysid=1, home=(lat0, lon0, 584.0), speedup=1.0, params={}) as log:
+        model.start_mission()
+        events = model.step(0.0)
+        for _ in range(100):
+            for ev in events:
+                log.event(ev)
+            s = model.state
+            log.sample(s, *vehicle.to_global_deg(s.x_m, s.y_m))
+            events = model.step(0.1)
+    flown = flown_from_log(read_flight_log(path), uav_id=1, frame=plan_frame)
+    assert flown.arrivals[3] == pytest.approx(101.0 / 20.0, abs=1e-3)
+    x = [float(flown.position_at(t)[0]) for t in (2.5, 5.05, 6.5, 8.05, 9.05)]
+    # 1e-7 degree rounding of the items: < 1 cm
+    assert x == pytest.approx([50.0, 101.0, 101.0, 101.0, 121.0], abs=0.01)
