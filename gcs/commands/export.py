@@ -1,8 +1,13 @@
-"""`gcs export PLAN -o DIR [--formats ...]`: plan.json -> per-UAV missions and map/schedule files."""
+"""`gcs export PLAN -o DIR [--formats ...] [--strict]`: plan.json -> per-UAV missions, ArduCopter
+parameter files and map/schedule files.
+
+Legs beyond what ArduCopter can be set for are warnings on stderr (one line per UAV and limit);
+with --strict they are an error (exit 2) and nothing is written."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from mission.errors import ExportError
 from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, prepare_export
@@ -38,7 +43,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="M",
         help="thinning: every planned point within M metres of the vehicle at its planned time (default 1; inf: off)",
     )
+    add_strict_argument(p)
     p.set_defaults(func=run)
+
+
+def add_strict_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="a leg beyond what ArduCopter can be set for (WPNAV_SPEED's 20 m/s, the 80 degree lean) is an error, not a warning",
+    )
+
+
+def check_warnings(export: Export, *, strict: bool, command: str) -> None:
+    """Print the export's warnings on stderr, or with `strict` raise them as one ExportError
+    (before anything is written: the caller writes only after this returns)."""
+    warnings = export.warnings
+    if not warnings:
+        return
+    if strict:
+        raise ExportError(f"--strict: the plan asks more than ArduCopter can be set for: {'; '.join(w.message for w in warnings)}")
+    for w in warnings:
+        print(f"gcs {command}: warning: {w.message}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         raise ExportError("tolerances must be >= 0")
     tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance, sync_m=args.sync_tolerance)
     export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
+    check_warnings(export, strict=args.strict, command="export")
     paths = export.write(args.output)
     for line in summary_lines(export):
         print(line)

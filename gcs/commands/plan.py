@@ -7,6 +7,7 @@ import dataclasses
 import time
 from pathlib import Path
 
+from gcs.commands.export import add_strict_argument, check_warnings
 from gcs.commands.export import summary_lines as export_summary_lines
 from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
@@ -28,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="LIST",
         help=f"export formats, comma-separated subset of {','.join(ALL_FORMATS)} (default: all)",
     )
+    add_strict_argument(p)
     p.set_defaults(func=run)
 
 
@@ -56,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})
     # Render the missions before writing anything, so a failure leaves no partial output.
     export = None if args.no_export else prepare_export(plan, args.formats)
+    if export is not None:
+        check_warnings(export, strict=args.strict, command="plan")  # --strict: before plan.json too
     out = Path(args.output)
     paths = [plan.save(out / "plan.json")]
     if export is not None:

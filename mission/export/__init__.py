@@ -5,9 +5,13 @@
     build_missions(plan) -> tuple[UavMission, ...]  the items alone
 
 Files (ALL_FORMATS): "waypoints" -> uav<N>.waypoints (QGC WPL 110), "plan" -> uav<N>.plan
-(QGroundControl JSON), "geojson" -> plan.geojson, "csv" -> wakeup.csv. Everything is rendered
+(QGroundControl JSON), "geojson" -> plan.geojson, "csv" -> wakeup.csv, "parm" -> uav<N>.parm
+(ArduCopter parameters, mission.export.params). Everything is rendered
 before the first file is written, and each file is written atomically, so a failure leaves no
 half-written file.
+
+The parameters and their warnings (legs beyond what ArduCopter can be set for) are computed
+whatever the formats: `Export.warnings` is data, the CLI prints it (or refuses, with --strict).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 from mission.errors import ExportError
 from mission.export.geojson import format_geojson
 from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
+from mission.export.params import ParamSet, ParamWarning, format_parm, mission_params
 from mission.export.qgc_plan import format_qgc_plan
 from mission.export.thinning import Tolerances, predict_times
 from mission.export.wakeup import format_wakeup_csv, wakeup_rows
@@ -27,15 +32,20 @@ from mission.export.waypoints import format_waypoints, read_waypoints, write_way
 from mission.fileio import write_atomic
 from mission.plan import Plan
 
-ALL_FORMATS = ("waypoints", "plan", "geojson", "csv")
+ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm")
 
 
 @dataclass(frozen=True, kw_only=True)
 class Export:
-    """A rendered export: the missions and every file's name and text."""
+    """A rendered export: the missions, every file's name and text, and each UAV's parameters."""
 
     missions: tuple[UavMission, ...]
     files: tuple[tuple[str, str], ...]
+    params: tuple[ParamSet, ...] = ()
+
+    @property
+    def warnings(self) -> tuple[ParamWarning, ...]:
+        return tuple(w for p in self.params for w in p.warnings)
 
     def write(self, out_dir: str | os.PathLike[str]) -> list[Path]:
         out = Path(out_dir)
@@ -68,6 +78,7 @@ def prepare_export(
 ) -> Export:
     chosen = parse_formats(formats)
     missions = build_missions(plan, wakeup_command=wakeup_command, tolerances=tolerances)
+    params = tuple(mission_params(m, plan.scenario) for m in missions)
     files: list[tuple[str, str]] = []
     if "waypoints" in chosen:
         files += [(f"uav{m.uav_id}.waypoints", format_waypoints(m.items)) for m in missions]
@@ -77,7 +88,9 @@ def prepare_export(
         files.append(("plan.geojson", format_geojson(plan, missions)))
     if "csv" in chosen:
         files.append(("wakeup.csv", format_wakeup_csv(wakeup_rows(plan, missions[0]))))
-    return Export(missions=missions, files=tuple(files))
+    if "parm" in chosen:
+        files += [(f"uav{p.uav_id}.parm", format_parm(p)) for p in params]
+    return Export(missions=missions, files=tuple(files), params=params)
 
 
 def export_plan(
@@ -99,6 +112,8 @@ __all__ = [
     "ALL_FORMATS",
     "WAKEUP_COMMANDS",
     "Export",
+    "ParamSet",
+    "ParamWarning",
     "Tolerances",
     "UavMission",
     "build_missions",
