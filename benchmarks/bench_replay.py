@@ -7,7 +7,8 @@ seconds per wall second), the spread of the mission starts, and the checks that 
 (issue 6): under 5 s wall at --speedup 50 or more with every check passing.
 
 The vehicles' acceleration bound is the replay's default (the plan has none: the missions are
-flown as written, 1000 m/s^2; the paper's plan changes speed by up to 30 m/s within one slot).
+flown as written, with no acceleration limit; the paper's plan changes speed by up to 30 m/s
+within one slot).
 Run: python benchmarks/bench_replay.py [--speedups 50,100] [--accel A] [--base-port 16500]
 """
 

@@ -50,9 +50,12 @@ REPLAY_FORMAT = "wsn-mission-replay"
 REPLAY_VERSION = 1
 DEFAULT_BASE_PORT = 14550
 PORT_STEP = 10  # DESIGN.md section 4: vehicle i on 14550 + 10 i
-#: A bound far above any speed step of a mission (a plan without an acceleration limit changes
-#: speed by up to V_max within one slot): speed changes take a tick (0.02 s) or less.
-AS_WRITTEN_ACCEL_MPS2 = 1000.0
+#: The vehicles' bound for a plan without an acceleration limit: none, the speeds step at the
+#: waypoints where the DO_CHANGE_SPEEDs run (the exporter's timing model). A large finite bound
+#: is not "as written": each speed change dv at speed v costs dv^2 / (2 a v) of time, and at
+#: 1000 m/s^2 the paper plan's stops and starts added up to 0.15 s for UAV 1 against 0.07 s for
+#: UAV 2, 2-3 m of range where UAV 1 stops while UAV 2 flies on at 26 m/s.
+AS_WRITTEN_ACCEL_MPS2 = math.inf
 GUIDED = mavlink.COPTER_MODE_GUIDED
 
 Progress = Callable[[str], None]
@@ -70,8 +73,9 @@ class ReplayConfig:
     speedup: float = 100.0
     base_port: int = DEFAULT_BASE_PORT
     host: str = "127.0.0.1"
-    # The vehicles' acceleration bound; None: the plan's own (scenario uavs.max_accel_mps2), or,
-    # when the plan has none (the paper's), AS_WRITTEN_ACCEL_MPS2: the missions flown as written.
+    # The vehicles' acceleration bound (inf: none); None: the plan's own (scenario
+    # uavs.max_accel_mps2), or, when the plan has none (the paper's), AS_WRITTEN_ACCEL_MPS2:
+    # the missions flown as written.
     accel_mps2: float | None = None
     wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
     options: Options = field(default_factory=Options)
@@ -171,6 +175,10 @@ def _accel_mps2(cfg: ReplayConfig, plan: Plan) -> float:
         return cfg.accel_mps2
     a = plan.scenario.uavs.max_accel_mps2
     return a if math.isfinite(a) else AS_WRITTEN_ACCEL_MPS2
+
+
+def _accel_text(a: float) -> str:
+    return "no acceleration limit (speeds as written)" if math.isinf(a) else f"acceleration bound {a:g} m/s^2"
 
 
 def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_s: float) -> None:
@@ -391,7 +399,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     t0 = time.monotonic()
     progress(
         f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup "
-        f"{config.speedup:g}, acceleration bound {_accel_mps2(config, plan):g} m/s^2"
+        f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}"
     )
     gcs = _Gcs(vehicles, t0, config.speedup)
     try:
@@ -516,7 +524,7 @@ def _report_json(
         "passed": not failed(checks),
         "failed": [f"{c.name} ({c.subject})" for c in failed(checks)],
         "speedup": config.speedup,
-        "accel_mps2": _accel_mps2(config, plan),
+        "accel_mps2": None if math.isinf(_accel_mps2(config, plan)) else _accel_mps2(config, plan),  # null: no limit
         "wall_s": round(wall_s, 4),
         "start_wall_s": round(start_s, 4),
         "flight_wall_s": round(flight_s, 4),

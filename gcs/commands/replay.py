@@ -25,6 +25,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def _accel(text: str) -> float:
+    """A positive acceleration bound, or inf for none."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
+    if not value > 0:  # also NaN
+        raise argparse.ArgumentTypeError(f"expected a positive number or inf, got {text}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="fly a plan's missions on mock vehicles and validate every limit")
     p.add_argument("dir", metavar="DIR", help="folder with plan.json and the exported uav<N>.waypoints (and wakeup.csv)")
@@ -32,10 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="UDP port of UAV 1; UAV i uses base + 10 (i - 1) (default %(default)s)")
     p.add_argument(
         "--accel-mps2",
-        type=_positive,
+        type=_accel,
         default=None,
-        help="the vehicles' acceleration bound (default: the plan's uavs.max_accel_mps2, or 1000 = as written "
-        "when it has none; 2.5 flies like a stock ArduCopter)",
+        help="the vehicles' acceleration bound (default: the plan's uavs.max_accel_mps2, or inf = none, the "
+        "speeds as written, when it has none; 2.5 flies like a stock ArduCopter)",
     )
     p.add_argument("--timing-tolerance", type=_positive, default=1.0, metavar="S", help="arrival time limit at POPs and waypoints (default %(default)g s)")
     p.add_argument("--wait-landing", action="store_true", help="fly on until every UAV has landed and disarmed")

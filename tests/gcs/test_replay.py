@@ -25,9 +25,10 @@ from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's li
 
 # The exporter times its legs at constant speed with instantaneous speed changes (its leg model,
 # to be replaced in issue 8), and the paper's plans change speed by up to 30 m/s within one slot.
-# Replays that must pass therefore fly the missions as written: an acceleration bound far above
-# any speed step of the missions. At ArduCopter's 2.5 m/s^2 they miss their times (tested below).
-AS_WRITTEN_ACCEL = "1000"
+# Replays that must pass therefore fly the missions as written: no acceleration limit (a finite
+# bound, even 1000 m/s^2, costs dv^2 / (2 a v) per speed change). At ArduCopter's 2.5 m/s^2 they
+# miss their times (tested below).
+AS_WRITTEN_ACCEL = "inf"
 SPEEDUP = "100"
 
 
@@ -77,28 +78,30 @@ def test_three_uavs_fly_a_hand_built_plan_and_every_check_passes(tmp_path: Path,
         assert {"GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK"} <= kinds
 
 
-# The built-in plan sits exactly on its range (49.995 m of 50) and separation limits at some
-# slots, and the exported missions may stray 1 m and 0.25 s from the plan (the exporter's thinning
-# tolerances), so the flown range and separation come out a metre or two over: a plan without
-# margin. Those two may fail, by a little; everything else must pass.
-PLAN_WITHOUT_MARGIN = {"range", "separation"}
-
-
-def test_the_built_in_scenario_plan_replays(tmp_path: Path) -> None:
+def test_the_built_in_scenario_plan_replays_and_passes_every_check(tmp_path: Path) -> None:
+    # The plan keeps its auxiliaries tracking_margin_m (2.5 m) inside range and separation; the
+    # exported missions put every planned point within 1 m of the vehicle at its planned time
+    # (thinning's sync tolerance); flown as written (no acceleration limit) the vehicles keep the
+    # missions' times exactly. So every check passes, range and separation included.
     assert main(["plan", "-o", str(tmp_path), "-q"]) == 0  # plans and exports the missions
     plan = Plan.load(tmp_path / "plan.json")
     code, report = replay(tmp_path, 16240)  # the plan has no acceleration limit: flown as written
-    assert report["accel_mps2"] == 1000.0
+    assert report["accel_mps2"] is None  # none: the speeds step at the waypoints
     names = {c["name"] for c in report["checks"]}
     assert {"timing", "speed", "energy", "wake-up", "data"} <= names
     if len(plan.uavs) > 1:
         assert {"range", "separation", "positioning"} <= names
-    bad = {c["name"] for c in report["checks"] if not c["pass"]}
-    assert bad <= PLAN_WITHOUT_MARGIN, failed(report)
-    assert code == (1 if bad else 0)
+    assert code == 0 and report["passed"], failed(report)
+    sc = plan.scenario.uavs
     for c in report["checks"]:
-        if c["name"] in PLAN_WITHOUT_MARGIN:
-            assert abs(c["value"] - c["limit"]) < 3.0 or c["pass"], c
+        if c["name"] == "timing":
+            # the exporter's kept points are within 1 m of the plan: 1 m / 30 m/s; POPs exact
+            assert c["value"] < (0.005 if c["subject"].startswith("POP") else 0.05), c
+        elif c["name"] == "range":
+            # within the margin's share for thinning (1 m per UAV), not only under R_max
+            assert c["value"] <= sc.max_range_m - sc.tracking_margin_m + 2.0, c
+        elif c["name"] == "separation":
+            assert c["value"] >= sc.min_separation_m + sc.tracking_margin_m - 2.0, c
 
 
 def test_at_arducopters_acceleration_the_paper_speeds_miss_their_times(tmp_path: Path, capsys) -> None:
