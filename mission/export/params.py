@@ -179,8 +179,13 @@ def _ceil(value: float) -> int:
 
 def mission_params(mission: UavMission, scenario: Scenario) -> ParamSet:
     """The parameters `mission` needs on its copter, and warnings for what cannot be set."""
-    uav = mission.uav_id
-    legs = speed_legs(uav, mission.items)
+    return params_for_items(mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2)
+
+
+def params_for_items(uav_id: int, items: Sequence[MissionItem], *, max_accel_mps2: float) -> ParamSet:
+    """mission_params on the items alone (uav_id names the UAV in warnings)."""
+    uav = uav_id
+    legs = speed_legs(uav, items)
     fastest = max((leg.speed_mps for leg in legs), default=None)
     params: list[Parameter] = []
     warnings: list[ParamWarning] = []
@@ -197,7 +202,7 @@ def mission_params(mission: UavMission, scenario: Scenario) -> ParamSet:
             why += "; capped at the 20 m/s maximum"
     params.append(Parameter(name="WPNAV_SPEED", value=speed_cms, param_type=PARAM_TYPES["WPNAV_SPEED"], reason=why))
 
-    accel = scenario.uavs.max_accel_mps2
+    accel = max_accel_mps2
     if math.isfinite(accel):
         accel_cmss = round(accel * 100.0, 6)
         why = f"the plan's acceleration limit uavs.max_accel_mps2 = {accel:g} m/s^2"
@@ -298,6 +303,7 @@ __all__ = [
     "format_parm",
     "lean_for_speed_deg",
     "mission_params",
+    "params_for_items",
     "parse_parm",
     "speed_legs",
     "top_speed_mps",
