@@ -10,8 +10,9 @@ Flight and command handling plug in through three hooks, for a subclass (issue 6
 
 - `handle_message(msg, now_s)`: every valid message that is not mission protocol (COMMAND_LONG,
   SET_MODE, ...); the default ignores them.
-- `step(now_s)`: called every loop turn, at least every `step_period_s`; advance the flight
-  model and send telemetry from here.
+- `step(now_s)`: called at least every `step_period_s` and at most every `min_step_period_s`
+  (not once per datagram: during a mission upload that would run the flight model a thousand
+  times a second for nothing); advance the flight model and send telemetry from here.
 - `mission_changed(mission_type, items, now_s)`: a new mission was accepted (or cleared).
 
 `now_s` is the vehicle's monotonic wall clock (`clock`), the same one the protocol timers use.
@@ -46,6 +47,12 @@ _GUIDED_MODES = frozenset({COPTER_MODES["AUTO"], COPTER_MODES["GUIDED"], COPTER_
 
 #: A reordered datagram is held until the next one passes, or at most this long.
 REORDER_HOLD_S = 0.02
+
+#: A GCS address we have heard nothing from for this long is no longer sent to (pymavlink's
+#: mavudp client timeout). GCSs send HEARTBEAT at 1 Hz, so this is five missed beats; without it
+#: every GCS process that ever talked to the vehicle (each on a new port) would be sent every
+#: message for the vehicle's lifetime, a sendto each.
+GCS_SILENT_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -159,6 +166,8 @@ class Vehicle:
 
     #: The longest the loop sleeps between `step` calls.
     step_period_s = 0.02
+    #: The shortest time between `step` calls (a Copter's step costs ~20 us).
+    min_step_period_s = 0.001
 
     def __init__(self, config: VehicleConfig, *, clock: Callable[[], float] = time.monotonic) -> None:
         self.config = config
@@ -173,6 +182,8 @@ class Vehicle:
         conn.mav = self.mav
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
+        if hasattr(conn, "clients_last_alive"):  # mavudp in udpin mode
+            conn.timeout = GCS_SILENT_TIMEOUT_S
         if config.signing_key is not None:
             enable_signing(self.mav, config.signing_key, timestamp=signing_timestamp(time.time()))
         rng = np.random.default_rng(config.faults.seed)
@@ -191,6 +202,7 @@ class Vehicle:
         self.started_s = self.clock()
         self.mission.booting = config.boot_s > 0
         self._next_heartbeat_s = self.started_s
+        self._next_step_s = self.started_s
         self._stop = threading.Event()
         self._received = self._bad = self._sig_rejects = self._sent = 0
 
@@ -200,7 +212,7 @@ class Vehicle:
         """A valid message that is not mission protocol. The communication layer ignores it."""
 
     def step(self, now_s: float) -> None:
-        """Called every loop turn (at least every `step_period_s`)."""
+        """Called at least every `step_period_s`, at most every `min_step_period_s`."""
 
     def mission_changed(self, mission_type: int, items: tuple[MissionItem, ...], now_s: float) -> None:
         """A mission of `mission_type` was accepted whole (or cleared: `items` empty)."""
@@ -311,7 +323,9 @@ class Vehicle:
         if now >= self._next_heartbeat_s:
             self.send(self.heartbeat_message())
             self._next_heartbeat_s = now + self.config.heartbeat_period_s
-        self.step(now)
+        if now >= self._next_step_s:
+            self._next_step_s = now + self.min_step_period_s
+            self.step(now)
 
     def _recv(self) -> bytes:
         known = len(getattr(self.conn, "clients", ()))

@@ -28,7 +28,7 @@ from mission.export.waypoints import read_waypoints, write_waypoints
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MissionItem, deg_to_e7, first_difference
 from mission.mavlink2 import enable_signing, new_mavlink, parse, signing_key, signing_timestamp
 from mission.protocol import to_wire
-from sitl_mock.vehicle import FaultConfig, Vehicle, VehicleConfig
+from sitl_mock.vehicle import GCS_SILENT_TIMEOUT_S, FaultConfig, Vehicle, VehicleConfig
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -428,3 +428,64 @@ def test_sitl_mock_command_line(tmp_path: Path) -> None:
         proc.stderr.close()
     bad = subprocess.run([sys.executable, "-m", "sitl_mock", "--loss", "1.5"], capture_output=True, text=True, timeout=30)
     assert bad.returncode == 2 and "probability in [0, 1]" in bad.stderr and "Traceback" not in bad.stderr
+
+
+class _CountingVehicle(Vehicle):
+    def __init__(self, config: VehicleConfig) -> None:
+        super().__init__(config)
+        self.steps = 0
+
+    def step(self, now_s: float) -> None:
+        self.steps += 1
+
+
+def test_vehicle_forgets_silent_gcs_and_steps_at_a_bounded_rate() -> None:
+    """A GCS address silent for conn.timeout is no longer sent to (each stale one cost a sendto
+    per message), the live one still is; a datagram flood does not run `step` per datagram."""
+    vehicle = _CountingVehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{free_port()}", heartbeat_period_s=0.05))
+    assert vehicle.conn.timeout == GCS_SILENT_TIMEOUT_S
+    vehicle.conn.timeout = 0.3  # shortened for the test
+    port = vehicle.conn.port.getsockname()[1]
+    thread = threading.Thread(target=vehicle.run, daemon=True)
+    thread.start()
+    stale, live = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for s in (stale, live):
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+        gcs = new_mavlink(255, 190)
+        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        frame = hb.pack(gcs)
+        stale.sendto(frame, ("127.0.0.1", port))
+        end = time.monotonic() + 1.2
+        flood_start, steps_before, sent = time.monotonic(), vehicle.steps, 0
+        while time.monotonic() < end:
+            live.sendto(frame, ("127.0.0.1", port))  # the live GCS never goes quiet
+            sent += 1
+            time.sleep(0.0002)
+        flood_s = time.monotonic() - flood_start
+        steps = vehicle.steps - steps_before
+        assert sent > 1000
+        assert steps <= flood_s / vehicle.min_step_period_s + 5, (steps, sent)
+
+        def drain(s: socket.socket) -> int:
+            n = 0
+            while True:
+                try:
+                    s.recv(4096)
+                except BlockingIOError:
+                    return n
+                n += 1
+
+        drain(stale), drain(live)
+        time.sleep(0.3)  # vehicle heartbeats at 20 Hz meanwhile
+        live.sendto(frame, ("127.0.0.1", port))
+        time.sleep(0.3)
+        assert drain(live) >= 3
+        assert drain(stale) == 0
+    finally:
+        vehicle.stop()
+        thread.join(5)
+        vehicle.close()
+        stale.close()
+        live.close()
