@@ -24,6 +24,7 @@ from sitl_mock.commands import Autopilot, params_header
 from sitl_mock.flight import FlightParams
 from sitl_mock.frame import local_frame
 from sitl_mock.log import FlightLogWriter
+from sitl_mock.params import PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
 from sitl_mock.vehicle import Vehicle, VehicleConfig
 
 #: ArduPilot SITL's default location (DESIGN.md section 2).
@@ -59,6 +60,10 @@ class Copter(Vehicle):
             speedup=speedup,
             log=log,
         )
+        # ArduPilot-like parameters (sitl_mock.params); what a GCS sets reaches the flight at once.
+        self.parameters = ParamStore(sysid=config.sysid, compid=config.compid, initial=initial_values(params))
+        self.parameters.on_change = lambda name, value: configure_flight(self.autopilot.flight, self.parameters)
+        configure_flight(self.autopilot.flight, self.parameters)
 
     def _sync(self) -> None:
         # The communication layer reports these in HEARTBEAT and in mission downloads.
@@ -67,6 +72,10 @@ class Copter(Vehicle):
         self.mission.current_seq = self.autopilot.flight.state.current_seq
 
     def handle_message(self, msg: Any, now_s: float) -> None:
+        if msg.get_type() in PARAM_MESSAGE_TYPES:
+            for reply in self.parameters.handle(msg):
+                self.send(reply)
+            return
         for reply in self.autopilot.handle_message(msg, now_s):
             self.send(reply)
         self._sync()

@@ -1,0 +1,261 @@
+"""The mock vehicle's parameters, answered like ArduPilot's GCS_Param (no sockets: `handle` takes a
+decoded message and returns the replies), and the values its flight takes from them.
+
+Protocol (mavlink.io parameter protocol, as ArduPilot implements it):
+
+- PARAM_REQUEST_LIST: every parameter as PARAM_VALUE with param_count and param_index (index =
+  position in name order; ArduPilot uses its own table order, a GCS must not care).
+- PARAM_REQUEST_READ: by param_index, or by name when param_index is -1. An unknown name or index
+  gets no answer (ArduPilot's behaviour), so a GCS times out on it.
+- PARAM_SET: stored, then PARAM_VALUE with the stored value to every GCS (ArduPilot broadcasts
+  it; the GCS that set it takes it as the confirmation). Values go on the wire as floats, cast
+  (ArduPilot's MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), with the parameter's own type.
+  An unknown name, NaN or infinity is ignored without an answer (as ArduPilot). Rejected, with a
+  STATUSTEXT `Param write denied: ...` and a PARAM_VALUE carrying the kept value (ArduPilot's
+  answer to a read-only parameter), are: a read-only parameter; a param_type other than the
+  parameter's own or REAL32 (MAVProxy's `param load` sends every value as REAL32, QGroundControl
+  sends the parameter's type; anything else is a GCS bug); a non-whole value for an integer
+  parameter or one outside its type; and, for the parameters this project sets, a value outside
+  the documented range (stricter than ArduPilot, which clamps at use: a GCS should hear about it).
+
+Flight (`ParamLegModel`, `configure_flight`): once the GCS has set them, WPNAV_SPEED is the
+flight's default speed, WPNAV_ACCEL its acceleration, and ANGLE_MAX caps every commanded speed at
+the lean-limited top speed of `mission.export.params.top_speed_mps` (10.3 m/s at the stock 30
+degrees). The cap is the lean, not WPNAV_SPEED: ArduCopter flies DO_CHANGE_SPEED above
+WPNAV_SPEED (SITL at a 45 degree lean: 15.2 m/s with WPNAV_SPEED at its stock 10 m/s). Before any
+PARAM_SET nothing changes, so a vehicle nobody configures flies as it did.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, is_dataclass, replace
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mission.export.params import top_speed_mps
+from sitl_mock.flight import AlongTrack, FlightModel, FlightParams, LegAhead, LegModel
+
+Message = Any
+
+REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+INT8 = mavlink.MAV_PARAM_TYPE_INT8
+INT16 = mavlink.MAV_PARAM_TYPE_INT16
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+
+#: Value range of each integer MAV_PARAM_TYPE.
+_INT_RANGES = {INT8: (-128, 127), INT16: (-32768, 32767), INT32: (-(2**31), 2**31 - 1)}
+
+#: The PARAM_* messages a vehicle answers.
+PARAM_MESSAGE_TYPES = frozenset({"PARAM_SET", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"})
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParamSpec:
+    """One parameter: ArduCopter's name, type, stock default and (where checked) range."""
+
+    name: str
+    param_type: int
+    default: float
+    minimum: float | None = None
+    maximum: float | None = None
+    read_only: bool = False
+
+
+#: A small ArduCopter table: what the project sets (ranged), what a GCS commonly reads, and one
+#: read-only parameter. Defaults and ranges from AC_WPNav.cpp, AC_AttitudeControl.cpp, Copter's
+#: Parameters.cpp.
+ARDUCOPTER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(name="ANGLE_MAX", param_type=INT16, default=3000, minimum=1000, maximum=8000),
+    ParamSpec(name="FORMAT_VERSION", param_type=INT16, default=120, read_only=True),
+    ParamSpec(name="LAND_SPEED", param_type=INT16, default=50, minimum=30, maximum=200),
+    ParamSpec(name="SYSID_MYGCS", param_type=INT16, default=255),
+    ParamSpec(name="WPNAV_ACCEL", param_type=REAL32, default=250.0, minimum=50.0, maximum=500.0),
+    ParamSpec(name="WPNAV_JERK", param_type=REAL32, default=1.0, minimum=1.0, maximum=20.0),
+    ParamSpec(name="WPNAV_RADIUS", param_type=REAL32, default=200.0, minimum=5.0, maximum=1000.0),
+    ParamSpec(name="WPNAV_SPEED", param_type=REAL32, default=1000.0, minimum=10.0, maximum=2000.0),
+    ParamSpec(name="WPNAV_SPEED_DN", param_type=REAL32, default=150.0, minimum=10.0, maximum=500.0),
+    ParamSpec(name="WPNAV_SPEED_UP", param_type=REAL32, default=250.0, minimum=10.0, maximum=1000.0),
+)
+
+
+def float32(value: float) -> float:
+    """`value` as the float32 the wire carries."""
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
+
+
+def _name(raw: Any) -> str:
+    """param_id as text: pymavlink gives str (NULs stripped) or bytes."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+class ParamStore:
+    """Parameters of one vehicle. `sysid`/`compid` select the messages addressed to it; `initial`
+    overrides defaults without counting as set by a GCS (the flight ignores those)."""
+
+    def __init__(self, *, sysid: int, compid: int, specs: Sequence[ParamSpec] = ARDUCOPTER_PARAMS, initial: dict[str, float] | None = None) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self.specs = {s.name: s for s in sorted(specs, key=lambda s: s.name)}
+        self.names = tuple(self.specs)
+        self.values = {s.name: self._stored(s, s.default) for s in self.specs.values()}
+        for name, value in (initial or {}).items():
+            self.values[name] = self._stored(self.specs[name], value)
+        self.set_by_gcs: set[str] = set()
+        self.on_change: Callable[[str, float], None] | None = None
+        self.rejected = 0
+
+    # --- values ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _stored(spec: ParamSpec, value: float) -> float:
+        return float32(value) if spec.param_type == REAL32 else float(int(value))
+
+    def check(self, name: str, value: float, param_type: int) -> str | None:
+        """Why setting `name` to `value` (sent as `param_type`) is refused, or None."""
+        spec = self.specs[name]
+        if spec.read_only:
+            return f"{name} is read-only"
+        if param_type not in (spec.param_type, REAL32):
+            return f"{name} is type {spec.param_type}, sent as type {param_type}"
+        if spec.param_type in _INT_RANGES:
+            lo, hi = _INT_RANGES[spec.param_type]
+            if value != round(value) or not lo <= value <= hi:
+                return f"{name} takes whole numbers in {lo}..{hi}, got {value:g}"
+        if spec.minimum is not None and spec.maximum is not None and not spec.minimum <= value <= spec.maximum:
+            return f"{name} {value:g} outside {spec.minimum:g}..{spec.maximum:g}"
+        return None
+
+    def set(self, name: str, value: float, param_type: int = REAL32) -> str | None:
+        """Set a parameter as a GCS would; the refusal reason, or None when stored."""
+        why = self.check(name, value, param_type)
+        if why is not None:
+            self.rejected += 1
+            return why
+        self.values[name] = self._stored(self.specs[name], value)
+        self.set_by_gcs.add(name)
+        if self.on_change is not None:
+            self.on_change(name, self.values[name])
+        return None
+
+    def _set_value(self, name: str) -> float | None:
+        return self.values[name] if name in self.set_by_gcs else None
+
+    @property
+    def default_speed_mps(self) -> float | None:
+        """WPNAV_SPEED in m/s once a GCS set it."""
+        v = self._set_value("WPNAV_SPEED")
+        return None if v is None else v / 100.0
+
+    @property
+    def accel_mps2(self) -> float | None:
+        """WPNAV_ACCEL in m/s^2 once a GCS set it."""
+        v = self._set_value("WPNAV_ACCEL")
+        return None if v is None else v / 100.0
+
+    @property
+    def speed_cap_mps(self) -> float | None:
+        """The lean-limited top speed of ANGLE_MAX once a GCS set it."""
+        v = self._set_value("ANGLE_MAX")
+        return None if v is None else top_speed_mps(v / 100.0)
+
+    # --- messages -------------------------------------------------------------------------
+
+    def value_message(self, name: str) -> Message:
+        spec = self.specs[name]
+        return mavlink.MAVLink_param_value_message(
+            param_id=name.encode("ascii"),
+            param_value=float(self.values[name]),
+            param_type=spec.param_type,
+            param_count=len(self.names),
+            param_index=self.names.index(name),
+        )
+
+    def _for_us(self, msg: Message) -> bool:
+        return getattr(msg, "target_system", 0) in (0, self.sysid) and getattr(msg, "target_component", 0) in (0, self.compid)
+
+    def handle(self, msg: Message) -> list[Message]:
+        """Replies to a PARAM_* message addressed to us (others: [])."""
+        kind = msg.get_type()
+        if kind not in PARAM_MESSAGE_TYPES or not self._for_us(msg):
+            return []
+        if kind == "PARAM_REQUEST_LIST":
+            return [self.value_message(n) for n in self.names]
+        if kind == "PARAM_REQUEST_READ":
+            index = int(msg.param_index)
+            if index >= 0:
+                return [self.value_message(self.names[index])] if index < len(self.names) else []
+            name = _name(msg.param_id)
+            return [self.value_message(name)] if name in self.specs else []
+        name = _name(msg.param_id)
+        value = float(msg.param_value)
+        if name not in self.specs or not math.isfinite(value):
+            return []
+        why = self.set(name, value, int(msg.param_type))
+        if why is None:
+            return [self.value_message(name)]
+        text = f"Param write denied: {why}"[:50]
+        return [mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode("ascii", "replace")), self.value_message(name)]
+
+
+# --- the flight -----------------------------------------------------------------------------
+
+
+class ParamLegModel:
+    """Wraps the flight's own leg model (whatever sitl_mock.flight chose): commanded speeds are
+    capped at `store.speed_cap_mps`, and an inner dataclass model with an `accel_mps2` field is
+    given WPNAV_ACCEL. Pass-through while the GCS has set neither."""
+
+    def __init__(self, inner: LegModel, store: ParamStore) -> None:
+        self.inner = inner
+        self.store = store
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def _sync_accel(self) -> None:
+        accel = self.store.accel_mps2
+        inner = self.inner
+        if accel is not None and is_dataclass(inner) and getattr(inner, "accel_mps2", accel) != accel:
+            self.inner = replace(inner, accel_mps2=accel)  # type: ignore[type-var]
+
+    def advance(self, state: AlongTrack, path: Sequence[LegAhead], dt_s: float) -> AlongTrack:
+        self._sync_accel()
+        cap = self.store.speed_cap_mps
+        if cap is not None and any(leg.speed_mps > cap for leg in path):
+            path = [replace(leg, speed_mps=min(leg.speed_mps, cap)) for leg in path]
+        return self.inner.advance(state, path, dt_s)
+
+
+def configure_flight(flight: FlightModel, store: ParamStore) -> None:
+    """Install the parameters' effect on `flight` (call once, and again after every change):
+    the leg model is wrapped (once), and FlightParams carries WPNAV_SPEED and WPNAV_ACCEL.
+
+    What sitl_mock.flight still has to read: FlightModel takes params.default_speed_mps only
+    when built, so a WPNAV_SPEED set later applies once start_mission() resets the speed to it
+    (as ArduCopter does on entering AUTO); and the braking of a hold uses params.accel_mps2."""
+    if not isinstance(flight.leg_model, ParamLegModel):
+        flight.leg_model = ParamLegModel(flight.leg_model, store)
+    changes: dict[str, float] = {}
+    if store.default_speed_mps is not None:
+        changes["default_speed_mps"] = store.default_speed_mps
+    if store.accel_mps2 is not None:
+        changes["accel_mps2"] = store.accel_mps2
+    if changes:
+        flight.params = replace(flight.params, **changes)
+
+
+def initial_values(params: FlightParams, names: Iterable[str] = ("WPNAV_SPEED", "WPNAV_ACCEL")) -> dict[str, float]:
+    """What the vehicle reports before any PARAM_SET: its flight options in ArduCopter's units
+    (an unbounded or out-of-range acceleration leaves WPNAV_ACCEL at its stock 250)."""
+    out: dict[str, float] = {}
+    if "WPNAV_SPEED" in names and 10.0 <= params.default_speed_mps * 100.0 <= 2000.0:
+        out["WPNAV_SPEED"] = params.default_speed_mps * 100.0
+    if "WPNAV_ACCEL" in names and math.isfinite(params.accel_mps2) and 50.0 <= params.accel_mps2 * 100.0 <= 500.0:
+        out["WPNAV_ACCEL"] = params.accel_mps2 * 100.0
+    return out
