@@ -16,19 +16,23 @@ from mission.errors import PlannerError
 COMMANDS = ("scenario", "plan", "export", "upload", "download", "replay", "reproduce", "sweep")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand, or with `only` that one: importing a command module
+    can pull cvxpy, dask or matplotlib (seconds), which `gcs upload` should not wait for."""
     parser = argparse.ArgumentParser(
         prog="gcs",
         description="Plan, export, upload and replay multi-UAV WSN data-collection and positioning missions.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(f"gcs.commands.{name}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # `gcs COMMAND ...` needs only COMMAND's module; `gcs`, `gcs --help` or a typo get them all
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse already printed a one-line usage error

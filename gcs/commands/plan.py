@@ -12,7 +12,6 @@ from gcs.commands.export import summary_lines as export_summary_lines
 from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
 from mission.plan import Plan
-from mission.planner import make_plan
 from mission.scenario import PRESETS, default_scenario, load_scenario
 
 
@@ -52,6 +51,8 @@ def summary_lines(plan: Plan) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
+
     scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
