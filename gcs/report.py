@@ -356,8 +356,9 @@ def report_markdown(r: Reproduction) -> str:
         "",
         f"Mode: {'quick' if s.quick else 'full'}; wall time {r.wall_s:.1f} s on {r.workers}. "
         "Every number below is measured by this run (`gcs reproduce`); the figures are the PNGs beside this file.",
-        "Scenario: the paper's Table I with the decisions of DESIGN.md section 3 (Zeng et al.'s propulsion constants, "
-        "range-difference noise sigma = 1 m, uncertainty radius 10 m, distinct launch points).",
+        "Scenario: the built-in paper preset (`gcs scenario`): Table I with the decisions of DESIGN.md section 3 (Zeng et al.'s "
+        "propulsion constants, range-difference noise sigma = 1 m, uncertainty radius 10 m, distinct launch points) and the "
+        "planner's own margins.",
         "",
         "## Claims",
         "",
@@ -420,7 +421,18 @@ def report_markdown(r: Reproduction) -> str:
             ],
         )
         L += ["", f"UAV 1 energy {c.energy_j / 1e3:.2f} kJ of {c.energy_budget_j / 1e3:.0f} kJ, mean speed {c.mean_speed_mps:.2f} m/s.", ""]
-    L += ["## Figs. 8-9: mission period T", "", "![Fig. 8](fig08_trajectories_T.png)", "", "![Fig. 9](fig09_data_T.png)", ""]
+    L += [
+        "## Figs. 8-9: mission period T",
+        "",
+        "![Fig. 8](fig08_trajectories_T.png)",
+        "",
+        "![Fig. 9](fig09_data_T.png)",
+        "",
+        "These runs (and those of Figs. 10-11) plan UAV 1 only (`uavs.count = 1`: sub-problem 1); its path does not depend on "
+        "the auxiliaries. UAV 1 overflies every sensor from T = 100 s on, so the closest approach cannot show \"closer\"; "
+        "the mean distance while serving each sensor does.",
+        "",
+    ]
     L += _md_table(
         ["T (s)", "mean distance while serving (m)", "mean closest approach (m)", "min data (Mbit)", "mean data (Mbit)", "energy (kJ)"],
         [(f"{c.duration_s:g}", f"{np.nanmean(c.service_m):.1f}", f"{c.closest_m.mean():.1f}", f"{c.data_bits.min() / 1e6:.1f}", f"{c.data_bits.mean() / 1e6:.1f}", f"{c.energy_j / 1e3:.2f}") for c in r.horizons],

@@ -192,7 +192,7 @@ def submit_runs(
 # --- results.csv -------------------------------------------------------------------------------
 
 
-def _csv_line(columns_: Sequence[str], row: dict[str, str]) -> str:
+def csv_line(columns_: Sequence[str], row: dict[str, str]) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow([row.get(c, "") for c in columns_])
     return buf.getvalue()
@@ -211,7 +211,7 @@ class ResultsFile:
         if path.exists():
             self._load()
         else:
-            write_atomic(path, _csv_line(self.columns, {c: c for c in self.columns}))
+            write_atomic(path, csv_line(self.columns, {c: c for c in self.columns}))
 
     def _load(self) -> None:
         text = self.path.read_text(encoding="utf-8")
@@ -221,7 +221,7 @@ class ResultsFile:
         reader = csv.reader(io.StringIO(complete))
         header = next(reader, None)
         if header is None:
-            write_atomic(self.path, _csv_line(self.columns, {c: c for c in self.columns}))
+            write_atomic(self.path, csv_line(self.columns, {c: c for c in self.columns}))
             return
         if tuple(header) != self.columns:
             raise ScenarioError(
@@ -240,7 +240,7 @@ class ResultsFile:
         return {r["run_id"] for r in self.rows}
 
     def append(self, row: dict[str, str]) -> None:
-        line = _csv_line(self.columns, row)
+        line = csv_line(self.columns, row)
         with open(self.path, "a", encoding="utf-8", newline="") as fh:
             fh.write(line)
             fh.flush()
@@ -280,4 +280,4 @@ class ProgressBar:
         )
 
 
-__all__ = ["RunOutcome", "execute_run", "dask_client", "submit_runs", "ResultsFile", "ProgressBar", "columns"]
+__all__ = ["RunOutcome", "execute_run", "dask_client", "submit_runs", "ResultsFile", "ProgressBar", "csv_line"]

@@ -30,6 +30,7 @@ with (seed, d), so raising `draws` later keeps the first draws (and their ids) u
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import itertools
 import json
@@ -141,8 +142,6 @@ def _split(path: str) -> tuple[str, str]:
 def _check_field_name(where: str, name: Any) -> str:
     valid = scenario_fields()
     if not isinstance(name, str) or name not in valid:
-        import difflib
-
         close = difflib.get_close_matches(str(name), valid, n=1, cutoff=0.6)
         hint = f"; did you mean '{close[0]}'?" if close else " (see `gcs scenario` for the fields)"
         raise ScenarioError(f"{where}: unknown scenario field '{name}'{hint}")

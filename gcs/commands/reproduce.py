@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from gcs.commands.sweep import add_cluster_options
-from gcs.sweep import ProgressBar, RunOutcome, _csv_line, dask_client, submit_runs
+from gcs.sweep import ProgressBar, RunOutcome, csv_line, dask_client, submit_runs
 from mission.errors import PlannerError
 from mission.fileio import write_atomic
 from mission.optimise.collection import min_energy_j
@@ -52,9 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _jsonable(x: Any) -> Any:
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return _jsonable(x.tolist())
+    if isinstance(x, float) and not np.isfinite(x):
+        return None  # JSON has no NaN or infinity
     if isinstance(x, (np.floating, np.integer)):
-        return x.item()
+        return _jsonable(x.item())
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -167,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     say("drawing figures")
     paths = draw_figures(rep, out, base.sensors.uncertainty_radius_m)
     cols = columns(fields)
-    paths.append(write_atomic(out / "runs.csv", "".join(_csv_line(cols, row) for row in [{c: c for c in cols}, *rows])))
+    paths.append(write_atomic(out / "runs.csv", "".join(csv_line(cols, row) for row in [{c: c for c in cols}, *rows])))
     for label, plan in plans.items():
         paths.append(plan.save(out / "plans" / label / "plan.json"))
     numbers = {
@@ -183,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         "e_min_j": rep.e_min_j,
         "figures": [name for name, _ in FIGURES],
     }
-    paths.append(write_atomic(out / "numbers.json", json.dumps(_jsonable(numbers), indent=1, allow_nan=True) + "\n"))
+    paths.append(write_atomic(out / "numbers.json", json.dumps(_jsonable(numbers), indent=1, allow_nan=False) + "\n"))
     paths.append(write_atomic(out / "report.md", report_markdown(rep)))
     print(f"reproduced      {len(FIGURES)} figures, {len(unique)} plans, {len(cl)} claims in {wall:.1f} s ({'quick' if args.quick else 'full'})")
     for c in cl:

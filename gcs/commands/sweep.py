@@ -11,7 +11,7 @@ import argparse
 import time
 from pathlib import Path
 
-from gcs.sweep import ProgressBar, ResultsFile, dask_client, submit_runs
+from gcs.sweep import ProgressBar, ResultsFile, RunOutcome, dask_client, submit_runs
 from mission.errors import ScenarioError
 from mission.sweep import STATUS_ERROR, STATUS_INFEASIBLE, STATUS_OK, columns, expand, load_sweep
 
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if todo:
         bar = ProgressBar(len(todo), quiet=args.quiet)
 
-        def on_done(outcome) -> None:  # type: ignore[no-untyped-def]
+        def on_done(outcome: RunOutcome) -> None:
             results.append(outcome.row)
             bar(outcome)
 

@@ -131,3 +131,15 @@ def test_replayed_sweep_flies_each_plan_on_mock_vehicles(tmp_path: Path, capsys:
     assert "replay          1 passed" in capsys.readouterr().out
     kept = tmp_path / "out" / "plans" / row["run_id"]
     assert (kept / "plan.json").is_file() and (kept / "replay.json").is_file()
+
+
+def test_existing_scheduler(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    f = tmp_path / "cheap.toml"
+    f.write_text('[grid]\n"uavs.energy_budget_j" = [5e3, 6e3]\n')  # infeasible at once: the cluster is under test
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        assert main(["sweep", str(f), "-o", str(tmp_path / "out"), "--scheduler", cluster.scheduler_address, "-q", "--no-plots"]) == 0
+    rows = _rows(tmp_path / "out" / "results.csv")
+    assert sorted(float(r["uavs.energy_budget_j"]) for r in rows) == [5e3, 6e3]
+    assert all(r["status"] == "infeasible" for r in rows)
