@@ -15,7 +15,7 @@ timing under 10% loss (100 items), to show what adaptive timing buys.
 Figures are medians of --repeat runs. The machine has 2 cores and other work may be running:
 compare numbers of the same run, not across runs.
 
-Run: python benchmarks/bench_transfer.py [--repeat 3] [--spec] [--skip-mavproxy] [--skip-mavsdk]
+Run: python benchmarks/bench_transfer.py [--repeat 3] [--spec] [--skip-mavproxy] [--skip-mavsdk] [--skip-loss]
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from gcs.transfer import Job, TransferOptions, run_jobs
 from mission.export.waypoints import write_waypoints
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MissionItem, deg_to_e7
 from mission.protocol import SPEC_CONFIG
-from sitl_mock.vehicle import Vehicle, VehicleConfig
+from sitl_mock.vehicle import GCS_SILENT_TIMEOUT_S, Vehicle, VehicleConfig
 
 HOME_LAT, HOME_LON = -35.363261, 149.165230
 
@@ -131,20 +131,27 @@ sdk.destroy()
 
 
 def part_a(tmp: Path, n: int, repeat: int, *, mavproxy: bool, mavsdk: bool) -> dict[str, list[float]]:
+    """Each GCS gets a fresh vehicle of the same configuration and one untimed warm-up upload."""
     src = tmp / f"a{n}.waypoints"
     write_waypoints(src, mission(n))
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     times: dict[str, list[float]] = {}
     with timed_vehicle() as (vehicle, port):
         ours = times.setdefault("ours (gcs upload)", [])
-        for _ in range(repeat):
+        for i in range(repeat + 1):
+            # every `gcs upload` is a new process on a new port: let the vehicle forget the last
+            # one (GCS_SILENT_TIMEOUT_S), so it sends to one GCS, as for MAVSDK and MAVProxy
+            time.sleep(GCS_SILENT_TIMEOUT_S + 0.3 if i else 0.0)
             before = len(vehicle.uploads)
             subprocess.run([sys.executable, "-m", "gcs.cli", "upload", str(src), "--connect", f"udpout:127.0.0.1:{port}", "--no-verify", "-q"], check=True, env=env, stdout=subprocess.DEVNULL, timeout=120)
-            ours.append(vehicle.wait_upload(before, 10))
-        if mavsdk:
-            before = len(vehicle.uploads)
-            subprocess.run([sys.executable, "-c", _MAVSDK_GCS, str(port), str(src), str(repeat)], check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=120)
-            times["MAVSDK (MissionRaw.upload_mission)"] = [t for t, _ in vehicle.uploads[before:]]
+            seconds = vehicle.wait_upload(before, 10)
+            if i:  # the first is the warm-up
+                ours.append(seconds)
+    if mavsdk:
+        with timed_vehicle() as (vehicle, port):
+            subprocess.run([sys.executable, "-c", _MAVSDK_GCS, str(port), str(src), str(repeat + 1)], check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=120)
+            times["MAVSDK (MissionRaw.upload_mission)"] = [t for t, _ in vehicle.uploads[1:]]
+    with timed_vehicle() as (vehicle, port):
         exe = shutil.which("mavproxy.py")
         if mavproxy and exe:
             state = tmp / "mavproxy"
@@ -157,11 +164,13 @@ def part_a(tmp: Path, n: int, repeat: int, *, mavproxy: bool, mavsdk: bool) -> d
                 assert proc.stdin is not None
                 time.sleep(3.0)  # MAVProxy's start and link set-up
                 mp = times.setdefault("MAVProxy (wp load)", [])
-                for _ in range(repeat):
+                for i in range(repeat + 1):
                     before = len(vehicle.uploads)
                     proc.stdin.write(f"wp load {src}\n")
                     proc.stdin.flush()
-                    mp.append(vehicle.wait_upload(before, 60))
+                    seconds = vehicle.wait_upload(before, 60)
+                    if i:  # the first is the warm-up
+                        mp.append(seconds)
                     time.sleep(0.3)
             finally:
                 proc.terminate()
@@ -179,6 +188,16 @@ def part_a(tmp: Path, n: int, repeat: int, *, mavproxy: bool, mavsdk: bool) -> d
 # Part B: our GCS against sitl-mock processes
 
 
+_PIDS: dict[str, int] = {}  # URL -> pid of the sitl-mock process behind it
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat utime, stime)."""
+    with open(f"/proc/{pid}/stat") as f:
+        ticks = f.read().rpartition(")")[2].split()
+    return (int(ticks[11]) + int(ticks[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @contextmanager
 def mock_processes(count: int, extra: list[str]) -> Iterator[list[str]]:
     urls, procs = [], []
@@ -190,6 +209,7 @@ def mock_processes(count: int, extra: list[str]) -> Iterator[list[str]]:
             proc.stderr.readline()  # "listening": ready
             procs.append(proc)
             urls.append(f"udpout:127.0.0.1:{port}")
+            _PIDS[urls[-1]] = proc.pid
         yield urls
     finally:
         for proc in procs:
@@ -200,10 +220,18 @@ def mock_processes(count: int, extra: list[str]) -> Iterator[list[str]]:
                 proc.stderr.close()
 
 
+#: CPU seconds per run of the last timed_runs: (this GCS, each vehicle)
+LAST_CPU: tuple[float, list[float]] = (0.0, [])
+
+
 def timed_runs(urls: list[str], n: int, *, verify: bool, repeat: int, options: TransferOptions = TransferOptions()) -> tuple[list[float], list[int]]:
-    """Wall time of uploading to every URL at once (the slowest vehicle), per repeat; retries."""
+    """Wall time of uploading to every URL at once (the slowest vehicle), per repeat; retries.
+    One untimed warm-up run first; CPU seconds per run of each side land in LAST_CPU."""
+    global LAST_CPU
     items = tuple(mission(n))
     walls, retries = [], []
+    run_jobs([Job(label=f"uav{i + 1}", url=u, operation="upload", items=items, verify=verify) for i, u in enumerate(urls)], options)
+    gcs0, vehicles0 = time.process_time(), [cpu_s(_PIDS[u]) for u in urls]
     for _ in range(repeat):
         outcomes = run_jobs([Job(label=f"uav{i + 1}", url=u, operation="upload", items=items, verify=verify) for i, u in enumerate(urls)], options)
         for o in outcomes:
@@ -211,6 +239,7 @@ def timed_runs(urls: list[str], n: int, *, verify: bool, repeat: int, options: T
                 raise SystemExit(f"benchmark upload failed: {o.error}")
         walls.append(max(o.transfer_s for o in outcomes))
         retries.append(sum(o.retries for o in outcomes))
+    LAST_CPU = ((time.process_time() - gcs0) / repeat, [(cpu_s(_PIDS[u]) - c) / repeat for u, c in zip(urls, vehicles0)])
     return walls, retries
 
 
@@ -225,6 +254,7 @@ def main() -> None:
     ap.add_argument("--spec", action="store_true", help="also the spec's fixed timing under 10%% loss (slow)")
     ap.add_argument("--skip-mavproxy", action="store_true")
     ap.add_argument("--skip-mavsdk", action="store_true")
+    ap.add_argument("--skip-loss", action="store_true", help="skip the 10%%/30%% loss runs")
     args = ap.parse_args()
     load = os.getloadavg()
     print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at start")
@@ -235,6 +265,7 @@ def main() -> None:
             times = part_a(tmp, n, args.repeat, mavproxy=not args.skip_mavproxy, mavsdk=not args.skip_mavsdk)
             for name, values in times.items():
                 print(f"  {n:5d} items  {name:36s} {fmt(values)}")
+            print(f"  load average {os.getloadavg()[0]:.2f}")
 
         print("\nB. Our GCS against sitl-mock processes, timed by the GCS (heartbeat -> success)")
         with mock_processes(1, []) as urls:
@@ -242,7 +273,7 @@ def main() -> None:
                 for verify in (False, True):
                     walls, _ = timed_runs(urls, n, verify=verify, repeat=args.repeat)
                     print(f"  {n:5d} items  {'with readback' if verify else 'upload only':14s} {fmt(walls)}")
-        for loss in (0.1, 0.3):
+        for loss in () if args.skip_loss else (0.1, 0.3):
             with mock_processes(1, ["--loss", str(loss), "--seed", "5"]) as urls:
                 walls, retries = timed_runs(urls, 1000, verify=True, repeat=args.repeat)
                 print(f"  1000 items  readback, {loss:.0%} loss each way   {fmt(walls)}, re-sends {statistics.median(retries):.0f}")
@@ -257,8 +288,10 @@ def main() -> None:
                 four, _ = timed_runs(urls4, 1000, verify=verify, repeat=args.repeat)
                 ratio = statistics.median(four) / statistics.median(one)
                 label = "with readback" if verify else "upload only"
+                cpu_four = LAST_CPU
                 print(f"  1000 items  {label:14s} one vehicle  {fmt(one)}")
                 print(f"  1000 items  {label:14s} four at once {fmt(four)}  ratio {ratio:.2f}")
+                print(f"      CPU s per run, four at once: GCS {cpu_four[0]:.3f}, vehicles {' '.join(f'{c:.3f}' for c in cpu_four[1])}; load {os.getloadavg()[0]:.2f}")
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end")
 
