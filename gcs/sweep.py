@@ -29,7 +29,7 @@ from typing import Any, TextIO
 from mission.errors import ScenarioError
 from mission.fileio import write_atomic
 from mission.plan import Plan
-from mission.sweep import STATUS_OK, SweepRun, columns, error_row, plan_row
+from mission.sweep import STATUS_OK, SweepRun, error_row, plan_row
 
 # Dask's own logging goes to stderr at WARNING by default: a sweep's progress bar would drown.
 DASK_LOG_LEVEL = logging.ERROR

@@ -21,23 +21,6 @@ from gcs.commands.sweep import add_cluster_options
 from gcs.sweep import ProgressBar, RunOutcome, csv_line, dask_client, submit_runs
 from mission.errors import PlannerError
 from mission.fileio import write_atomic
-from mission.optimise.collection import min_energy_j
-from mission.plan import Plan
-from mission.scenario import default_scenario
-from mission.studies import (
-    Claim,
-    LayoutStudy,
-    claims,
-    collection_study,
-    convergence,
-    distance_study,
-    noise_study,
-    positioning_study,
-    power_curve,
-    reproduction_runs,
-    reproduction_settings,
-    simple_case,
-)
 from mission.sweep import columns, run_fields
 
 
@@ -64,12 +47,30 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def _claim_dict(c: Claim) -> dict[str, Any]:
+def _claim_dict(c: Any) -> dict[str, Any]:
+    """A mission.studies.Claim as JSON."""
     return {"figure": c.figure, "claim": c.claim, "measured": c.measured, "holds": c.holds, "verdict": c.verdict, "numbers": _jsonable(dict(c.numbers))}
 
 
 def run(args: argparse.Namespace) -> int:
+    # The studies import the optimiser (cvxpy) and the report matplotlib: only when running,
+    # so `gcs reproduce --help` stays quick.
     from gcs.report import FIGURES, Reproduction, draw_figures, report_markdown
+    from mission.optimise.collection import min_energy_j
+    from mission.plan import Plan
+    from mission.studies import (
+        LayoutStudy,
+        claims,
+        collection_study,
+        convergence,
+        distance_study,
+        noise_study,
+        positioning_study,
+        power_curve,
+        reproduction_runs,
+        reproduction_settings,
+        simple_case,
+    )
 
     def say(message: str) -> None:
         if not args.quiet:
