@@ -11,7 +11,7 @@ Protocol (mavlink.io parameter protocol, as ArduPilot implements it):
   it; the GCS that set it takes it as the confirmation). Values go on the wire as floats, cast
   (ArduPilot's MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), with the parameter's own type.
   An unknown name, NaN or infinity is ignored without an answer (as ArduPilot). Rejected, with a
-  STATUSTEXT `Param write denied: ...` and a PARAM_VALUE carrying the kept value (ArduPilot's
+  STATUSTEXT `Param denied: ...` and a PARAM_VALUE carrying the kept value (ArduPilot's
   answer to a read-only parameter), are: a read-only parameter; a param_type other than the
   parameter's own or REAL32 (MAVProxy's `param load` sends every value as REAL32, QGroundControl
   sends the parameter's type; anything else is a GCS bug); a non-whole value for an integer
@@ -128,7 +128,7 @@ class ParamStore:
             if value != round(value) or not lo <= value <= hi:
                 return f"{name} takes whole numbers in {lo}..{hi}, got {value:g}"
         if spec.minimum is not None and spec.maximum is not None and not spec.minimum <= value <= spec.maximum:
-            return f"{name} {value:g} outside {spec.minimum:g}..{spec.maximum:g}"
+            return f"{name} {value:g} not in {spec.minimum:g}..{spec.maximum:g}"
         return None
 
     def set(self, name: str, value: float, param_type: int = REAL32) -> str | None:
@@ -199,7 +199,7 @@ class ParamStore:
         why = self.set(name, value, int(msg.param_type))
         if why is None:
             return [self.value_message(name)]
-        text = f"Param write denied: {why}"[:50]
+        text = f"Param denied: {why}"[:50]  # STATUSTEXT carries 50 characters
         return [mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode("ascii", "replace")), self.value_message(name)]
 
 

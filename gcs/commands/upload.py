@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from gcs import params as gcs_params
 from gcs.transfer import DEFAULT_HEARTBEAT_TIMEOUT_S, Job, Outcome, TransferOptions, run_jobs
 from mission.errors import PlanFileError
 from mission.export.waypoints import read_waypoints
@@ -105,6 +106,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("path", metavar="FILE|DIR", help="a .waypoints file (one vehicle) or a directory with uav1.waypoints, uav2.waypoints, ...")
     p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection (pymavlink syntax, e.g. udpout:127.0.0.1:14550); repeat per vehicle")
     p.add_argument("--no-verify", action="store_true", help="skip the readback (success after MISSION_ACK ACCEPTED alone)")
+    p.add_argument(
+        "--params",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="FILE",
+        help="before the missions, set and verify ArduPilot parameters: DIR/uav<N>.parm, or FILE (default NAME.parm beside the mission) for one file",
+    )
     add_transfer_arguments(p)
     p.set_defaults(func=run)
 
@@ -130,8 +139,15 @@ def run(args: argparse.Namespace) -> int:
     for (label, file), url in zip(missions_for(Path(args.path), args.connect), args.connect):
         items = read_waypoints(file)
         jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system))
-    outcomes = run_jobs(jobs, options, report=ProgressPrinter(quiet=args.quiet, command="upload"))
-    return report_outcomes("upload", outcomes)
+    params_status = 0
+    if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its mission goes up
+        pairs = missions_for(Path(args.path), args.connect)
+        param_jobs = gcs_params.param_jobs(Path(args.path), pairs, args.connect, args.params, target_system=args.target_system)
+        params_status, failed = gcs_params.set_parameters(param_jobs, options, quiet=args.quiet)
+        jobs = [j for j in jobs if j.label not in failed]
+    outcomes = run_jobs(jobs, options, report=ProgressPrinter(quiet=args.quiet, command="upload")) if jobs else []
+    mission_status = report_outcomes("upload", outcomes)
+    return params_status or mission_status
 
 
 

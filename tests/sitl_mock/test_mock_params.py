@@ -110,10 +110,10 @@ def test_set_stores_and_echoes_with_the_parameters_own_type(copter: tuple[Copter
 @pytest.mark.parametrize(
     ("name", "value", "param_type", "why"),
     [
-        ("WPNAV_SPEED", 2500.0, REAL32, "WPNAV_SPEED 2500 outside 10..2000"),
-        ("WPNAV_ACCEL", 20.0, REAL32, "WPNAV_ACCEL 20 outside 50..500"),
+        ("WPNAV_SPEED", 2500.0, REAL32, "WPNAV_SPEED 2500 not in 10..2000"),
+        ("WPNAV_ACCEL", 20.0, REAL32, "WPNAV_ACCEL 20 not in 50..500"),
         ("ANGLE_MAX", 4500.5, REAL32, "ANGLE_MAX takes whole numbers"),
-        ("ANGLE_MAX", 9000.0, INT16, "ANGLE_MAX 9000 outside 1000..8000"),
+        ("ANGLE_MAX", 9000.0, INT16, "ANGLE_MAX 9000 not in 1000..8000"),
         ("ANGLE_MAX", 45.0, UINT8, "ANGLE_MAX is type 4, sent as type 1"),
         ("FORMAT_VERSION", 7.0, INT16, "FORMAT_VERSION is read-only"),
     ],
@@ -124,7 +124,7 @@ def test_a_refused_set_says_why_and_echoes_the_kept_value(copter: tuple[Copter, 
     seen = exchange(link, param_set(name, value, param_type), lambda s: got_value(name)(s) and any(m.get_type() == "STATUSTEXT" for m in s))
     [echo] = values(seen)
     assert echo.param_value == kept
-    assert any(m.get_type() == "STATUSTEXT" and m.text.startswith(f"Param write denied: {why}"[:50]) for m in seen)
+    assert any(m.get_type() == "STATUSTEXT" and m.text.startswith(f"Param denied: {why}"[:50]) for m in seen)
     assert vehicle.parameters.values[name] == kept and name not in vehicle.parameters.set_by_gcs
 
 
