@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs.report import FIGURES, Reproduction, draw_figures, report_markdown
     from mission.optimise.collection import min_energy_j
     from mission.plan import Plan
+    from mission.scenario import default_scenario
     from mission.studies import (
         LayoutStudy,
         claims,
