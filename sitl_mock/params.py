@@ -18,10 +18,13 @@ Protocol (mavlink.io parameter protocol, as ArduPilot implements it):
   parameter or one outside its type; and, for the parameters this project sets, a value outside
   the documented range (stricter than ArduPilot, which clamps at use: a GCS should hear about it).
 
-Flight (`ParamLegModel`, `configure_flight`): once the GCS has set them, WPNAV_SPEED is the
-flight's default speed, WPNAV_ACCEL its acceleration, and ANGLE_MAX caps every commanded speed at
+Flight (`ParamLegModel`, `configure_flight`): once the GCS has set them, WPNAV_ACCEL is the
+flight's acceleration (the leg model's and the braking's), ANGLE_MAX caps every commanded speed at
 the lean-limited top speed of `mission.export.params.top_speed_mps` (10.3 m/s at the stock 30
-degrees). The cap is the lean, not WPNAV_SPEED: ArduCopter flies DO_CHANGE_SPEED above
+degrees), and WPNAV_SPEED is FlightParams.default_speed_mps (which FlightModel reads only when it
+is built: a WPNAV_SPEED set later reaches the flown speed once sitl_mock.flight re-reads it when a
+mission starts, as ArduCopter resets to WPNAV_SPEED on entering AUTO; `--wpnav-speed-mps` at
+start-up is flown). The cap is the lean, not WPNAV_SPEED: ArduCopter flies DO_CHANGE_SPEED above
 WPNAV_SPEED (SITL at a 45 degree lean: 15.2 m/s with WPNAV_SPEED at its stock 10 m/s). Before any
 PARAM_SET nothing changes, so a vehicle nobody configures flies as it did.
 """
@@ -236,9 +239,10 @@ def configure_flight(flight: FlightModel, store: ParamStore) -> None:
     """Install the parameters' effect on `flight` (call once, and again after every change):
     the leg model is wrapped (once), and FlightParams carries WPNAV_SPEED and WPNAV_ACCEL.
 
-    What sitl_mock.flight still has to read: FlightModel takes params.default_speed_mps only
-    when built, so a WPNAV_SPEED set later applies once start_mission() resets the speed to it
-    (as ArduCopter does on entering AUTO); and the braking of a hold uses params.accel_mps2."""
+    Still to wire in sitl_mock.flight: FlightModel takes params.default_speed_mps only when
+    built, so a WPNAV_SPEED set later is flown once start_mission() resets the speed to
+    self.params.default_speed_mps (as ArduCopter does on entering AUTO). Braking already reads
+    self.params.accel_mps2, and the leg model the wrapper's."""
     if not isinstance(flight.leg_model, ParamLegModel):
         flight.leg_model = ParamLegModel(flight.leg_model, store)
     changes: dict[str, float] = {}
