@@ -640,12 +640,33 @@ def claims(
         Claim(
             figure="9",
             key="data_T",
-            claim="more time, more data: the data per sensor (and the mean) grow with T",
+            claim="(implied) more time, more data: the data per sensor and the mean grow with T",
             measured="min / mean data "
             + ", ".join(f"{h.data_bits.min() / 1e6:.1f} / {h.data_bits.mean() / 1e6:.1f} Mbit at T = {h.duration_s:g} s" for h in horizons),
             holds=mono_d,
             verdict="(criterion: min data strictly increasing in T)",
             numbers={f"T{h.duration_s:g}.min_data_bits": float(h.data_bits.min()) for h in horizons},
+        )
+    )
+    # Fig. 9's other remark: sensors near the trajectory upload more. Max-min data (sP1) equalises
+    # every sensor when time allows, so this depends on whether the schedule leaves slack.
+    spreads = [float(h.data_bits.max() / h.data_bits.min()) for h in horizons]
+    near = []
+    for h in horizons:
+        if h.data_bits.max() / h.data_bits.min() > 1.01:
+            near.append(bool(np.corrcoef(h.straight_m, h.data_bits)[0, 1] < 0))
+    holds_near = bool(near) and all(near)
+    out.append(
+        Claim(
+            key="data_near",
+            figure="9",
+            claim="the sensors close to the flight trajectory upload more data",
+            measured="max/min data over the sensors "
+            + ", ".join(f"{r:.3f} at T = {h.duration_s:g} s" for r, h in zip(spreads, horizons)),
+            holds=holds_near,
+            verdict="(criterion: unequal data, more for the sensors nearer the start-end line)"
+            + ("; the max-min schedule gives every sensor the same data" if not near else ""),
+            numbers={f"T{h.duration_s:g}.data_spread": r for r, h in zip(spreads, horizons)},
         )
     )
     # Figs. 10-11. Where E_max binds tightly, more energy buys speed; beyond some budget UAV 1

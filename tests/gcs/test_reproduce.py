@@ -65,7 +65,7 @@ def test_claim_table_is_filled_and_consistent_with_numbers_json(reproduced: tupl
     out, _ = reproduced
     rows = _claims(out)
     numbers = json.loads((out / "numbers.json").read_text())
-    assert len(rows) == len(numbers["claims"]) == 12
+    assert len(rows) == len(numbers["claims"]) == 13
     for c in numbers["claims"]:
         measured, holds = rows[c["claim"].replace("|", "\\|")]
         assert measured == c["measured"] and re.search(r"\d", measured)
@@ -116,6 +116,8 @@ def test_horizon_claim_recomputed(reproduced: tuple[Path, float]) -> None:
         per = [np.hypot(*(u[1:][sched == j + 1] - s[j]).T).mean() for j in range(len(s))]
         means.append(float(np.mean(per)))
         assert f"{means[-1]:.1f} m at T = {t} s" in measured
+        data = np.array([sp.data_bits for sp in plan.sensors])
+        assert f"{data.max() / data.min():.3f} at T = {t} s" in _claim(out, "the sensors close to the flight")[0]
     assert holds.startswith("**yes**" if means[0] > means[1] > means[2] else "**no**")
 
 
