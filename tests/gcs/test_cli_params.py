@@ -137,6 +137,16 @@ def test_export_warns_naming_the_legs_and_strict_refuses_with_no_output(fast_pla
     assert not strict.exists()  # no partial output
 
 
+def test_plan_strict_writes_not_even_plan_json(fast_plan_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    fast = Plan.load(fast_plan_file)
+    monkeypatch.setattr("mission.planner.make_plan", lambda scenario, progress: fast)  # no optimiser: the export is under test
+    out = tmp_path / "planned"
+    assert main(["plan", "-o", str(out), "-q", "--strict"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gcs plan: error: --strict: the plan asks more than ArduCopter can be set for: uav1: 1 leg")
+    assert not out.exists()
+
+
 def test_strict_passes_a_plan_within_the_limits(gentle_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     plan_file = gentle_plan().save(tmp_path / "g" / "plan.json")
     assert main(["export", str(plan_file), "-o", str(tmp_path / "o"), "--strict", "--formats", "parm"]) == 0
