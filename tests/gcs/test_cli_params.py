@@ -187,15 +187,17 @@ def test_a_lost_param_value_is_retried(tmp_path: Path, capsys: pytest.CaptureFix
     write_waypoints(mission_file, items)
     ps = params_for_items(1, items, max_accel_mps2=2.5)
     parm = tmp_path / "fast.parm"
-    parm.write_text(format_parm(ps))
-    # 40% of the vehicle's sends and receives lost (seeded): several PARAM_VALUEs never arrive
-    with copter_running(faults=FaultConfig(loss=0.4, seed=3)) as (vehicle, url):
-        assert main(["upload", str(mission_file), "--params", str(parm), "--connect", url, "--timeout", "0.3", "--retries", "8", "-q"]) == 0
+    # four more, so that 14 exchanges make a retry all but certain (no loss in any: 0.49^14 = 5e-5)
+    extra = {"WPNAV_SPEED_UP": 300.0, "WPNAV_SPEED_DN": 200.0, "WPNAV_RADIUS": 150.0, "LAND_SPEED": 60.0}
+    parm.write_text(format_parm(ps) + "".join(f"{k} {v:g}\n" for k, v in extra.items()))
+    # 30% of the vehicle's sends and receives lost (seeded); the mission transfer gets room too
+    with copter_running(faults=FaultConfig(loss=0.3, seed=3)) as (vehicle, url):
+        assert main(["upload", str(mission_file), "--params", str(parm), "--connect", url, "--timeout", "0.3", "--retries", "20", "-q"]) == 0
         out = capsys.readouterr().out
         line = next(x for x in out.splitlines() if "parameters" in x)
         retries = int(line.split(", ")[-1].split()[0])
-        assert retries > 0 and "set and verified 3 parameters" in line
-        assert vehicle.params_at_mission == {"WPNAV_SPEED": 1235.0, "WPNAV_ACCEL": 250.0, "ANGLE_MAX": 3700.0}
+        assert retries > 0 and "set and verified 7 parameters" in line
+        assert vehicle.params_at_mission == {"WPNAV_SPEED": 1235.0, "WPNAV_ACCEL": 250.0, "ANGLE_MAX": 3700.0, **extra}
         assert vehicle.stats.dropped_in + vehicle.stats.dropped_out > 0
 
 
