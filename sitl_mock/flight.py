@@ -417,6 +417,8 @@ class FlightModel:
             raise FlightError("no mission loaded")
         self._running = True
         self._phase = "mission"
+        # ArduCopter enters AUTO at WPNAV_SPEED; a value set since the model was built counts.
+        self._speed = self.params.default_speed_mps
         self.leg_model.reset()
         self._emit(EV_MISSION_START, seq=self._start_index)
         self._advance_from(self._start_index)

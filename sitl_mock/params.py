@@ -237,12 +237,8 @@ class ParamLegModel:
 
 def configure_flight(flight: FlightModel, store: ParamStore) -> None:
     """Install the parameters' effect on `flight` (call once, and again after every change):
-    the leg model is wrapped (once), and FlightParams carries WPNAV_SPEED and WPNAV_ACCEL.
-
-    Still to wire in sitl_mock.flight: FlightModel takes params.default_speed_mps only when
-    built, so a WPNAV_SPEED set later is flown once start_mission() resets the speed to
-    self.params.default_speed_mps (as ArduCopter does on entering AUTO). Braking already reads
-    self.params.accel_mps2, and the leg model the wrapper's."""
+    the leg model is wrapped (once), and FlightParams carries WPNAV_SPEED (flown from the next
+    mission start, as ArduCopter takes it on entering AUTO) and WPNAV_ACCEL."""
     if not isinstance(flight.leg_model, ParamLegModel):
         flight.leg_model = ParamLegModel(flight.leg_model, store)
     changes: dict[str, float] = {}

@@ -206,3 +206,20 @@ def test_copter_routes_param_messages_and_seeds_from_its_options() -> None:
         assert vehicle.autopilot.flight.params.accel_mps2 == 1.5
     finally:
         vehicle.close()
+
+
+def test_wpnav_speed_set_after_boot_is_the_speed_of_the_next_mission() -> None:
+    # A mission with no DO_CHANGE_SPEED flies at WPNAV_SPEED; one set by a GCS after the model
+    # was built counts from the next AUTO start, as on ArduCopter.
+    flight = FlightModel(frame=FRAME, params=FlightParams(accel_mps2=2.5), start_alt_m=100.0)
+    store = ParamStore(sysid=1, compid=1)
+    assert store.set("WPNAV_SPEED", 600.0) is None
+    configure_flight(flight, store)
+    items = straight(0.0)
+    flight.load_mission([items[0], items[2].with_seq(1)])
+    flight.start_mission()
+    speeds = []
+    for _ in range(10):
+        flight.step(1.0)
+        speeds.append(flight.state.speed_mps)
+    assert max(speeds) == pytest.approx(6.0)
