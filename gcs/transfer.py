@@ -48,6 +48,7 @@ class Job:
     verify: bool = True
     mission_type: int = MISSION_TYPE_MISSION
     target_system: int | None = None  # None: the first vehicle heard on the link
+    compare_home: bool = False  # readback of seq 0's position: ArduPilot puts its own home there
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -211,7 +212,7 @@ class _Task:
             return
         # readback: the vehicle must hold exactly what the wire carried
         sent = [to_wire(i) for i in self.job.items]
-        difference = first_difference(sent, list(result.items))
+        difference = first_difference(sent, list(result.items), compare_home=self.job.compare_home)
         if difference is not None:
             self._finish(ValidationFailed(f"readback from {self.job.url} differs: {difference}"), now_s)
             return

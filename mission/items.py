@@ -117,14 +117,22 @@ class MissionItem:
         )
 
 
-def first_difference(a: list[MissionItem], b: list[MissionItem], *, float_tol: float = 0.0) -> str | None:
+FIELDS_COMPARED = ("command", "frame", "param1", "param2", "param3", "param4", "x", "y", "z", "autocontinue")
+
+
+def first_difference(
+    a: list[MissionItem], b: list[MissionItem], *, float_tol: float = 0.0, compare_home: bool = True
+) -> str | None:
     """None when the missions are equal, else a sentence naming the first differing item and field.
 
-    float_tol allows float32 rounding of the wire format (params and z are float32 on the wire)."""
+    float_tol allows float32 rounding of the wire format (params and z are float32 on the wire).
+    compare_home=False leaves out seq 0's position: ArduPilot answers a download with its own
+    home there (the vehicle's, set at arming), whatever the upload carried."""
     if len(a) != len(b):
         return f"item count differs: {len(a)} sent, {len(b)} read back"
     for ia, ib in zip(a, b):
-        for name in ("command", "frame", "param1", "param2", "param3", "param4", "x", "y", "z", "autocontinue"):
+        names = FIELDS_COMPARED if compare_home or ia.seq != 0 else ("command",)
+        for name in names:
             va, vb = getattr(ia, name), getattr(ib, name)
             if isinstance(va, float) or isinstance(vb, float):
                 both_nan = va != va and vb != vb  # NaN ("keep current value") survives the wire as NaN

@@ -107,6 +107,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection (pymavlink syntax, e.g. udpout:127.0.0.1:14550); repeat per vehicle")
     p.add_argument("--no-verify", action="store_true", help="skip the readback (success after MISSION_ACK ACCEPTED alone)")
     p.add_argument(
+        "--compare-home",
+        action="store_true",
+        help="readback compares item 0's position too (ArduPilot replaces it with its own home, so off by default)",
+    )
+    p.add_argument(
         "--params",
         nargs="?",
         const="",
@@ -138,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     jobs = []
     for (label, file), url in zip(missions_for(Path(args.path), args.connect), args.connect):
         items = read_waypoints(file)
-        jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system))
+        jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system, compare_home=args.compare_home))
     params_status = 0
     if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its mission goes up
         pairs = missions_for(Path(args.path), args.connect)
