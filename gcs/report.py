@@ -253,7 +253,7 @@ def fig_speeds(energies: Sequence[CollectionStudy], path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path) -> Path:
+def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path, *, title: str = "Fig. 12: trajectories and POPs") -> Path:
     fig, ax = plt.subplots(figsize=(9, 5.5))
     for n in range(p.positions_m.shape[0]):
         ax.plot(p.positions_m[n, :, 0], p.positions_m[n, :, 1], lw=1, label=f"UAV {n + 1}")
@@ -265,7 +265,7 @@ def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"Fig. 12: trajectories and POPs (mean CRLB {p.mean_crlb_m2:.2f} m$^2$)")
+    ax.set_title(f"{title} (mean CRLB {p.mean_crlb_m2:.2f} m$^2$)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)

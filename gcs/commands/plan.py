@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="built-in scenario when no file is given (default: paper)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-export", action="store_true", help="write plan.json only, no mission files")
+    p.add_argument("--no-plot", action="store_true", help="do not draw plan.png")
     p.add_argument(
         "--formats",
         default=",".join(ALL_FORMATS),
@@ -50,6 +51,18 @@ def summary_lines(plan: Plan) -> list[str]:
     return lines
 
 
+def plot_plan(plan: Plan, path: Path) -> Path:
+    """plan.png: every UAV's path, the sensors and the POPs (or UAV 1's path, schedule and rate
+    when there is no positioning)."""
+    from gcs.report import fig_all_uavs, fig_deployment  # matplotlib, only when drawing
+    from mission.studies import collection_study, positioning_study
+
+    r_u = plan.scenario.sensors.uncertainty_radius_m
+    if all(s.pop is not None for s in plan.sensors) and len(plan.uavs) >= 3:
+        return fig_all_uavs(positioning_study(plan), r_u, path, title=f"plan '{plan.scenario.name}'")
+    return fig_deployment(collection_study(plan, plan.scenario.name), r_u, 1, path)
+
+
 def run(args: argparse.Namespace) -> int:
     from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
 
@@ -65,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     paths = [plan.save(out / "plan.json")]
     if export is not None:
         paths += export.write(out)
+    if not args.no_plot:
+        paths.append(plot_plan(plan, out / "plan.png"))
     for line in summary_lines(plan):
         print(line)
     if export is not None:

@@ -143,21 +143,24 @@ def schedule_lp(rates: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 @contextlib.contextmanager
-def _native_stdout_to_stderr() -> Iterator[None]:
-    """HiGHS's MIP solver prints debug lines from C++ straight to file descriptor 1 whatever its
-    output options say; stdout carries results, so send them to stderr while it runs."""
+def _native_stdout_silenced() -> Iterator[None]:
+    """HiGHS's MIP solver prints debug lines ("HighsMipSolverData::...") from C++ straight to file
+    descriptor 1 whatever its output options say; they mean nothing to a user and stdout carries
+    results, so point descriptor 1 at /dev/null while it runs."""
     try:
         sys.stdout.flush()
         saved = os.dup(1)
+        null = os.open(os.devnull, os.O_WRONLY)
     except (OSError, ValueError):
         yield
         return
     try:
-        os.dup2(2, 1)
+        os.dup2(null, 1)
         yield
     finally:
         os.dup2(saved, 1)
         os.close(saved)
+        os.close(null)
 
 
 def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 3.0) -> tuple[np.ndarray, str]:
@@ -200,7 +203,7 @@ def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: flo
     a_data[:, -1] = -1.0
     a_slot = np.zeros((free.size, n + 1))
     a_slot[[slot_index[int(s_)] for s_ in ps], np.arange(n)] = 1.0
-    with _native_stdout_to_stderr():
+    with _native_stdout_silenced():
         res = milp(
             c,
             constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],

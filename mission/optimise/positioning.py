@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -924,7 +925,11 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
         for q, (i, j) in enumerate(pairs):
             p_ep[q].value = _unit(ref[:, i] - ref[:, j])
         try:
-            prob.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():
+                # An inaccurate answer is fine here: every limit of the result is checked exactly
+                # afterwards (check_trajectories), and cvxpy's warning would reach the user's terminal.
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                prob.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
             raise SolverError(f"positioning: auxiliary trajectory solve failed: {exc}") from None
         solves += 1
