@@ -28,7 +28,6 @@ before a mission goes up, so nothing is lost by not interleaving the two.
 from __future__ import annotations
 
 import math
-import select
 import struct
 import sys
 import time
@@ -40,7 +39,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import GCS_HEARTBEAT_PERIOD_S, Link
-from gcs.transfer import TransferOptions
+from gcs.transfer import TransferOptions, drive
 from mission.errors import LinkError, PlanFileError, PlannerError, RemoteProtocolError, TransferTimeout, ValidationFailed
 from mission.export.params import parse_parm
 from mission.protocol import RttEstimator, TransferConfig
@@ -357,29 +356,7 @@ def run_param_jobs(jobs: Sequence[ParamJob], options: TransferOptions = Transfer
             links.append(Link(job.url, source_system=options.source_system, source_component=options.source_component, signing_key=options.signing_key))
         now = time.monotonic()
         tasks = [_Task(job, link, options, report, now) for job, link in zip(jobs, links)]
-        while True:
-            active = [t for t in tasks if not t.done]
-            if not active:
-                break
-            now = time.monotonic()
-            wait_s = max(0.0, min(t.deadline_s() for t in active) - now)
-            by_fd = {t.link.fileno(): t for t in active}
-            readable, _, _ = select.select(list(by_fd), [], [], min(wait_s, 0.25))
-            now = time.monotonic()
-            for fd in readable:
-                task = by_fd[fd]
-                try:
-                    messages = task.link.receive()
-                except LinkError as exc:
-                    task.finish(exc, now)
-                    continue
-                for msg in messages:
-                    if task.done:
-                        break
-                    task.on_message(msg, now)
-            for task in active:
-                if not task.done:
-                    task.poll(now)
+        drive(tasks)
         return [t.outcome for t in tasks if t.outcome is not None]
     finally:
         for link in links:

@@ -17,7 +17,7 @@ import select
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -116,7 +116,7 @@ class _Task:
         for msg in messages:
             self.link.send(msg)
 
-    def _finish(self, error: PlannerError | None, now_s: float, items: tuple[MissionItem, ...] = (), verified: bool = False) -> None:
+    def finish(self, error: PlannerError | None, now_s: float, items: tuple[MissionItem, ...] = (), verified: bool = False) -> None:
         client = self.client
         if self.phase == "readback" and self.first is not None and client is not None:
             retries = self.first.retries + client.retries
@@ -175,7 +175,7 @@ class _Task:
             self.next_own_heartbeat_s = now_s + GCS_HEARTBEAT_PERIOD_S
         if self.phase == "heartbeat":
             if now_s >= self.heartbeat_deadline_s:
-                self._finish(self._no_heartbeat(), now_s)
+                self.finish(self._no_heartbeat(), now_s)
             return
         if self.client is not None:
             self._send_all(self.client.poll(now_s))
@@ -199,7 +199,7 @@ class _Task:
                 raise error
             if self.link.signed_frames_seen and not self.link.signed:
                 error = type(error)(f"{error} (the vehicle signs its messages: it may need --signing-key)")
-            self._finish(error, now_s)
+            self.finish(error, now_s)
             return
         result = client.result()
         if self.phase == "operation":
@@ -208,15 +208,15 @@ class _Task:
                 self.phase = "readback"
                 self._send_all(client.download(now_s, mission_type=self.job.mission_type))
                 return
-            self._finish(None, now_s, items=result.items)
+            self.finish(None, now_s, items=result.items)
             return
         # readback: the vehicle must hold exactly what the wire carried
         sent = [to_wire(i) for i in self.job.items]
         difference = first_difference(sent, list(result.items), compare_home=self.job.compare_home)
         if difference is not None:
-            self._finish(ValidationFailed(f"readback from {self.job.url} differs: {difference}"), now_s)
+            self.finish(ValidationFailed(f"readback from {self.job.url} differs: {difference}"), now_s)
             return
-        self._finish(None, now_s, items=self.job.items, verified=True)
+        self.finish(None, now_s, items=self.job.items, verified=True)
 
     def cancel(self) -> None:
         if self.client is not None and self.client.busy:
@@ -233,7 +233,7 @@ def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), 
         now = time.monotonic()
         tasks = [_Task(job, link, options, report, now) for job, link in zip(jobs, links)]
         try:
-            _loop(tasks)
+            drive(tasks)
         except KeyboardInterrupt:
             for task in tasks:
                 task.cancel()  # tell the vehicles (OPERATION_CANCELLED) rather than leave them waiting
@@ -244,8 +244,24 @@ def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), 
             link.close()
 
 
-def _loop(tasks: list[_Task]) -> None:
-    by_fd: dict[int, _Task] = {}
+class LoopTask(Protocol):
+    """What `drive` needs of one vehicle's work: a link, its next deadline, and handlers."""
+
+    done: bool
+    link: Link
+
+    def deadline_s(self) -> float: ...
+
+    def on_message(self, msg: Any, now_s: float) -> None: ...
+
+    def poll(self, now_s: float) -> None: ...
+
+    def finish(self, error: PlannerError | None, now_s: float) -> None: ...
+
+
+def drive(tasks: Sequence[LoopTask]) -> None:
+    """The one select loop that serves every vehicle at once (missions and parameters alike):
+    messages as they arrive, polls at each task's deadline, until every task is done."""
     while True:
         active = [t for t in tasks if not t.done]
         if not active:
@@ -260,7 +276,7 @@ def _loop(tasks: list[_Task]) -> None:
             try:
                 messages = task.link.receive()
             except LinkError as exc:
-                task._finish(exc, now)
+                task.finish(exc, now)
                 continue
             for msg in messages:
                 if task.done:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from mission.errors import ScenarioError
+from mission.fileio import read_toml
 
 # The paper gives no sensor layout (Figs. 6-7 show two); this one spreads five sensors on both
 # sides of the start-end line, so UAV 1 has to detour to each.
@@ -494,16 +494,7 @@ def _check_consistency(s: Scenario) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a TOML scenario file."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml(p, "scenario")
     try:
         return parse_scenario(data, name=p.stem)
     except ScenarioError as exc:

@@ -35,7 +35,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from mission.errors import InfeasibleError, PlannerError, ScenarioError
+from mission.fileio import read_toml
 from mission.plan import Plan
 from mission.scenario import Scenario, default_scenario, load_scenario, parse_scenario, scenario_fields
 
@@ -270,16 +270,7 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | None = None, name: 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a SWEEP.toml; errors name the file and the field."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml(p, "sweep")
     try:
         return parse_sweep(data, base_dir=p.parent, name=p.stem)
     except ScenarioError as exc:
