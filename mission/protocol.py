@@ -410,7 +410,27 @@ def _client_table() -> dict[tuple[ClientState, type], Handler]:
     return table
 
 
-class MissionClient:
+class _TableMachine:
+    """What both roles share: a transition taken from a table entry, with the state the handler
+    returns checked against the entry's allowed set, and the messages it queued handed back."""
+
+    state: Any
+    _out: list[Message]
+
+    def _take(self, entry: tuple[str, frozenset[Any]], event: Any, now_s: float) -> list[Message]:
+        name, allowed = entry
+        new_state = getattr(self, name)(event, now_s)
+        if new_state not in allowed:  # the table is the specification; leaving it is a bug here
+            raise AssertionError(f"{name} went from {self.state} to {new_state}, table allows {set(allowed)}")
+        self.state = new_state
+        out, self._out = self._out, []
+        return out
+
+    def _send(self, msg: Message) -> None:
+        self._out.append(msg)
+
+
+class MissionClient(_TableMachine):
     """The GCS side of the mission protocol against one vehicle (`target_system/component`).
 
     Start an operation with `upload`, `download` or `clear` (each returns the messages to send),
@@ -519,16 +539,7 @@ class MissionClient:
         if isinstance(event, Event) and event.mission_type != self._mission_type:
             log.debug("client %s: ignored %s for mission type %d", self.target, type(event).__name__, event.mission_type)
             return []
-        name, allowed = entry
-        new_state = getattr(self, name)(event, now_s)
-        if new_state not in allowed:  # the table is the specification; leaving it is a bug here
-            raise AssertionError(f"{name} went from {self.state} to {new_state}, table allows {set(allowed)}")
-        self.state = new_state
-        out, self._out = self._out, []
-        return out
-
-    def _send(self, msg: Message) -> None:
-        self._out.append(msg)
+        return self._take(entry, event, now_s)
 
     def _fail(self, exc: Exception) -> ClientState:
         self.error = exc
@@ -843,7 +854,7 @@ def _server_table() -> dict[tuple[ServerState, type], Handler]:
 MissionChanged = Callable[[int, tuple[MissionItem, ...], float], None]
 
 
-class MissionServer:
+class MissionServer(_TableMachine):
     """The vehicle side: stores one mission per mission type, receives uploads, serves downloads.
 
     - An upload is staged and replaces the stored mission only once every item has arrived and
@@ -939,16 +950,7 @@ class MissionServer:
         if entry is None:
             log.debug("server %d: ignored %s while %s", self.system, type(event).__name__, self.state.value)
             return []
-        name, allowed = entry
-        new_state = getattr(self, name)(event, now_s)
-        if new_state not in allowed:  # the table is the specification; leaving it is a bug here
-            raise AssertionError(f"{name} went from {self.state} to {new_state}, table allows {set(allowed)}")
-        self.state = new_state
-        out, self._out = self._out, []
-        return out
-
-    def _send(self, msg: Message) -> None:
-        self._out.append(msg)
+        return self._take(entry, event, now_s)
 
     def _estimator(self, peer: Peer) -> RttEstimator:
         rtt = self._rtt.get(peer)
