@@ -1,0 +1,97 @@
+"""ArduCopterLegModel against ArduCopter SITL flights (shared/ardupilot-sitl): every mission with
+its parameter set, flown time within 15% and top speed within 10% of ArduCopter's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mission.export.params import top_speed_mps
+from sitl_mock.arducopter import ArduCopterLegModel, braking_speed_mps, leg_peak_mps, speed_for_stop_mps, stop_distance_m
+from sitl_mock.calibration import FLIGHTS, calibrate, format_rows
+from sitl_mock.flight import FlightParams, LegModel
+
+#: CI has a copy of shared/ beside the clone.
+SITL_DIR = Path(__file__).parents[2].parent / "shared" / "ardupilot-sitl"
+
+TIME_TOLERANCE = 0.15
+SPEED_TOLERANCE = 0.10
+
+
+def arducopter(params: dict[str, float]) -> tuple[LegModel, FlightParams]:
+    """The model with a parameter set, in ArduCopter's units (centidegrees, cm/s^2)."""
+    accel = params["WPNAV_ACCEL"] / 100.0
+    model = ArduCopterLegModel(accel_mps2=accel, speed_cap_mps=top_speed_mps(params["ANGLE_MAX"] / 100.0))
+    return model, FlightParams(accel_mps2=accel)
+
+
+@pytest.fixture(scope="module")
+def rows():  # type: ignore[no-untyped-def]
+    if not all((SITL_DIR / f"{m}.{p}.csv").is_file() and (SITL_DIR / f"{m}.waypoints").is_file() for m, p in FLIGHTS):
+        pytest.skip(f"no ArduCopter SITL flights at {SITL_DIR}")
+    out = calibrate(SITL_DIR, arducopter)
+    print("\n" + format_rows(out))  # the calibration table, with -s
+    return out
+
+
+def test_every_flight_is_calibrated(rows) -> None:  # type: ignore[no-untyped-def]
+    assert [(r.mission, r.params) for r in rows] == list(FLIGHTS)
+
+
+@pytest.mark.parametrize("index", range(len(FLIGHTS)), ids=[f"{m}-{p}" for m, p in FLIGHTS])
+def test_flown_time_and_top_speed_match_arducopter(rows, index: int) -> None:  # type: ignore[no-untyped-def]
+    r = rows[index]
+    assert abs(r.time_ratio - 1.0) <= TIME_TOLERANCE, format_rows([r])
+    assert abs(r.speed_ratio - 1.0) <= SPEED_TOLERANCE, format_rows([r])
+
+
+def test_arducopter_table_matches_the_readme(rows) -> None:  # type: ignore[no-untyped-def]
+    """The measurement is the README's: its flown times and top speeds, from the traces."""
+    readme = {
+        ("straight", "default-params"): (106.1, 10.34),
+        ("straight", "angle45-accel5"): (76.0, 15.24),
+        ("dense", "default-params"): (216.9, 2.73),
+        ("perslot", "default-params"): (472.0, 5.92),
+        ("thinned", "default-params"): (288.0, 10.33),
+        ("thinned", "angle45-accel5"): (233.9, 15.24),
+    }
+    for r in rows:
+        t, v = readme[(r.mission, r.params)]
+        assert r.ardu.time_s == pytest.approx(t, abs=0.15)
+        assert r.ardu.top_speed_mps == pytest.approx(v, abs=0.015)
+
+
+# --- the kinematics, by hand ----------------------------------------------------------------
+
+
+def test_stop_distance_and_its_inverse() -> None:
+    # Below a^2/j = 6.25 m/s the deceleration never reaches 2.5: d = v sqrt(v / j).
+    assert stop_distance_m(4.0, 2.5, 1.0) == pytest.approx(8.0)
+    # Above: v^2 / 2a + v a / 2j.
+    assert stop_distance_m(10.0, 2.5, 1.0) == pytest.approx(20.0 + 12.5)
+    for v in (0.5, 4.0, 6.25, 10.0, 15.0):
+        assert speed_for_stop_mps(stop_distance_m(v, 2.5, 1.0), 2.5, 1.0) == pytest.approx(v)
+    assert leg_peak_mps(16.0, 2.5, 1.0) == pytest.approx(4.0)
+
+
+def test_braking_speed_to_a_slower_point() -> None:
+    assert braking_speed_mps(8.0, 0.0, 2.5, 1.0, 20.0) == pytest.approx(4.0)
+    # From 6 to 2 m/s: dv = 4 takes 2 sqrt(4) = 4 s at a mean speed of 4 m/s: 16 m.
+    assert braking_speed_mps(16.0, 2.0, 2.5, 1.0, 20.0) == pytest.approx(6.0, abs=1e-6)
+    assert braking_speed_mps(1e6, 2.0, 2.5, 1.0, 12.0) == 12.0  # the top binds
+
+
+def test_speed_cap_holds_whatever_the_mission_asks() -> None:
+    from sitl_mock.flight import AlongTrack, LegAhead
+
+    model = ArduCopterLegModel()
+    path = [LegAhead(length_m=1000.0, speed_mps=30.0, stop_at_end=True)]
+    state = AlongTrack(speed_mps=0.0, accel_mps2=0.0)
+    top, t = 0.0, 0.0
+    while t < 40.0:
+        state = model.advance(state, path, 0.1)
+        t += state.duration_s or 0.1
+        top = max(top, state.speed_mps)
+        assert abs(state.accel_mps2) <= 2.5 + 1e-9
+    assert top == pytest.approx(top_speed_mps(30.0), abs=1e-6)
