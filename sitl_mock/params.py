@@ -19,7 +19,8 @@ Protocol (mavlink.io parameter protocol, as ArduPilot implements it):
   the documented range (stricter than ArduPilot, which clamps at use: a GCS should hear about it).
 
 Flight (`ParamLegModel`, `configure_flight`): once the GCS has set them, WPNAV_ACCEL is the
-flight's acceleration (the leg model's and the braking's), ANGLE_MAX caps every commanded speed at
+flight's acceleration (the leg model's and the braking's), WPNAV_JERK the jerk of a leg model
+that has one (sitl_mock.arducopter), ANGLE_MAX caps every commanded speed at
 the lean-limited top speed of `mission.export.params.top_speed_mps` (10.3 m/s at the stock 30
 degrees), and WPNAV_SPEED is FlightParams.default_speed_mps (which FlightModel reads only when it
 is built: a WPNAV_SPEED set later reaches the flown speed once sitl_mock.flight re-reads it when a
@@ -162,6 +163,11 @@ class ParamStore:
         return None if v is None else v / 100.0
 
     @property
+    def jerk_mps3(self) -> float | None:
+        """WPNAV_JERK in m/s^3 once a GCS set it."""
+        return self._set_value("WPNAV_JERK")
+
+    @property
     def speed_cap_mps(self) -> float | None:
         """The lean-limited top speed of ANGLE_MAX once a GCS set it."""
         v = self._set_value("ANGLE_MAX")
@@ -211,8 +217,10 @@ class ParamStore:
 
 class ParamLegModel:
     """Wraps the flight's own leg model (whatever sitl_mock.flight chose): commanded speeds are
-    capped at `store.speed_cap_mps`, and an inner dataclass model with an `accel_mps2` field is
-    given WPNAV_ACCEL. Pass-through while the GCS has set neither."""
+    capped at `store.speed_cap_mps`, and an inner dataclass model is given what the GCS set in
+    the fields it has: WPNAV_ACCEL as `accel_mps2`, WPNAV_JERK as `jerk_mps3`, the ANGLE_MAX top
+    speed as `speed_cap_mps` (sitl_mock.arducopter's model has all three). Pass-through while the
+    GCS has set none of them."""
 
     def __init__(self, inner: LegModel, store: ParamStore) -> None:
         self.inner = inner
@@ -222,10 +230,13 @@ class ParamLegModel:
         self.inner.reset()
 
     def _sync_accel(self) -> None:
-        accel = self.store.accel_mps2
         inner = self.inner
-        if accel is not None and is_dataclass(inner) and getattr(inner, "accel_mps2", accel) != accel:
-            self.inner = replace(inner, accel_mps2=accel)  # type: ignore[type-var]
+        if not is_dataclass(inner):
+            return
+        wanted = {"accel_mps2": self.store.accel_mps2, "jerk_mps3": self.store.jerk_mps3, "speed_cap_mps": self.store.speed_cap_mps}
+        changes = {k: v for k, v in wanted.items() if v is not None and hasattr(inner, k) and getattr(inner, k) != v}
+        if changes:
+            self.inner = replace(inner, **changes)  # type: ignore[type-var]
 
     def advance(self, state: AlongTrack, path: Sequence[LegAhead], dt_s: float) -> AlongTrack:
         self._sync_accel()
