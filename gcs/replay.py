@@ -56,6 +56,8 @@ PORT_STEP = 10  # DESIGN.md section 4: vehicle i on 14550 + 10 i
 #: 1000 m/s^2 the paper plan's stops and starts added up to 0.15 s for UAV 1 against 0.07 s for
 #: UAV 2, 2-3 m of range where UAV 1 stops while UAV 2 flies on at 26 m/s.
 AS_WRITTEN_ACCEL_MPS2 = math.inf
+#: The bound of the arducopter leg model when neither the plan nor --accel-mps2 gives one: WPNAV_ACCEL.
+ARDUCOPTER_ACCEL_MPS2 = 2.5
 GUIDED = mavlink.COPTER_MODE_GUIDED
 
 Progress = Callable[[str], None]
@@ -77,6 +79,9 @@ class ReplayConfig:
     # uavs.max_accel_mps2), or, when the plan has none (the paper's), AS_WRITTEN_ACCEL_MPS2:
     # the missions flown as written.
     accel_mps2: float | None = None
+    # How the vehicles fly the along-track speed (sitl-mock --leg-model): "as-written" (the
+    # mission's speeds, bounded acceleration) or "arducopter" (like ArduCopter SITL).
+    leg_model: str = "as-written"
     wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
     options: Options = field(default_factory=Options)
     plot: bool = True
@@ -171,10 +176,11 @@ def _propulsion_args(p: Propulsion) -> list[str]:
 
 
 def _accel_mps2(cfg: ReplayConfig, plan: Plan) -> float:
-    if cfg.accel_mps2 is not None:
-        return cfg.accel_mps2
-    a = plan.scenario.uavs.max_accel_mps2
-    return a if math.isfinite(a) else AS_WRITTEN_ACCEL_MPS2
+    a = cfg.accel_mps2 if cfg.accel_mps2 is not None else plan.scenario.uavs.max_accel_mps2
+    if not math.isfinite(a):
+        # ArduCopter always has an acceleration limit: with no bound it flies its stock one.
+        return ARDUCOPTER_ACCEL_MPS2 if cfg.leg_model == "arducopter" else AS_WRITTEN_ACCEL_MPS2
+    return a
 
 
 def _accel_text(a: float) -> str:
@@ -198,6 +204,8 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         f"--home={v.home[0]!r},{v.home[1]!r},{v.home[2]!r}",  # "=": a negative latitude is not an option
         "--accel-mps2",
         repr(_accel_mps2(cfg, plan)),
+        # Only when chosen: the default command line stays what every vehicle module accepts.
+        *(["--leg-model", cfg.leg_model] if cfg.leg_model != "as-written" else []),
         f"--clock-origin={clock_origin_s!r}",
         *_propulsion_args(plan.scenario.propulsion),
     ]
@@ -399,7 +407,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     t0 = time.monotonic()
     progress(
         f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup "
-        f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}"
+        f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}, {config.leg_model} leg model"
     )
     gcs = _Gcs(vehicles, t0, config.speedup)
     try:

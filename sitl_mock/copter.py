@@ -3,9 +3,13 @@ with the autopilot of `sitl_mock.commands` plugged into its hooks, and the fligh
 
     sitl-mock ... [--speedup 50] [--log flight.jsonl] [--home LAT,LON,ALT]
                   [--accel-mps2 2.5] [--wpnav-speed-mps 10] [--propulsion NAME=VALUE ...]
+                  [--leg-model as-written|arducopter]
 
 `--home` is where the vehicle boots (SITL's --home, heading omitted): its home and the origin
 of its own local frame. The flight log is written as the vehicle flies and closed on exit.
+`--leg-model arducopter` flies like ArduCopter SITL (sitl_mock.arducopter: jerk, lean-limited
+top speed, short legs slow); the default `as-written` flies the mission's speeds with a bounded
+acceleration.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ from mission.errors import PlannerError, ScenarioError
 from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.scenario import Propulsion, default_scenario
 from sitl_mock.commands import Autopilot, params_header
-from sitl_mock.flight import FlightParams
+from sitl_mock.arducopter import ArduCopterLegModel
+from sitl_mock.flight import FlightParams, LegModel
 from sitl_mock.frame import local_frame
 from sitl_mock.log import FlightLogWriter
 from sitl_mock.params import PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
@@ -43,6 +48,7 @@ class Copter(Vehicle):
         speedup: float = 1.0,
         log_path: str | Path | None = None,
         clock_origin_s: float | None = None,
+        leg_model: LegModel | None = None,
         **kw: Any,
     ) -> None:
         super().__init__(config, **kw)
@@ -59,6 +65,7 @@ class Copter(Vehicle):
             params=params,
             speedup=speedup,
             log=log,
+            leg_model=leg_model,
         )
         # ArduPilot-like parameters (sitl_mock.params); what a GCS sets reaches the flight at once.
         self.parameters = ParamStore(sysid=config.sysid, compid=config.compid, initial=initial_values(params))
@@ -154,6 +161,13 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--wpnav-speed-mps", type=_positive, default=FlightParams.default_speed_mps, help="leg speed before any DO_CHANGE_SPEED (default %(default)s)")
     g.add_argument(
+        "--leg-model",
+        choices=LEG_MODELS,
+        default="as-written",
+        help="how the along-track speed is flown: as-written (default: the mission's speeds, bounded acceleration) "
+        "or arducopter (like ArduCopter SITL: jerk-limited, lean-capped, short legs slow)",
+    )
+    g.add_argument(
         "--propulsion",
         action="append",
         default=[],
@@ -178,6 +192,19 @@ def flight_params(args: argparse.Namespace) -> FlightParams:
         raise ScenarioError(str(exc)) from None
 
 
+#: --leg-model choices. None is FlightModel's own default (AsWrittenLegModel).
+LEG_MODELS = ("as-written", "arducopter")
+
+
+def leg_model(args: argparse.Namespace) -> LegModel | None:
+    """The leg model --leg-model names, with --accel-mps2 as its acceleration."""
+    if getattr(args, "leg_model", "as-written") != "arducopter":
+        return None
+    if math.isinf(args.accel_mps2):
+        raise ScenarioError("--leg-model arducopter needs a finite --accel-mps2 (ArduCopter's WPNAV_ACCEL)")
+    return ArduCopterLegModel(accel_mps2=args.accel_mps2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sitl_mock.__main__ import add_link_arguments
 
@@ -191,7 +218,13 @@ def copter_from_args(args: argparse.Namespace) -> Copter:
     from sitl_mock.__main__ import link_config
 
     return Copter(
-        link_config(args), home=args.home, params=flight_params(args), speedup=args.speedup, log_path=args.log, clock_origin_s=args.clock_origin
+        link_config(args),
+        home=args.home,
+        params=flight_params(args),
+        speedup=args.speedup,
+        log_path=args.log,
+        clock_origin_s=args.clock_origin,
+        leg_model=leg_model(args),
     )
 
 

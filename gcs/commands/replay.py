@@ -48,6 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the vehicles' acceleration bound (default: the plan's uavs.max_accel_mps2, or inf = none, the "
         "speeds as written, when it has none; 2.5 flies like a stock ArduCopter)",
     )
+    p.add_argument(
+        "--leg-model",
+        choices=("as-written", "arducopter"),
+        default="as-written",
+        help="how the vehicles fly the along-track speed: as-written (default: the mission's speeds) or arducopter "
+        "(like ArduCopter SITL: jerk-limited, capped at 10.3 m/s, short legs slow; WPNAV_ACCEL 2.5 unless given)",
+    )
     p.add_argument("--timing-tolerance", type=_positive, default=1.0, metavar="S", help="arrival time limit at POPs and waypoints (default %(default)g s)")
     p.add_argument("--wait-landing", action="store_true", help="fly on until every UAV has landed and disarmed")
     p.add_argument("--no-plot", action="store_true", help="do not draw replay.png")
@@ -62,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         base_port=args.base_port,
         accel_mps2=args.accel_mps2,
+        leg_model=args.leg_model,
         wait_landing=args.wait_landing,
         plot=not args.no_plot,
         options=Options(timing_tolerance_s=args.timing_tolerance),
