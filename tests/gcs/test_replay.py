@@ -165,3 +165,16 @@ def test_bad_input_is_exit_status_2(tmp_path: Path, capsys) -> None:
     assert main(["replay", str(tmp_path), "--base-port", "16390"]) == 2
     assert "uav1.waypoints: no such mission file" in capsys.readouterr().err
     assert main(["replay", str(tmp_path), "--speedup", "-3"]) == 2
+
+
+def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
+    # A plan without a bound flies as written on the default model; on the arducopter one it
+    # flies WPNAV_ACCEL's stock 2.5 m/s^2 (the vehicle refuses an unbounded one).
+    from types import SimpleNamespace
+
+    from gcs.replay import ReplayConfig, _accel_mps2
+
+    plan = SimpleNamespace(scenario=SimpleNamespace(uavs=SimpleNamespace(max_accel_mps2=float("inf"))))
+    assert _accel_mps2(ReplayConfig(), plan) == float("inf")  # type: ignore[arg-type]
+    assert _accel_mps2(ReplayConfig(leg_model="arducopter"), plan) == 2.5  # type: ignore[arg-type]
+    assert _accel_mps2(ReplayConfig(leg_model="arducopter", accel_mps2=4.0), plan) == 4.0  # type: ignore[arg-type]

@@ -101,3 +101,23 @@ def test_an_unbounded_acceleration_flies_and_logs_as_null(tmp_path: Path) -> Non
         copter.close()
     assert read_flight_log(log).params["accel_mps2"] is None
     assert main(["--listen", f"udpin:127.0.0.1:{PORT + 3}", "--accel-mps2", "nan"]) == 2
+
+
+def test_leg_model_option() -> None:
+    # The default stays the bounded-acceleration model; arducopter takes --accel-mps2 as its
+    # WPNAV_ACCEL and needs a finite one.
+    from sitl_mock.arducopter import ArduCopterLegModel
+    from sitl_mock.copter import build_parser, copter_from_args
+    from sitl_mock.flight import AsWrittenLegModel
+
+    for argv, kind in (([], AsWrittenLegModel), (["--leg-model", "arducopter", "--accel-mps2", "4"], ArduCopterLegModel)):
+        copter = copter_from_args(build_parser().parse_args(["--listen", f"udpin:127.0.0.1:{PORT + 4}", *argv]))
+        try:
+            inner = copter.autopilot.flight.leg_model.inner  # type: ignore[attr-defined]
+            assert isinstance(inner, kind)
+            if kind is ArduCopterLegModel:
+                assert inner.accel_mps2 == 4.0
+        finally:
+            copter.close()
+    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 5}", "--leg-model", "arducopter", "--accel-mps2", "inf"]) == 2
+    assert main(["--leg-model", "bogus"]) == 2

@@ -223,3 +223,27 @@ def test_wpnav_speed_set_after_boot_is_the_speed_of_the_next_mission() -> None:
         flight.step(1.0)
         speeds.append(flight.state.speed_mps)
     assert max(speeds) == pytest.approx(6.0)
+
+
+def test_param_set_reaches_the_arducopter_leg_model() -> None:
+    # WPNAV_ACCEL, WPNAV_JERK and ANGLE_MAX set the fields of sitl_mock.arducopter's model; the
+    # 45 degree lean flies the straight mission's 30 m/s at 15.24 m/s, as SITL did.
+    from sitl_mock.arducopter import ArduCopterLegModel
+
+    store = ParamStore(sysid=1, compid=1)
+    flight = FlightModel(frame=FRAME, params=FlightParams(accel_mps2=2.5), leg_model=ArduCopterLegModel(), start_alt_m=100.0)
+    configure_flight(flight, store)
+    for name, value in (("ANGLE_MAX", 4500.0), ("WPNAV_ACCEL", 500.0), ("WPNAV_JERK", 2.0)):
+        assert store.set(name, value) is None
+    flight.load_mission(straight(30.0))
+    flight.start_mission()
+    top = 0.0
+    for _ in range(40):
+        flight.step(1.0)
+        top = max(top, flight.state.speed_mps)
+    assert isinstance(flight.leg_model, ParamLegModel)
+    inner = flight.leg_model.inner
+    assert isinstance(inner, ArduCopterLegModel)
+    assert (inner.accel_mps2, inner.jerk_mps3) == (5.0, 2.0)
+    assert inner.speed_cap_mps == pytest.approx(top_speed_mps(45.0))
+    assert top == pytest.approx(top_speed_mps(45.0), abs=1e-6)
