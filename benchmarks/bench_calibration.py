@@ -1,0 +1,50 @@
+"""ArduCopterLegModel against ArduCopter SITL: the calibration table.
+
+For every flight of shared/ardupilot-sitl (each NAME.waypoints with each parameter set it was
+flown with), ArduCopter's flown time (the README's: arrivals within 2 m or closest approach, first
+waypoint to the last point before landing) and top speed from the trace, the mock's from the same
+mission flown by sitl_mock.arducopter from rest at 100 m, and the ratios mock / ArduCopter.
+The calibration test (tests/sitl_mock/test_arducopter_calibration.py) holds them to 15% and 10%.
+
+Run: python benchmarks/bench_calibration.py [SITL_DIR]   (default: ../shared/ardupilot-sitl beside the repo)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mission.export.params import top_speed_mps  # noqa: E402
+from sitl_mock.arducopter import ArduCopterLegModel  # noqa: E402
+from sitl_mock.calibration import calibrate, format_rows  # noqa: E402
+from sitl_mock.flight import FlightParams, LegModel  # noqa: E402
+
+
+def arducopter(params: dict[str, float]) -> tuple[LegModel, FlightParams]:
+    accel = params["WPNAV_ACCEL"] / 100.0
+    return ArduCopterLegModel(accel_mps2=accel, speed_cap_mps=top_speed_mps(params["ANGLE_MAX"] / 100.0)), FlightParams(accel_mps2=accel)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sitl_dir", nargs="?", type=Path, default=ROOT.parent / "shared" / "ardupilot-sitl")
+    args = parser.parse_args(argv)
+    if not args.sitl_dir.is_dir():
+        print(f"bench_calibration: no ArduCopter SITL flights at {args.sitl_dir}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    rows = calibrate(args.sitl_dir, arducopter)
+    print(format_rows(rows), end="")
+    worst_t = max(abs(r.time_ratio - 1.0) for r in rows)
+    worst_v = max(abs(r.speed_ratio - 1.0) for r in rows)
+    print(f"worst flown time {worst_t:.1%} off (limit 15%), worst top speed {worst_v:.1%} off (limit 10%); {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
