@@ -17,9 +17,11 @@ What it flies (ArduCopter's AUTO semantics, simplified where the note says so):
   flies what the mission says: the DO_CHANGE_SPEED ground speed (persisting until the next one;
   the default is WPNAV_SPEED, 10 m/s) with a bounded acceleration, speeding up after a waypoint
   and slowing before one when the next leg is slower or stops. Turns at pass-through waypoints
-  are taken without slowing. `accel_mps2 = inf` is no limit: the speeds step at the waypoints,
-  the exporter's own timing model. Issue 8 replaces this model
-  with ArduCopter's (jerk, speed cap, a leg planned so the copter could stop at the end of the next).
+  are taken without slowing (each LegAhead carries its turn angle for a model that does slow).
+  `accel_mps2 = inf` is no limit: the speeds step at the waypoints, the exporter's own timing
+  model. `sitl_mock.arducopter.ArduCopterLegModel` (`sitl-mock --leg-model arducopter`) flies
+  like ArduCopter instead (jerk, speed cap, short legs slow, corners, a stop always possible at
+  the end of the next leg), calibrated against ArduCopter SITL flights.
 - Integration is exact in continuous time: a tick is split wherever something happens inside
   it (an arrival, a hold's end, a change of the leg model's acceleration), and the rest of the
   tick is flown from there by the new leg's own speed profile. Ticks only sample the flight, so
@@ -41,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from mission.items import (
@@ -287,6 +289,7 @@ class _Leg:
     length_m: float
     stop_at_end: bool
     ahead: tuple[LegAhead, ...]  # legs after this one, up to the first stop (cached at leg start)
+    turn_rad: float = 0.0  # heading change at the end into the next leg (0 when it stops)
 
     def point_at(self, remaining_m: float) -> tuple[float, float, float]:
         if self.length_m <= 0.0:
@@ -534,6 +537,7 @@ class FlightModel:
             self._emit(EV_SPEED, seq=item.seq, params=(float(kind), speed))
             if self._leg is not None and self._nav == "leg":
                 self._leg.ahead = self._path_after(self._leg.seq)
+                self._leg.turn_rad = self._turn_into_ahead(self._leg)
         elif c == MAV_CMD_DO_SEND_SCRIPT_MESSAGE:
             self._emit(EV_SCRIPT_MESSAGE, seq=item.seq, params=(item.param1, item.param2, item.param3, item.param4))
         elif c == MAV_CMD_DO_SET_RELAY:
@@ -574,6 +578,7 @@ class FlightModel:
         out: list[LegAhead] = []
         speed = self._speed
         x, y, _ = self._target_of(self._items[index])
+        heading = (0.0, 0.0)
         i = index + 1
         total = 0.0
         while i < len(self._items) and len(out) < max_legs and total < horizon_m:
@@ -584,6 +589,11 @@ class FlightModel:
                 tx, ty, _ = self._target_of(item)
                 length = math.hypot(tx - x, ty - y)
                 stop = self._stops_at(i)
+                if out and length > 1e-9:
+                    # The previous leg's turn into this one (a zero-length leg keeps no heading).
+                    out[-1] = replace(out[-1], turn_rad=_turn_rad(heading, (tx - x, ty - y)))
+                if length > 1e-9:
+                    heading = (tx - x, ty - y)
                 out.append(LegAhead(length_m=length, speed_mps=speed, stop_at_end=stop))
                 total += length
                 x, y = tx, ty
@@ -593,6 +603,26 @@ class FlightModel:
                 break
             i += 1
         return tuple(out)
+
+    def _turn_into_ahead(self, leg: _Leg) -> float:
+        """The heading change at the end of `leg` into the first leg ahead with a length (a leg
+        model may slow for the corner; the default one does not)."""
+        if leg.stop_at_end or not leg.ahead:
+            return 0.0
+        x, y = leg.x1, leg.y1
+        i = leg.seq + 1
+        while i < len(self._items):
+            item = self._items[i]
+            if item.command in _LEG_COMMANDS:
+                tx, ty, _ = self._target_of(item)
+                if math.hypot(tx - x, ty - y) > 1e-9:
+                    return _turn_rad((leg.x1 - leg.x0, leg.y1 - leg.y0), (tx - x, ty - y))
+                if self._stops_at(i):
+                    return 0.0
+            elif item.command in _NAV_COMMANDS:
+                return 0.0
+            i += 1
+        return 0.0
 
     def _start_nav(self, index: int) -> None:
         item = self._items[index]
@@ -623,6 +653,7 @@ class FlightModel:
             stop_at_end=self._stops_at(index),
             ahead=self._path_after(index),
         )
+        self._leg.turn_rad = self._turn_into_ahead(self._leg)
         if length > 1e-9:
             hx, hy = (x1 - self._x) / length, (y1 - self._y) / length
             # The along-track speed carries through a pass-through turn; from rest it starts at 0.
@@ -713,7 +744,7 @@ class FlightModel:
             self._arrive(leg.seq, at=t)
             return t
         dt = t_end - t
-        path = (LegAhead(length_m=self._remaining, speed_mps=self._speed, stop_at_end=leg.stop_at_end), *leg.ahead)
+        path = (LegAhead(length_m=self._remaining, speed_mps=self._speed, stop_at_end=leg.stop_at_end, turn_rad=leg.turn_rad), *leg.ahead)
         v0 = self._v
         nxt = self.leg_model.advance(AlongTrack(speed_mps=v0, accel_mps2=self._accel), path, dt)
         h = dt if whole or nxt.duration_s is None else min(max(float(nxt.duration_s), 0.0), dt)
@@ -813,6 +844,13 @@ class FlightModel:
                 detail=detail,
             )
         )
+
+
+def _turn_rad(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Unsigned angle between two headings (0 when either has no length)."""
+    if math.hypot(*a) <= 1e-12 or math.hypot(*b) <= 1e-12:
+        return 0.0
+    return abs(math.atan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1]))
 
 
 def _time_to_cover_s(distance_m: float, v0: float, v1: float, h: float) -> float:
