@@ -108,7 +108,9 @@ class ArduCopterLegModel:
     # leg peaks at 2.92 and 2.52): ArduPilot's S-curves ramp the jerk itself (snap-limited), so
     # a leg peaks a little lower than the jerk-limited profile's.
     leg_speed_factor: float = 0.95
-    corner_radius_m: float = 2.0  # fitted to the corner speeds of the thinned flights
+    # Fitted to thinned's flown time (the only flights with real corners): SITL slows to 5-6 m/s
+    # through its sharpest turns.
+    corner_radius_m: float = 2.0
     piece_s: float = 0.05  # longest answer while the acceleration changes (s)
     _accel: float = field(default=0.0, init=False, repr=False)
     _leg_length_m: float = field(default=0.0, init=False, repr=False)
