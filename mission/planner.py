@@ -27,6 +27,8 @@ def collection_summary(result: CollectionResult) -> dict[str, object]:
         "bcd_history_bits": list(result.history_bits),
         "initial_trajectory": result.initial,
         "initial_trajectory_results_bits": dict(result.starts),
+        "sca_steps": result.sca_steps,
+        "sca_solver_failures": result.sca_failures,
     }
 
 

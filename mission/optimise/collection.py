@@ -63,6 +63,7 @@ class CollectionResult:
     rounding: str = "milp"
     sca_steps: int = 0  # trajectory solves over all starts and the fixed-schedule steps
     sca_builds: int = 0  # times a cvxpy problem was built (1 with DPP; every step when rebuilding)
+    sca_failures: int = 0  # SCA steps the conic solver failed on; each ended its start's descent
 
     @property
     def min_data_bits(self) -> float:
@@ -514,6 +515,7 @@ class TrajectoryStep:
         if not self._problem.is_dcp(dpp=True):
             raise AssertionError("trajectory SCA problem is not DPP")
         self.solves = 0
+        self.failures = 0
         self.builds = 1
 
     def _build(self, C, K, Sl, Vl, Kv) -> cp.Problem:  # noqa: N803 (math names)
@@ -582,8 +584,10 @@ class TrajectoryStep:
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
+            self.failures += 1
             raise SolverError(f"trajectory SCA: Clarabel failed: {exc}") from None
         if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            self.failures += 1
             raise SolverError(f"trajectory SCA: solver status {problem.status}")
         out = self.U.value * LENGTH_UNIT_M
         out[0] = s.uavs.start_m
@@ -646,9 +650,9 @@ def _run_bcd(
         try:
             u_new = _project_limits(scenario, step.solve(u, x))
         except SolverError:
-            if it == 1:
-                raise
-            break  # a failed step late in the descent ends it; the last iterate is exact and feasible
+            # The current iterate is exact and feasible (the initial paths are built to be), so a
+            # failed step ends this start's descent rather than the plan; solve_collection reports it.
+            break
         if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
             break  # solver round-off beyond the budget: keep the last exact point
         x_new, lam_new = schedule_lp(_data_units(scenario, u_new))
@@ -747,6 +751,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         rounding=how,
         sca_steps=step.solves,
         sca_builds=step.builds,
+        sca_failures=step.failures,
     )
 
 

@@ -181,3 +181,20 @@ def test_acceleration_reach_is_checked_up_front(paper_scenario) -> None:
     s = paper_scenario.with_values(uavs={"max_accel_mps2": 0.3, "count": 1})
     with pytest.raises(InfeasibleError, match="acceleration: .* covers 750.0 m"):
         solve_collection(s)
+
+
+def test_a_failing_conic_solver_leaves_a_feasible_plan(paper_scenario, monkeypatch) -> None:
+    # Clarabel fails now and then (1 of 40 sweep runs); the initial paths are feasible, so the
+    # plan falls back to the best of them instead of failing, and says how often it happened.
+    import cvxpy as cp
+
+    def fail(self, *args, **kwargs):
+        raise cp.error.SolverError("injected")
+
+    monkeypatch.setattr(cp.Problem, "solve", fail)
+    r = solve_collection(paper_scenario)
+    assert r.sca_failures == r.sca_steps >= 2 and r.iterations == 0
+    u = r.positions_m
+    assert tuple(u[0]) == paper_scenario.uavs.start_m and tuple(u[-1]) == paper_scenario.uavs.end_m
+    assert max(math.hypot(*(u[w] - u[w - 1])) for w in range(1, 101)) <= 30.0
+    assert r.min_data_bits >= paper_scenario.sensors.min_data_bits
