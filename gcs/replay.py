@@ -460,7 +460,6 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
             gcs.pump(0.005)
     finally:
         _stop(vehicles)
-    t_stop = time.monotonic()
     progress(f"flown in {t_end - t_start:.2f} s wall; validating")
     frame = GeoFrame(lat0_deg=home.lat_deg, lon0_deg=home.lon_deg)
     flown: list[FlownUav] = []

@@ -228,7 +228,7 @@ class Plan:
             if sched.shape != (w,):
                 raise PlanFileError(f"{source}: schedule.sensor_per_slot has {sched.size} entries, expected {w}")
             sensors = []
-            for j, s in enumerate(data["sensors"]):
+            for s in data["sensors"]:
                 pop = None
                 if "pop" in s:
                     pop = Pop(
