@@ -17,12 +17,19 @@ distance runs out), and returns the arrival time at the end of every leg.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
-from mission.export.params import top_speed_mps
+
+
+def _stock_top_speed_mps() -> float:
+    # Imported here: mission.export.params imports the exporter, which imports this module.
+    from mission.export.params import top_speed_mps
+
+    return top_speed_mps(30.0)
 
 
 class LegLike(Protocol):
@@ -116,7 +123,7 @@ class CopterLegs:
 
     accel_mps2: float = 2.5
     jerk_mps3: float = 1.0
-    speed_cap_mps: float = field(default_factory=lambda: top_speed_mps(30.0))
+    speed_cap_mps: float = field(default_factory=lambda: _stock_top_speed_mps())
     # Fitted on dense (legs 10 m falling to 8 m: SITL 2.70 m/s falling to 2.33, a trapezoidal-jerk
     # leg peaks at 2.92 and 2.52): ArduPilot's S-curves ramp the jerk itself (snap-limited), so
     # a leg peaks a little lower than the jerk-limited profile's.
@@ -201,6 +208,46 @@ class CopterLegs:
 _MAX_PIECES_PER_LEG = 200_000
 
 
+def fly_leg(model: CopterLegs, v_mps: float, leg: CopterLeg, ahead: Sequence[CopterLeg]) -> tuple[float, float]:
+    """Fly one leg from speed v_mps with `model` (its state moves on), the legs after it up to
+    the first stop being `ahead`: (duration, speed at its end). Cruising (on speed, no
+    acceleration) is skipped over in one piece as far as no braking curve is below the speed,
+    which is what the tracker's 0.05 s pieces would fly there too."""
+    t = 0.0
+    v = v_mps
+    remaining = float(leg.length_m)
+    pieces = 0
+    while remaining > 1e-12:
+        pieces += 1
+        if pieces > _MAX_PIECES_PER_LEG:
+            raise RuntimeError("copter leg model: a leg never ends")
+        path = (replace(leg, length_m=remaining), *ahead)
+        v1, a, h = model.step(v, path, model.piece_s)
+        ds = 0.5 * (v + v1) * h
+        if a == 0.0 and model._accel == 0.0 and abs(v1 - v) <= _ON_SPEED_MPS and v1 > 0.0 and ds < remaining:
+            # Cruise: jump ahead while the speed allowed further on is still this one.
+            jump = remaining - ds
+            while jump > 4.0 * ds:
+                probe = copy.copy(model)
+                if probe.allowed_mps((replace(leg, length_m=remaining - ds - jump), *ahead)) >= v1 - _ON_SPEED_MPS:
+                    break
+                jump *= 0.5
+            else:
+                jump = 0.0
+            if jump > 0.0:
+                model._last_remaining_m = remaining - ds - jump
+                ds += jump
+                h += jump / v1
+        if ds < remaining:
+            remaining -= ds
+            v, t = v1, t + h
+            continue
+        ta = _time_to_cover_s(remaining, v, v1, h)
+        v = v + (v1 - v) * (ta / h) if h > 0.0 else v1
+        return t + ta, v
+    return t, v
+
+
 def fly_legs_s(legs: Sequence[CopterLeg], model: CopterLegs | None = None) -> list[float]:
     """Arrival time (s after the start, from rest) at the end of every leg of `legs`, flown in
     sequence by `model` (a default CopterLegs when None). The path the tracker sees is the rest
@@ -211,33 +258,15 @@ def fly_legs_s(legs: Sequence[CopterLeg], model: CopterLegs | None = None) -> li
     out: list[float] = []
     t = 0.0
     v = 0.0
-    n = len(legs)
-    for k in range(n):
-        leg = legs[k]
+    for k, leg in enumerate(legs):
         ahead: list[CopterLeg] = []
         if not leg.stop_at_end:
             for nxt in legs[k + 1 :]:
                 ahead.append(nxt)
                 if nxt.stop_at_end:
                     break
-        remaining = float(leg.length_m)
-        pieces = 0
-        while remaining > 1e-12:
-            pieces += 1
-            if pieces > _MAX_PIECES_PER_LEG:
-                raise RuntimeError("copter leg model: a leg never ends")
-            path = (CopterLeg(length_m=remaining, speed_mps=leg.speed_mps, stop_at_end=leg.stop_at_end, turn_rad=leg.turn_rad), *ahead)
-            v1, _a, h = m.step(v, path, m.piece_s)
-            ds = 0.5 * (v + v1) * h
-            if ds < remaining:
-                remaining -= ds
-                v = v1
-                t += h
-                continue
-            ta = _time_to_cover_s(remaining, v, v1, h)
-            v = v + (v1 - v) * (ta / h) if h > 0.0 else v1
-            t += ta
-            remaining = 0.0
+        d, v = fly_leg(m, v, leg, ahead)
+        t += d
         out.append(t)
         if leg.stop_at_end:
             v = 0.0
@@ -259,6 +288,7 @@ __all__ = [
     "CopterLeg",
     "CopterLegs",
     "braking_speed_mps",
+    "fly_leg",
     "fly_legs_s",
     "leg_peak_mps",
     "speed_for_stop_mps",

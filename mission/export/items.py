@@ -30,13 +30,16 @@ Wake-up commands (UAV 1 only):
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
 from mission.errors import ExportError
-from mission.export.thinning import ThinnedPath, Tolerances, thin_path
+from mission.export.copter_legs import CopterLegs
+from mission.export.copter_timing import POP_HOLD_S, pop_arrivals_s, retime_for_copter
+from mission.export.thinning import LOITER_RESOLUTION_S, MIN_COMMAND_SPEED_MPS, ThinnedPath, Tolerances, thin_path
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -52,6 +55,10 @@ from mission.items import (
     MissionItem,
 )
 from mission.plan import Plan, WakeWindow
+
+#: Thinning for a copter: a copter keeps speed only over legs of tens of metres, so curves are cut
+#: by up to position_m, and the sync check is left to the copter timing.
+COPTER_TOLERANCES = Tolerances(position_m=5.0, time_s=2.0, sync_m=math.inf)
 
 WAKEUP_COMMANDS = ("script", "relay")
 MAX_RELAYS = 16  # ArduPilot RELAY1..RELAY16
@@ -91,8 +98,15 @@ def build_missions(
     wakeup_command: str = "script",
     tolerances: Tolerances = Tolerances(),
     thin: bool = True,
+    copter_tolerances: Tolerances = COPTER_TOLERANCES,
+    pop_hold_s: float = POP_HOLD_S,
 ) -> tuple[UavMission, ...]:
     """Every UAV's mission, UAV 1 first. thin=False keeps one waypoint a slot (for comparison).
+
+    With a finite uavs.max_accel_mps2 (a copter: the arducopter preset) the path is thinned with
+    `copter_tolerances` (dense waypoints make a copter crawl) and every leg's speed is then set
+    for ArduCopter's leg law (mission.export.copter_timing.retime_for_copter), with a hold of
+    about pop_hold_s at every POP so the UAVs leave it together.
 
     Raises ExportError for an unknown wake-up command, relay mode with more than 16 sensors, or a
     POP outside the plan's slots."""
@@ -115,7 +129,9 @@ def build_missions(
         pops.append(s.pop.slot)
     # Never command faster than the scenario allows or than the plan itself flies.
     cap = max(plan.scenario.uavs.max_speed_mps, max(u.max_speed_mps for u in plan.uavs))
-    out = []
+    accel = plan.scenario.uavs.max_accel_mps2
+    copter = math.isfinite(accel)
+    jobs = []
     for n, uav in enumerate(plan.uavs):
         collector = n == 0
         # Boundary -> DO items due there: (planned time, item without seq, window index or None).
@@ -133,9 +149,32 @@ def build_missions(
             times,
             forced,
             speed_cap_mps=cap,
-            tolerances=tolerances,
+            tolerances=copter_tolerances if copter and thin else tolerances,
             thin=thin,
         )
+        jobs.append((uav, path, due))
+    paths = [p for _u, p, _d in jobs]
+    if copter:
+        # Copter timing; POPs in time order get one common departure: the latest copter arrival
+        # plus a whole second (never before the planned time), so the UAVs leave them together.
+        depart: dict[int, float] = {}
+
+        def retimed() -> list[ThinnedPath]:
+            return [
+                retime_for_copter(p, times, pops, model=CopterLegs(accel_mps2=accel), min_speed_mps=MIN_COMMAND_SPEED_MPS,
+                                  command_cap_mps=cap, pop_hold_s=pop_hold_s, pop_depart_s=depart)
+                for p in paths
+            ]
+
+        timed = retimed()
+        for slot in sorted(set(pops)):
+            latest = max(pop_arrivals_s(p, [slot]).get(slot, -math.inf) for p in timed)
+            if latest + LOITER_RESOLUTION_S > float(times[slot]) + 1e-9:
+                depart[slot] = latest + LOITER_RESOLUTION_S
+                timed = retimed()
+        paths = timed
+    out = []
+    for (uav, _p, due), path in zip(jobs, paths):
         out.append(_assemble(plan, frame, uav.id, uav.role, uav.altitude_m, path, due, times))
     return tuple(out)
 

@@ -20,7 +20,8 @@ def test_cruise_adds_length_over_speed():
     # cruises 100 m / 5 m/s = 20 s more.
     t200 = fly_legs_s([CopterLeg(length_m=200.0, speed_mps=5.0, stop_at_end=True)])[-1]
     t300 = fly_legs_s([CopterLeg(length_m=300.0, speed_mps=5.0, stop_at_end=True)])[-1]
-    assert t300 - t200 == pytest.approx(20.0, abs=1e-6)
+    # (to 0.1 s: the cruise is skipped over, so where braking starts is resolved to a piece)
+    assert t300 - t200 == pytest.approx(20.0, abs=0.1)
     # Slower than cruising all the way (ramps), but by less than the trapezoid's a / j + v / a.
     assert 40.0 < t200 < 40.0 + 5.0 / 2.5 + 2.5
 
@@ -29,7 +30,7 @@ def test_speed_is_capped_by_airframe():
     m = CopterLegs(speed_cap_mps=8.0)
     t1 = fly_legs_s([CopterLeg(length_m=500.0, speed_mps=20.0, stop_at_end=True)], m)[-1]
     t2 = fly_legs_s([CopterLeg(length_m=900.0, speed_mps=20.0, stop_at_end=True)], m)[-1]
-    assert t2 - t1 == pytest.approx(400.0 / 8.0, abs=1e-6)
+    assert t2 - t1 == pytest.approx(400.0 / 8.0, abs=0.1)
 
 
 def test_dense_short_legs_crawl():

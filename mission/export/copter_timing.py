@@ -1,0 +1,179 @@
+"""Timing a thinned path for ArduCopter (scenarios with a finite uavs.max_accel_mps2).
+
+The thinning chooses kept points and constant-speed leg speeds; a copter flies them slower
+(jerk-limited ramps, a speed limit per leg from its S-curve, stopping ability at the end of the
+next leg). `retime_for_copter` replaces every leg's commanded speed with one that makes the
+copter (mission.export.copter_legs, the law sitl_mock flies) arrive at each kept point on its
+planned time, leg by leg in flight order (each leg's speed by bisection from the copter's state
+at its start; the legs after it at their constant-speed values while it is chosen, so the
+look-ahead is approximate and is re-flown once more at the end), and turns every POP that is
+not already a hover into a hold: the copter is timed to arrive `pop_hold_s` early and holds
+(a NAV_WAYPOINT's param1, whole seconds) so that it leaves on the POP time. A leg that cannot
+be made on time even at the cap is flown at the cap and the lateness carried on; the holds at
+POPs and hovers absorb it (a hold is at least LOITER_RESOLUTION_S).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Collection
+from dataclasses import replace
+
+import numpy as np
+
+from mission.export.copter_legs import CopterLeg, CopterLegs, fly_leg
+from mission.export.thinning import LOITER_RESOLUTION_S, SPEED_RESOLUTION_MPS, ThinnedPath, Vertex
+
+#: Default early arrival (and hold) at a POP (s): whole seconds, as ArduCopter stores holds.
+POP_HOLD_S = 2.0
+#: Most trials of a leg's speed.
+_ITERATIONS = 6
+
+
+def _turn(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    u, w = b - a, c - b
+    if math.hypot(*u) <= 1e-9 or math.hypot(*w) <= 1e-9:
+        return 0.0
+    return abs(math.atan2(u[0] * w[1] - u[1] * w[0], u[0] * w[0] + u[1] * w[1]))
+
+
+def retime_for_copter(
+    path: ThinnedPath,
+    times_s: np.ndarray,
+    pops: Collection[int],
+    *,
+    model: CopterLegs,
+    min_speed_mps: float,
+    command_cap_mps: float = math.inf,
+    pop_hold_s: float = POP_HOLD_S,
+    pop_depart_s: dict[int, float] | None = None,
+    passes: int = 2,
+) -> ThinnedPath:
+    """The same kept points with copter-timed speeds (every leg gets one) and POP holds.
+
+    pop_depart_s: POP boundary -> the common time to leave it (default: the planned POP time).
+    The copter arrives there a whole number of seconds (pop_hold_s, fewer when it cannot be that
+    early, at least LOITER_RESOLUTION_S) before it, and holds."""
+    verts = list(path.vertices)
+    n = len(verts)
+    last = n - 1
+    pops = set(int(p) for p in pops)
+    hold_at = [v.is_hover for v in verts]
+    for k in range(1, n):
+        if verts[k].index in pops and not verts[k].is_hover and k != last:
+            hold_at[k] = True
+    pos = [v.position_m for v in verts]
+    cap = min(model.speed_cap_mps, command_cap_mps)
+
+    def stops(k: int) -> bool:
+        return hold_at[k] or k == last
+
+    def target(k: int) -> float:
+        t = float(times_s[verts[k].index])
+        return t - pop_hold_s if hold_at[k] and not verts[k].is_hover else t
+
+    def leg(k: int, speed: float) -> CopterLeg:
+        length = float(np.linalg.norm(pos[k] - pos[k - 1]))
+        turn = 0.0 if stops(k) else _turn(pos[k - 1], pos[k], pos[k + 1])
+        return CopterLeg(length_m=length, speed_mps=speed, stop_at_end=stops(k), turn_rad=turn)
+
+    # Start guesses: the constant-speed speeds the thinning chose, carried forward.
+    guess = [math.nan] * n
+    cur = cap
+    for k in range(1, n):
+        if verts[k].speed_mps is not None:
+            cur = float(verts[k].speed_mps)
+        guess[k] = cur
+    def one_pass(guess: list[float]) -> tuple[list[Vertex], list[float], float]:
+        nonlocal model
+        speeds = list(guess)
+        model.reset()
+        v = 0.0
+        t = float(times_s[verts[0].index])
+        depart = t + verts[0].hold_s
+        out: list[Vertex] = [verts[0]]
+        max_time = 0.0
+        for k in range(1, n):
+            prev_stop = stops(k - 1) if k - 1 > 0 else True
+            if prev_stop:
+                model.reset()
+                v = 0.0
+                t = depart if k - 1 > 0 else float(times_s[verts[0].depart_index])
+            ahead: list[CopterLeg] = []
+            if not stops(k):
+                for m in range(k + 1, n):
+                    ahead.append(leg(m, speeds[m]))
+                    if stops(m):
+                        break
+            pop_hold = hold_at[k] and not verts[k].is_hover
+            leave = (pop_depart_s or {}).get(verts[k].index, float(times_s[verts[k].index]))
+            want = target(k) - t
+            length = float(np.linalg.norm(pos[k] - pos[k - 1]))
+
+            def trial(s: float) -> tuple[float, float, CopterLegs]:
+                mdl = copy.copy(model)
+                d, ve = fly_leg(mdl, v, leg(k, s), ahead)
+                return d, ve, mdl
+
+            if length <= 1e-6:
+                s_best = speeds[k]
+                d, ve, mdl = trial(s_best)
+            else:
+                lo, hi = min_speed_mps, cap
+                d_hi, ve_hi, m_hi = trial(hi)
+                if pop_hold:
+                    # As early as the hold allows: whole seconds, no earlier than the cap arrives.
+                    hold_k = max(LOITER_RESOLUTION_S, min(pop_hold_s, math.floor((leave - t - d_hi) / LOITER_RESOLUTION_S + 1e-9) * LOITER_RESOLUTION_S))
+                    want = leave - hold_k - t
+                if d_hi >= want:
+                    s_best, d, ve, mdl = hi, d_hi, ve_hi, m_hi
+                else:
+                    # Fixed point on "time = length / speed + overhead" (the ramps' overhead
+                    # changes slowly with the speed): a few trials, not a bisection.
+                    s_try, d_try = hi, d_hi
+                    for _ in range(_ITERATIONS):
+                        overhead = d_try - length / s_try
+                        s_new = length / (want - overhead) if want - overhead > length / hi else hi
+                        s_try = min(max(s_new, lo), hi)
+                        d_try = trial(s_try)[0]
+                        if abs(d_try - want) < 0.01:
+                            break
+                    hi = s_try
+                    s_best = round(round(hi / SPEED_RESOLUTION_MPS) * SPEED_RESOLUTION_MPS, 8)
+                    s_best = min(max(s_best, min_speed_mps), cap)
+                    d, ve, mdl = trial(s_best)
+            speeds[k] = s_best
+            model, v = mdl, ve
+            arrival = t + d
+            t = arrival
+            vk = verts[k]
+            if pop_hold:
+                hold = hold_k if length > 1e-6 else max(LOITER_RESOLUTION_S, round((leave - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
+                depart = arrival + hold
+                max_time = max(max_time, abs(depart - leave))
+            elif hold_at[k]:
+                end_t = float(times_s[vk.depart_index])
+                hold = max(LOITER_RESOLUTION_S, round((end_t - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
+                depart = arrival + hold
+                max_time = max(max_time, abs(depart - end_t))
+            else:
+                hold = 0.0
+                depart = arrival
+                max_time = max(max_time, abs(arrival - float(times_s[vk.index])))
+            out.append(replace(vk, speed_mps=s_best, arrival_s=arrival, depart_s=depart, hold_s=float(hold)))
+        return out, speeds, max_time
+
+    out, speeds, max_time = one_pass(guess)
+    for _ in range(passes - 1):
+        # Again with the speeds found as the look-ahead's (the legs after each were guesses).
+        out, speeds, max_time = one_pass(speeds)
+    return replace(path, vertices=tuple(out), max_time_error_s=max(path.max_time_error_s, max_time))
+
+
+def pop_arrivals_s(path: ThinnedPath, pops: Collection[int]) -> dict[int, float]:
+    """Predicted arrival at every POP vertex (boundary -> s) of a retimed path."""
+    return {v.index: v.arrival_s for v in path.vertices if v.index in set(pops)}
+
+
+__all__ = ["POP_HOLD_S", "pop_arrivals_s", "retime_for_copter"]

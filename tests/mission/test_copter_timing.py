@@ -1,0 +1,83 @@
+"""Copter timing of exported missions (a scenario with a finite uavs.max_accel_mps2): every leg
+timed with mission.export.copter_legs, a whole-second hold at each POP, and the UAVs leaving
+each POP together. Flown by sitl_mock's pure flight model with the ArduCopter leg model."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mission.export.items import build_missions
+from mission.items import MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT
+
+from export_plans import synthetic_plan
+
+
+@pytest.fixture(scope="module")
+def copter_plan_and_missions():
+    p = synthetic_plan(slots=50, slot_s=8.0)  # slow enough for a copter (<= 10 m/s, jerk 1 m/s^3)
+    sc = dataclasses.replace(p.scenario, uavs=dataclasses.replace(p.scenario.uavs, max_accel_mps2=2.5))
+    plan = dataclasses.replace(p, scenario=sc)
+    return plan, build_missions(plan)
+
+
+def _pop_vertices(plan, m):
+    pops = {s.pop.slot for s in plan.sensors if s.pop}
+    return [v for v in m.path.vertices if v.index in pops]
+
+
+def test_pop_holds_are_whole_seconds(copter_plan_and_missions):
+    plan, missions = copter_plan_and_missions
+    for m in missions:
+        holds = [it.param1 for it in m.items if it.command == MAV_CMD_NAV_LOITER_TIME]
+        assert holds and all(h >= 1 and h == int(h) for h in holds)
+        for v in _pop_vertices(plan, m):
+            assert v.hold_s >= 1 and v.hold_s == int(v.hold_s)  # every POP is held
+
+
+def test_copter_model_leaves_pops_on_time_and_together(copter_plan_and_missions):
+    plan, missions = copter_plan_and_missions
+    times = plan.times_s()
+    leave: dict[int, list[float]] = {}
+    for m in missions:
+        for v in _pop_vertices(plan, m):
+            if v.depart_index == v.index:  # not a hover through the POP
+                assert abs(v.depart_s - times[v.index]) <= 1.0
+                leave.setdefault(v.index, []).append(v.depart_s)
+    assert leave
+    for ts in leave.values():
+        assert max(ts) - min(ts) <= 1.0
+
+
+def test_mock_flight_matches_the_copter_timing(copter_plan_and_missions):
+    from sitl_mock.arducopter import ArduCopterLegModel
+    from sitl_mock.flight import EV_ARRIVED, FlightModel, FlightParams
+    from sitl_mock.frame import local_frame
+
+    plan, missions = copter_plan_and_missions
+    home = plan.scenario.area.home
+    m = missions[1]
+    fm = FlightModel(
+        frame=local_frame(home.lat_deg, home.lon_deg),
+        params=FlightParams(accel_mps2=2.5),
+        leg_model=ArduCopterLegModel(accel_mps2=2.5),
+        start_m=tuple(plan.uavs[1].positions_m[0]),
+        start_alt_m=m.items[2].z,
+    )
+    fm.load_mission(list(m.items))
+    fm.start_mission()
+    arrived: dict[int, float] = {}
+    while fm.state.mission_running and fm.state.t_s < 2000:
+        for e in fm.step(1.0):
+            if e.kind == EV_ARRIVED:
+                arrived.setdefault(e.seq, e.t_s)
+    nav = [i for i, it in enumerate(m.items) if i >= 2 and it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME)]
+    t0 = arrived[2]
+    # A window opening at a hover adds a waypoint before its loiter: compare the vertices one
+    # to one only where the counts agree up to there (nav items at distinct places).
+    flown = np.array([arrived[i] - t0 for i in nav[: len(m.path.vertices)]])
+    predicted = np.array([v.arrival_s for v in m.path.vertices[: len(flown)]])
+    pops = {s.pop.slot for s in plan.sensors if s.pop}
+    at_pops = [k for k, v in enumerate(m.path.vertices[: len(flown)]) if v.index in pops]
+    assert at_pops
+    assert np.abs(flown[at_pops] - predicted[at_pops]).max() <= 1.0
