@@ -24,7 +24,6 @@ from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 
-
 def _stock_top_speed_mps() -> float:
     # Imported here: mission.export.params imports the exporter, which imports this module.
     from mission.export.params import top_speed_mps

@@ -23,7 +23,12 @@ from dataclasses import replace
 import numpy as np
 
 from mission.export.copter_legs import CopterLeg, CopterLegs, fly_leg
-from mission.export.thinning import LOITER_RESOLUTION_S, SPEED_RESOLUTION_MPS, ThinnedPath, Vertex
+from mission.export.thinning import (
+    LOITER_RESOLUTION_S,
+    SPEED_RESOLUTION_MPS,
+    ThinnedPath,
+    Vertex,
+)
 
 #: Default early arrival (and hold) at a POP (s): whole seconds, as ArduCopter stores holds.
 POP_HOLD_S = 2.0

@@ -39,7 +39,13 @@ import numpy as np
 from mission.errors import ExportError
 from mission.export.copter_legs import CopterLegs
 from mission.export.copter_timing import POP_HOLD_S, pop_arrivals_s, retime_for_copter
-from mission.export.thinning import LOITER_RESOLUTION_S, MIN_COMMAND_SPEED_MPS, ThinnedPath, Tolerances, thin_path
+from mission.export.thinning import (
+    LOITER_RESOLUTION_S,
+    MIN_COMMAND_SPEED_MPS,
+    ThinnedPath,
+    Tolerances,
+    thin_path,
+)
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
     MAV_CMD_DO_CHANGE_SPEED,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mission.export.copter_legs import CopterLeg, CopterLegs, fly_leg
 from mission.geo import geodesic_distance_m
 from mission.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -382,12 +383,17 @@ def predict_times(
     leg_model: LegModel = leg_duration_s,
     distance_m: DistanceModel = geodesic_distance_m,
     default_speed_mps: float = math.nan,
+    copter: CopterLegs | None = None,
 ) -> MissionTimes:
     """Predict every item's time from the items alone: leg length (WGS84 geodesic between the
     items' lat/lon unless `distance_m` says otherwise) over the commanded ground speed.
 
     default_speed_mps is the vehicle's speed before any DO_CHANGE_SPEED (WPNAV_SPEED); NaN, the
-    default, makes such legs NaN, which a mission from this exporter never has."""
+    default, makes such legs NaN, which a mission from this exporter never has.
+
+    copter: time the legs with ArduCopter's law instead (mission.export.copter_legs: ramps,
+    the look-ahead to the next leg, starting from rest after every stop: a loiter, a waypoint
+    hold, the landing); leg_model is then not used."""
     n = len(items)
     arrival = np.full(n, math.nan)
     depart = np.full(n, math.nan)
@@ -403,6 +409,8 @@ def predict_times(
     leg_of = {i: float(legs[k - 1]) for k, i in enumerate(nav) if k > 0}
     nav_positions = {i: k for k, i in enumerate(nav)}
 
+    if copter is not None:
+        return _predict_copter(items, start, nav, leg_of, lat, lon, nav_positions, copter, float(default_speed_mps))
     speed = float(default_speed_mps)
     t = 0.0
     for i in range(start, n):
@@ -423,6 +431,67 @@ def predict_times(
         else:
             arrival[i] = depart[i] = t
         speeds[i] = speed
+    return MissionTimes(arrival_s=arrival, depart_s=depart, speed_mps=speeds, start_index=start)
+
+
+def _predict_copter(
+    items: Sequence[MissionItem],
+    start: int,
+    nav: list[int],
+    leg_of: dict[int, float],
+    lat: np.ndarray,
+    lon: np.ndarray,
+    nav_positions: dict[int, int],
+    copter: CopterLegs,
+    default_speed_mps: float,
+) -> MissionTimes:
+    """predict_times with the copter law: the legs in flight order, each flown from the copter's
+    state at its start with the legs after it up to the next stop ahead."""
+    n = len(items)
+    arrival = np.full(n, math.nan)
+    depart = np.full(n, math.nan)
+    speeds = np.full(n, math.nan)
+    # The speed in force on every nav item's leg, and whether the copter stops at its end.
+    speed = default_speed_mps
+    in_force: dict[int, float] = {}
+    for i in range(start, n):
+        it = items[i]
+        if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+            speed = float(it.param2)
+        in_force[i] = speed
+    hold_of = {i: (float(items[i].param1) if items[i].command in (MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT) else 0.0) for i in nav}
+    stops = {i: items[i].command == MAV_CMD_NAV_LOITER_TIME or hold_of[i] > 0 or _next_nav_is_stop(items, i) for i in nav}
+    legs = {
+        i: CopterLeg(length_m=leg_of.get(i, 0.0), speed_mps=in_force[i], stop_at_end=stops[i],
+                     turn_rad=0.0 if stops[i] else _turn_rad(lat, lon, nav_positions.get(i)))
+        for i in nav
+    }
+    copter.reset()
+    v = 0.0
+    t = 0.0
+    for i in range(start, n):
+        it = items[i]
+        if i in legs:
+            if i == start:
+                dur = 0.0
+            else:
+                k = nav.index(i)
+                ahead: list[CopterLeg] = []
+                if not stops[i]:
+                    for j in nav[k + 1 :]:
+                        ahead.append(legs[j])
+                        if stops[j]:
+                            break
+                dur, v = fly_leg(copter, v, legs[i], ahead)
+            arrival[i] = t + dur
+            depart[i] = arrival[i] + max(hold_of[i], 0.0)
+            t = float(depart[i])
+            if stops[i] or i == start:
+                copter.reset()
+                v = 0.0
+        else:
+            arrival[i] = depart[i] = t
+        speeds[i] = in_force[i]
     return MissionTimes(arrival_s=arrival, depart_s=depart, speed_mps=speeds, start_index=start)
 
 

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from mission.errors import PlanFileError
+from mission.export.copter_legs import CopterLegs
 from mission.export.items import UavMission
 from mission.export.thinning import predict_times
 from mission.geo import LocalFrame
@@ -53,7 +55,10 @@ class WakeupRow:
 
 def wakeup_rows(plan: Plan, uav1: UavMission) -> list[WakeupRow]:
     frame = LocalFrame.at(plan.scenario.area.home)
-    fired = predict_times(uav1.items).depart_s
+    accel = plan.scenario.uavs.max_accel_mps2
+    # A copter (finite acceleration limit) is timed with ArduCopter's leg law, as it was exported.
+    copter = CopterLegs(accel_mps2=accel) if math.isfinite(accel) else None
+    fired = predict_times(uav1.items, copter=copter).depart_s
     sensors = {s.id: s for s in plan.sensors}
     rows = []
     for k, w in enumerate(plan.wake_windows()):

@@ -2,7 +2,14 @@
 
 import pytest
 
-from mission.export.copter_legs import CopterLeg, CopterLegs, fly_legs_s, leg_peak_mps, speed_for_stop_mps, stop_distance_m
+from mission.export.copter_legs import (
+    CopterLeg,
+    CopterLegs,
+    fly_legs_s,
+    leg_peak_mps,
+    speed_for_stop_mps,
+    stop_distance_m,
+)
 
 
 def test_stop_distance_by_hand():

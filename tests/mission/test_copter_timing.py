@@ -6,11 +6,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from export_plans import synthetic_plan
 
 from mission.export.items import build_missions
 from mission.items import MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT
-
-from export_plans import synthetic_plan
 
 
 @pytest.fixture(scope="module")
@@ -81,3 +80,21 @@ def test_mock_flight_matches_the_copter_timing(copter_plan_and_missions):
     at_pops = [k for k, v in enumerate(m.path.vertices[: len(flown)]) if v.index in pops]
     assert at_pops
     assert np.abs(flown[at_pops] - predicted[at_pops]).max() <= 1.0
+
+
+def test_predict_times_with_the_copter_law_matches_the_export(copter_plan_and_missions):
+    from mission.export.copter_legs import CopterLegs
+    from mission.export.thinning import predict_times
+
+    plan, missions = copter_plan_and_missions
+    for m in missions:
+        pt = predict_times(m.items, copter=CopterLegs(accel_mps2=2.5))
+        nav = [i for i, it in enumerate(m.items) if i >= 2 and it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME)]
+        if len(nav) != len(m.path.vertices):
+            continue  # a window opening at a hover adds a waypoint: not one to one
+        predicted = np.array([pt.arrival_s[i] for i in nav])
+        exported = np.array([v.arrival_s for v in m.path.vertices])
+        # Geodesic vs local legs and the look-ahead's speeds: a tenth of a second at most.
+        assert np.abs(predicted - exported).max() <= 0.25
+        # Constant-speed timing would be far off (the copter ramps at every stop).
+        assert np.abs(predict_times(m.items).arrival_s[nav] - exported).max() > 1.0
