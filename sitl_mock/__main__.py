@@ -15,40 +15,16 @@ import signal
 import sys
 from types import FrameType
 
+from mission.argtypes import number_arg
 from mission.errors import PlannerError
 from mission.mavlink2 import signing_key
 from mission.protocol import TransferConfig
 from sitl_mock.vehicle import FaultConfig, Vehicle, VehicleConfig
 
 
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a probability, got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {value}")
-    return value
-
-
-def _sysid(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a system id, got {text!r}") from None
-    if not 1 <= value <= 254:
-        raise argparse.ArgumentTypeError(f"a system id is 1..254, got {value}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {value}")
-    return value
+_probability = number_arg(what="a probability", ge=0.0, le=1.0)
+_sysid = number_arg(int, what="a system id", ge=1, le=254)
+_non_negative = number_arg(what="seconds", ge=0.0)
 
 
 def add_link_arguments(parser: argparse.ArgumentParser) -> None:

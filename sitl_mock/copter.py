@@ -21,6 +21,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from mission.argtypes import number_arg
 from mission.errors import PlannerError, ScenarioError
 from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.scenario import Propulsion, default_scenario
@@ -105,25 +106,8 @@ class Copter(Vehicle):
 # --- options -------------------------------------------------------------------------------
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-def _accel(text: str) -> float:
-    """A positive acceleration bound, or inf for none (a plan without an acceleration limit)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
-    if not (value > 0 and not math.isnan(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive number or inf, got {text}")
-    return value
+_positive = number_arg(what="a positive number", gt=0.0)
+_accel = number_arg(what="a positive number or inf", gt=0.0, allow_inf=True)
 
 
 def _home(text: str) -> tuple[float, float, float]:

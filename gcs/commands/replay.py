@@ -9,31 +9,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gcs.replay import DEFAULT_BASE_PORT, ReplayConfig, format_table, replay
+from mission.argtypes import number_arg
 from mission.errors import PlanFileError
 from sitl_mock.validate import Options, failed
 
-from gcs.replay import DEFAULT_BASE_PORT, ReplayConfig, format_table, replay
 
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-def _accel(text: str) -> float:
-    """A positive acceleration bound, or inf for none."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
-    if not value > 0:  # also NaN
-        raise argparse.ArgumentTypeError(f"expected a positive number or inf, got {text}")
-    return value
+_positive = number_arg(what="a positive number", gt=0.0)
+_accel = number_arg(what="a positive number or inf", gt=0.0, allow_inf=True)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

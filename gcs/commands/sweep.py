@@ -12,18 +12,12 @@ import time
 from pathlib import Path
 
 from gcs.sweep import ProgressBar, ResultsFile, RunOutcome, dask_client, submit_runs
+from mission.argtypes import number_arg
 from mission.errors import ScenarioError
 from mission.sweep import STATUS_ERROR, STATUS_INFEASIBLE, STATUS_OK, columns, expand, load_sweep
 
 
-def _workers(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1 worker, got {n}")
-    return n
+_workers = number_arg(int, what="a number of workers", ge=1)
 
 
 def add_cluster_options(p: argparse.ArgumentParser) -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from gcs import params as gcs_params
 from gcs.transfer import DEFAULT_HEARTBEAT_TIMEOUT_S, Job, Outcome, TransferOptions, run_jobs
+from mission.argtypes import number_arg
 from mission.errors import PlanFileError
 from mission.export.waypoints import read_waypoints
 from mission.mavlink2 import signing_key
@@ -28,24 +29,8 @@ PROGRESS_MIN_ITEMS = 100
 PROGRESS_PERIOD_S = 0.5
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {value}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected >= 0, got {value}")
-    return value
+_positive = number_arg(what="seconds", gt=0.0)
+_count = number_arg(int, what="a whole number", ge=0)
 
 
 def add_transfer_arguments(p: argparse.ArgumentParser) -> None:
