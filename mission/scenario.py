@@ -14,7 +14,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,13 @@ SPEC: dict[str, dict[str, _F]] = {
             "float",
             math.inf,
             "maximum horizontal acceleration between slots (inf: none, as the paper; ArduCopter: 2.5)",
+            gt=0,
+            allow_inf=True,
+        ),
+        "max_jerk_mps3": _F(
+            "float",
+            math.inf,
+            "maximum horizontal jerk of the flown missions (inf: none, as the paper; ArduCopter's WPNAV_JERK: 1)",
             gt=0,
             allow_inf=True,
         ),
@@ -130,6 +137,14 @@ SPEC: dict[str, dict[str, _F]] = {
             gt=0,
             hi=1,
         ),
+        "speed_share": _F(
+            "float",
+            1.0,
+            "share of uavs.max_speed_mps the plan flies; a copter (finite max_accel_mps2) uses the rest to "
+            "catch up after its jerk-limited ramps and corners (arducopter: 0.8)",
+            gt=0,
+            hi=1,
+        ),
         "pso_particles": _F("int", 50, "PSO population N_p", lo=2, hi=100_000),
         "pso_iterations": _F("int", 200, "PSO iterations r_max", lo=1, hi=100_000),
         "pso_restarts": _F("int", 4, "independent PSO runs; the best is polished locally", lo=1, hi=1000),
@@ -146,8 +161,9 @@ _SECTION_ORDER = tuple(SPEC)
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
     "arducopter": {
-        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5},
+        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0},
         "time": {"slots": 250},
+        "optimiser": {"speed_share": 0.8},
     },
 }
 
@@ -184,6 +200,7 @@ class Uavs:
     altitude_m: float
     max_speed_mps: float
     max_accel_mps2: float
+    max_jerk_mps3: float
     max_range_m: float
     energy_budget_j: float
     min_separation_m: float
@@ -244,6 +261,7 @@ class Optimiser:
     bcd_iterations: int
     bcd_tolerance: float
     collector_accel_share: float
+    speed_share: float
     pso_particles: int
     pso_iterations: int
     pso_restarts: int
@@ -313,6 +331,23 @@ class Scenario:
         out["sensors"]["positions_m"] = self.sensor_positions_m().tolist()
         out["sensors"]["count"] = self.sensor_count
         return out
+
+    @property
+    def planning_speed_mps(self) -> float:
+        """The speed limit the plan is optimised for: optimiser.speed_share x uavs.max_speed_mps."""
+        return self.optimiser.speed_share * self.uavs.max_speed_mps
+
+    def for_planning(self) -> Scenario:
+        """The scenario the optimisers see: max_speed_mps lowered to planning_speed_mps (and the share
+        set to 1, so applying it twice changes nothing). The plan keeps the scenario as given: the
+        missions may be flown up to max_speed_mps, and the replay checks that limit."""
+        if self.optimiser.speed_share >= 1.0:
+            return self
+        return replace(
+            self,
+            uavs=replace(self.uavs, max_speed_mps=self.planning_speed_mps),
+            optimiser=replace(self.optimiser, speed_share=1.0),
+        )
 
     def with_values(self, **sections: Mapping[str, Any]) -> Scenario:
         """A copy with fields changed, validated like a file: `with_values(time={"slots": 50})`."""

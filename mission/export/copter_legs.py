@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 
@@ -94,24 +94,30 @@ def _change_time_s(dv_mps: float, accel_mps2: float, jerk_mps3: float) -> float:
 
 def braking_speed_mps(distance_m: float, end_mps: float, accel_mps2: float, jerk_mps3: float, top_mps: float) -> float:
     """The highest speed (at most top_mps) from which a jerk-limited slow-down reaches end_mps within
-    distance_m. The profile is symmetric, so it covers (v + end) / 2 times its duration; that grows
-    with v, and a bisection finds the root (30 halvings: micrometres per second)."""
+    distance_m. The profile is symmetric, so it covers (end + dv / 2) times its duration, which
+    grows with dv = v - end; the root is closed-form: with full deceleration reached
+    (dv >= a^2 / j) a quadratic in dv, below it a depressed cubic in sqrt(dv) with one real root
+    (Cardano)."""
     if end_mps <= 0.0:
         return min(speed_for_stop_mps(distance_m, accel_mps2, jerk_mps3), top_mps)
-    lo, hi = 0.0, max(top_mps - end_mps, 0.0)
-
-    def covers(dv: float) -> float:
-        return (end_mps + 0.5 * dv) * _change_time_s(dv, accel_mps2, jerk_mps3)
-
-    if covers(hi) <= distance_m:
-        return end_mps + hi
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if covers(mid) <= distance_m:
-            lo = mid
-        else:
-            hi = mid
-    return end_mps + lo
+    a, j, e = accel_mps2, jerk_mps3, end_mps
+    d = max(distance_m, 0.0)
+    dv_max = max(top_mps - e, 0.0)
+    if (e + 0.5 * dv_max) * _change_time_s(dv_max, a, j) <= d:
+        return e + dv_max
+    knee = a * a / j
+    if (e + 0.5 * knee) * _change_time_s(knee, a, j) <= d:
+        # dv^2 / 2a + dv (a / 2j + e / a) + (e a / j - d) = 0
+        b = a / (2.0 * j) + e / a
+        c = e * a / j - d
+        dv = (-b + math.sqrt(b * b - 2.0 * c / a)) * a
+    else:
+        # (e + x^2 / 2) 2 x / sqrt(j) = d with x = sqrt(dv): x^3 + 2 e x - d sqrt(j) = 0
+        p, q = 2.0 * e, d * math.sqrt(j)
+        r = math.sqrt(q * q / 4.0 + p**3 / 27.0)
+        x = math.cbrt(q / 2.0 + r) + math.cbrt(q / 2.0 - r)
+        dv = x * x
+    return e + min(max(dv, 0.0), dv_max)
 
 
 @dataclass(kw_only=True)
@@ -134,6 +140,9 @@ class CopterLegs:
     _accel: float = field(default=0.0, init=False, repr=False)
     _leg_length_m: float = field(default=0.0, init=False, repr=False)
     _last_remaining_m: float = field(default=-math.inf, init=False, repr=False)
+    # (length, commanded speed) -> leg limit and turn -> corner speed: asked every piece, fixed per leg.
+    _limits: dict[tuple[float, float], float] = field(default_factory=dict, init=False, repr=False, compare=False)
+    _corners: dict[float, float] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def reset(self) -> None:
         self._accel = 0.0
@@ -142,14 +151,20 @@ class CopterLegs:
 
     def _leg_limit(self, leg: LegLike, length_m: float) -> float:
         """A leg's speed: the commanded one, the airframe cap and what its S-curve reaches."""
-        peak = self.leg_speed_factor * leg_peak_mps(length_m, self.accel_mps2, self.jerk_mps3)
-        return min(leg.speed_mps, self.speed_cap_mps, peak)
+        key = (length_m, leg.speed_mps)
+        got = self._limits.get(key)
+        if got is None:
+            peak = self.leg_speed_factor * leg_peak_mps(length_m, self.accel_mps2, self.jerk_mps3)
+            got = self._limits[key] = min(leg.speed_mps, self.speed_cap_mps, peak)
+        return got
 
     def _corner_mps(self, turn_rad: float) -> float:
-        t = abs(turn_rad)
-        if t < 1e-6:
-            return math.inf
-        return math.sqrt(self.accel_mps2 * self.corner_radius_m / math.tan(min(t, math.pi - 1e-3) / 2.0))
+        got = self._corners.get(turn_rad)
+        if got is None:
+            t = abs(turn_rad)
+            got = math.inf if t < 1e-6 else math.sqrt(self.accel_mps2 * self.corner_radius_m / math.tan(min(t, math.pi - 1e-3) / 2.0))
+            self._corners[turn_rad] = got
+        return got
 
     def _current_length_m(self, remaining_m: float) -> float:
         """The current leg's whole length: what remained when it was first seen (a leg is asked
@@ -203,8 +218,34 @@ class CopterLegs:
         return max(v_new, 0.0), a_mean, h
 
 
+class _Rest:
+    """What remains of a leg (a LegLike): cheaper than dataclasses.replace in the inner loop."""
+
+    __slots__ = ("length_m", "speed_mps", "stop_at_end", "turn_rad")
+
+    def __init__(self, length_m: float, leg: LegLike) -> None:
+        self.length_m = length_m
+        self.speed_mps = leg.speed_mps
+        self.stop_at_end = leg.stop_at_end
+        self.turn_rad = leg.turn_rad
+
+
 #: Pieces per leg before the integration gives up on a leg (a crawl that never arrives).
 _MAX_PIECES_PER_LEG = 200_000
+
+
+#: ArduCopter's stock WPNAV_JERK (m/s^3): the copter's jerk when the scenario sets none.
+STOCK_JERK_MPS3 = 1.0
+
+
+def copter_for(max_accel_mps2: float, max_jerk_mps3: float = math.inf) -> CopterLegs | None:
+    """The leg law a scenario's UAVs fly: None without an acceleration limit (the paper's UAV,
+    flown as written), else ArduCopter's at that WPNAV_ACCEL and the scenario's jerk (the stock
+    WPNAV_JERK when it sets none, as the copter keeps it)."""
+    if not math.isfinite(max_accel_mps2):
+        return None
+    jerk = max_jerk_mps3 if math.isfinite(max_jerk_mps3) else STOCK_JERK_MPS3
+    return CopterLegs(accel_mps2=max_accel_mps2, jerk_mps3=jerk)
 
 
 def fly_leg(model: CopterLegs, v_mps: float, leg: CopterLeg, ahead: Sequence[CopterLeg]) -> tuple[float, float]:
@@ -220,7 +261,7 @@ def fly_leg(model: CopterLegs, v_mps: float, leg: CopterLeg, ahead: Sequence[Cop
         pieces += 1
         if pieces > _MAX_PIECES_PER_LEG:
             raise RuntimeError("copter leg model: a leg never ends")
-        path = (replace(leg, length_m=remaining), *ahead)
+        path = (_Rest(remaining, leg), *ahead)
         v1, a, h = model.step(v, path, model.piece_s)
         ds = 0.5 * (v + v1) * h
         if a == 0.0 and model._accel == 0.0 and abs(v1 - v) <= _ON_SPEED_MPS and v1 > 0.0 and ds < remaining:
@@ -228,7 +269,7 @@ def fly_leg(model: CopterLegs, v_mps: float, leg: CopterLeg, ahead: Sequence[Cop
             jump = remaining - ds
             while jump > 4.0 * ds:
                 probe = copy.copy(model)
-                if probe.allowed_mps((replace(leg, length_m=remaining - ds - jump), *ahead)) >= v1 - _ON_SPEED_MPS:
+                if probe.allowed_mps((_Rest(remaining - ds - jump, leg), *ahead)) >= v1 - _ON_SPEED_MPS:
                     break
                 jump *= 0.5
             else:
@@ -286,7 +327,9 @@ def _time_to_cover_s(distance_m: float, v0: float, v1: float, h: float) -> float
 __all__ = [
     "CopterLeg",
     "CopterLegs",
+    "STOCK_JERK_MPS3",
     "braking_speed_mps",
+    "copter_for",
     "fly_leg",
     "fly_legs_s",
     "leg_peak_mps",

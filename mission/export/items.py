@@ -30,6 +30,7 @@ Wake-up commands (UAV 1 only):
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import defaultdict
 from dataclasses import dataclass
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mission.errors import ExportError
-from mission.export.copter_legs import CopterLegs
+from mission.export.copter_legs import copter_for
 from mission.export.copter_timing import POP_HOLD_S, pop_arrivals_s, retime_for_copter
 from mission.export.thinning import (
     LOITER_RESOLUTION_S,
@@ -135,8 +136,8 @@ def build_missions(
         pops.append(s.pop.slot)
     # Never command faster than the scenario allows or than the plan itself flies.
     cap = max(plan.scenario.uavs.max_speed_mps, max(u.max_speed_mps for u in plan.uavs))
-    accel = plan.scenario.uavs.max_accel_mps2
-    copter = math.isfinite(accel)
+    copter_model = copter_for(plan.scenario.uavs.max_accel_mps2, plan.scenario.uavs.max_jerk_mps3)
+    copter = copter_model is not None
     jobs = []
     for n, uav in enumerate(plan.uavs):
         collector = n == 0
@@ -167,7 +168,7 @@ def build_missions(
 
         def retimed() -> list[ThinnedPath]:
             return [
-                retime_for_copter(p, times, pops, model=CopterLegs(accel_mps2=accel), min_speed_mps=MIN_COMMAND_SPEED_MPS,
+                retime_for_copter(p, times, pops, model=copy.copy(copter_model), min_speed_mps=MIN_COMMAND_SPEED_MPS,
                                   command_cap_mps=cap, pop_hold_s=pop_hold_s, pop_depart_s=depart)
                 for p in paths
             ]

@@ -23,8 +23,10 @@ What goes in a UAV's file (ArduCopter 4.5 to 4.7-dev names and units, the firmwa
 Not written, on the SITL evidence: WPNAV_SPEED_UP/DN and LAND_SPEED (take-off and landing are
 outside the plan's timed span, which starts with every UAV at altitude, so the stock rates only
 move the synchronised start, which the GCS waits for), WPNAV_RADIUS (waypoints are passed through;
-arrival is measured within 2 m, the stock radius), WPNAV_JERK (the scenario has no jerk limit yet;
-the stock 1 m/s^3 is what the SITL flights used).
+arrival is measured within 2 m, the stock radius).
+- WPNAV_JERK (m/s^3, float, range 1-20) from `uavs.max_jerk_mps3` when finite: the exporter
+  times every leg with that jerk, so the copter must fly it (the stock 1 m/s^3 when unset, as in
+  the SITL flights).
 
 Firmware from 2026 on renamed ANGLE_MAX to ATC_ANGLE_MAX in degrees (ArduPilot PR 31978, with a
 parameter conversion); the file says so in a comment, and such a vehicle rejects ANGLE_MAX as
@@ -53,6 +55,8 @@ WPNAV_SPEED_MIN_CMS = 10.0
 WPNAV_SPEED_MAX_CMS = 2000.0
 WPNAV_ACCEL_MIN_CMSS = 50.0
 WPNAV_ACCEL_MAX_CMSS = 500.0
+WPNAV_JERK_MIN_MPS3 = 1.0
+WPNAV_JERK_MAX_MPS3 = 20.0
 ANGLE_MAX_STOCK_CDEG = 3000  # AC_ATTITUDE_CONTROL_ANGLE_MAX_DEFAULT, 30 degrees
 ANGLE_MAX_MIN_CDEG = 1000
 ANGLE_MAX_MAX_CDEG = 8000  # AC_ATTITUDE_CONTROL_ANGLE_LIMIT_MAX, 80 degrees
@@ -62,6 +66,7 @@ ANGLE_MAX_MAX_CDEG = 8000  # AC_ATTITUDE_CONTROL_ANGLE_LIMIT_MAX, 80 degrees
 PARAM_TYPES: dict[str, int] = {
     "WPNAV_SPEED": mavlink.MAV_PARAM_TYPE_REAL32,
     "WPNAV_ACCEL": mavlink.MAV_PARAM_TYPE_REAL32,
+    "WPNAV_JERK": mavlink.MAV_PARAM_TYPE_REAL32,
     "ANGLE_MAX": mavlink.MAV_PARAM_TYPE_INT16,
 }
 
@@ -179,10 +184,14 @@ def _ceil(value: float) -> int:
 
 def mission_params(mission: UavMission, scenario: Scenario) -> ParamSet:
     """The parameters `mission` needs on its copter, and warnings for what cannot be set."""
-    return params_for_items(mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2)
+    return params_for_items(
+        mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2, max_jerk_mps3=scenario.uavs.max_jerk_mps3
+    )
 
 
-def params_for_items(uav_id: int, items: Sequence[MissionItem], *, max_accel_mps2: float) -> ParamSet:
+def params_for_items(
+    uav_id: int, items: Sequence[MissionItem], *, max_accel_mps2: float, max_jerk_mps3: float = math.inf
+) -> ParamSet:
     """mission_params on the items alone (uav_id names the UAV in warnings)."""
     uav = uav_id
     legs = speed_legs(uav, items)
@@ -215,6 +224,18 @@ def params_for_items(uav_id: int, items: Sequence[MissionItem], *, max_accel_mps
             why += f"; outside the 0.5-5 m/s^2 range, written as {kept / 100:g}"
             accel_cmss = kept
         params.append(Parameter(name="WPNAV_ACCEL", value=float(accel_cmss), param_type=PARAM_TYPES["WPNAV_ACCEL"], reason=why))
+
+    jerk = max_jerk_mps3
+    if math.isfinite(jerk):
+        why = f"the jerk the exporter timed every leg with, uavs.max_jerk_mps3 = {jerk:g} m/s^3"
+        if not WPNAV_JERK_MIN_MPS3 <= jerk <= WPNAV_JERK_MAX_MPS3:
+            kept = min(max(jerk, WPNAV_JERK_MIN_MPS3), WPNAV_JERK_MAX_MPS3)
+            warnings.append(
+                ParamWarning(uav_id=uav, parameter="WPNAV_JERK", limit=f"WPNAV_JERK's range of 1-20 m/s^3 (plan: {jerk:g} m/s^3)", legs=legs)
+            )
+            why += f"; outside the 1-20 m/s^3 range, written as {kept:g}"
+            jerk = kept
+        params.append(Parameter(name="WPNAV_JERK", value=float(round(jerk, 6)), param_type=PARAM_TYPES["WPNAV_JERK"], reason=why))
 
     if fastest is not None:
         lean = lean_for_speed_deg(fastest)

@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from mission.errors import PlanFileError
-from mission.export.copter_legs import CopterLegs
+from mission.export.copter_legs import copter_for
 from mission.export.items import UavMission
 from mission.export.thinning import predict_times
 from mission.geo import LocalFrame
@@ -55,9 +54,8 @@ class WakeupRow:
 
 def wakeup_rows(plan: Plan, uav1: UavMission) -> list[WakeupRow]:
     frame = LocalFrame.at(plan.scenario.area.home)
-    accel = plan.scenario.uavs.max_accel_mps2
     # A copter (finite acceleration limit) is timed with ArduCopter's leg law, as it was exported.
-    copter = CopterLegs(accel_mps2=accel) if math.isfinite(accel) else None
+    copter = copter_for(plan.scenario.uavs.max_accel_mps2, plan.scenario.uavs.max_jerk_mps3)
     fired = predict_times(uav1.items, copter=copter).depart_s
     sensors = {s.id: s for s in plan.sensors}
     rows = []

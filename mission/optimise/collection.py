@@ -455,13 +455,19 @@ def min_energy_j(scenario: Scenario) -> float:
 
 def check_feasible(scenario: Scenario) -> None:
     """Raise InfeasibleError naming the constraint that no trajectory of UAV 1 can meet."""
+    share_note = (
+        f" (optimiser.speed_share {scenario.optimiser.speed_share:g} of uavs.max_speed_mps)"
+        if scenario.optimiser.speed_share < 1.0
+        else ""
+    )
+    scenario = scenario.for_planning()
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
     d = float(np.linalg.norm(end - start))
     reach = scenario.uavs.max_speed_mps * scenario.time.duration_s
     if d > reach * (1 + 1e-12):
         raise InfeasibleError(
-            f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s x "
+            f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s{share_note} x "
             f"{scenario.time.duration_s:g} s = {reach:.1f} m; raise uavs.max_speed_mps or the time slots"
         )
     a = collector_accel_mps2(scenario)
@@ -472,7 +478,7 @@ def check_feasible(scenario: Scenario) -> None:
             raise InfeasibleError(
                 f"acceleration: from rest to rest within {t_total:g} s at {a:g} m/s^2 (UAV 1's share of "
                 f"uavs.max_accel_mps2) and "
-                f"V_max = {vmax:g} m/s a UAV covers {reach_a:.1f} m, less than the start-to-end {d:.1f} m; "
+                f"V_max = {vmax:g} m/s{share_note} a UAV covers {reach_a:.1f} m, less than the start-to-end {d:.1f} m; "
                 f"raise the acceleration, the speed or the time slots"
             )
     e_min = min_energy_j(scenario)
@@ -671,8 +677,10 @@ def _run_bcd(
 def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, rebuild: bool = False) -> CollectionResult:
     """Sub-problem 1: UAV 1 trajectory and binary schedule maximising the minimum worst-case data.
 
-    Raises InfeasibleError when start-end distance, energy or I_min cannot be met."""
+    Raises InfeasibleError when start-end distance, energy or I_min cannot be met. The speed limit
+    is the scenario's planning speed (Scenario.for_planning)."""
     check_feasible(scenario)
+    scenario = scenario.for_planning()
     tau, pr = scenario.time.slot_s, scenario.propulsion
     unit_bits = scenario.radio.bandwidth_hz * tau
     start = np.asarray(scenario.uavs.start_m, float)

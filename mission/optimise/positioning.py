@@ -1171,7 +1171,9 @@ def solve_positioning(
 ) -> PositioningResult:
     """Sub-problem 2: POPs and every auxiliary UAV's trajectory for UAV 1's trajectory
     uav1_positions_m (W + 1, 2). Raises InfeasibleError naming the constraint when no plan
-    within every limit is found."""
+    within every limit is found. The speed limit is the scenario's planning speed
+    (Scenario.for_planning)."""
+    scenario = scenario.for_planning()
     u1 = np.asarray(uav1_positions_m, dtype=float)
     w = scenario.time.slots
     if u1.shape != (w + 1, 2) or not np.all(np.isfinite(u1)):

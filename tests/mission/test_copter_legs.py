@@ -1,10 +1,15 @@
 """mission.export.copter_legs: the pure ArduCopter leg timing (the law sitl_mock flies)."""
 
+import math
+
 import pytest
 
 from mission.export.copter_legs import (
+    STOCK_JERK_MPS3,
     CopterLeg,
     CopterLegs,
+    braking_speed_mps,
+    copter_for,
     fly_legs_s,
     leg_peak_mps,
     speed_for_stop_mps,
@@ -55,3 +60,24 @@ def test_same_law_as_the_mock():
     from sitl_mock.arducopter import ArduCopterLegModel
 
     assert issubclass(ArduCopterLegModel, CopterLegs)
+
+
+@pytest.mark.parametrize("end_mps", [0.5, 3.0, 8.0])
+def test_braking_speed_by_hand(end_mps):
+    # From v to e the symmetric S profile covers (v + e) / 2 times its duration: dv / a + a / j
+    # with full deceleration, 2 sqrt(dv / j) without. Check the closed form against that.
+    a, j = 2.5, 1.0
+    for dv in (0.5, 3.0, 6.25, 9.0):
+        dur = dv / a + a / j if dv >= a * a / j else 2.0 * (dv / j) ** 0.5
+        d = (end_mps + 0.5 * dv) * dur
+        assert braking_speed_mps(d, end_mps, a, j, 100.0) == pytest.approx(end_mps + dv, rel=1e-9)
+    # Capped at the top speed; no distance, no gain.
+    assert braking_speed_mps(1e4, end_mps, a, j, 12.0) == 12.0
+    assert braking_speed_mps(0.0, end_mps, a, j, 12.0) == pytest.approx(end_mps)
+
+
+def test_copter_for_scenario_limits():
+    assert copter_for(math.inf) is None  # the paper's UAV: flown as written
+    m = copter_for(2.5)
+    assert m is not None and m.accel_mps2 == 2.5 and m.jerk_mps3 == STOCK_JERK_MPS3
+    assert copter_for(3.0, 2.0).jerk_mps3 == 2.0

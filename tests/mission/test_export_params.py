@@ -96,13 +96,21 @@ def test_paper_speed_30_mps_warns_naming_the_legs_and_caps_wpnav_speed() -> None
 
 def test_arducopter_preset_at_10_mps_needs_no_more_lean_and_warns_nothing() -> None:
     ac = default_scenario("arducopter")
-    assert ac.uavs.max_speed_mps == 10.0 and ac.uavs.max_accel_mps2 == 2.5
-    ps = params_for_items(1, items_at({2: 10.0, 4: 6.5}), max_accel_mps2=ac.uavs.max_accel_mps2)
+    assert ac.uavs.max_speed_mps == 10.0 and ac.uavs.max_accel_mps2 == 2.5 and ac.uavs.max_jerk_mps3 == 1.0
+    ps = params_for_items(1, items_at({2: 10.0, 4: 6.5}), max_accel_mps2=ac.uavs.max_accel_mps2, max_jerk_mps3=ac.uavs.max_jerk_mps3)
     # 10 m/s needs 28.9 degrees (tan = (3.452 + 1.957) / 9.807 = 0.5516), under the stock 30
     assert lean_for_speed_deg(10.0) == pytest.approx(28.88, abs=0.01)
-    assert ps.values() == {"WPNAV_SPEED": 1000.0, "WPNAV_ACCEL": 250.0}
+    assert ps.values() == {"WPNAV_SPEED": 1000.0, "WPNAV_ACCEL": 250.0, "WPNAV_JERK": 1.0}
     assert ps.warnings == ()
-    assert {p.name: p.param_type for p in ps.params} == {n: PARAM_TYPES[n] for n in ("WPNAV_SPEED", "WPNAV_ACCEL")}
+    assert {p.name: p.param_type for p in ps.params} == {n: PARAM_TYPES[n] for n in ("WPNAV_SPEED", "WPNAV_ACCEL", "WPNAV_JERK")}
+
+
+def test_jerk_outside_wpnav_jerk_range_warns_and_is_clamped() -> None:
+    ps = params_for_items(1, items_at({2: 8.0}), max_accel_mps2=2.5, max_jerk_mps3=0.5)
+    assert ps.values()["WPNAV_JERK"] == 1.0
+    assert [w.parameter for w in ps.warnings] == ["WPNAV_JERK"]
+    # No jerk limit in the scenario: the copter keeps its own, nothing written.
+    assert "WPNAV_JERK" not in params_for_items(1, items_at({2: 8.0}), max_accel_mps2=2.5).values()
 
 
 def test_lean_beyond_80_degrees_and_acceleration_out_of_range_warn() -> None:
