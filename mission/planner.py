@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 
+from mission.errors import InfeasibleError
+from mission.export.copter_legs import STOCK_JERK_MPS3
+from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
+from mission.optimise.holds import warp_for_holds
 from mission.optimise.positioning import PositioningResult, solve_positioning
-from mission.plan import Plan, SensorPlan, UavPlan
-from mission.progress import ProgressCallback, no_progress
+from mission.plan import Plan, Pop, SensorPlan, UavPlan
+from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
 
@@ -85,10 +92,142 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         )
         for j in range(est.shape[0])
     )
-    return Plan(
+    plan = Plan(
         scenario=scenario,
         uavs=uavs,
         sensor_per_slot=col.sensor_per_slot,
         sensors=sensors,
         summary={**collection_summary(col), **(positioning_summary(pos) if pos is not None else {})},
     )
+    if math.isfinite(scenario.uavs.max_accel_mps2):
+        plan = merge_short_windows(plan, COPTER_MIN_WINDOW_SLOTS)
+    if scenario.positioning.pop_hold_s > 0 and pos is not None:
+        plan = add_pop_holds(plan, progress=progress)
+    return plan
+
+
+#: A copter needs a waypoint at every window start (the wake-up fires there) and crawls on short
+#: legs, so its plan serves every sensor for at least this many slots at a time.
+COPTER_MIN_WINDOW_SLOTS = 5
+
+
+def _sensor_data_bits(plan: Plan, schedule: np.ndarray) -> np.ndarray:
+    rates = worst_case_rates_bps(plan.scenario, plan.uavs[0].positions_m[1:])  # (M, W)
+    return np.array([plan.slot_s * rates[j, schedule == j + 1].sum() for j in range(rates.shape[0])])
+
+
+def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
+    """The schedule without windows shorter than min_slots: the max-min rounding interleaves a
+    few single slots where two sensors' rates cross, and each is a wake-up (a waypoint, a short
+    leg) for a copter. Each short window goes to a neighbour, whichever leaves the larger
+    minimum data, shortest first; a merge that would drop any sensor below
+    sensors.min_data_bits is not made."""
+    sched = np.asarray(plan.sensor_per_slot).copy()
+    need = plan.scenario.sensors.min_data_bits
+    tried: set[tuple[int, int]] = set()
+    while True:
+        windows = [w for w in plan_windows(sched) if w[2] - w[1] + 1 < min_slots and (w[1], w[2]) not in tried]
+        if not windows:
+            break
+        m, a, b = min(windows, key=lambda w: w[2] - w[1])
+        tried.add((a, b))
+        options = []
+        for nb in (a - 1, b + 1):
+            if 0 <= nb < sched.size and sched[nb] != 0 and sched[nb] != m:
+                cand = sched.copy()
+                cand[a : b + 1] = sched[nb]
+                if (cand == m).any() or m == 0:  # never drop a sensor's last slots
+                    data = _sensor_data_bits(plan, cand)
+                    if data.min() >= need:
+                        options.append((float(data.min()), cand))
+        if options:
+            sched = max(options, key=lambda o: o[0])[1]
+            tried.clear()
+    if np.array_equal(sched, plan.sensor_per_slot):
+        return plan
+    data = _sensor_data_bits(plan, sched)
+    sensors = tuple(replace(s, data_bits=float(data[j])) for j, s in enumerate(plan.sensors))
+    summary = {**plan.summary, "min_data_bits_before_window_merge": plan.summary.get("min_data_bits"), "min_data_bits": float(data.min())}
+    return replace(plan, sensor_per_slot=sched, sensors=sensors, summary=summary)
+
+
+def plan_windows(schedule: np.ndarray) -> list[tuple[int, int, int]]:
+    """(sensor, first slot index, last slot index) of every run of one sensor (0-based slots)."""
+    out = []
+    w = 0
+    while w < schedule.size:
+        end = w
+        while end + 1 < schedule.size and schedule[end + 1] == schedule[w]:
+            end += 1
+        if schedule[w] != 0:
+            out.append((int(schedule[w]), w, end))
+        w = end + 1
+    return out
+
+
+def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Plan:
+    """The plan re-timed so every UAV holds positioning.pop_hold_s at each POP
+    (mission.optimise.holds): paths, schedule and POP times warped, data, energy and speeds
+    recomputed. Raises InfeasibleError when the holds cannot be won back within the limits."""
+    sc = plan.scenario
+    pops = [s.pop for s in plan.sensors if s.pop is not None]
+    if not pops:
+        return plan
+    progress(Progress(stage="holds", step=0, total=1, message=f"re-timing for {sc.positioning.pop_hold_s:g} s holds at {len(pops)} POPs"))
+    accel = sc.uavs.max_accel_mps2
+    jerk = sc.uavs.max_jerk_mps3 if math.isfinite(sc.uavs.max_jerk_mps3) else (STOCK_JERK_MPS3 if math.isfinite(accel) else math.inf)
+    warp = warp_for_holds(
+        plan.positions_m(),
+        plan.sensor_per_slot,
+        [p.slot for p in pops],
+        slot_s=plan.slot_s,
+        hold_s=sc.positioning.pop_hold_s,
+        max_speed_mps=sc.uavs.max_speed_mps,
+        accel_mps2=accel if math.isfinite(accel) else 1e9,
+        jerk_mps3=jerk,
+    )
+    new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
+    tau = plan.slot_s
+    rates = worst_case_rates_bps(sc, warp.positions_m[0, 1:])  # (M, W)
+    sched = np.asarray(warp.sensor_per_slot)
+    data = np.array([tau * rates[j, sched == j + 1].sum() for j in range(rates.shape[0])])
+    if data.min() < sc.sensors.min_data_bits:
+        j = int(np.argmin(data))
+        raise InfeasibleError(
+            f"POP holds: after re-timing for the holds sensor {j + 1} uploads {data[j] / 1e6:.3f} Mbit < "
+            f"sensors.min_data_bits {sc.sensors.min_data_bits / 1e6:g} Mbit; lower positioning.pop_hold_s"
+        )
+    energy = trajectory_energy_j(warp.positions_m, tau, sc.propulsion)
+    speed = slot_speeds_mps(warp.positions_m, tau).max(axis=1)
+    uavs = tuple(
+        replace(u, positions_m=warp.positions_m[n], energy_j=float(energy[n]), max_speed_mps=float(speed[n]))
+        for n, u in enumerate(plan.uavs)
+    )
+    if (energy > sc.uavs.energy_budget_j).any():
+        n = int(np.argmax(energy - sc.uavs.energy_budget_j))
+        raise InfeasibleError(
+            f"POP holds: after re-timing UAV {n + 1} needs {energy[n] / 1e3:.2f} kJ > uavs.energy_budget_j "
+            f"{sc.uavs.energy_budget_j / 1e3:.2f} kJ; lower positioning.pop_hold_s"
+        )
+    sensors = tuple(
+        replace(
+            s,
+            data_bits=float(data[j]),
+            pop=None if s.pop is None else Pop(slot=new_slot[s.pop.slot], t_s=new_slot[s.pop.slot] * tau, positions_m=s.pop.positions_m),
+        )
+        for j, s in enumerate(plan.sensors)
+    )
+    summary = dict(plan.summary)
+    summary.update(
+        {
+            "min_data_bits_before_holds": summary.get("min_data_bits"),
+            "min_data_bits": float(data.min()),
+            "uav1_energy_j": float(energy[0]),
+            "uav1_energy_slack_j": float(sc.uavs.energy_budget_j - energy[0]),
+            "uav1_max_speed_mps": float(speed[0]),
+            "pop_hold_s": warp.hold_s,
+            "pop_hold_speed_levels_mps": [float(r) for r in warp.rates],
+        }
+    )
+    progress(Progress(stage="holds", step=1, total=1, message=f"holds added; top speed {warp.max_speed_mps:.2f} m/s"))
+    return replace(plan, uavs=uavs, sensor_per_slot=sched, sensors=sensors, summary=summary)

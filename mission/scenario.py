@@ -115,6 +115,13 @@ SPEC: dict[str, dict[str, _F]] = {
     },
     "positioning": {
         "range_noise_std_m": _F("float", 1.0, "std sigma of each range difference r_n - r_1", gt=0),
+        "pop_hold_s": _F(
+            "float",
+            0.0,
+            "every UAV holds this long (whole slots) at each POP, the plan re-timed around the holds "
+            "(0: pass through, as the paper; arducopter: 2, so copters meet at the POPs)",
+            lo=0,
+        ),
     },
     "propulsion": {
         # Zeng, Xu, Zhang 2019, "Energy minimization for wireless communication with rotary-wing UAV".
@@ -163,7 +170,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "arducopter": {
         "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0},
         "time": {"slots": 250},
-        "optimiser": {"speed_share": 0.8},
+        "optimiser": {"speed_share": 0.7},
+        "positioning": {"pop_hold_s": 2.0},
     },
 }
 
@@ -242,6 +250,7 @@ class Sensors:
 @dataclass(frozen=True, kw_only=True)
 class Positioning:
     range_noise_std_m: float
+    pop_hold_s: float
 
 
 @dataclass(frozen=True, kw_only=True)

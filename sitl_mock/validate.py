@@ -9,7 +9,8 @@ launch point).
 The checks, and what each measures (name, subject, value, limit):
 
 - timing      per UAV: largest |arrival - planned| over its kept waypoints, and per POP: the
-              largest over the UAVs. A mission item is tied to the plan's slot boundary it sits on
+              largest over the UAVs of how far in time each was from being at its POP (within
+              match_radius_m) at the POP time: 0 when it was there (passing, or holding). A mission item is tied to the plan's slot boundary it sits on
               (`match_waypoints`); an item that sits on none fails the check (the mission is not
               the plan's). Limit: `timing_tolerance_s` (1 s).
 - speed       per UAV: largest horizontal ground speed between mission start and arrival at
@@ -226,6 +227,33 @@ class ItemMatch:
     distance_m: float  # to the matched (or nearest) planned point
 
 
+#: How far around a POP's time the track is searched for the UAV at its POP (s), and the step.
+_PRESENCE_WINDOW_S = 60.0
+_PRESENCE_STEP_S = 0.02
+
+
+def presence_error_s(f: FlownUav, point_m: np.ndarray, t_s: float, radius_m: float) -> float | None:
+    """How far in time the UAV was from being at point_m (within radius_m) at t_s: 0 when it was
+    there then (passing, or holding: a copter reaches its POP early and holds), + when it got
+    there later, - when it had left earlier; None when it was never there within a minute."""
+    t = np.arange(t_s - _PRESENCE_WINDOW_S, t_s + _PRESENCE_WINDOW_S + _PRESENCE_STEP_S / 2, _PRESENCE_STEP_S)
+    t = np.unique(np.concatenate([t, [t_s], f.t_s[(f.t_s >= t[0]) & (f.t_s <= t[-1])]]))
+    inside = np.linalg.norm(f.position_at(t) - np.asarray(point_m, float), axis=1) <= radius_m
+    at = int(np.searchsorted(t, t_s))
+    if inside[at]:
+        return 0.0
+    if not inside.any():
+        return None
+    later = np.flatnonzero(inside[at:])
+    earlier = np.flatnonzero(inside[:at])
+    cands = []
+    if later.size:
+        cands.append(float(t[at + later[0]] - t_s))
+    if earlier.size:
+        cands.append(float(t[earlier[-1]] - t_s))
+    return min(cands, key=abs)
+
+
 def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: float, frame: Frame, *, radius_m: float = 1.0) -> list[ItemMatch]:
     """Tie every positional item (waypoint, loiter, land) to the slot boundary it sits on.
 
@@ -340,17 +368,19 @@ def validate(
             continue
         errs_pop = []
         absent = []
-        for u in plan.uavs:
-            e = boundary_time[u.id].get(s.pop.slot)
+        for n, (u, f) in enumerate(zip(plan.uavs, uavs)):
+            e = presence_error_s(f, s.pop.positions_m[n], s.pop.t_s, options.match_radius_m)
             if e is None:
                 absent.append(u.id)
             else:
                 errs_pop.append((abs(e), u.id, e))
         if absent:
-            checks.append(_upper("timing", f"POP of sensor {s.id}", None, options.timing_tolerance_s, "s", f"no waypoint of uav {', '.join(map(str, absent))} at the POP (slot boundary {s.pop.slot})"))
+            checks.append(_upper("timing", f"POP of sensor {s.id}", None, options.timing_tolerance_s, "s",
+                                 f"uav {', '.join(map(str, absent))} never within {options.match_radius_m:g} m of its POP near t = {s.pop.t_s:g} s"))
         else:
             a, uid, e = max(errs_pop)
-            checks.append(_upper("timing", f"POP of sensor {s.id}", a, options.timing_tolerance_s, "s", f"uav {uid} {e:+.2f} s at t = {s.pop.t_s:g} s"))
+            checks.append(_upper("timing", f"POP of sensor {s.id}", a, options.timing_tolerance_s, "s",
+                                 f"uav {uid} {e:+.2f} s from being at its POP at t = {s.pop.t_s:g} s"))
 
     # speed and energy over the mission period: start to arrival at the landing point.
     for u, f in zip(plan.uavs, uavs):

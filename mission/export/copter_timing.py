@@ -32,6 +32,10 @@ from mission.export.thinning import (
 
 #: Default early arrival (and hold) at a POP (s): whole seconds, as ArduCopter stores holds.
 POP_HOLD_S = 2.0
+#: Early arrival aimed at for a hover of the plan (s): its hold is then that much longer.
+HOVER_EARLY_S = 1.0
+#: How much earlier than the plan a copter leaves a hover (s), see retime_for_copter.
+HOVER_LEAD_S = 1.0
 #: Most trials of a leg's speed.
 _ITERATIONS = 6
 
@@ -75,8 +79,13 @@ def retime_for_copter(
         return hold_at[k] or k == last
 
     def target(k: int) -> float:
+        # Early into every hold: it absorbs the earliness, so a slow leg later costs nothing.
         t = float(times_s[verts[k].index])
-        return t - pop_hold_s if hold_at[k] and not verts[k].is_hover else t
+        if hold_at[k] and not verts[k].is_hover:
+            return t - pop_hold_s
+        if verts[k].is_hover and k != last:
+            return min(t, float(times_s[verts[k].depart_index]) - LOITER_RESOLUTION_S) - HOVER_EARLY_S
+        return t
 
     def leg(k: int, speed: float) -> CopterLeg:
         length = float(np.linalg.norm(pos[k] - pos[k - 1]))
@@ -159,7 +168,11 @@ def retime_for_copter(
                 max_time = max(max_time, abs(depart - leave))
             elif hold_at[k]:
                 end_t = float(times_s[vk.depart_index])
-                hold = max(LOITER_RESOLUTION_S, round((end_t - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
+                # Leave a little before the plan does: a jerk-limited start moves j t^3 / 6 (0.17 m
+                # in the first second at 1 m/s^3), so the copter is still at the point when the
+                # plan leaves it, and the slow first leg out of a stop costs less.
+                lead = HOVER_LEAD_S if k != last else 0.0
+                hold = max(LOITER_RESOLUTION_S, round((end_t - lead - arrival) / LOITER_RESOLUTION_S) * LOITER_RESOLUTION_S)
                 depart = arrival + hold
                 max_time = max(max_time, abs(depart - end_t))
             else:

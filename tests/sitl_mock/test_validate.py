@@ -220,9 +220,35 @@ def test_an_item_on_no_planned_point_fails_timing_with_the_measured_value() -> N
     checks = run(replace(f, mission=tuple(moved)))
     (t,) = [c for c in checks if (c.name, c.subject) == ("timing", "uav 2")]
     assert not t.passed and t.value == pytest.approx(0.0) and "from every planned point" in t.detail
-    # the POP at boundary 5 has no waypoint of UAV 2 any more
+    # The POP is judged on the track, which still passes it on time.
     (pop,) = [c for c in checks if (c.name, c.subject) == ("timing", "POP of sensor 1")]
-    assert not pop.passed and pop.value is None and "uav 2" in pop.detail
+    assert pop.passed and pop.value == pytest.approx(0.0)
+
+
+def test_pop_timing_is_how_far_in_time_the_uav_was_from_its_pop() -> None:
+    # UAV 2 flies the plan 2.5 s late at 10 m/s: it is within the 1 m radius of its POP from
+    # 0.1 s before passing it, so 2.4 s after the POP time (+).
+    checks = run(perfect(2, late_s=2.5))
+    (pop,) = [c for c in checks if (c.name, c.subject) == ("timing", "POP of sensor 1")]
+    assert not pop.passed and pop.value == pytest.approx(2.4, abs=0.03) and "uav 2 +2.4" in pop.detail
+    # Early by 0.6 s: it had left the 1 m radius 0.5 s before (-), within the 1 s tolerance.
+    (pop,) = [c for c in run(perfect(2, late_s=-0.6)) if (c.name, c.subject) == ("timing", "POP of sensor 1")]
+    assert pop.passed and pop.value == pytest.approx(0.5, abs=0.03) and "uav 2 -0.5" in pop.detail
+    # Displaced 45 m for the whole flight: never at the POP.
+    (pop,) = [c for c in run(perfect(2, shift=np.array([0.0, 45.0]))) if (c.name, c.subject) == ("timing", "POP of sensor 1")]
+    assert not pop.passed and pop.value is None and "uav 2 never within" in pop.detail
+
+
+def test_a_uav_holding_at_its_pop_through_the_pop_time_is_on_time() -> None:
+    # UAV 3 reaches its POP 3 s early and holds there until 1 s after the POP time.
+    pop = next(s.pop for s in PLAN.sensors if s.pop is not None)
+    f = perfect(3)
+    at = f.position_at(f.t_s)
+    hold = (f.t_s >= pop.t_s - 3.0) & (f.t_s <= pop.t_s + 1.0)
+    at[hold] = pop.positions_m[2]
+    checks = run(replace(f, xy_m=at))
+    (c,) = [c for c in checks if (c.name, c.subject) == ("timing", f"POP of sensor {next(s.id for s in PLAN.sensors if s.pop is not None)}")]
+    assert c.passed and c.value == 0.0
 
 
 def test_the_flown_track_has_its_exact_corners_not_only_the_10_hz_samples(tmp_path) -> None:

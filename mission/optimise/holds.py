@@ -1,0 +1,298 @@
+"""Holds at the POPs: every UAV at rest at its POP for a while, by one time warp of all paths.
+
+TDoA needs all UAVs at their POPs at one moment. A copter cannot be put somewhere at a given
+instant to better than a second or so (jerk-limited ramps, slow legs), so the exported missions
+reach each POP early and hold there until the common POP time (issue 8). If the plan itself does
+not stop there, every copter is out of step with it around each POP: a stop from 8 m/s and the
+start again cost about 6 s, which is 50 m of the plan at cruise, and the range and separation
+the plan keeps between the UAVs are then lost. So the plan gets the holds.
+
+The holds are added by re-timing, not re-planning: the paths' geometry (hence the CRLB at every
+POP, the range and separation between UAVs at corresponding moments) is kept, and the clock along
+them is warped, the same warp for every UAV. New time t maps to plan time s(t) with a rate
+r(t) = ds/dt: zero during each hold, a jerk-limited S-curve down to it and up from it (the
+UAVs' speed is r times their planned one, so this is a copter's stop), and a constant rate above
+1 between the holds that wins the time back; s(0) = 0 and s(T) = T, so the mission period is
+unchanged. The rate above 1 is what optimiser.speed_share < 1 leaves room for: the speed becomes
+r times the planned one, and the warp is refused (InfeasibleError) when that passes
+uavs.max_speed_mps. The POP moment is the end of its hold: the UAVs arrive `hold_s` before it.
+
+The schedule is warped with the paths (new slot -> the plan slot at its middle, so windows stay
+contiguous), and the data each sensor uploads is recomputed on the new slots; accelerations grow
+by up to r^2 between the holds (reported, not bounded: the copter's own limit then applies).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.errors import InfeasibleError
+
+#: Fine time step of the warp's integration (s).
+_DT_S = 0.01
+#: The ramps use this share of the acceleration and jerk limits, so a copter (which stops at the
+#: full limits) can follow them.
+RAMP_SHARE = 0.9
+
+
+@dataclass(frozen=True, kw_only=True)
+class HoldWarp:
+    """The result: new positions (N, W + 1, 2), new schedule (W,), new POP boundaries (K,) (the
+    ends of the holds, in the order of `pop_slots`), each segment's speed level (m/s: no UAV
+    faster between the holds), and the largest planned speed after the warp (m/s)."""
+
+    positions_m: np.ndarray
+    sensor_per_slot: np.ndarray
+    pop_slots: np.ndarray
+    rates: np.ndarray
+    max_speed_mps: float
+    hold_s: float
+    plan_time_s: np.ndarray  # (W + 1,) plan time s(t) at every new boundary
+
+
+def scurve_fraction(t_s: np.ndarray, duration_s: float, jerk_phase_s: float) -> np.ndarray:
+    """Fraction of a jerk-limited speed change done at time t_s of it: jerk phases of
+    jerk_phase_s at both ends (none when 0), constant acceleration between, symmetric."""
+    t = np.clip(np.asarray(t_s, float), 0.0, duration_s)
+    if duration_s <= 0.0:
+        return np.ones_like(t)
+    t1 = min(jerk_phase_s, duration_s / 2.0)
+    # Speed of a profile with unit jerk phases: j t^2 / 2, then linear, then the mirror.
+    acc = 1.0  # peak acceleration, per unit jerk time
+    def up(x: np.ndarray) -> np.ndarray:
+        x = np.minimum(x, duration_s / 2.0)
+        if t1 <= 0.0:
+            return acc * x
+        return np.where(x < t1, acc * x * x / (2.0 * t1), acc * (t1 / 2.0 + (x - t1)))
+    half = up(np.asarray(duration_s / 2.0))
+    total = 2.0 * half
+    out = np.where(t <= duration_s / 2.0, up(t), total - up(duration_s - t))
+    return out / total
+
+
+def ramp_duration_s(dv_mps: float, accel_mps2: float, jerk_mps3: float) -> tuple[float, float]:
+    """(duration, jerk phase) of a jerk-limited speed change of dv_mps (from and to zero acceleration)."""
+    if dv_mps <= 0.0:
+        return 0.0, 0.0
+    if math.isinf(jerk_mps3):
+        return dv_mps / accel_mps2, 0.0
+    if dv_mps >= accel_mps2 * accel_mps2 / jerk_mps3:
+        return dv_mps / accel_mps2 + accel_mps2 / jerk_mps3, accel_mps2 / jerk_mps3
+    t1 = math.sqrt(dv_mps / jerk_mps3)
+    return 2.0 * t1, t1
+
+
+def _pop_speeds_mps(positions_m: np.ndarray, pops: np.ndarray, slot_s: float) -> np.ndarray:
+    """The fastest UAV at each POP boundary: the larger of the slots on either side."""
+    speed = np.linalg.norm(np.diff(positions_m, axis=1), axis=-1) / slot_s  # (N, W)
+    w = speed.shape[1]
+    before = speed[:, np.clip(pops - 1, 0, w - 1)]
+    after = speed[:, np.clip(pops, 0, w - 1)]
+    return np.maximum(before, after).max(axis=0)
+
+
+#: The warp speeds a slot up at most this much (a slow stretch of the plan, a hover over a
+#: sensor, is where time is won back: squeezing it more would cost UAV 1 its data) and slows
+#: one down at most this much (when a segment has time to spare).
+RATE_MAX = 2.0
+RATE_MIN = 0.5
+
+
+class _Segment:
+    """Plan time [s_a, s_b] flown between two holds (or a mission end): a ramp up out of the hold
+    before it, a ramp down into the hold after it, and between them every plan slot w flown at
+    the rate clip(level / v[w], RATE_MIN, RATE_MAX), so no UAV is faster than `level`."""
+
+    def __init__(self, s_a: float, s_b: float, v_slot: np.ndarray, slot_s: float, v_in: float, v_out: float,
+                 accel: float, jerk: float) -> None:
+        self.s_a, self.s_b, self.v, self.slot_s = s_a, s_b, v_slot, slot_s
+        self.v_in, self.v_out, self.accel, self.jerk = v_in, v_out, accel, jerk
+
+    def rate(self, level: float, s: np.ndarray | float) -> np.ndarray:
+        w = np.clip(np.floor(np.asarray(s) / self.slot_s - 1e-12).astype(int), 0, self.v.size - 1)
+        return np.clip(level / np.maximum(self.v[w], 1e-9), RATE_MIN, RATE_MAX)
+
+    def _ramp(self, level: float, s0: float, v_pop: float, direction: int) -> tuple[np.ndarray, np.ndarray]:
+        """A ramp from the hold at plan time s0 (direction +1: out of it, forward in time; -1: into
+        it, backward): (times from the hold, plan times). ds/dt = rate(s) shape(t) separates:
+        G(s) = integral of ds / rate(s) (piecewise linear, the rate being constant per slot)
+        equals the integral of the shape, so s(t) = G^-1(that), exactly and without a loop."""
+        if v_pop <= 0.0:
+            return np.zeros(1), np.array([s0])
+        dv = min(float(self.rate(level, s0 + direction * 1e-9)) * v_pop, level)
+        dur, jp = ramp_duration_s(dv, self.accel, self.jerk)
+        n = max(2, int(math.ceil(dur / _DT_S)) + 1)
+        t = np.linspace(0.0, dur, n)
+        shape = scurve_fraction(t, dur, jp)
+        phi = np.concatenate([[0.0], np.cumsum(0.5 * (shape[1:] + shape[:-1]) * np.diff(t))])
+        reach = RATE_MAX * phi[-1] + self.slot_s  # no ramp covers more plan time than this
+        if direction > 0:
+            edges = np.arange(math.floor(s0 / self.slot_s) + 1, math.ceil((s0 + reach) / self.slot_s) + 1) * self.slot_s
+            pts = np.concatenate([[s0], edges[edges > s0]])
+        else:
+            edges = np.arange(math.ceil(s0 / self.slot_s) - 1, math.floor((s0 - reach) / self.slot_s) - 1, -1) * self.slot_s
+            pts = np.concatenate([[s0], edges[edges < s0]])
+        mids = 0.5 * (pts[1:] + pts[:-1])
+        g = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(pts)) / self.rate(level, mids))])
+        s = np.interp(phi, g, pts)
+        return t, s
+
+    def _middle_s(self, level: float, s_lo: float, s_hi: float) -> float:
+        """Time to fly plan time s_lo..s_hi at the level's rates (piecewise constant per slot)."""
+        if s_hi <= s_lo:
+            return 0.0
+        edges = np.arange(math.floor(s_lo / self.slot_s), math.ceil(s_hi / self.slot_s) + 1) * self.slot_s
+        edges = np.clip(edges, s_lo, s_hi)
+        spans = np.diff(edges)
+        mids = 0.5 * (edges[1:] + edges[:-1])
+        return float((spans / self.rate(level, mids)).sum())
+
+    def profile(self, level: float) -> tuple[float, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None:
+        """(duration, ramp up, ramp down) at `level`; None when the ramps overlap (too short)."""
+        up = self._ramp(level, self.s_a, self.v_in, +1)
+        down = self._ramp(level, self.s_b, self.v_out, -1)
+        if up[1][-1] > down[1][-1] + 1e-9:
+            return None
+        return float(up[0][-1] + down[0][-1] + self._middle_s(level, up[1][-1], down[1][-1])), up, down
+
+    def duration_s(self, level: float) -> float:
+        got = self.profile(level)
+        return math.inf if got is None else got[0]
+
+    def clock(self, level: float, t0: float, t_fine: np.ndarray) -> np.ndarray:
+        """Plan time at the new times t_fine (from t0, the end of the hold before)."""
+        got = self.profile(level)
+        assert got is not None
+        _, (tu, su), (td, sd) = got
+        # Middle: t(s) piecewise linear through the slot edges.
+        s_lo, s_hi = su[-1], sd[-1]
+        edges = np.unique(np.clip(np.arange(math.floor(s_lo / self.slot_s), math.ceil(s_hi / self.slot_s) + 1) * self.slot_s, s_lo, s_hi))
+        tm = np.concatenate([[0.0], np.cumsum(np.diff(edges) / self.rate(level, 0.5 * (edges[1:] + edges[:-1])))]) if edges.size > 1 else np.zeros(1)
+        t_all = np.concatenate([t0 + tu, t0 + tu[-1] + tm[1:], t0 + tu[-1] + tm[-1] + (td[-1] - td[::-1])[1:]])
+        s_all = np.concatenate([su, edges[1:] if edges.size > 1 else [], sd[::-1][1:]])
+        return np.interp(t_fine, t_all, s_all)
+
+
+def _level_for(seg: _Segment, duration_s: float, lo: float, hi: float) -> float:
+    """The level at which seg lasts duration_s (durations fall as the level rises): bisection."""
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if seg.duration_s(mid) > duration_s:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def warp_for_holds(
+    positions_m: np.ndarray,
+    sensor_per_slot: np.ndarray,
+    pop_slots: np.ndarray,
+    *,
+    slot_s: float,
+    hold_s: float,
+    max_speed_mps: float,
+    accel_mps2: float,
+    jerk_mps3: float,
+) -> HoldWarp:
+    """Warp every path (N, W + 1, 2) so that all UAVs hold `hold_s` (rounded up to whole slots)
+    at each POP boundary of `pop_slots` (any order), see the module note.
+    Raises InfeasibleError when the time won back needs more than max_speed_mps or the holds do
+    not fit in the mission period."""
+    pos = np.asarray(positions_m, float)
+    n_uav, nb, _ = pos.shape
+    w = nb - 1
+    t_total = w * slot_s
+    pops = np.unique(np.asarray(pop_slots, int))
+    pops = pops[(pops > 0) & (pops < w)]  # a POP at either end is a rest already
+    hold_slots = max(1, math.ceil(hold_s / slot_s - 1e-9))
+    hold = hold_slots * slot_s
+    a_r, j_r = RAMP_SHARE * accel_mps2, RAMP_SHARE * jerk_mps3
+    k = pops.size
+    speed = np.linalg.norm(np.diff(pos, axis=1), axis=-1) / slot_s  # (N, W)
+    if k == 0 or hold_s <= 0.0:
+        return HoldWarp(
+            positions_m=pos, sensor_per_slot=np.asarray(sensor_per_slot), pop_slots=np.asarray(pop_slots, int),
+            rates=np.ones(1), max_speed_mps=float(speed.max()), hold_s=0.0, plan_time_s=np.arange(nb) * slot_s,
+        )
+    v_slot = speed.max(axis=0)  # the fastest UAV in every slot
+    sigma = pops * slot_s
+    v_pop = _pop_speeds_mps(pos, pops, slot_s)
+    bounds = np.concatenate([[0.0], sigma, [t_total]])
+    segs = [
+        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else 0.0, v_pop[i] if i < k else 0.0, a_r, j_r)
+        for i in range(k + 1)
+    ]
+    lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
+
+    def total(level: float) -> float:
+        return sum(sg.duration_s(level) for sg in segs) + k * hold
+
+    if total(hi) > t_total:
+        need = total(hi)
+        raise InfeasibleError(
+            f"POP holds: {k} holds of {hold:g} s and the stops into them need {need - t_total:.1f} s more than the "
+            f"{t_total:g} s mission has at uavs.max_speed_mps {max_speed_mps:g} m/s; lower positioning.pop_hold_s, "
+            "raise optimiser.speed_share's headroom (a lower share) or add time slots"
+        )
+    level = _level_for(_Total(segs, k * hold), t_total, lo, hi) if total(lo) > t_total else lo
+    # The holds on whole slots, then every segment's own level to fill exactly its slots.
+    ends = np.cumsum([sg.duration_s(level) for sg in segs[:-1]]) + hold * np.arange(1, k + 1)
+    theta = np.empty(k)
+    prev = 0.0
+    for i in range(k):
+        slot = max(round(ends[i] / slot_s), round(prev / slot_s) + hold_slots + 1)
+        theta[i] = slot * slot_s
+        prev = theta[i]
+    if theta[-1] > t_total - slot_s:
+        raise InfeasibleError(f"POP holds: the last hold ends at {theta[-1]:g} s of the {t_total:g} s mission; lower positioning.pop_hold_s or add time slots")
+    starts = np.concatenate([[0.0], theta])
+    stops = np.concatenate([theta - hold, [t_total]])
+    levels = np.empty(k + 1)
+    for i, sg in enumerate(segs):
+        span = stops[i] - starts[i]
+        if sg.duration_s(hi) > span + 1e-9:
+            raise InfeasibleError(
+                f"POP holds: plan time {sg.s_a:g}-{sg.s_b:g} s needs more than its {span:g} s at uavs.max_speed_mps; "
+                "lower positioning.pop_hold_s or add time slots"
+            )
+        levels[i] = _level_for(sg, span, lo, hi) if sg.duration_s(lo) > span else lo
+    t_new = np.arange(nb) * slot_s
+    s_new = np.empty(nb)
+    for i, sg in enumerate(segs):
+        sel = (t_new >= starts[i] - 1e-9) & (t_new <= stops[i] + 1e-9)
+        s_new[sel] = sg.clock(levels[i], starts[i], t_new[sel])
+        if i < k:
+            held = (t_new >= stops[i] - 1e-9) & (t_new <= theta[i] + 1e-9)
+            s_new[held] = sigma[i]
+    s_new = np.clip(np.maximum.accumulate(s_new), 0.0, t_total)
+    s_new[0], s_new[-1] = 0.0, t_total
+    plan_t = np.arange(nb) * slot_s
+    new_pos = np.stack([np.column_stack([np.interp(s_new, plan_t, pos[n, :, 0]), np.interp(s_new, plan_t, pos[n, :, 1])]) for n in range(n_uav)])
+    # The schedule: the plan slot at the middle of each new slot (during a hold, the slot before the POP).
+    mid = 0.5 * (s_new[1:] + s_new[:-1])
+    old_slot = np.clip(np.ceil(mid / slot_s - 1e-9).astype(int) - 1, 0, w - 1)
+    sched = np.asarray(sensor_per_slot)[old_slot]
+    top = float(np.linalg.norm(np.diff(new_pos, axis=1), axis=-1).max() / slot_s)
+    where = {int(p): int(round(th / slot_s)) for p, th in zip(pops, theta)}
+    new_pops = np.array([where.get(int(p), int(p)) for p in np.asarray(pop_slots, int)])
+    return HoldWarp(
+        positions_m=new_pos, sensor_per_slot=sched, pop_slots=new_pops, rates=levels,
+        max_speed_mps=top, hold_s=hold, plan_time_s=s_new,
+    )
+
+
+class _Total:
+    """All segments as one, for the common level's bisection."""
+
+    def __init__(self, segs: list[_Segment], holds_s: float) -> None:
+        self.segs, self.holds_s = segs, holds_s
+
+    def duration_s(self, level: float) -> float:
+        return sum(sg.duration_s(level) for sg in self.segs) + self.holds_s
+
+
+__all__ = ["RATE_MAX", "RATE_MIN", "RAMP_SHARE", "HoldWarp", "ramp_duration_s", "scurve_fraction", "warp_for_holds"]
