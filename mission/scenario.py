@@ -148,7 +148,7 @@ SPEC: dict[str, dict[str, _F]] = {
             "float",
             1.0,
             "share of uavs.max_speed_mps the plan flies; a copter (finite max_accel_mps2) uses the rest to "
-            "catch up after its jerk-limited ramps and corners (arducopter: 0.8)",
+            "catch up after its jerk-limited ramps and corners, and to win back the POP holds (arducopter: 0.7)",
             gt=0,
             hi=1,
         ),

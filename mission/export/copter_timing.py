@@ -57,7 +57,7 @@ def retime_for_copter(
     command_cap_mps: float = math.inf,
     pop_hold_s: float = POP_HOLD_S,
     pop_depart_s: dict[int, float] | None = None,
-    passes: int = 2,
+    passes: int = 3,
 ) -> ThinnedPath:
     """The same kept points with copter-timed speeds (every leg gets one) and POP holds.
 

@@ -107,13 +107,13 @@ class _Segment:
     the rate clip(level / v[w], RATE_MIN, RATE_MAX), so no UAV is faster than `level`."""
 
     def __init__(self, s_a: float, s_b: float, v_slot: np.ndarray, slot_s: float, v_in: float, v_out: float,
-                 accel: float, jerk: float) -> None:
-        self.s_a, self.s_b, self.v, self.slot_s = s_a, s_b, v_slot, slot_s
+                 accel: float, jerk: float, rate_cap: np.ndarray) -> None:
+        self.s_a, self.s_b, self.v, self.slot_s, self.cap = s_a, s_b, v_slot, slot_s, rate_cap
         self.v_in, self.v_out, self.accel, self.jerk = v_in, v_out, accel, jerk
 
     def rate(self, level: float, s: np.ndarray | float) -> np.ndarray:
         w = np.clip(np.floor(np.asarray(s) / self.slot_s - 1e-12).astype(int), 0, self.v.size - 1)
-        return np.clip(level / np.maximum(self.v[w], 1e-9), RATE_MIN, RATE_MAX)
+        return np.clip(np.minimum(level / np.maximum(self.v[w], 1e-9), self.cap[w]), RATE_MIN, RATE_MAX)
 
     def _ramp(self, level: float, s0: float, v_pop: float, direction: int) -> tuple[np.ndarray, np.ndarray]:
         """A ramp from the hold at plan time s0 (direction +1: out of it, forward in time; -1: into
@@ -219,11 +219,21 @@ def warp_for_holds(
             rates=np.ones(1), max_speed_mps=float(speed.max()), hold_s=0.0, plan_time_s=np.arange(nb) * slot_s,
         )
     v_slot = speed.max(axis=0)  # the fastest UAV in every slot
+    # A slot sped up r times has r^2 times its acceleration: the plan's own speed changes (the
+    # start, the landing, turns) are sped up no more than the ramps' share of the limit allows.
+    vel = np.diff(pos, axis=1) / slot_s  # (N, W, 2)
+    acc = np.zeros((n_uav, w))
+    acc[:, 1:] = np.linalg.norm(np.diff(vel, axis=1), axis=-1) / slot_s
+    acc[:, :-1] = np.maximum(acc[:, :-1], acc[:, 1:])
+    acc[:, 0] = np.maximum(acc[:, 0], np.linalg.norm(vel[:, 0], axis=-1) * 2 / slot_s)  # from rest
+    acc[:, -1] = np.maximum(acc[:, -1], np.linalg.norm(vel[:, -1], axis=-1) * 2 / slot_s)  # to rest
+    a_slot = acc.max(axis=0)
+    rate_cap = np.sqrt(a_r / np.maximum(a_slot, 1e-9)) if math.isfinite(a_r) else np.full(w, math.inf)
     sigma = pops * slot_s
     v_pop = _pop_speeds_mps(pos, pops, slot_s)
     bounds = np.concatenate([[0.0], sigma, [t_total]])
     segs = [
-        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else 0.0, v_pop[i] if i < k else 0.0, a_r, j_r)
+        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else 0.0, v_pop[i] if i < k else 0.0, a_r, j_r, rate_cap)
         for i in range(k + 1)
     ]
     lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps

@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mission.errors import ScenarioError
-from mission.planner import make_plan
+from mission.planner import add_pop_holds, make_plan
 from mission.scenario import default_scenario, load_scenario
 
 
 def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
     s = default_scenario("arducopter")
-    assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.time.slots) == (10.0, 2.5, 250)
+    assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.uavs.max_jerk_mps3, s.time.slots) == (10.0, 2.5, 1.0, 250)
+    assert (s.optimiser.speed_share, s.positioning.pop_hold_s) == (0.7, 2.0)
     assert math.isinf(default_scenario().uavs.max_accel_mps2)  # the paper has no acceleration limit
     f = tmp_path / "s.toml"
     f.write_text('preset = "arducopter"\n[time]\nslots = 300\n')
@@ -29,10 +31,42 @@ def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def copter_plan():
+    # Without the POP holds (they are tested on this plan below, added by add_pop_holds).
     s = default_scenario("arducopter").with_values(
-        sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}
+        sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}, positioning={"pop_hold_s": 0.0}
     )
     return s, make_plan(s)
+
+
+@pytest.fixture(scope="module")
+def held_plan(copter_plan):
+    s, plan = copter_plan
+    s2 = s.with_values(positioning={"pop_hold_s": 2.0})
+    return s2, add_pop_holds(replace(plan, scenario=s2))
+
+
+def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, held_plan) -> None:
+    s, plan = held_plan
+    tau = s.time.slot_s
+    pos = plan.positions_m()
+    before = {p.pop.slot: p.pop for p in copter_plan[1].sensors if p.pop}
+    for sensor in plan.sensors:
+        pop = sensor.pop
+        assert pop is not None
+        # At rest at the POP for the 2 s before the POP moment, at the positions the CRLB was planned for.
+        for w in range(pop.slot - 2, pop.slot + 1):
+            assert np.allclose(pos[:, w], pop.positions_m, atol=1e-9)
+        assert any(np.allclose(pop.positions_m, b.positions_m) for b in before.values())
+    v = np.diff(pos, axis=1) / tau
+    # Time won back above the planning speed (0.7 x 10 m/s), never above the limit.
+    assert s.planning_speed_mps < np.linalg.norm(v, axis=-1).max() <= s.uavs.max_speed_mps + 1e-9
+    assert np.linalg.norm(np.diff(v, axis=1), axis=-1).max() / tau <= s.uavs.max_accel_mps2 + 1e-6
+    for w in range(pos.shape[1]):
+        for n in (1, 2):
+            assert math.dist(pos[n, w], pos[0, w]) <= s.uavs.max_range_m + 1e-6
+        for i, k in itertools.combinations(range(3), 2):
+            assert math.dist(pos[i, w], pos[k, w]) >= s.uavs.min_separation_m - 1e-6
+    assert plan.summary["min_data_bits"] >= s.sensors.min_data_bits
 
 
 def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) -> None:
@@ -42,7 +76,7 @@ def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) ->
     assert pos.shape == (3, 161, 2)
     for n in range(3):
         v = [(pos[n, w] - pos[n, w - 1]) / tau for w in range(1, 161)]
-        assert max(math.hypot(*x) for x in v) <= vmax + 1e-6
+        assert max(math.hypot(*x) for x in v) <= s.planning_speed_mps + 1e-6
         assert max(math.hypot(*(v[k] - v[k - 1])) for k in range(1, 160)) / tau <= amax + 1e-6
         # The mission starts and ends with every UAV at rest (hovering at its launch or landing point).
         assert math.hypot(*v[0]) <= amax * tau / 2 + 1e-6 and math.hypot(*v[-1]) <= amax * tau / 2 + 1e-6

@@ -1,0 +1,99 @@
+"""mission.optimise.holds: the time warp that puts holds at the POPs, and the window merge."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mission.errors import InfeasibleError
+from mission.optimise.holds import ramp_duration_s, scurve_fraction, warp_for_holds
+from mission.plan import Plan, SensorPlan, UavPlan
+from mission.planner import COPTER_MIN_WINDOW_SLOTS, merge_short_windows, plan_windows
+from mission.scenario import default_scenario
+
+W = 120
+SPEED = 5.0
+
+
+def parallel_paths() -> np.ndarray:
+    """Three UAVs flying east side by side at 5 m/s (auxiliaries 20 m north and south), from
+    rest to rest at 1 m/s^2 as plans do."""
+    mid = np.arange(W) + 0.5
+    x = np.concatenate([[0.0], np.cumsum(np.minimum(SPEED, np.minimum(mid, W - mid)))])
+    return np.stack([np.column_stack([x, np.full(W + 1, dy)]) for dy in (0.0, 20.0, -20.0)])
+
+
+def test_ramp_and_scurve_by_hand() -> None:
+    # dv = 8 at a = 2.5, j = 1: beyond the knee a^2 / j = 6.25, so dv / a + a / j = 5.7 s, jerk 2.5 s
+    assert ramp_duration_s(8.0, 2.5, 1.0) == pytest.approx((5.7, 2.5))
+    # dv = 4 below the knee: two jerk phases of sqrt(dv / j) = 2 s
+    assert ramp_duration_s(4.0, 2.5, 1.0) == pytest.approx((4.0, 2.0))
+    t = np.linspace(0.0, 5.7, 58)
+    f = scurve_fraction(t, 5.7, 2.5)
+    assert f[0] == 0.0 and f[-1] == pytest.approx(1.0) and np.all(np.diff(f) >= 0)
+    assert scurve_fraction(np.array([2.85]), 5.7, 2.5)[0] == pytest.approx(0.5)  # symmetric
+    # In the jerk phase the speed is j t^2 / 2: at 1 s, 0.5 of the 8 m/s change's 8 -> 1/16.
+    assert scurve_fraction(np.array([1.0]), 5.7, 2.5)[0] == pytest.approx(0.5 / 8.0)
+
+
+def test_holds_keep_the_geometry_and_stop_every_uav_at_its_pop() -> None:
+    pos = parallel_paths()
+    sched = np.array([1] * 60 + [2] * 60)
+    warp = warp_for_holds(pos, sched, np.array([70, 30]), slot_s=1.0, hold_s=2.0, max_speed_mps=10.0, accel_mps2=2.5, jerk_mps3=1.0)
+    new = warp.positions_m
+    assert new.shape == pos.shape
+    assert np.allclose(new[:, 0], pos[:, 0]) and np.allclose(new[:, -1], pos[:, -1])
+    # In the caller's order; each hold ends on a whole slot and the POPs stay in order.
+    p70, p30 = (int(x) for x in warp.pop_slots)
+    assert p30 < p70
+    for old, now in ((30, p30), (70, p70)):
+        for w in range(now - 2, now + 1):  # at rest over the 2 s before the POP moment
+            assert np.allclose(new[:, w], pos[:, old], atol=1e-9)
+    # One warp for all: the formation (20 m apart) is the planned one at every boundary, and the
+    # path is the same line (same length, never backwards).
+    assert np.allclose(new[1] - new[0], [0.0, 20.0]) and np.allclose(new[2] - new[0], [0.0, -20.0])
+    step = np.diff(new[0, :, 0])
+    assert np.all(step >= -1e-9) and step.sum() == pytest.approx(pos[0, -1, 0])
+    # Within the speed limit, and speed changes within the ramps' acceleration (0.9 of 2.5, plus
+    # what the slot sampling of an S-curve adds).
+    assert warp.max_speed_mps <= 10.0 + 1e-9 and warp.max_speed_mps > SPEED  # time was won back
+    assert np.abs(np.diff(step)).max() <= 2.5 + 1e-9
+    # The schedule is warped with the paths: one window per sensor, every slot served.
+    assert [(m, b - a + 1) for m, a, b in plan_windows(warp.sensor_per_slot)][0][0] == 1
+    assert len(plan_windows(warp.sensor_per_slot)) == 2 and (warp.sensor_per_slot > 0).all()
+
+
+def test_holds_that_cannot_be_won_back_name_the_limit() -> None:
+    pos = parallel_paths()
+    with pytest.raises(InfeasibleError, match=r"POP holds: .*uavs.max_speed_mps"):
+        warp_for_holds(pos, np.ones(W, int), np.array([20, 50, 80]), slot_s=1.0, hold_s=10.0, max_speed_mps=5.5, accel_mps2=2.5, jerk_mps3=1.0)
+
+
+def test_no_pop_or_no_hold_changes_nothing() -> None:
+    pos = parallel_paths()
+    warp = warp_for_holds(pos, np.ones(W, int), np.array([0, W]), slot_s=1.0, hold_s=2.0, max_speed_mps=10.0, accel_mps2=2.5, jerk_mps3=1.0)
+    assert np.array_equal(warp.positions_m, pos) and warp.hold_s == 0.0
+
+
+def test_short_windows_are_merged_into_a_neighbour() -> None:
+    sc = default_scenario().with_values(time={"slots": 30}, sensors={"positions_m": [[50.0, 0.0], [250.0, 0.0]], "min_data_bits": 1e6})
+    t = np.arange(31, dtype=float)
+    path = np.column_stack([10.0 * t, np.zeros(31)])
+    uav = UavPlan(id=1, role="collector", positions_m=path, altitude_m=100.0, energy_j=0.0, max_speed_mps=10.0)
+    sched = np.array([1] * 14 + [2] + [1] * 2 + [2] * 13)  # two single/double-slot interleaves
+    sensors = tuple(
+        SensorPlan(id=j + 1, estimate_m=np.array(c), uncertainty_radius_m=10.0, data_bits=0.0, data_bits_relaxed=0.0)
+        for j, c in enumerate(sc.sensor_positions_m().tolist())
+    )
+    plan = Plan(scenario=sc, uavs=(uav,), sensor_per_slot=sched, sensors=sensors, summary={"min_data_bits": 0.0})
+    merged = merge_short_windows(plan, COPTER_MIN_WINDOW_SLOTS)
+    windows = plan_windows(np.asarray(merged.sensor_per_slot))
+    assert [m for m, _a, _b in windows] == [1, 2]
+    assert all(b - a + 1 >= COPTER_MIN_WINDOW_SLOTS for _m, a, b in windows)
+    # The boundary lands where the rates cross (the sensors at x = 50 and 250 m, UAV 1 at 10 m/s:
+    # nearer to sensor 2 from x = 150 m, boundary 15), give or take the slots moved.
+    assert abs(windows[0][2] + 1 - 15) <= 2
+    assert min(s.data_bits for s in merged.sensors) == pytest.approx(merged.summary["min_data_bits"])
+    assert math.isfinite(merged.summary["min_data_bits"]) and merged.summary["min_data_bits"] >= 1e6
