@@ -8,7 +8,8 @@ launch point).
 
 The checks, and what each measures (name, subject, value, limit):
 
-- timing      per UAV: largest |arrival - planned| over its kept waypoints, and per POP: the
+- timing      per UAV: largest |arrival - planned| over its kept waypoints (an arrival at a hold
+              up to hold_early_s early counts as on time), and per POP: the
               largest over the UAVs of how far in time each was from being at its POP (within
               match_radius_m) at the POP time: 0 when it was there (passing, or holding). A mission item is tied to the plan's slot boundary it sits on
               (`match_waypoints`); an item that sits on none fails the check (the mission is not
@@ -85,6 +86,9 @@ class Options:
     wakeup_tolerance_s: float = 0.5
     crlb_margin: float = 0.10  # flown CRLB may be this fraction above the planned one
     match_radius_m: float = 1.0  # a mission item within this of a planned point sits on it
+    # Arriving at a hold (a loiter, a waypoint with a hold time) up to this early is on time: the
+    # exporter sends a copter early into holds so that a slow leg costs nothing (issue 8).
+    hold_early_s: float = 3.0
     # DO_CHANGE_SPEED travels as float32: a commanded V_max may come back 1 ulp above it.
     speed_slack_mps: float = 1e-5
 
@@ -340,6 +344,7 @@ def validate(
     boundary_time: dict[int, dict[int, float]] = {}  # uav -> boundary -> arrival error
     for u, f in zip(plan.uavs, uavs):
         matches = match_waypoints(f.mission, u.positions_m, tau, frame, radius_m=options.match_radius_m)
+        holds = {it.seq: it.command == MAV_CMD_NAV_LOITER_TIME or (it.command == MAV_CMD_NAV_WAYPOINT and it.param1 > 0) for it in f.mission}
         errs: dict[int, float] = {}
         worst = (0.0, "")
         problems = []
@@ -351,6 +356,8 @@ def validate(
                 problems.append(f"item {m.seq} (slot boundary {m.boundary}) was never reached")
                 continue
             err = f.arrivals[m.seq] - m.boundary * tau
+            if holds.get(m.seq, False) and -options.hold_early_s <= err < 0.0:
+                err = 0.0  # early into a hold, as a copter is sent: it waits where it should be
             errs.setdefault(m.boundary, err)
             if abs(err) >= abs(worst[0]):
                 worst = (err, f"item {m.seq} at t = {f.arrivals[m.seq]:.2f} s, planned {m.boundary * tau:.2f} s")

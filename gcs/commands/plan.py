@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -47,6 +48,12 @@ def summary_lines(plan: Plan) -> list[str]:
     ]
     if "mean_crlb_m2" in s:
         lines.append(f"mean CRLB       {s['mean_crlb_m2']:.3f} m^2 (RMSE bound {s['mean_crlb_m2'] ** 0.5:.3f} m)")
+    if s.get("pop_hold_s"):
+        levels = s.get("pop_hold_speed_levels_mps") or [math.nan]
+        lines.append(
+            f"POP holds       {s['pop_hold_s']:g} s at every POP, re-timed: speed between holds up to {max(levels):.2f} m/s "
+            f"(optimised at {plan.scenario.planning_speed_mps:g}); min data before {s['min_data_bits_before_holds'] / 1e6:.3f} Mbit"
+        )
     lines.append(f"solve time      {s['solve_s']:.2f} s")
     return lines
 

@@ -33,7 +33,7 @@ from mission.export.thinning import (
 #: Default early arrival (and hold) at a POP (s): whole seconds, as ArduCopter stores holds.
 POP_HOLD_S = 2.0
 #: Early arrival aimed at for a hover of the plan (s): its hold is then that much longer.
-HOVER_EARLY_S = 1.0
+HOVER_EARLY_S = 2.0
 #: How much earlier than the plan a copter leaves a hover (s), see retime_for_copter.
 HOVER_LEAD_S = 1.0
 #: Most trials of a leg's speed.

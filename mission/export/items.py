@@ -39,12 +39,14 @@ import numpy as np
 
 from mission.errors import ExportError
 from mission.export.copter_legs import copter_for
+from mission.export.copter_thinning import copter_kept_points
 from mission.export.copter_timing import POP_HOLD_S, pop_arrivals_s, retime_for_copter
 from mission.export.thinning import (
     LOITER_RESOLUTION_S,
     MIN_COMMAND_SPEED_MPS,
     ThinnedPath,
     Tolerances,
+    hover_runs,
     thin_path,
 )
 from mission.geo import LocalFrame, deg_to_e7_array
@@ -64,8 +66,14 @@ from mission.items import (
 from mission.plan import Plan, WakeWindow
 
 #: Thinning for a copter: a copter keeps speed only over legs of tens of metres, so curves are cut
-#: by up to position_m, and the sync check is left to the copter timing.
-COPTER_TOLERANCES = Tolerances(position_m=5.0, time_s=2.0, sync_m=math.inf)
+#: by up to position_m; the kept points are chosen by mission.export.copter_thinning, and timing
+#: is left to the copter timing (the greedy thinning's constant-speed time check would only add
+#: waypoints, which slow a copter).
+COPTER_TOLERANCES = Tolerances(position_m=5.0, time_s=math.inf, sync_m=math.inf)
+#: How far a copter flying a leg at one speed may be from the plan at the planned times (m).
+#: None: 4 and 6 m were tried on the arducopter preset; each made more, shorter legs, and the
+#: copters later and further off (range 87 and 51 m, separation 2.3 and 4.4 m) than without.
+COPTER_SYNC_M = math.inf
 
 WAKEUP_COMMANDS = ("script", "relay")
 MAX_RELAYS = 16  # ArduPilot RELAY1..RELAY16
@@ -150,6 +158,15 @@ def build_missions(
                     due[w.last_slot].append((_wakeup_item(w, wakeup_command, on=False), None))
         forced = set(pops) | set(due)
         points = uav.positions_m
+        if copter and thin and copter_model is not None:
+            # The kept points chosen for the copter's law (legs long enough to fly at speed),
+            # then the greedy thinning only builds the legs between them.
+            last = points.shape[0] - 1
+            stops = forced | {0, last}
+            runs = hover_runs(points, plan.slot_s, stops, radius_m=min(0.5, copter_tolerances.position_m / 2))
+            forced = forced | copter_kept_points(
+                points, times, stops | set(runs), runs, position_m=copter_tolerances.position_m - 0.05, sync_m=COPTER_SYNC_M, model=copter_model, cap_mps=cap
+            )
         path = thin_path(
             points,
             wire_positions_m(frame, points),
@@ -175,6 +192,8 @@ def build_missions(
 
         timed = retimed()
         for slot in sorted(set(pops)):
+            if all(v.is_hover for p in paths for v in p.vertices if v.index == slot):
+                continue  # a hover of the plan for every UAV (POP holds): each leaves on its own time
             latest = max(pop_arrivals_s(p, [slot]).get(slot, -math.inf) for p in timed)
             if latest + LOITER_RESOLUTION_S > float(times[slot]) + 1e-9:
                 depart[slot] = latest + LOITER_RESOLUTION_S

@@ -98,6 +98,8 @@ def _pop_speeds_mps(positions_m: np.ndarray, pops: np.ndarray, slot_s: float) ->
 #: sensor, is where time is won back: squeezing it more would cost UAV 1 its data) and slows
 #: one down at most this much (when a segment has time to spare).
 RATE_MAX = 2.0
+#: A heading change per slot above this (rad) is a turn, which the warp does not speed up.
+TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
 
 
@@ -229,6 +231,15 @@ def warp_for_holds(
     acc[:, -1] = np.maximum(acc[:, -1], np.linalg.norm(vel[:, -1], axis=-1) * 2 / slot_s)  # to rest
     a_slot = acc.max(axis=0)
     rate_cap = np.sqrt(a_r / np.maximum(a_slot, 1e-9)) if math.isfinite(a_r) else np.full(w, math.inf)
+    # Nor a turn: a copter takes corners far slower than its acceleration limit would allow
+    # (mission.export.copter_legs' corner law), so where any UAV turns the plan keeps its time.
+    heading = np.arctan2(vel[..., 1], vel[..., 0])
+    turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
+    turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
+    turning = np.zeros(w, bool)
+    turning[1:] |= (turn > TURN_RAD).any(axis=0)
+    turning[:-1] |= (turn > TURN_RAD).any(axis=0)
+    rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
     sigma = pops * slot_s
     v_pop = _pop_speeds_mps(pos, pops, slot_s)
     bounds = np.concatenate([[0.0], sigma, [t_total]])
