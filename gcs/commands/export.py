@@ -7,6 +7,7 @@ with --strict they are an error (exit 2) and nothing is written."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from mission.errors import ExportError
@@ -90,7 +91,11 @@ def summary_lines(export: Export) -> list[str]:
         out.append(
             f"uav{m.uav_id:<2} {m.role:<10} {len(m.items):4d} items, {len(p.vertices):4d} points kept; "
             f"path within {p.max_position_error_m:.2f} m, timing within {p.max_time_error_s:.3f} s, "
-            f"at the planned times within {p.max_sync_error_m:.2f} m"
+            + (
+                f"at the planned times within {p.max_sync_error_m:.2f} m"
+                if math.isfinite(p.max_sync_error_m)
+                else "copter-timed (distance at the planned times: gcs replay --leg-model arducopter)"
+            )
             + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
     return out

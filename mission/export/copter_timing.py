@@ -186,7 +186,10 @@ def retime_for_copter(
     for _ in range(passes - 1):
         # Again with the speeds found as the look-ahead's (the legs after each were guesses).
         out, speeds, max_time = one_pass(speeds)
-    return replace(path, vertices=tuple(out), max_time_error_s=max(path.max_time_error_s, max_time))
+    # The thinning's own time and sync figures are for constant-speed legs, not for a copter:
+    # the timing is the copter law's, the sync is not predicted (gcs replay --leg-model
+    # arducopter measures it).
+    return replace(path, vertices=tuple(out), max_time_error_s=max_time, max_sync_error_m=math.nan)
 
 
 def pop_arrivals_s(path: ThinnedPath, pops: Collection[int]) -> dict[int, float]:
