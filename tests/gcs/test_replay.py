@@ -178,3 +178,24 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
     assert _accel_mps2(ReplayConfig(), plan) == float("inf")  # type: ignore[arg-type]
     assert _accel_mps2(ReplayConfig(leg_model="arducopter"), plan) == 2.5  # type: ignore[arg-type]
     assert _accel_mps2(ReplayConfig(leg_model="arducopter", accel_mps2=4.0), plan) == 4.0  # type: ignore[arg-type]
+
+
+def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Path) -> None:
+    # Issue 8: planned with holds at the POPs, exported for ArduCopter's leg law and flown on it,
+    # every UAV is at each POP (within 1 m) at the POP time, and speed, energy, data and the CRLB
+    # at the flown POPs hold. (Range, per-waypoint timing and wake-ups are not all met yet: see
+    # benchmarks/bench_copter.py.)
+    assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
+    plan = Plan.load(tmp_path / "plan.json")
+    assert plan.summary["pop_hold_s"] == 2.0
+    _code, report = replay(tmp_path, 16400, "--leg-model", "arducopter", "--no-plot")
+    by = {(c["name"], c["subject"]): c for c in report["checks"]}
+    pops = [c for c in report["checks"] if c["name"] == "timing" and c["subject"].startswith("POP")]
+    assert len(pops) == len(plan.sensors)
+    for c in pops:
+        assert c["pass"] and c["value"] <= 0.5, c
+    for n in range(1, len(plan.uavs) + 1):
+        assert by["speed", f"uav {n}"]["pass"] and by["energy", f"uav {n}"]["pass"]
+        # late by a couple of seconds at worst, not by the tens of seconds of an as-written plan
+        assert by["timing", f"uav {n}"]["value"] < 3.0
+    assert all(c["pass"] for c in report["checks"] if c["name"] in ("data", "positioning", "separation"))
