@@ -179,7 +179,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     warp = warp_for_holds(
         plan.positions_m(),
         plan.sensor_per_slot,
-        [p.slot for p in pops],
+        np.array([p.slot for p in pops]),
         slot_s=plan.slot_s,
         hold_s=sc.positioning.pop_hold_s,
         max_speed_mps=sc.uavs.max_speed_mps,

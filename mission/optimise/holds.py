@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -178,7 +179,11 @@ class _Segment:
         return np.interp(t_fine, t_all, s_all)
 
 
-def _level_for(seg: _Segment, duration_s: float, lo: float, hi: float) -> float:
+class _Timed(Protocol):
+    def duration_s(self, level: float) -> float: ...
+
+
+def _level_for(seg: _Timed, duration_s: float, lo: float, hi: float) -> float:
     """The level at which seg lasts duration_s (durations fall as the level rises): bisection."""
     for _ in range(40):
         mid = 0.5 * (lo + hi)

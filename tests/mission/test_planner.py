@@ -71,7 +71,7 @@ def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, he
 
 def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) -> None:
     s, plan = copter_plan
-    tau, vmax, amax = s.time.slot_s, s.uavs.max_speed_mps, s.uavs.max_accel_mps2
+    tau, amax = s.time.slot_s, s.uavs.max_accel_mps2
     pos = plan.positions_m()
     assert pos.shape == (3, 161, 2)
     for n in range(3):
