@@ -38,9 +38,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs.link import GCS_HEARTBEAT_PERIOD_S, Link
-from gcs.transfer import TransferOptions, drive
-from mission.errors import LinkError, PlanFileError, PlannerError, RemoteProtocolError, TransferTimeout, ValidationFailed
+from gcs.link import Link
+from gcs.transfer import TransferOptions, VehicleTask, drive
+from mission.errors import PlanFileError, PlannerError, RemoteProtocolError, TransferTimeout, ValidationFailed
 from mission.export.params import parse_parm
 from mission.protocol import RttEstimator, TransferConfig
 
@@ -264,31 +264,15 @@ class ParamOutcome:
         return self.error is None
 
 
-class _Task:
+class _Task(VehicleTask):
     """One vehicle in the loop: heartbeat, then the ParamClient (mutable; private)."""
 
     def __init__(self, job: ParamJob, link: Link, options: TransferOptions, report: ParamReport, now_s: float) -> None:
+        super().__init__(job, link, options, now_s)
         self.job = job
-        self.link = link
-        self.options = options
         self.report = report
-        self.heartbeat_deadline_s = now_s + options.heartbeat_timeout_s
-        self.next_own_heartbeat_s = now_s
         self.client: ParamClient | None = None
-        self.started_s = now_s
         self.outcome: ParamOutcome | None = None
-
-    @property
-    def done(self) -> bool:
-        return self.outcome is not None
-
-    def deadline_s(self) -> float:
-        deadlines = [self.next_own_heartbeat_s]
-        if self.client is None:
-            deadlines.append(self.heartbeat_deadline_s)
-        elif self.client.next_deadline_s is not None:
-            deadlines.append(self.client.next_deadline_s)
-        return min(deadlines)
 
     def finish(self, error: PlannerError | None, now_s: float) -> None:
         c = self.client
@@ -300,17 +284,11 @@ class _Task:
             transfer_s=now_s - self.started_s if c else 0.0,
         )
 
-    def _send(self, messages: list[Message]) -> None:
-        for m in messages:
-            self.link.send(m)
-
     def on_message(self, msg: Message, now_s: float) -> None:
         if self.client is None:
             # The vehicle's heartbeat, as gcs.transfer accepts it (parameters can be set while it
             # boots, so MAV_STATE_BOOT does not matter here).
-            if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
-                return
-            if self.job.target_system is not None and msg.get_srcSystem() != self.job.target_system:
+            if not self._is_vehicle_heartbeat(msg):
                 return
             self.client = ParamClient(
                 self.job.params,
@@ -320,23 +298,18 @@ class _Task:
                 report=lambda name, old, new: self.report(self.job.label, name, old, new),
             )
             self.started_s = now_s
-            self._send(self.client.start(now_s))
+            self._send_all(self.client.start(now_s))
         else:
-            self._send(self.client.receive(msg, now_s))
+            self._send_all(self.client.receive(msg, now_s))
         self._check(now_s)
 
     def poll(self, now_s: float) -> None:
-        if now_s >= self.next_own_heartbeat_s:
-            self.link.heartbeat()  # a vehicle listening with udpin learns our address from it
-            self.next_own_heartbeat_s = now_s + GCS_HEARTBEAT_PERIOD_S
+        self._beat(now_s)
         if self.client is None:
             if now_s >= self.heartbeat_deadline_s:
-                text = f"no heartbeat from {self.job.url} within {self.options.heartbeat_timeout_s:g} s"
-                if self.link.signature_rejects:
-                    text += f" ({self.link.signature_rejects} frames rejected for a missing or wrong signature: check --signing-key)"
-                self.finish(LinkError(text), now_s)
+                self.finish(self._no_heartbeat(), now_s)
             return
-        self._send(self.client.poll(now_s))
+        self._send_all(self.client.poll(now_s))
         self._check(now_s)
 
     def _check(self, now_s: float) -> None:

@@ -82,23 +82,28 @@ class TransferOptions:
     source_component: int = GCS_COMPONENT
 
 
-class _Task:
-    """One vehicle in the loop (mutable; private)."""
+class _VehicleJob(Protocol):
+    @property
+    def url(self) -> str: ...
+    @property
+    def target_system(self) -> int | None: ...
 
-    def __init__(self, job: Job, link: Link, options: TransferOptions, report: ProgressReport, now_s: float) -> None:
-        self.job = job
+
+class VehicleTask:
+    """What every vehicle of the drive loop shares, missions and parameters alike: its link, our
+    own heartbeat to it (a vehicle listening with udpin learns our address from it), the wait
+    for its heartbeat, and the protocol client that heartbeat starts (`client`, None until
+    then). Subclasses add the client and the outcome (mutable)."""
+
+    def __init__(self, job: _VehicleJob, link: Link, options: TransferOptions, now_s: float) -> None:
         self.link = link
         self.options = options
-        self.report = report
         self.started_s = now_s
         self.heartbeat_deadline_s = now_s + options.heartbeat_timeout_s
         self.next_own_heartbeat_s = now_s
-        self.client: MissionClient | None = None
-        self.phase = "heartbeat"  # heartbeat -> operation -> readback -> done
-        self.saw_boot = False
-        self.first: TransferResult | None = None
-        self.operation_started_s: float | None = None
-        self.outcome: Outcome | None = None
+        self._vehicle_job = job
+        self.client: Any = None
+        self.outcome: Any = None
 
     @property
     def done(self) -> bool:
@@ -106,15 +111,61 @@ class _Task:
 
     def deadline_s(self) -> float:
         deadlines = [self.next_own_heartbeat_s]
-        if self.phase == "heartbeat":
+        if self.client is None:
             deadlines.append(self.heartbeat_deadline_s)
-        elif self.client is not None and self.client.next_deadline_s is not None:
+        elif self.client.next_deadline_s is not None:
             deadlines.append(self.client.next_deadline_s)
         return min(deadlines)
 
     def _send_all(self, messages: list[Any]) -> None:
         for msg in messages:
             self.link.send(msg)
+
+    def _beat(self, now_s: float) -> None:
+        if now_s >= self.next_own_heartbeat_s:
+            self.link.heartbeat()
+            self.next_own_heartbeat_s = now_s + GCS_HEARTBEAT_PERIOD_S
+
+    def _is_vehicle_heartbeat(self, msg: Any) -> bool:
+        """A heartbeat of a vehicle (not a GCS, not a component without an autopilot), of the
+        job's target system when it names one."""
+        if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return False
+        target = self._vehicle_job.target_system
+        return target is None or msg.get_srcSystem() == target
+
+    def _no_heartbeat(self, *, booting: bool = False) -> LinkError:
+        text = f"no heartbeat from {self._vehicle_job.url} within {self.options.heartbeat_timeout_s:g} s"
+        if booting:
+            text += " (the vehicle is still in MAV_STATE_BOOT)"
+        if self.link.signature_rejects:
+            text += f" ({self.link.signature_rejects} frames rejected for a missing or wrong signature: check --signing-key)"
+        return LinkError(text)
+
+    # What `drive` calls, besides deadline_s and done:
+    def on_message(self, msg: Any, now_s: float) -> None:
+        raise NotImplementedError
+
+    def poll(self, now_s: float) -> None:
+        raise NotImplementedError
+
+    def finish(self, error: PlannerError | None, now_s: float) -> None:
+        raise NotImplementedError
+
+
+class _Task(VehicleTask):
+    """One vehicle's mission transfer in the loop (mutable; private)."""
+
+    def __init__(self, job: Job, link: Link, options: TransferOptions, report: ProgressReport, now_s: float) -> None:
+        super().__init__(job, link, options, now_s)
+        self.job = job
+        self.report = report
+        self.client: MissionClient | None = None
+        self.phase = "heartbeat"  # heartbeat -> operation -> readback -> done
+        self.saw_boot = False
+        self.first: TransferResult | None = None
+        self.operation_started_s: float | None = None
+        self.outcome: Outcome | None = None
 
     def finish(self, error: PlannerError | None, now_s: float, items: tuple[MissionItem, ...] = (), verified: bool = False) -> None:
         client = self.client
@@ -143,11 +194,9 @@ class _Task:
             self._check(now_s)
 
     def _on_heartbeat(self, msg: Any, now_s: float) -> None:
-        if msg.get_type() != "HEARTBEAT" or msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if not self._is_vehicle_heartbeat(msg):
             return
         system = msg.get_srcSystem()
-        if self.job.target_system is not None and system != self.job.target_system:
-            return
         if msg.system_status == mavlink.MAV_STATE_BOOT:
             self.saw_boot = True  # ArduPilot answers MISSION_COUNT with NO_SPACE while booting
             return
@@ -170,24 +219,14 @@ class _Task:
             self._send_all(self.client.clear(now_s, mission_type=job.mission_type))
 
     def poll(self, now_s: float) -> None:
-        if now_s >= self.next_own_heartbeat_s:
-            self.link.heartbeat()
-            self.next_own_heartbeat_s = now_s + GCS_HEARTBEAT_PERIOD_S
+        self._beat(now_s)
         if self.phase == "heartbeat":
             if now_s >= self.heartbeat_deadline_s:
-                self.finish(self._no_heartbeat(), now_s)
+                self.finish(self._no_heartbeat(booting=self.saw_boot), now_s)
             return
         if self.client is not None:
             self._send_all(self.client.poll(now_s))
             self._check(now_s)
-
-    def _no_heartbeat(self) -> LinkError:
-        text = f"no heartbeat from {self.job.url} within {self.options.heartbeat_timeout_s:g} s"
-        if self.saw_boot:
-            text += " (the vehicle is still in MAV_STATE_BOOT)"
-        if self.link.signature_rejects:
-            text += f" ({self.link.signature_rejects} frames rejected for a missing or wrong signature: check --signing-key)"
-        return LinkError(text)
 
     def _check(self, now_s: float) -> None:
         client = self.client
@@ -244,22 +283,7 @@ def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), 
             link.close()
 
 
-class LoopTask(Protocol):
-    """What `drive` needs of one vehicle's work: a link, its next deadline, and handlers."""
-
-    done: bool
-    link: Link
-
-    def deadline_s(self) -> float: ...
-
-    def on_message(self, msg: Any, now_s: float) -> None: ...
-
-    def poll(self, now_s: float) -> None: ...
-
-    def finish(self, error: PlannerError | None, now_s: float) -> None: ...
-
-
-def drive(tasks: Sequence[LoopTask]) -> None:
+def drive(tasks: Sequence[VehicleTask]) -> None:
     """The one select loop that serves every vehicle at once (missions and parameters alike):
     messages as they arrive, polls at each task's deadline, until every task is done."""
     while True:

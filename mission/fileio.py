@@ -1,4 +1,5 @@
-"""Atomic file writes: a failure never leaves a half-written output file."""
+"""File I/O with one-line errors: atomic writes (a failure never leaves a half-written output
+file) and reads that name the file."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from mission.errors import ScenarioError
+from mission.errors import PlanFileError, ScenarioError
 
 
 def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
@@ -31,6 +32,18 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
             pass
         raise
     return target
+
+
+def read_text(path: str | os.PathLike[str], what: str) -> str:
+    """A UTF-8 text file's contents; a missing or unreadable one is one PlanFileError naming the
+    file: "no such {what}", "cannot read {what}: ..."."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise PlanFileError(f"{p}: no such {what}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PlanFileError(f"{p}: cannot read {what}: {exc}") from None
 
 
 def read_toml(path: str | os.PathLike[str], what: str) -> dict[str, Any]:

@@ -116,28 +116,10 @@ class Plan:
 
     def wake_windows(self) -> list[WakeWindow]:
         """The schedule as windows, in time order."""
-        out: list[WakeWindow] = []
-        sched = np.asarray(self.sensor_per_slot)
-        w = 0
-        while w < sched.size:
-            m = int(sched[w])
-            if m == 0:
-                w += 1
-                continue
-            end = w
-            while end + 1 < sched.size and sched[end + 1] == m:
-                end += 1
-            out.append(
-                WakeWindow(
-                    sensor=m,
-                    first_slot=w + 1,
-                    last_slot=end + 1,
-                    start_s=w * self.slot_s,
-                    end_s=(end + 1) * self.slot_s,
-                )
-            )
-            w = end + 1
-        return out
+        return [
+            WakeWindow(sensor=m, first_slot=a + 1, last_slot=b + 1, start_s=a * self.slot_s, end_s=(b + 1) * self.slot_s)
+            for m, a, b in schedule_runs(self.sensor_per_slot)
+        ]
 
     # --- JSON -----------------------------------------------------------------------------
 
@@ -275,6 +257,22 @@ class Plan:
         if not isinstance(data, dict):
             raise PlanFileError(f"{p}: not a plan file")
         return cls.from_dict(data, source=str(p))
+
+
+def schedule_runs(schedule: np.ndarray) -> list[tuple[int, int, int]]:
+    """(sensor, first slot index, last slot index) of every run of one sensor in a schedule (W,)
+    of 1-based sensors or 0 (0-based slot indices, idle slots left out), in time order."""
+    sched = np.asarray(schedule)
+    out: list[tuple[int, int, int]] = []
+    w = 0
+    while w < sched.size:
+        end = w
+        while end + 1 < sched.size and sched[end + 1] == sched[w]:
+            end += 1
+        if sched[w] != 0:
+            out.append((int(sched[w]), w, end))
+        w = end + 1
+    return out
 
 
 def _json_infinities(value: Any) -> Any:

@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 
 from mission.errors import InfeasibleError
-from mission.export.copter_legs import STOCK_JERK_MPS3
+from mission.export.copter_legs import copter_for
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
 from mission.optimise.holds import warp_for_holds
 from mission.optimise.positioning import PositioningResult, solve_positioning
-from mission.plan import Plan, Pop, SensorPlan, UavPlan
+from mission.plan import Plan, Pop, SensorPlan, UavPlan, schedule_runs
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
@@ -111,9 +111,10 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
 COPTER_MIN_WINDOW_SLOTS = 5
 
 
-def _sensor_data_bits(plan: Plan, schedule: np.ndarray) -> np.ndarray:
-    rates = worst_case_rates_bps(plan.scenario, plan.uavs[0].positions_m[1:])  # (M, W)
-    return np.array([plan.slot_s * rates[j, schedule == j + 1].sum() for j in range(rates.shape[0])])
+def _sensor_data_bits(scenario: Scenario, rates_bps: np.ndarray, schedule: np.ndarray) -> np.ndarray:
+    """Worst-case data of every sensor (M,) from its rates (M, W) over the slots it is scheduled."""
+    sched = np.asarray(schedule)
+    return np.array([scenario.time.slot_s * rates_bps[j, sched == j + 1].sum() for j in range(rates_bps.shape[0])])
 
 
 def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
@@ -124,9 +125,10 @@ def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
     sensors.min_data_bits is not made."""
     sched = np.asarray(plan.sensor_per_slot).copy()
     need = plan.scenario.sensors.min_data_bits
+    rates = worst_case_rates_bps(plan.scenario, plan.uavs[0].positions_m[1:])  # (M, W): the path stays
     tried: set[tuple[int, int]] = set()
     while True:
-        windows = [w for w in plan_windows(sched) if w[2] - w[1] + 1 < min_slots and (w[1], w[2]) not in tried]
+        windows = [w for w in schedule_runs(sched) if w[2] - w[1] + 1 < min_slots and (w[1], w[2]) not in tried]
         if not windows:
             break
         m, a, b = min(windows, key=lambda w: w[2] - w[1])
@@ -137,7 +139,7 @@ def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
                 cand = sched.copy()
                 cand[a : b + 1] = sched[nb]
                 if (cand == m).any() or m == 0:  # never drop a sensor's last slots
-                    data = _sensor_data_bits(plan, cand)
+                    data = _sensor_data_bits(plan.scenario, rates, cand)
                     if data.min() >= need:
                         options.append((float(data.min()), cand))
         if options:
@@ -145,24 +147,10 @@ def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
             tried.clear()
     if np.array_equal(sched, plan.sensor_per_slot):
         return plan
-    data = _sensor_data_bits(plan, sched)
+    data = _sensor_data_bits(plan.scenario, rates, sched)
     sensors = tuple(replace(s, data_bits=float(data[j])) for j, s in enumerate(plan.sensors))
     summary = {**plan.summary, "min_data_bits_before_window_merge": plan.summary.get("min_data_bits"), "min_data_bits": float(data.min())}
     return replace(plan, sensor_per_slot=sched, sensors=sensors, summary=summary)
-
-
-def plan_windows(schedule: np.ndarray) -> list[tuple[int, int, int]]:
-    """(sensor, first slot index, last slot index) of every run of one sensor (0-based slots)."""
-    out = []
-    w = 0
-    while w < schedule.size:
-        end = w
-        while end + 1 < schedule.size and schedule[end + 1] == schedule[w]:
-            end += 1
-        if schedule[w] != 0:
-            out.append((int(schedule[w]), w, end))
-        w = end + 1
-    return out
 
 
 def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Plan:
@@ -174,8 +162,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     if not pops:
         return plan
     progress(Progress(stage="holds", step=0, total=1, message=f"re-timing for {sc.positioning.pop_hold_s:g} s holds at {len(pops)} POPs"))
-    accel = sc.uavs.max_accel_mps2
-    jerk = sc.uavs.max_jerk_mps3 if math.isfinite(sc.uavs.max_jerk_mps3) else (STOCK_JERK_MPS3 if math.isfinite(accel) else math.inf)
+    copter = copter_for(sc.uavs.max_accel_mps2, sc.uavs.max_jerk_mps3)  # the law the exporter times
     warp = warp_for_holds(
         plan.positions_m(),
         plan.sensor_per_slot,
@@ -183,14 +170,14 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
         slot_s=plan.slot_s,
         hold_s=sc.positioning.pop_hold_s,
         max_speed_mps=sc.uavs.max_speed_mps,
-        accel_mps2=accel if math.isfinite(accel) else 1e9,
-        jerk_mps3=jerk,
+        # without an acceleration limit the ramps are (all but) instant
+        accel_mps2=copter.accel_mps2 if copter is not None else 1e9,
+        jerk_mps3=copter.jerk_mps3 if copter is not None else math.inf,
     )
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s
-    rates = worst_case_rates_bps(sc, warp.positions_m[0, 1:])  # (M, W)
     sched = np.asarray(warp.sensor_per_slot)
-    data = np.array([tau * rates[j, sched == j + 1].sum() for j in range(rates.shape[0])])
+    data = _sensor_data_bits(sc, worst_case_rates_bps(sc, warp.positions_m[0, 1:]), sched)
     if data.min() < sc.sensors.min_data_bits:
         j = int(np.argmin(data))
         raise InfeasibleError(
@@ -226,7 +213,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
             "uav1_energy_slack_j": float(sc.uavs.energy_budget_j - energy[0]),
             "uav1_max_speed_mps": float(speed[0]),
             "pop_hold_s": warp.hold_s,
-            "pop_hold_speed_levels_mps": [float(r) for r in warp.rates],
+            "pop_hold_speed_levels_mps": [float(r) for r in warp.speed_levels_mps],
         }
     )
     progress(Progress(stage="holds", step=1, total=1, message=f"holds added; top speed {warp.max_speed_mps:.2f} m/s"))

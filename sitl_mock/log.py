@@ -24,6 +24,7 @@ from typing import IO, Any
 import numpy as np
 
 from mission.errors import PlanFileError
+from mission.fileio import read_text
 from mission.items import MissionItem
 from sitl_mock.flight import EV_MISSION_START, FlightEvent, FlightState
 
@@ -144,12 +145,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
     """Read a JSONL flight log. A cut-off last line (a vehicle killed mid-write) is ignored;
     anything else malformed raises PlanFileError naming the line."""
     p = Path(path)
-    try:
-        lines = p.read_text(encoding="utf-8").split("\n")
-    except FileNotFoundError:
-        raise PlanFileError(f"{p}: no such flight log") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanFileError(f"{p}: cannot read flight log: {exc}") from None
+    lines = read_text(p, "flight log").split("\n")
     header: dict[str, Any] | None = None
     cols: dict[str, list[float]] = {k: [] for k in _SAMPLE_FIELDS}
     seqs: list[int] = []

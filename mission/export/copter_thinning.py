@@ -36,9 +36,8 @@ def _leg_late_s(length_m: float, plan_s: float, model: CopterLegs, cap_mps: floa
     return max(0.0, length_m / v - plan_s)
 
 
-def _within(points_m: np.ndarray, frac: np.ndarray, a: np.ndarray, b: np.ndarray, tol_m: float, sync_m: float) -> bool:
-    """All points within tol_m of the segment a-b, and within sync_m of where a vehicle flying it
-    at one speed is at their times (frac: their times as fractions of the leg's)."""
+def _within(points_m: np.ndarray, a: np.ndarray, b: np.ndarray, tol_m: float) -> bool:
+    """All points within tol_m of the segment a-b."""
     if points_m.shape[0] == 0:
         return True
     d = b - a
@@ -49,10 +48,7 @@ def _within(points_m: np.ndarray, frac: np.ndarray, a: np.ndarray, b: np.ndarray
     else:
         s = np.clip(rel @ d / length2, 0.0, 1.0)
         off = rel - s[:, None] * d
-    if np.einsum("ij,ij->i", off, off).max() > tol_m * tol_m:
-        return False
-    gap = rel - frac[:, None] * d
-    return bool(np.einsum("ij,ij->i", gap, gap).max() <= sync_m * sync_m)
+    return bool(np.einsum("ij,ij->i", off, off).max() <= tol_m * tol_m)
 
 
 def copter_kept_points(
@@ -62,15 +58,13 @@ def copter_kept_points(
     runs: Mapping[int, tuple[int, int]],
     *,
     position_m: float,
-    sync_m: float = math.inf,
     model: CopterLegs,
     cap_mps: float,
 ) -> set[int]:
     """The boundaries to keep between stops (forced points and hover starts, with `runs` from
     thinning.hover_runs: a stop that starts a hover is left at its end) so that every leg keeps
-    the planned points within position_m of it and within sync_m of a vehicle flying it at one
-    speed at their times (the range and separation between UAVs are kept at planned times),
-    and the legs' own speed limits cost the least time."""
+    the planned points within position_m of it and the legs' own speed limits cost the least
+    time."""
     pts = np.asarray(points_m, float)
     t = np.asarray(times_s, float)
     order = sorted(set(int(s) for s in stops))
@@ -96,9 +90,7 @@ def copter_kept_points(
                 if not math.isfinite(best[i]):
                     continue
                 start = at[i]
-                inner = slice(idx[i] + 1, idx[k])
-                frac = (t[inner] - t[idx[i]]) / max(float(t[idx[k]] - t[idx[i]]), 1e-9)
-                if not _within(pts[inner], frac, start, end, position_m, sync_m):
+                if not _within(pts[idx[i] + 1 : idx[k]], start, end, position_m):
                     continue
                 length = float(np.hypot(*(end - start)))
                 late = _leg_late_s(length, float(t[idx[k]] - t[idx[i]]), model, cap_mps)

@@ -70,10 +70,9 @@ from mission.plan import Plan, WakeWindow
 #: is left to the copter timing (the greedy thinning's constant-speed time check would only add
 #: waypoints, which slow a copter).
 COPTER_TOLERANCES = Tolerances(position_m=5.0, time_s=math.inf, sync_m=math.inf)
-#: How far a copter flying a leg at one speed may be from the plan at the planned times (m).
-#: None: 4 and 6 m were tried on the arducopter preset; each made more, shorter legs, and the
-#: copters later and further off (range 87 and 51 m, separation 2.3 and 4.4 m) than without.
-COPTER_SYNC_M = math.inf
+#: (The kept points are not held within some metres of a copter flying each leg at one speed at
+#: the planned times: 4 and 6 m were tried on the arducopter preset; each made more, shorter legs,
+#: and the copters later and further off, range 87 and 51 m, separation 2.3 and 4.4 m.)
 
 WAKEUP_COMMANDS = ("script", "relay")
 MAX_RELAYS = 16  # ArduPilot RELAY1..RELAY16
@@ -145,7 +144,6 @@ def build_missions(
     # Never command faster than the scenario allows or than the plan itself flies.
     cap = max(plan.scenario.uavs.max_speed_mps, max(u.max_speed_mps for u in plan.uavs))
     copter_model = copter_for(plan.scenario.uavs.max_accel_mps2, plan.scenario.uavs.max_jerk_mps3)
-    copter = copter_model is not None
     jobs = []
     for n, uav in enumerate(plan.uavs):
         collector = n == 0
@@ -158,14 +156,14 @@ def build_missions(
                     due[w.last_slot].append((_wakeup_item(w, wakeup_command, on=False), None))
         forced = set(pops) | set(due)
         points = uav.positions_m
-        if copter and thin and copter_model is not None:
+        if copter_model is not None and thin:
             # The kept points chosen for the copter's law (legs long enough to fly at speed),
             # then the greedy thinning only builds the legs between them.
             last = points.shape[0] - 1
             stops = forced | {0, last}
             runs = hover_runs(points, plan.slot_s, stops, radius_m=min(0.5, copter_tolerances.position_m / 2))
             forced = forced | copter_kept_points(
-                points, times, stops | set(runs), runs, position_m=copter_tolerances.position_m - 0.05, sync_m=COPTER_SYNC_M, model=copter_model, cap_mps=cap
+                points, times, stops | set(runs), runs, position_m=copter_tolerances.position_m - 0.05, model=copter_model, cap_mps=cap
             )
         path = thin_path(
             points,
@@ -173,12 +171,12 @@ def build_missions(
             times,
             forced,
             speed_cap_mps=cap,
-            tolerances=copter_tolerances if copter and thin else tolerances,
+            tolerances=copter_tolerances if copter_model is not None and thin else tolerances,
             thin=thin,
         )
         jobs.append((uav, path, due))
     paths = [p for _u, p, _d in jobs]
-    if copter:
+    if copter_model is not None:
         # Copter timing; POPs in time order get one common departure: the latest copter arrival
         # plus a whole second (never before the planned time), so the UAVs leave them together.
         depart: dict[int, float] = {}

@@ -211,31 +211,24 @@ def params_for_items(
             why += "; capped at the 20 m/s maximum"
     params.append(Parameter(name="WPNAV_SPEED", value=speed_cms, param_type=PARAM_TYPES["WPNAV_SPEED"], reason=why))
 
-    accel = max_accel_mps2
-    if math.isfinite(accel):
-        accel_cmss = round(accel * 100.0, 6)
-        why = f"the plan's acceleration limit uavs.max_accel_mps2 = {accel:g} m/s^2"
-        if not WPNAV_ACCEL_MIN_CMSS <= accel_cmss <= WPNAV_ACCEL_MAX_CMSS:
-            kept = min(max(accel_cmss, WPNAV_ACCEL_MIN_CMSS), WPNAV_ACCEL_MAX_CMSS)
-            # every leg's acceleration is planned within the limit, so all speed legs are affected
+    # The limits the plan was made (and the exporter timed) with: the copter must fly them.
+    for name, value, scale, lo, hi, unit, why in (
+        ("WPNAV_ACCEL", max_accel_mps2, 100.0, WPNAV_ACCEL_MIN_CMSS, WPNAV_ACCEL_MAX_CMSS, "m/s^2",
+         f"the plan's acceleration limit uavs.max_accel_mps2 = {max_accel_mps2:g} m/s^2"),
+        ("WPNAV_JERK", max_jerk_mps3, 1.0, WPNAV_JERK_MIN_MPS3, WPNAV_JERK_MAX_MPS3, "m/s^3",
+         f"the jerk the exporter timed every leg with, uavs.max_jerk_mps3 = {max_jerk_mps3:g} m/s^3"),
+    ):
+        if not math.isfinite(value):
+            continue
+        raw = round(value * scale, 6)
+        if not lo <= raw <= hi:
+            raw = min(max(raw, lo), hi)
+            # every leg is planned within the limit, so all speed legs are affected
             warnings.append(
-                ParamWarning(uav_id=uav, parameter="WPNAV_ACCEL", limit=f"WPNAV_ACCEL's range of 0.5-5 m/s^2 (plan: {accel:g} m/s^2)", legs=legs)
+                ParamWarning(uav_id=uav, parameter=name, limit=f"{name}'s range of {lo / scale:g}-{hi / scale:g} {unit} (plan: {value:g} {unit})", legs=legs)
             )
-            why += f"; outside the 0.5-5 m/s^2 range, written as {kept / 100:g}"
-            accel_cmss = kept
-        params.append(Parameter(name="WPNAV_ACCEL", value=float(accel_cmss), param_type=PARAM_TYPES["WPNAV_ACCEL"], reason=why))
-
-    jerk = max_jerk_mps3
-    if math.isfinite(jerk):
-        why = f"the jerk the exporter timed every leg with, uavs.max_jerk_mps3 = {jerk:g} m/s^3"
-        if not WPNAV_JERK_MIN_MPS3 <= jerk <= WPNAV_JERK_MAX_MPS3:
-            kept = min(max(jerk, WPNAV_JERK_MIN_MPS3), WPNAV_JERK_MAX_MPS3)
-            warnings.append(
-                ParamWarning(uav_id=uav, parameter="WPNAV_JERK", limit=f"WPNAV_JERK's range of 1-20 m/s^3 (plan: {jerk:g} m/s^3)", legs=legs)
-            )
-            why += f"; outside the 1-20 m/s^3 range, written as {kept:g}"
-            jerk = kept
-        params.append(Parameter(name="WPNAV_JERK", value=float(round(jerk, 6)), param_type=PARAM_TYPES["WPNAV_JERK"], reason=why))
+            why += f"; outside the {lo / scale:g}-{hi / scale:g} {unit} range, written as {raw / scale:g}"
+        params.append(Parameter(name=name, value=float(raw), param_type=PARAM_TYPES[name], reason=why))
 
     if fastest is not None:
         lean = lean_for_speed_deg(fastest)

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from mission.errors import PlanFileError
-from mission.fileio import write_atomic
+from mission.fileio import read_text, write_atomic
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MissionItem, deg_to_e7
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -118,10 +118,5 @@ def parse_qgc_plan(text: str, *, source: str = "<plan>") -> list[MissionItem]:
 
 def read_qgc_plan(path: str | os.PathLike[str]) -> list[MissionItem]:
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PlanFileError(f"{p}: no such plan file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanFileError(f"{p}: cannot read plan file: {exc}") from None
+    text = read_text(p, "plan file")
     return parse_qgc_plan(text, source=str(p))

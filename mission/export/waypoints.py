@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mission.errors import PlanFileError
-from mission.fileio import write_atomic
+from mission.fileio import read_text, write_atomic
 from mission.items import MissionItem, deg_to_e7
 
 HEADER = "QGC WPL 110"
@@ -127,12 +127,7 @@ def parse_waypoints(text: str, *, source: str = "<waypoints>") -> list[MissionIt
 def read_waypoints(path: str | os.PathLike[str]) -> list[MissionItem]:
     """Items from a `.waypoints` file; PlanFileError (with the line number) if it is malformed."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PlanFileError(f"{p}: no such mission file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanFileError(f"{p}: cannot read mission file: {exc}") from None
+    text = read_text(p, "mission file")
     return parse_waypoints(text, source=str(p))
 
 

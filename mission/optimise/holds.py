@@ -48,10 +48,9 @@ class HoldWarp:
     positions_m: np.ndarray
     sensor_per_slot: np.ndarray
     pop_slots: np.ndarray
-    rates: np.ndarray
+    speed_levels_mps: np.ndarray
     max_speed_mps: float
     hold_s: float
-    plan_time_s: np.ndarray  # (W + 1,) plan time s(t) at every new boundary
 
 
 def scurve_fraction(t_s: np.ndarray, duration_s: float, jerk_phase_s: float) -> np.ndarray:
@@ -86,9 +85,9 @@ def ramp_duration_s(dv_mps: float, accel_mps2: float, jerk_mps3: float) -> tuple
     return 2.0 * t1, t1
 
 
-def _pop_speeds_mps(positions_m: np.ndarray, pops: np.ndarray, slot_s: float) -> np.ndarray:
-    """The fastest UAV at each POP boundary: the larger of the slots on either side."""
-    speed = np.linalg.norm(np.diff(positions_m, axis=1), axis=-1) / slot_s  # (N, W)
+def _pop_speeds_mps(speed: np.ndarray, pops: np.ndarray) -> np.ndarray:
+    """The fastest UAV at each POP boundary (speed: (N, W) slot speeds): the larger of the slots
+    on either side."""
     w = speed.shape[1]
     before = speed[:, np.clip(pops - 1, 0, w - 1)]
     after = speed[:, np.clip(pops, 0, w - 1)]
@@ -219,16 +218,16 @@ def warp_for_holds(
     hold = hold_slots * slot_s
     a_r, j_r = RAMP_SHARE * accel_mps2, RAMP_SHARE * jerk_mps3
     k = pops.size
-    speed = np.linalg.norm(np.diff(pos, axis=1), axis=-1) / slot_s  # (N, W)
+    vel = np.diff(pos, axis=1) / slot_s  # (N, W, 2)
+    speed = np.linalg.norm(vel, axis=-1)
     if k == 0 or hold_s <= 0.0:
         return HoldWarp(
             positions_m=pos, sensor_per_slot=np.asarray(sensor_per_slot), pop_slots=np.asarray(pop_slots, int),
-            rates=np.ones(1), max_speed_mps=float(speed.max()), hold_s=0.0, plan_time_s=np.arange(nb) * slot_s,
+            speed_levels_mps=np.array([float(speed.max())]), max_speed_mps=float(speed.max()), hold_s=0.0,
         )
     v_slot = speed.max(axis=0)  # the fastest UAV in every slot
     # A slot sped up r times has r^2 times its acceleration: the plan's own speed changes (the
     # start, the landing, turns) are sped up no more than the ramps' share of the limit allows.
-    vel = np.diff(pos, axis=1) / slot_s  # (N, W, 2)
     acc = np.zeros((n_uav, w))
     acc[:, 1:] = np.linalg.norm(np.diff(vel, axis=1), axis=-1) / slot_s
     acc[:, :-1] = np.maximum(acc[:, :-1], acc[:, 1:])
@@ -246,25 +245,22 @@ def warp_for_holds(
     turning[:-1] |= (turn > TURN_RAD).any(axis=0)
     rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
     sigma = pops * slot_s
-    v_pop = _pop_speeds_mps(pos, pops, slot_s)
+    v_pop = _pop_speeds_mps(speed, pops)
     bounds = np.concatenate([[0.0], sigma, [t_total]])
     segs = [
         _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else 0.0, v_pop[i] if i < k else 0.0, a_r, j_r, rate_cap)
         for i in range(k + 1)
     ]
     lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
-
-    def total(level: float) -> float:
-        return sum(sg.duration_s(level) for sg in segs) + k * hold
-
-    if total(hi) > t_total:
-        need = total(hi)
+    whole = _Total(segs, k * hold)
+    if whole.duration_s(hi) > t_total:
+        need = whole.duration_s(hi)
         raise InfeasibleError(
             f"POP holds: {k} holds of {hold:g} s and the stops into them need {need - t_total:.1f} s more than the "
             f"{t_total:g} s mission has at uavs.max_speed_mps {max_speed_mps:g} m/s; lower positioning.pop_hold_s, "
             "raise optimiser.speed_share's headroom (a lower share) or add time slots"
         )
-    level = _level_for(_Total(segs, k * hold), t_total, lo, hi) if total(lo) > t_total else lo
+    level = _level_for(whole, t_total, lo, hi) if whole.duration_s(lo) > t_total else lo
     # The holds on whole slots, then every segment's own level to fill exactly its slots.
     ends = np.cumsum([sg.duration_s(level) for sg in segs[:-1]]) + hold * np.arange(1, k + 1)
     theta = np.empty(k)
@@ -306,8 +302,8 @@ def warp_for_holds(
     where = {int(p): int(round(th / slot_s)) for p, th in zip(pops, theta)}
     new_pops = np.array([where.get(int(p), int(p)) for p in np.asarray(pop_slots, int)])
     return HoldWarp(
-        positions_m=new_pos, sensor_per_slot=sched, pop_slots=new_pops, rates=levels,
-        max_speed_mps=top, hold_s=hold, plan_time_s=s_new,
+        positions_m=new_pos, sensor_per_slot=sched, pop_slots=new_pops, speed_levels_mps=levels,
+        max_speed_mps=top, hold_s=hold,
     )
 
 

@@ -10,7 +10,8 @@ import pytest
 from mission.errors import InfeasibleError
 from mission.optimise.holds import ramp_duration_s, scurve_fraction, warp_for_holds
 from mission.plan import Plan, SensorPlan, UavPlan
-from mission.planner import COPTER_MIN_WINDOW_SLOTS, merge_short_windows, plan_windows
+from mission.plan import schedule_runs
+from mission.planner import COPTER_MIN_WINDOW_SLOTS, merge_short_windows
 from mission.scenario import default_scenario
 
 W = 120
@@ -61,8 +62,8 @@ def test_holds_keep_the_geometry_and_stop_every_uav_at_its_pop() -> None:
     assert warp.max_speed_mps <= 10.0 + 1e-9 and warp.max_speed_mps > SPEED  # time was won back
     assert np.abs(np.diff(step)).max() <= 2.5 + 1e-9
     # The schedule is warped with the paths: one window per sensor, every slot served.
-    assert [(m, b - a + 1) for m, a, b in plan_windows(warp.sensor_per_slot)][0][0] == 1
-    assert len(plan_windows(warp.sensor_per_slot)) == 2 and (warp.sensor_per_slot > 0).all()
+    assert [(m, b - a + 1) for m, a, b in schedule_runs(warp.sensor_per_slot)][0][0] == 1
+    assert len(schedule_runs(warp.sensor_per_slot)) == 2 and (warp.sensor_per_slot > 0).all()
 
 
 def test_holds_that_cannot_be_won_back_name_the_limit() -> None:
@@ -89,7 +90,7 @@ def test_short_windows_are_merged_into_a_neighbour() -> None:
     )
     plan = Plan(scenario=sc, uavs=(uav,), sensor_per_slot=sched, sensors=sensors, summary={"min_data_bits": 0.0})
     merged = merge_short_windows(plan, COPTER_MIN_WINDOW_SLOTS)
-    windows = plan_windows(np.asarray(merged.sensor_per_slot))
+    windows = schedule_runs(np.asarray(merged.sensor_per_slot))
     assert [m for m, _a, _b in windows] == [1, 2]
     assert all(b - a + 1 >= COPTER_MIN_WINDOW_SLOTS for _m, a, b in windows)
     # The boundary lands where the rates cross (the sensors at x = 50 and 250 m, UAV 1 at 10 m/s:
