@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
 import numpy as np
 
 from mission.errors import InfeasibleError
-from mission.export.copter_legs import copter_for
+from mission.export.copter_legs import copter_for, curve_speed_mps
+from mission.export.items import COPTER_TOLERANCES
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
 from mission.optimise.holds import warp_for_holds
@@ -173,6 +175,10 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
         # without an acceleration limit the ramps are (all but) instant
         accel_mps2=copter.accel_mps2 if copter is not None else 1e9,
         jerk_mps3=copter.jerk_mps3 if copter is not None else math.inf,
+        # a copter's corners cost it speed on curves: the warp slows the curves, hurries the straights
+        curve_speed=None if copter is None else functools.partial(
+            curve_speed_mps, copter, tolerance_m=COPTER_TOLERANCES.position_m, cap_mps=sc.uavs.max_speed_mps
+        ),
     )
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s

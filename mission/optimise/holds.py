@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -203,9 +204,15 @@ def warp_for_holds(
     max_speed_mps: float,
     accel_mps2: float,
     jerk_mps3: float,
+    curve_speed: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> HoldWarp:
     """Warp every path (N, W + 1, 2) so that all UAVs hold `hold_s` (rounded up to whole slots)
     at each POP boundary of `pop_slots` (any order), see the module note.
+
+    curve_speed: radius of a curve (m) -> the speed (m/s) the flying vehicle keeps along it
+    (mission.export.copter_legs.curve_speed_mps for a copter). Given, no slot is flown faster than
+    its UAVs' curves allow (the warp slows the curves, below the plan's own speed if need be, and
+    wins the time back on the straights); without it, turns merely keep the plan's time.
     Raises InfeasibleError when the time won back needs more than max_speed_mps or the holds do
     not fit in the mission period."""
     pos = np.asarray(positions_m, float)
@@ -240,10 +247,13 @@ def warp_for_holds(
     heading = np.arctan2(vel[..., 1], vel[..., 0])
     turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
     turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
-    turning = np.zeros(w, bool)
-    turning[1:] |= (turn > TURN_RAD).any(axis=0)
-    turning[:-1] |= (turn > TURN_RAD).any(axis=0)
-    rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
+    if curve_speed is None:
+        turning = np.zeros(w, bool)
+        turning[1:] |= (turn > TURN_RAD).any(axis=0)
+        turning[:-1] |= (turn > TURN_RAD).any(axis=0)
+        rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
+    else:
+        rate_cap = np.minimum(rate_cap, _curve_rate_cap(pos, speed, slot_s, curve_speed))
     sigma = pops * slot_s
     v_pop = _pop_speeds_mps(speed, pops)
     bounds = np.concatenate([[0.0], sigma, [t_total]])
@@ -307,6 +317,40 @@ def warp_for_holds(
     )
 
 
+#: Half-width (s of plan time) of the three points a path's radius of curvature is taken from:
+#: about half a copter leg at cruise, the scale on which its corners cost speed.
+CURVE_WINDOW_S = 3.0
+
+
+def radii_m(positions_m: np.ndarray, half_window: int) -> np.ndarray:
+    """Radius of curvature (m) at every boundary of paths (N, W + 1, 2): the circle through the
+    points half_window boundaries before and after; inf on a straight line, at the ends, or
+    where the UAV barely moves."""
+    pos = np.asarray(positions_m, float)
+    k = max(1, int(half_window))
+    out = np.full(pos.shape[:2], np.inf)
+    if pos.shape[1] <= 2 * k:
+        return out
+    a, b, c = pos[:, : -2 * k], pos[:, k:-k], pos[:, 2 * k :]
+    ab, bc, ca = (np.linalg.norm(x, axis=-1) for x in (b - a, c - b, a - c))
+    cross = np.abs((b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ab * bc * ca / (2.0 * cross)
+    r[(cross <= 1e-9) | (np.minimum(ab, bc) < 1.0)] = np.inf
+    out[:, k:-k] = r
+    return out
+
+
+def _curve_rate_cap(pos: np.ndarray, speed: np.ndarray, slot_s: float, curve_speed: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """Per slot (W,): the largest rate at which no moving UAV is faster than its curve allows."""
+    r = radii_m(pos, round(CURVE_WINDOW_S / slot_s))
+    r_slot = np.minimum(r[:, :-1], r[:, 1:])  # (N, W)
+    v_c = np.asarray(curve_speed(r_slot), float).reshape(r_slot.shape)
+    with np.errstate(divide="ignore"):
+        cap = np.where(speed > 0.5, v_c / np.maximum(speed, 1e-9), np.inf)
+    return cap.min(axis=0)
+
+
 class _Total:
     """All segments as one, for the common level's bisection."""
 
@@ -317,4 +361,4 @@ class _Total:
         return sum(sg.duration_s(level) for sg in self.segs) + self.holds_s
 
 
-__all__ = ["RATE_MAX", "RATE_MIN", "RAMP_SHARE", "HoldWarp", "ramp_duration_s", "scurve_fraction", "warp_for_holds"]
+__all__ = ["CURVE_WINDOW_S", "radii_m", "RATE_MAX", "RATE_MIN", "RAMP_SHARE", "HoldWarp", "ramp_duration_s", "scurve_fraction", "warp_for_holds"]

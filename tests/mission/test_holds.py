@@ -98,3 +98,59 @@ def test_short_windows_are_merged_into_a_neighbour() -> None:
     assert abs(windows[0][2] + 1 - 15) <= 2
     assert min(s.data_bits for s in merged.sensors) == pytest.approx(merged.summary["min_data_bits"])
     assert math.isfinite(merged.summary["min_data_bits"]) and merged.summary["min_data_bits"] >= 1e6
+
+
+def curve_paths() -> np.ndarray:
+    """One UAV at 6 m/s: 180 m east, a half circle of radius 40 m, 180 m back west (from and to
+    rest at 1 m/s^2); the middle of the first straight is its POP."""
+    r, v = 40.0, 6.0
+    length = 180.0 + math.pi * r + 180.0
+    w = int(math.ceil(length / v)) + 12
+    mid = np.arange(w) + 0.5
+    s = np.concatenate([[0.0], np.cumsum(np.minimum(v, np.minimum(mid, w - mid)))])
+    s *= length / s[-1]
+
+    def at(d: float) -> tuple[float, float]:
+        if d <= 180.0:
+            return d, 0.0
+        if d <= 180.0 + math.pi * r:
+            a = (d - 180.0) / r
+            return 180.0 + r * math.sin(a), r - r * math.cos(a)
+        return 180.0 - (d - 180.0 - math.pi * r), 2 * r
+
+    return np.array([[at(float(d)) for d in s]])
+
+
+def test_a_curve_is_flown_no_faster_than_the_curve_law_allows() -> None:
+    pos = curve_paths()
+    w = pos.shape[1] - 1
+    slow_mps = 4.0  # a made-up law: 4 m/s on any curve tighter than 100 m, else anything
+    law = lambda r: np.where(r < 100.0, slow_mps, 99.0)  # noqa: E731
+    plain = warp_for_holds(pos, np.ones(w, int), np.array([15]), slot_s=1.0, hold_s=2.0, max_speed_mps=20.0, accel_mps2=2.5, jerk_mps3=1.0)
+    curved = warp_for_holds(pos, np.ones(w, int), np.array([15]), slot_s=1.0, hold_s=2.0, max_speed_mps=20.0, accel_mps2=2.5, jerk_mps3=1.0,
+                            curve_speed=law)
+    for warp in (plain, curved):  # same geometry: every point still on the path, in order
+        assert np.allclose(warp.positions_m[:, 0], pos[:, 0]) and np.allclose(warp.positions_m[:, -1], pos[:, -1])
+    # Where the path is on the half circle (x beyond 180 m, y strictly between its ends) the
+    # curve-aware warp keeps the speed at the law's 4 m/s; the plain one flies it faster.
+    def on_arc_speeds(p: np.ndarray) -> np.ndarray:
+        step = np.linalg.norm(np.diff(p[0], axis=0), axis=1)
+        a, b = p[0, :-1], p[0, 1:]
+        inside = (a[:, 0] > 185.0) & (b[:, 0] > 185.0) & (a[:, 1] > 5.0) & (b[:, 1] < 75.0)
+        return step[inside]
+    assert on_arc_speeds(plain.positions_m).min() >= slow_mps + 1.0
+    arc = on_arc_speeds(curved.positions_m)
+    assert arc.size > 10 and arc.max() <= slow_mps + 1e-6
+    # ...and wins the time back on the straights: the same mission period, faster elsewhere.
+    assert curved.max_speed_mps > plain.max_speed_mps
+
+
+def test_radii_by_hand() -> None:
+    from mission.optimise.holds import radii_m
+
+    th = np.linspace(0.0, math.pi, 21)
+    circle = np.column_stack([25.0 * np.cos(th), 25.0 * np.sin(th)])[None]
+    r = radii_m(circle, 2)
+    assert np.allclose(r[0, 2:-2], 25.0) and np.isinf(r[0, :2]).all()
+    line = np.column_stack([np.arange(10.0), np.zeros(10)])[None]
+    assert np.isinf(radii_m(line, 2)).all()
