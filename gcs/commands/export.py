@@ -13,6 +13,7 @@ import sys
 from mission.errors import ExportError
 from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, prepare_export
 from mission.export.thinning import Tolerances
+from mission.export.predicted import predicted_flight
 from mission.plan import Plan
 
 
@@ -76,15 +77,16 @@ def run(args: argparse.Namespace) -> int:
     export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
     check_warnings(export, strict=args.strict, command="export")
     paths = export.write(args.output)
-    for line in summary_lines(export):
+    for line in summary_lines(export, plan):
         print(line)
     for path in paths:
         print(f"wrote           {path}")
     return 0
 
 
-def summary_lines(export: Export) -> list[str]:
-    """One line per UAV: item count, kept points and the thinning's largest errors."""
+def summary_lines(export: Export, plan: Plan | None = None) -> list[str]:
+    """One line per UAV: item count, kept points and the thinning's largest errors; with the plan,
+    and copter-timed missions, what the copters are predicted to fly against range and separation."""
     out = []
     for m in export.missions:
         p = m.path
@@ -98,4 +100,15 @@ def summary_lines(export: Export) -> list[str]:
             )
             + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
+    fl = predicted_flight(plan, export.missions) if plan is not None and len(plan.uavs) > 1 else None
+    if fl is not None:
+        assert plan is not None
+        u = plan.scenario.uavs
+        ranges = ", ".join(
+            f"uav{n + 2} {r:.1f} m at {t:g} s{' (OVER)' if r > u.max_range_m else ''}" for n, (r, t) in enumerate(zip(fl.range_m, fl.range_t_s))
+        )
+        out.append(f"predicted flight (copter law): farthest from UAV 1 {ranges} (R_max {u.max_range_m:g} m); "
+                   f"closest pair {fl.separation_m:.1f} m at {fl.separation_t_s:g} s (min {u.min_separation_m:g} m)"
+                   + ("" if max(fl.range_m) <= u.max_range_m and fl.separation_m >= u.min_separation_m else
+                      " -- a limit is predicted to be lost in flight"))
     return out

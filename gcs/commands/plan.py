@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     for line in summary_lines(plan):
         print(line)
     if export is not None:
-        for line in export_summary_lines(export):
+        for line in export_summary_lines(export, plan):
             print(line)
     for path in paths:
         print(f"wrote           {path}")

@@ -63,7 +63,8 @@ def retime_for_copter(
 
     pop_depart_s: POP boundary -> the common time to leave it (default: the planned POP time).
     The copter arrives there a whole number of seconds (pop_hold_s, fewer when it cannot be that
-    early, at least LOITER_RESOLUTION_S) before it, and holds."""
+    early, at least LOITER_RESOLUTION_S) before it, and holds. The result carries the predicted
+    flight (ThinnedPath.predicted_at)."""
     verts = list(path.vertices)
     n = len(verts)
     last = n - 1
@@ -99,7 +100,7 @@ def retime_for_copter(
         if verts[k].speed_mps is not None:
             cur = float(verts[k].speed_mps)
         guess[k] = cur
-    def one_pass(guess: list[float]) -> tuple[list[Vertex], list[float], float]:
+    def one_pass(guess: list[float], track: list[tuple[float, np.ndarray]] | None = None) -> tuple[list[Vertex], list[float], float]:
         nonlocal model
         speeds = list(guess)
         model.reset()
@@ -108,6 +109,8 @@ def retime_for_copter(
         depart = t + verts[0].hold_s
         out: list[Vertex] = [verts[0]]
         max_time = 0.0
+        if track is not None:
+            track.append((float(times_s[verts[0].depart_index]), pos[0]))
         for k in range(1, n):
             prev_stop = stops(k - 1) if k - 1 > 0 else True
             if prev_stop:
@@ -125,9 +128,9 @@ def retime_for_copter(
             want = target(k) - t
             length = float(np.linalg.norm(pos[k] - pos[k - 1]))
 
-            def trial(s: float) -> tuple[float, float, CopterLegs]:
+            def trial(s: float, trace: list[tuple[float, float]] | None = None) -> tuple[float, float, CopterLegs]:
                 mdl = copy.copy(model)
-                d, ve = fly_leg(mdl, v, leg(k, s), ahead)
+                d, ve = fly_leg(mdl, v, leg(k, s), ahead, trace)
                 return d, ve, mdl
 
             if length <= 1e-6:
@@ -158,6 +161,10 @@ def retime_for_copter(
                     s_best = min(max(s_best, min_speed_mps), cap)
                     d, ve, mdl = trial(s_best)
             speeds[k] = s_best
+            if track is not None and length > 1e-6:
+                pieces: list[tuple[float, float]] = []
+                trial(s_best, pieces)
+                track.extend((t + tt, pos[k - 1] + (dd / length) * (pos[k] - pos[k - 1])) for tt, dd in pieces)
             model, v = mdl, ve
             arrival = t + d
             t = arrival
@@ -180,16 +187,27 @@ def retime_for_copter(
                 depart = arrival
                 max_time = max(max_time, abs(arrival - float(times_s[vk.index])))
             out.append(replace(vk, speed_mps=s_best, arrival_s=arrival, depart_s=depart, hold_s=float(hold)))
+            if track is not None:
+                track.append((arrival, pos[k]))
+                if depart > arrival:
+                    track.append((depart, pos[k]))
         return out, speeds, max_time
 
     out, speeds, max_time = one_pass(guess)
-    for _ in range(passes - 1):
+    track: list[tuple[float, np.ndarray]] = []
+    for p in range(passes - 1):
         # Again with the speeds found as the look-ahead's (the legs after each were guesses).
-        out, speeds, max_time = one_pass(speeds)
+        out, speeds, max_time = one_pass(speeds, track if p == passes - 2 else None)
+    if not track:
+        out, speeds, max_time = one_pass(speeds, track)
+    t_tr = np.array([x[0] for x in track])
+    xy_tr = np.array([x[1] for x in track], dtype=float).reshape(-1, 2)
+    order = np.argsort(t_tr, kind="stable")
     # The thinning's own time and sync figures are for constant-speed legs, not for a copter:
     # the timing is the copter law's, the sync is not predicted (gcs replay --leg-model
     # arducopter measures it).
-    return replace(path, vertices=tuple(out), max_time_error_s=max_time, max_sync_error_m=math.nan)
+    return replace(path, vertices=tuple(out), max_time_error_s=max_time, max_sync_error_m=math.nan,
+                   predicted_t_s=t_tr[order], predicted_xy_m=xy_tr[order])
 
 
 def pop_arrivals_s(path: ThinnedPath, pops: Collection[int]) -> dict[int, float]:

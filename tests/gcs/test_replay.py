@@ -182,9 +182,10 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
 
 def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Path) -> None:
     # Issue 8: planned with holds at the POPs, exported for ArduCopter's leg law and flown on it,
-    # every UAV is at each POP (within 1 m) at the POP time, and speed, energy, data and the CRLB
-    # at the flown POPs hold. (Range, per-waypoint timing and wake-ups are not all met yet: see
-    # benchmarks/bench_copter.py.)
+    # every UAV is at each POP (within 1 m) at the POP time, on time at every waypoint (within
+    # 1 s) and every wake-up (0.5 s), and speed, energy, data and the CRLB at the flown POPs
+    # hold. The range is not met yet (the copters drift up to ~10 m from the plan between the
+    # holds: see benchmarks/bench_copter.py), but the exporter predicts it to a few metres.
     assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
     plan = Plan.load(tmp_path / "plan.json")
     assert plan.summary["pop_hold_s"] == 2.0
@@ -196,6 +197,12 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
         assert c["pass"] and c["value"] <= 0.5, c
     for n in range(1, len(plan.uavs) + 1):
         assert by["speed", f"uav {n}"]["pass"] and by["energy", f"uav {n}"]["pass"]
-        # late by a couple of seconds at worst, not by the tens of seconds of an as-written plan
-        assert by["timing", f"uav {n}"]["value"] < 3.0
-    assert all(c["pass"] for c in report["checks"] if c["name"] in ("data", "positioning", "separation"))
+        assert by["timing", f"uav {n}"]["pass"], by["timing", f"uav {n}"]
+    assert all(c["pass"] for c in report["checks"] if c["name"] in ("data", "positioning", "separation", "wake-up"))
+    from mission.export.items import build_missions
+    from mission.export.predicted import predicted_flight
+
+    fl = predicted_flight(plan, build_missions(plan))
+    assert fl is not None
+    for n, r in enumerate(fl.range_m):
+        assert abs(r - by["range", f"uav {n + 2}"]["value"]) <= 3.0

@@ -98,3 +98,42 @@ def test_predict_times_with_the_copter_law_matches_the_export(copter_plan_and_mi
         assert np.abs(predicted - exported).max() <= 0.25
         # Constant-speed timing would be far off (the copter ramps at every stop).
         assert np.abs(predict_times(m.items).arrival_s[nav] - exported).max() > 1.0
+
+
+def test_the_predicted_flight_is_where_the_mock_flies(copter_plan_and_missions):
+    """The track the copter timing predicts (ThinnedPath.predicted_at: what gcs plan reports
+    against range and separation) follows the mock's flight model within a few metres, and
+    sits on every kept point at its predicted arrival."""
+    from sitl_mock.arducopter import ArduCopterLegModel
+    from sitl_mock.flight import EV_MISSION_START, FlightModel, FlightParams
+    from sitl_mock.frame import local_frame
+
+    plan, missions = copter_plan_and_missions
+    home = plan.scenario.area.home
+    for n in (0, 1):
+        m = missions[n]
+        for v in m.path.vertices[1:]:
+            assert np.allclose(m.path.predicted_at(np.array([v.arrival_s]))[0], v.position_m, atol=1e-6)
+        fm = FlightModel(
+            frame=local_frame(home.lat_deg, home.lon_deg),
+            params=FlightParams(accel_mps2=2.5),
+            leg_model=ArduCopterLegModel(accel_mps2=2.5),
+            start_m=tuple(plan.uavs[n].positions_m[0]),
+            start_alt_m=m.items[2].z,
+        )
+        fm.load_mission(list(m.items))
+        fm.start_mission()
+        t_start = None
+        samples = []
+        while fm.state.mission_running and fm.state.t_s < 2000:
+            for e in fm.step(0.5):
+                if e.kind == EV_MISSION_START and t_start is None:
+                    t_start = e.t_s
+            if t_start is not None:
+                samples.append((fm.state.t_s - t_start, fm.state.x_m, fm.state.y_m))
+        s = np.array(samples)
+        s = s[s[:, 0] <= m.path.vertices[-1].arrival_s]
+        # The mock's frame is its own home (the launch point); the plan's is the scenario home.
+        flown = s[:, 1:] - s[0, 1:] + plan.uavs[n].positions_m[0]
+        err = np.linalg.norm(m.path.predicted_at(s[:, 0]) - flown, axis=1)
+        assert s.shape[0] > 100 and err.max() <= 3.0, f"uav {n + 1}: predicted {err.max():.2f} m from the mock's flight"
