@@ -96,7 +96,7 @@ def summary_lines(export: Export, plan: Plan | None = None) -> list[str]:
             + (
                 f"at the planned times within {p.max_sync_error_m:.2f} m"
                 if math.isfinite(p.max_sync_error_m)
-                else "copter-timed (distance at the planned times: gcs replay --leg-model arducopter)"
+                else "copter-timed (arrivals predicted on the copter law)"
             )
             + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
