@@ -165,21 +165,30 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
         return plan
     progress(Progress(stage="holds", step=0, total=1, message=f"re-timing for {sc.positioning.pop_hold_s:g} s holds at {len(pops)} POPs"))
     copter = copter_for(sc.uavs.max_accel_mps2, sc.uavs.max_jerk_mps3)  # the law the exporter times
-    warp = warp_for_holds(
-        plan.positions_m(),
-        plan.sensor_per_slot,
-        np.array([p.slot for p in pops]),
+    warp_args = dict(
         slot_s=plan.slot_s,
         hold_s=sc.positioning.pop_hold_s,
         max_speed_mps=sc.uavs.max_speed_mps,
         # without an acceleration limit the ramps are (all but) instant
         accel_mps2=copter.accel_mps2 if copter is not None else 1e9,
         jerk_mps3=copter.jerk_mps3 if copter is not None else math.inf,
-        # a copter's corners cost it speed on curves: the warp slows the curves, hurries the straights
-        curve_speed=None if copter is None else functools.partial(
-            curve_speed_mps, copter, tolerance_m=COPTER_TOLERANCES.position_m, cap_mps=sc.uavs.max_speed_mps
-        ),
     )
+    pop_slots = np.array([p.slot for p in pops])
+    curves = copter is not None
+    try:
+        # A copter's corners cost it speed on curves: the warp slows the curves, hurries the straights.
+        curve = None if copter is None else functools.partial(
+            curve_speed_mps, copter, tolerance_m=COPTER_TOLERANCES.position_m, cap_mps=sc.uavs.max_speed_mps
+        )
+        warp = warp_for_holds(plan.positions_m(), plan.sensor_per_slot, pop_slots, curve_speed=curve, **warp_args)  # type: ignore[arg-type]
+    except InfeasibleError as exc:
+        if copter is None:
+            raise
+        # The curves at the copter's pace leave no room for the holds: keep the plan's time on
+        # them instead (the copter will be late there; the export's prediction says by how much).
+        progress(Progress(stage="holds", step=0, total=1, message=f"curves at the copter's pace do not fit ({exc}); keeping the plan's time on them"))
+        warp = warp_for_holds(plan.positions_m(), plan.sensor_per_slot, pop_slots, **warp_args)  # type: ignore[arg-type]
+        curves = False
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s
     sched = np.asarray(warp.sensor_per_slot)
@@ -220,6 +229,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
             "uav1_max_speed_mps": float(speed[0]),
             "pop_hold_s": warp.hold_s,
             "pop_hold_speed_levels_mps": [float(r) for r in warp.speed_levels_mps],
+            "pop_hold_curve_speeds": curves,
         }
     )
     progress(Progress(stage="holds", step=1, total=1, message=f"holds added; top speed {warp.max_speed_mps:.2f} m/s"))

@@ -263,6 +263,12 @@ def warp_for_holds(
     ]
     lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
     whole = _Total(segs, k * hold)
+    short = [sg for sg in segs if not math.isfinite(sg.duration_s(hi))]
+    if short:
+        raise InfeasibleError(
+            f"POP holds: plan time {short[0].s_a:g}-{short[0].s_b:g} s between two holds is too short for a stop and a "
+            "start at uavs.max_accel_mps2; lower positioning.pop_hold_s or add time slots"
+        )
     if whole.duration_s(hi) > t_total:
         need = whole.duration_s(hi)
         raise InfeasibleError(

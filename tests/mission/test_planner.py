@@ -67,6 +67,7 @@ def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, he
         for i, k in itertools.combinations(range(3), 2):
             assert math.dist(pos[i, w], pos[k, w]) >= s.uavs.min_separation_m - 1e-6
     assert plan.summary["min_data_bits"] >= s.sensors.min_data_bits
+    assert plan.summary["pop_hold_curve_speeds"] is True  # the curves at the copter's pace fitted
 
 
 def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) -> None:
@@ -96,3 +97,16 @@ def test_pops_are_on_the_trajectories(copter_plan) -> None:
     for sensor in plan.sensors:
         assert sensor.pop is not None and sensor.crlb_m2 is not None and np.isfinite(sensor.crlb_m2)
         assert np.allclose(sensor.pop.positions_m, pos[:, sensor.pop.slot])
+
+
+def test_holds_keep_the_plans_time_on_curves_when_the_copters_pace_does_not_fit(copter_plan, monkeypatch) -> None:
+    # A copter law that crawls on every curve leaves no room for the holds: the warp then keeps
+    # the plan's time on the curves (as without a curve law) rather than refusing the plan.
+    import mission.planner as planner
+
+    monkeypatch.setattr(planner, "curve_speed_mps", lambda _model, r, **_kw: np.full(np.shape(r), 0.05))
+    s, plan = copter_plan
+    s2 = s.with_values(positioning={"pop_hold_s": 2.0})
+    held = add_pop_holds(replace(plan, scenario=s2))
+    assert held.summary["pop_hold_curve_speeds"] is False
+    assert all(sp.pop is not None for sp in held.sensors)
