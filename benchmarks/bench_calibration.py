@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from mission.export.params import top_speed_mps  # noqa: E402
 from sitl_mock.arducopter import ArduCopterLegModel  # noqa: E402
-from sitl_mock.calibration import calibrate, format_rows  # noqa: E402
+from sitl_mock.calibration import corner_speeds, calibrate, format_rows  # noqa: E402
 from sitl_mock.flight import FlightParams, LegModel  # noqa: E402
 
 
@@ -43,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     worst_t = max(abs(r.time_ratio - 1.0) for r in rows)
     worst_v = max(abs(r.speed_ratio - 1.0) for r in rows)
     print(f"worst flown time {worst_t:.1%} off (limit 15%), worst top speed {worst_v:.1%} off (limit 10%); {time.perf_counter() - t0:.1f} s")
+    for params in ("default-params", "angle45-accel5"):
+        corners = corner_speeds(args.sitl_dir, "thinned", params, arducopter)
+        err = [c.mock_mps - c.ardu_mps for c in corners]
+        rms = (sum(e * e for e in err) / len(err)) ** 0.5
+        print(f"thinned {params}: speed through {len(corners)} corners, mock - ArduCopter: RMS {rms:.2f} m/s, worst {max(err, key=abs):+.2f} m/s")
     return 0
 
 

@@ -169,7 +169,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
     "arducopter": {
         "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0},
-        "time": {"slots": 300},
+        "time": {"slots": 250},
         "optimiser": {"speed_share": 0.7},
         "positioning": {"pop_hold_s": 2.0},
     },

@@ -159,6 +159,47 @@ def calibrate(folder: Path, make_model: Callable[[dict[str, float]], tuple[LegMo
     return rows
 
 
+@dataclass(frozen=True, kw_only=True)
+class Corner:
+    """One pass-through waypoint: its turn (degrees) and the speed (m/s) at the closest approach
+    to it, ArduCopter's and the mock's."""
+
+    seq: int
+    turn_deg: float
+    ardu_mps: float
+    mock_mps: float
+
+
+def _speed_at(samples: Sequence[Sample], x: float, y: float, start: int) -> tuple[float, int]:
+    k = min(range(start, len(samples)), key=lambda i: math.hypot(samples[i].x_m - x, samples[i].y_m - y))
+    return samples[k].speed_mps, k
+
+
+def corner_speeds(
+    folder: Path, mission: str, params: str, make_model: Callable[[dict[str, float]], tuple[LegModel, FlightParams]]
+) -> list[Corner]:
+    """Every inner waypoint of a mission (not the first, not the last before landing): the speed
+    through it, ArduCopter's trace against the mock's flight with make_model(PARAM_SETS[params])."""
+    items = read_waypoints(folder / f"{mission}.waypoints")
+    home = (items[0].lat_deg, items[0].lon_deg)
+    ardu = read_trace(folder / f"{mission}.{params}.csv", home)
+    leg_model, flight_params = make_model(PARAM_SETS[params])
+    mock = fly(items, leg_model, flight_params, home)
+    frame = local_frame(*home)
+    pts = [(it.seq, frame.to_local_m(it.lat_deg, it.lon_deg)) for it in route(items)]
+    out: list[Corner] = []
+    ia = im = 0
+    for k in range(1, len(pts) - 1):
+        (_s0, a), (seq, b), (_s2, c) = pts[k - 1], pts[k], pts[k + 1]
+        u = (b[0] - a[0], b[1] - a[1])
+        w = (c[0] - b[0], c[1] - b[1])
+        turn = abs(math.degrees(math.atan2(u[0] * w[1] - u[1] * w[0], u[0] * w[0] + u[1] * w[1])))
+        va, ia = _speed_at(ardu, b[0], b[1], ia)
+        vm, im = _speed_at(mock, b[0], b[1], im)
+        out.append(Corner(seq=seq, turn_deg=turn, ardu_mps=va, mock_mps=vm))
+    return out
+
+
 def format_rows(rows: Sequence[Row]) -> str:
     lines = [
         "| mission | params | ArduCopter time | top speed | mock time | top speed | time ratio | speed ratio |",

@@ -137,9 +137,12 @@ class CopterLegs:
     # leg peaks at 2.92 and 2.52): ArduPilot's S-curves ramp the jerk itself (snap-limited), so
     # a leg peaks a little lower than the jerk-limited profile's.
     leg_speed_factor: float = 0.95
-    # Fitted to thinned's flown time (the only flights with real corners): SITL slows to 5-6 m/s
-    # through its sharpest turns.
-    corner_radius_m: float = 2.0
+    # Fitted corner by corner on thinned (the only flights with real corners: turns of 3-60
+    # degrees), the speed at the closest approach to each waypoint: SITL keeps 9 m/s through
+    # 15-20 degree turns and 4.6-5 m/s through 40-60 degrees; 5 m fits the stock parameters to
+    # 0.58 m/s RMS over its 18 corners (2 m, fitted on the total time alone: 1.64, up to 3.8 m/s
+    # slow), the one miss a 93 degree turn SITL takes at 1.6 m/s and this law at 3.7.
+    corner_radius_m: float = 5.0
     piece_s: float = 0.05  # longest answer while the acceleration changes (s)
     _accel: float = field(default=0.0, init=False, repr=False)
     _leg_length_m: float = field(default=0.0, init=False, repr=False)

@@ -17,7 +17,7 @@ from mission.scenario import default_scenario, load_scenario
 
 def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
     s = default_scenario("arducopter")
-    assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.uavs.max_jerk_mps3, s.time.slots) == (10.0, 2.5, 1.0, 300)
+    assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.uavs.max_jerk_mps3, s.time.slots) == (10.0, 2.5, 1.0, 250)
     assert (s.optimiser.speed_share, s.positioning.pop_hold_s) == (0.7, 2.0)
     assert math.isinf(default_scenario().uavs.max_accel_mps2)  # the paper has no acceleration limit
     f = tmp_path / "s.toml"

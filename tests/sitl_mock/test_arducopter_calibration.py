@@ -95,3 +95,20 @@ def test_speed_cap_holds_whatever_the_mission_asks() -> None:
         top = max(top, state.speed_mps)
         assert abs(state.accel_mps2) <= 2.5 + 1e-9
     assert top == pytest.approx(top_speed_mps(30.0), abs=1e-6)
+
+
+@pytest.mark.parametrize(("params", "rms_limit"), [("default-params", 0.8), ("angle45-accel5", 1.5)])
+def test_speed_through_each_corner_matches_arducopter(params: str, rms_limit: float) -> None:
+    """thinned's 18 corners (3-93 degree turns): the speed at the closest approach to each, the
+    mock's against ArduCopter's. The total time alone let a corner law up to 3.8 m/s too slow
+    pass (RMS 1.64 m/s on the stock parameters); the fitted one is 0.58 (most of it the 93 degree
+    turn before the landing leg, which SITL takes at 1.6 m/s and the law at 3.7)."""
+    from sitl_mock.calibration import corner_speeds
+
+    if not (SITL_DIR / f"thinned.{params}.csv").is_file():
+        pytest.skip(f"no ArduCopter SITL flights at {SITL_DIR}")
+    corners = corner_speeds(SITL_DIR, "thinned", params, arducopter)
+    assert len(corners) >= 15 and max(c.turn_deg for c in corners) > 45.0
+    err = [c.mock_mps - c.ardu_mps for c in corners]
+    rms = (sum(e * e for e in err) / len(err)) ** 0.5
+    assert rms <= rms_limit, [(round(c.turn_deg), round(c.ardu_mps, 2), round(c.mock_mps, 2)) for c in corners]
