@@ -133,12 +133,14 @@ def retime_for_copter(
                 d, ve = fly_leg(mdl, v, leg(k, s), ahead, trace)
                 return d, ve, mdl
 
+            # The recording pass traces the trial it keeps, rather than flying the leg again.
+            pieces: list[tuple[float, float]] | None = [] if track is not None else None
             if length <= 1e-6:
                 s_best = speeds[k]
                 d, ve, mdl = trial(s_best)
             else:
                 lo, hi = min_speed_mps, cap
-                d_hi, ve_hi, m_hi = trial(hi)
+                d_hi, ve_hi, m_hi = trial(hi, pieces)
                 if pop_hold:
                     # As early as the hold allows: whole seconds, no earlier than the cap arrives.
                     hold_k = max(LOITER_RESOLUTION_S, min(pop_hold_s, math.floor((leave - t - d_hi) / LOITER_RESOLUTION_S + 1e-9) * LOITER_RESOLUTION_S))
@@ -159,11 +161,11 @@ def retime_for_copter(
                     hi = s_try
                     s_best = round(round(hi / SPEED_RESOLUTION_MPS) * SPEED_RESOLUTION_MPS, 8)
                     s_best = min(max(s_best, min_speed_mps), cap)
-                    d, ve, mdl = trial(s_best)
+                    if pieces is not None:
+                        pieces.clear()
+                    d, ve, mdl = trial(s_best, pieces)
             speeds[k] = s_best
-            if track is not None and length > 1e-6:
-                pieces: list[tuple[float, float]] = []
-                trial(s_best, pieces)
+            if track is not None and pieces:
                 track.extend((t + tt, pos[k - 1] + (dd / length) * (pos[k] - pos[k - 1])) for tt, dd in pieces)
             model, v = mdl, ve
             arrival = t + d

@@ -242,12 +242,13 @@ def warp_for_holds(
     acc[:, -1] = np.maximum(acc[:, -1], np.linalg.norm(vel[:, -1], axis=-1) * 2 / slot_s)  # to rest
     a_slot = acc.max(axis=0)
     rate_cap = np.sqrt(a_r / np.maximum(a_slot, 1e-9)) if math.isfinite(a_r) else np.full(w, math.inf)
-    # Nor a turn: a copter takes corners far slower than its acceleration limit would allow
-    # (mission.export.copter_legs' corner law), so where any UAV turns the plan keeps its time.
-    heading = np.arctan2(vel[..., 1], vel[..., 0])
-    turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
-    turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
+    # Nor a curve beyond its flier's pace: a copter takes corners far slower than its acceleration
+    # limit would allow (mission.export.copter_legs' corner law). With that law no slot is faster
+    # than its UAVs' curves allow; without it, where any UAV turns the plan keeps its time.
     if curve_speed is None:
+        heading = np.arctan2(vel[..., 1], vel[..., 0])
+        turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
+        turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
         turning = np.zeros(w, bool)
         turning[1:] |= (turn > TURN_RAD).any(axis=0)
         turning[:-1] |= (turn > TURN_RAD).any(axis=0)
