@@ -127,8 +127,9 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
     single-threaded worker processes (default: this machine's cores).
 
     Processes, one thread each: cvxpy, HiGHS and numpy hold the GIL or their own threads, so
-    threads in one process would not run plans in parallel. Ports are chosen by the OS and the
-    dashboard is off (a fixed :8787 collides with other users of the machine)."""
+    threads in one process would not run plans in parallel. Ports are chosen by the OS, the
+    scheduler's HTTP server's too: with dashboard_address=None it still binds the fixed :8787 and
+    warns (an error under pytest) when another cluster on the machine holds it."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -145,7 +146,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
         processes=True,
         host="127.0.0.1",
         scheduler_port=0,
-        dashboard_address=None,
+        dashboard_address=":0",
         silence_logs=DASK_LOG_LEVEL,
     )
     try:

@@ -138,7 +138,7 @@ def test_existing_scheduler(tmp_path: Path) -> None:
 
     f = tmp_path / "cheap.toml"
     f.write_text('[grid]\n"uavs.energy_budget_j" = [5e3, 6e3]\n')  # infeasible at once: the cluster is under test
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0") as cluster:
         assert main(["sweep", str(f), "-o", str(tmp_path / "out"), "--scheduler", cluster.scheduler_address, "-q", "--no-plots"]) == 0
     rows = _rows(tmp_path / "out" / "results.csv")
     assert sorted(float(r["uavs.energy_budget_j"]) for r in rows) == [5e3, 6e3]
