@@ -89,6 +89,14 @@ SPEC: dict[str, dict[str, _F]] = {
             "(1 m per UAV) and tracking errors of the flown missions",
             lo=0,
         ),
+        "timing_margin_s": _F(
+            "float",
+            0.0,
+            "planned auxiliary paths keep the range limit to UAV 1's plan displaced up to this much "
+            "earlier or later (tapered to 0 at the POPs, launch and landing; soft), for copters that run "
+            "ahead of or behind their plan mid-leg (0: none, as the paper; arducopter: 2)",
+            lo=0,
+        ),
         "start_m": _F("point", [0.0, 0.0], "UAV 1 launch point u_s"),
         "end_m": _F("point", [1000.0, 0.0], "UAV 1 landing point u_e"),
         "aux_offset_m": _F(
@@ -168,7 +176,7 @@ _SECTION_ORDER = tuple(SPEC)
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
     "arducopter": {
-        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0},
+        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0, "timing_margin_s": 2.0},
         "time": {"slots": 250},
         "optimiser": {"speed_share": 0.7},
         "positioning": {"pop_hold_s": 2.0},
@@ -213,6 +221,7 @@ class Uavs:
     energy_budget_j: float
     min_separation_m: float
     tracking_margin_m: float
+    timing_margin_s: float
     start_m: tuple[float, float]
     end_m: tuple[float, float]
     aux_offset_m: float

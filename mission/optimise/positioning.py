@@ -833,6 +833,39 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.where(n > 1e-9, v / np.maximum(n, 1e-12), fallback)
 
 
+#: The timing margin grows from 0 at a POP, launch or landing to its full value this far away
+#: (s): the exported missions hold at the POPs (and start and end at rest), so a copter is on
+#: time there, and it drifts off over the ramps out of and into the holds.
+TIMING_TAPER_S = 5.0
+#: Penalty per metre of the timing margin not kept (the hard limits' slack weighs 1e4).
+TIMING_WEIGHT = 10.0
+
+
+def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, slot_s: float) -> list[np.ndarray]:
+    """u1[w] - u1(t_w + d) (each (W + 1, 2), m) for the displacements d that bound UAV 1's plan
+    within d_w of each slot boundary, d_w = margin_s tapered to 0 at the key slots over
+    TIMING_TAPER_S: an auxiliary at u1[w] + o[w] is within R of UAV 1 displaced by any time up
+    to d_w iff ||o[w] + shift|| <= R for every shift returned. Exact for UAV 1's piecewise-linear
+    slot model: the distance from a point to a segment's points is convex along it, so the
+    worst is at a slot boundary or at t_w +- d_w, and those are the times sampled. [] for 0."""
+    if margin_s <= 0.0:
+        return []
+    u1 = np.asarray(u1_m, float)
+    last = u1.shape[0] - 1
+    w = np.arange(last + 1, dtype=float)
+    keys = np.asarray(key_slots, float)
+    away_s = np.min(np.abs(w[:, None] - keys[None, :]), axis=1) * slot_s if keys.size else np.full(w.shape, np.inf)
+    d_slots = margin_s * np.minimum(1.0, away_s / TIMING_TAPER_S) / slot_s
+    out = []
+    for k in range(1, math.ceil(margin_s / slot_s - 1e-9) + 1):
+        step = np.minimum(float(k), d_slots)
+        for sign in (-1.0, 1.0):
+            tq = np.clip(w + sign * step, 0.0, float(last))
+            at = np.column_stack([np.interp(tq, w, u1[:, 0]), np.interp(tq, w, u1[:, 1])])
+            out.append(u1 - at)
+    return out
+
+
 def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int) -> tuple[np.ndarray, int]:
     """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
     offsets from UAV 1, re-linearising the separation constraints. Raises _TrajectoryFailure
@@ -841,6 +874,7 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     min  sum_n ||second difference of u_n||^2 + c sum(slacks)
     s.t. o_n = POP / launch / landing offsets at the key slots
          ||o_n[w]|| <= R_max - margin                                  (every slot)
+         ||o_n[w] + u1[w] - u1(t_w + d)|| <= R_max - margin + soft slack  (|d| <= timing margin)
          ||u1[w] - u1[w-1] + o_n[w] - o_n[w-1]|| <= V_max tau + slack    (every slot)
          e . o_n[w] >= d_min + margin - slack,  e . (o_n - o_k)[w] >= ...  (linearised, conservative)
 
@@ -883,6 +917,10 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     cons = []
     obj = 0
     slack_weight = 1e4  # per metre: exact penalty, far above the acceleration term's gradients
+    # Copters run up to a second or two ahead of or behind their plan mid-leg (one speed per
+    # waypoint leg, their own ramps), so UAV 1's plan displaced in time is kept in range too.
+    shifts = timing_shifts_m(st.u1, ks, sc.uavs.timing_margin_s, sc.time.slot_s)
+    s_time = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)] if shifts else []
     for n in range(a):
         cons += [
             cp.multiply(p_mask, o[n]) == p_target[n],
@@ -893,6 +931,12 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
         if w_count >= 2:
             obj = obj + cp.sum_squares(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc)
         obj = obj + slack_weight * (cp.sum(s_speed[n]) + cp.sum(s_sep1[n]))
+        for sh in shifts:
+            cons.append(cp.norm(o[n] + sh, 2, axis=1) <= r_lim + s_time[n])
+        if shifts:
+            # Soft, and far below the hard limits' weight: it shapes the paths between the POPs
+            # but does not make the programme infeasible where the hard limits alone are not.
+            obj = obj + TIMING_WEIGHT * cp.sum(s_time[n])
         if limit_accel:
             # Same slot model as UAV 1's: slot speeds change by at most a tau, and the UAV starts
             # and ends at rest (first and last slot average at most a tau / 2). In metres per slot.

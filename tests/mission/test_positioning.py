@@ -13,11 +13,13 @@ from numpy.testing import assert_allclose
 from mission.errors import InfeasibleError
 from mission.models import worst_case_crlb_m2
 from mission.optimise.positioning import (
+    TIMING_TAPER_S,
     PositioningOptions,
     _crlb_samples,
     check_trajectories,
     reference_positioning,
     solve_positioning,
+    timing_shifts_m,
 )
 from mission.optimise.synthetic import synthetic_uav1_trajectory
 from mission.scenario import Scenario, default_scenario
@@ -239,3 +241,69 @@ def test_deterministic() -> None:
     b = solve_positioning(sc, u1)
     assert_allclose(a.positions_m, b.positions_m)
     assert a.mean_crlb_m2 == b.mean_crlb_m2
+
+
+# --- the timing margin (copters run ahead of or behind their plan) -----------------------------
+
+
+def _at(u1: np.ndarray, t_slots: np.ndarray) -> np.ndarray:
+    w = np.arange(u1.shape[0], dtype=float)
+    t = np.clip(t_slots, 0, w[-1])
+    return np.stack([np.interp(t, w, u1[:, 0]), np.interp(t, w, u1[:, 1])], axis=-1)
+
+
+def test_timing_shifts_bound_uav1_displaced_in_time() -> None:
+    """The shifts give the farthest point of UAV 1's plan within the displacement window of each
+    slot, as a brute-force search over a fine grid of displacements finds it."""
+    rng = np.random.default_rng(3)
+    u1 = np.cumsum(rng.normal(0, 8, size=(31, 2)), axis=0)
+    keys = np.array([0, 12, 30])
+    margin_s, slot_s = 1.7, 1.0
+    shifts = timing_shifts_m(u1, keys, margin_s, slot_s)
+    for w in range(31):
+        away_s = np.min(np.abs(w - keys)) * slot_s
+        d = margin_s * min(1.0, away_s / TIMING_TAPER_S)
+        for _ in range(5):
+            p = u1[w] + rng.normal(0, 30, size=2)
+            # A fine grid, and the slot boundaries inside the window (where the path bends).
+            grid = np.concatenate([w + np.linspace(-d, d, 4001) / slot_s, np.arange(math.ceil(w - d / slot_s), math.floor(w + d / slot_s) + 1)])
+            brute = np.linalg.norm(p - _at(u1, grid), axis=1).max()
+            bound = max([np.linalg.norm(p - u1[w])] + [np.linalg.norm(p - u1[w] + sh[w]) for sh in shifts])
+            assert bound == pytest.approx(brute, abs=1e-9)
+    assert timing_shifts_m(u1, keys, 0.0, slot_s) == []
+
+
+def _displaced_range_excess_m(sc: Scenario, pos: np.ndarray, keys: list[int], margin_s: float) -> float:
+    """Largest distance beyond R_max - tracking margin from an auxiliary to UAV 1's plan displaced
+    by up to margin_s, at slots at least TIMING_TAPER_S from every key slot (brute force)."""
+    u1 = pos[0]
+    worst = -np.inf
+    d = np.linspace(-margin_s, margin_s, 81) / sc.time.slot_s
+    for w in range(pos.shape[1]):
+        if min(abs(w - k) for k in keys) * sc.time.slot_s < TIMING_TAPER_S:
+            continue
+        ring = _at(u1, w + d)
+        for n in range(1, pos.shape[0]):
+            worst = max(worst, float(np.linalg.norm(ring - pos[n, w], axis=1).max()))
+    return worst - (sc.uavs.max_range_m - sc.uavs.tracking_margin_m)
+
+
+def test_timing_margin_keeps_range_to_uav1_displaced_in_time() -> None:
+    """On the arducopter preset's limits, auxiliaries planned with a 2 s timing margin stay (nearly)
+    within range of UAV 1 running up to 2 s ahead of or behind its plan between the POPs; planned
+    without it they are far off; the POPs and the CRLB are the same."""
+    base = default_scenario("arducopter").with_values(time={"slots": 120}, sensors={"positions_m": [[150.0, 60.0], [420.0, -40.0]]}, uavs={"end_m": [600.0, 0.0]}, optimiser={**FAST, "speed_share": 1.0})
+    u1 = synthetic_uav1_trajectory(base.with_values(uavs={"timing_margin_s": 0.0}), pass_offset_m=15.0)
+    out = {}
+    for margin in (0.0, 2.0):
+        sc = base.with_values(uavs={"timing_margin_s": margin})
+        res = solve_positioning(sc, u1)
+        assert independent_violations(sc, res.positions_m, u1) == []
+        keys = [0, sc.time.slots] + [p.slot for p in res.pops]
+        out[margin] = (res, _displaced_range_excess_m(sc, res.positions_m, keys, 2.0))
+    # Soft: where UAV 1 flies at V_max the auxiliary cannot always keep it, but most of the
+    # excess goes (16 m -> 1.4 m here).
+    assert out[0.0][1] > 5.0
+    assert out[2.0][1] < 0.15 * out[0.0][1]
+    assert [p.slot for p in out[2.0][0].pops] == [p.slot for p in out[0.0][0].pops]
+    assert out[2.0][0].mean_crlb_m2 == pytest.approx(out[0.0][0].mean_crlb_m2, rel=1e-6)
