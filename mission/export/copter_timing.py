@@ -10,7 +10,9 @@ look-ahead is approximate and is re-flown once more at the end), and turns every
 not already a hover into a hold: the copter is timed to arrive `pop_hold_s` early and holds
 (a NAV_WAYPOINT's param1, whole seconds) so that it leaves on the POP time. A leg that cannot
 be made on time even at the cap is flown at the cap and the lateness carried on; the holds at
-POPs and hovers absorb it (a hold is at least LOITER_RESOLUTION_S).
+POPs and hovers absorb it (a hold is at least LOITER_RESOLUTION_S), and when the waypoint before
+it is a pass-through one, that is aimed up to MAX_EARLY_S early so the copter enters the leg
+sooner and faster (the usual case: a straight the hold warp hurries, after a slow leg).
 """
 
 from __future__ import annotations
@@ -38,6 +40,13 @@ HOVER_EARLY_S = 2.0
 HOVER_LEAD_S = 1.0
 #: Most trials of a leg's speed.
 _ITERATIONS = 6
+#: How early a pass-through waypoint may be aimed at (s) so that the copter enters a leg it
+#: cannot make on time from a slow one faster and sooner (the replay allows 1 s at a waypoint
+#: and 0.5 s at a wake-up).
+MAX_EARLY_S = 0.4
+#: Lateness (s) at a waypoint below which its predecessor is not aimed early (aiming early moves
+#: the copter off its plan too, and costs separation where UAVs pass close).
+_LATE_S = 0.5
 
 
 def _turn(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
@@ -58,13 +67,15 @@ def retime_for_copter(
     pop_hold_s: float = POP_HOLD_S,
     pop_depart_s: dict[int, float] | None = None,
     passes: int = 3,
+    max_early_s: float = MAX_EARLY_S,
 ) -> ThinnedPath:
     """The same kept points with copter-timed speeds (every leg gets one) and POP holds.
 
     pop_depart_s: POP boundary -> the common time to leave it (default: the planned POP time).
     The copter arrives there a whole number of seconds (pop_hold_s, fewer when it cannot be that
     early, at least LOITER_RESOLUTION_S) before it, and holds. The result carries the predicted
-    flight (ThinnedPath.predicted_at)."""
+    flight (ThinnedPath.predicted_at). A pass-through waypoint before a leg that the copter would
+    fly late is aimed up to max_early_s early (spreading the lateness over the two)."""
     verts = list(path.vertices)
     n = len(verts)
     last = n - 1
@@ -86,7 +97,7 @@ def retime_for_copter(
             return t - pop_hold_s
         if verts[k].is_hover and k != last:
             return min(t, float(times_s[verts[k].depart_index]) - LOITER_RESOLUTION_S) - HOVER_EARLY_S
-        return t
+        return t - early.get(k, 0.0)
 
     def leg(k: int, speed: float) -> CopterLeg:
         length = float(np.linalg.norm(pos[k] - pos[k - 1]))
@@ -195,13 +206,32 @@ def retime_for_copter(
                     track.append((depart, pos[k]))
         return out, speeds, max_time
 
-    out, speeds, max_time = one_pass(guess)
-    track: list[tuple[float, np.ndarray]] = []
-    for p in range(passes - 1):
-        # Again with the speeds found as the look-ahead's (the legs after each were guesses).
-        out, speeds, max_time = one_pass(speeds, track if p == passes - 2 else None)
-    if not track:
-        out, speeds, max_time = one_pass(speeds, track)
+    early: dict[int, float] = {}
+
+    def passes_from(speeds: list[float], first: int) -> tuple[list[Vertex], list[float], float, list[tuple[float, np.ndarray]]]:
+        # Again with the speeds found as the look-ahead's (the legs after each were guesses);
+        # the last pass records the flight.
+        track: list[tuple[float, np.ndarray]] = []
+        for p in range(min(first, passes - 1), passes):
+            out, speeds, max_time = one_pass(speeds, track if p == passes - 1 else None)
+        return out, speeds, max_time, track
+
+    out, speeds, max_time, track = passes_from(guess, 0)
+    # A leg the copter cannot make on time even at the cap, after a slow one (it must first
+    # speed up): aim the waypoint before it a little early, so the copter enters the leg sooner
+    # and faster. Holds and stops absorb lateness on their own.
+    for _round in range(2):
+        changed = False
+        for k in range(2, n):
+            late = out[k].arrival_s - float(times_s[verts[k].index])
+            prev = k - 1
+            if hold_at[k] or late <= _LATE_S or stops(prev) or early.get(prev, 0.0) >= max_early_s - 1e-9:
+                continue
+            early[prev] = min(max_early_s, early.get(prev, 0.0) + late)
+            changed = True
+        if not changed:
+            break
+        out, speeds, max_time, track = passes_from(speeds, 1)
     t_tr = np.array([x[0] for x in track])
     xy_tr = np.array([x[1] for x in track], dtype=float).reshape(-1, 2)
     order = np.argsort(t_tr, kind="stable")
@@ -217,4 +247,4 @@ def pop_arrivals_s(path: ThinnedPath, pops: Collection[int]) -> dict[int, float]
     return {v.index: v.arrival_s for v in path.vertices if v.index in set(pops)}
 
 
-__all__ = ["POP_HOLD_S", "pop_arrivals_s", "retime_for_copter"]
+__all__ = ["MAX_EARLY_S", "POP_HOLD_S", "pop_arrivals_s", "retime_for_copter"]

@@ -182,14 +182,14 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
 
 def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Path) -> None:
     # Issue 8: planned with holds at the POPs and a 2 s timing margin on the range, exported for
-    # ArduCopter's leg law and flown on it, every UAV is at each POP (within 1 m) at the POP time,
-    # within range of UAV 1 and apart from the others, and speed, energy, data and the CRLB at
-    # the flown POPs hold. Not met yet: two legs after slow ones are flown up to 1 s late (the
-    # check allows 1 s; a wake-up 0.5 s), so those are held to 1.5 s here; see bench_copter.py.
+    # ArduCopter's leg law and flown on it, the replay passes every check: each UAV at each POP
+    # (within 1 m) at the POP time, on time at every waypoint (1 s) and wake-up (0.5 s), within
+    # range of UAV 1 and apart from the others, speed, energy, data and the CRLB at the flown
+    # POPs; and the exporter predicted the range to a few metres.
     assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
     plan = Plan.load(tmp_path / "plan.json")
     assert plan.summary["pop_hold_s"] == 2.0
-    _code, report = replay(tmp_path, 16400, "--leg-model", "arducopter", "--no-plot")
+    code, report = replay(tmp_path, 16400, "--leg-model", "arducopter", "--no-plot")
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     pops = [c for c in report["checks"] if c["name"] == "timing" and c["subject"].startswith("POP")]
     assert len(pops) == len(plan.sensors)
@@ -197,9 +197,9 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
         assert c["pass"] and c["value"] <= 0.5, c
     for n in range(1, len(plan.uavs) + 1):
         assert by["speed", f"uav {n}"]["pass"] and by["energy", f"uav {n}"]["pass"]
-        assert by["timing", f"uav {n}"]["value"] <= 1.5, by["timing", f"uav {n}"]
-    assert all(c["pass"] for c in report["checks"] if c["name"] in ("data", "positioning", "separation", "range"))
-    assert all(c["value"] <= 1.5 for c in report["checks"] if c["name"] == "wake-up")
+        assert by["timing", f"uav {n}"]["pass"], by["timing", f"uav {n}"]
+    assert [c for c in report["checks"] if not c["pass"]] == []
+    assert code == 0
     from mission.export.items import build_missions
     from mission.export.predicted import predicted_flight
 

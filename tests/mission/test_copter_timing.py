@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from export_plans import synthetic_plan
 
+from mission.export.copter_legs import copter_for
+from mission.export.copter_timing import MAX_EARLY_S, retime_for_copter
 from mission.export.items import build_missions
+from mission.export.thinning import MIN_COMMAND_SPEED_MPS, ThinnedPath, Vertex
 from mission.items import MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT
 
 
@@ -137,3 +140,32 @@ def test_the_predicted_flight_is_where_the_mock_flies(copter_plan_and_missions):
         flown = s[:, 1:] - s[0, 1:] + plan.uavs[n].positions_m[0]
         err = np.linalg.norm(m.path.predicted_at(s[:, 0]) - flown, axis=1)
         assert s.shape[0] > 100 and err.max() <= 3.0, f"uav {n + 1}: predicted {err.max():.2f} m from the mock's flight"
+
+
+def _straight_path(points_m: list[tuple[float, float]], slots: list[int]) -> ThinnedPath:
+    verts = tuple(
+        Vertex(index=i, depart_index=i, position_m=np.array(p, float), hold_s=0.0, speed_mps=None, arrival_s=float(i), depart_s=float(i))
+        for p, i in zip(points_m, slots)
+    )
+    return ThinnedPath(vertices=verts, max_position_error_m=0.0, max_time_error_s=0.0, over_tolerance=0)
+
+
+def test_a_leg_too_fast_after_a_slow_one_is_entered_early() -> None:
+    """40 m in 10 s from rest (a 5.2 m/s leg), then 77.5 m in 8 s. From 5.2 m/s a copter at
+    2.5 m/s^2 and 1 m/s^3 reaches 10 m/s in 2 sqrt(4.8 / 1) = 4.4 s over (5.2 + 10) / 2 * 4.4 =
+    33 m, and flies the other 44 m in 4.4 s: 8.8 s, 0.8 s late. Aimed early at the slow leg's
+    end, it is early there by at most MAX_EARLY_S and later by as much less."""
+    path = _straight_path([(0.0, 0.0), (40.0, 0.0), (117.5, 0.0), (200.0, 0.0)], [0, 10, 18, 28])
+    times = np.arange(29.0)
+
+    def errors(max_early_s: float) -> list[float]:
+        out = retime_for_copter(path, times, [], model=copter_for(2.5, 1.0), min_speed_mps=MIN_COMMAND_SPEED_MPS,
+                                command_cap_mps=10.0, max_early_s=max_early_s)
+        return [v.arrival_s - times[v.index] for v in out.vertices[1:]]
+
+    plain = errors(0.0)
+    assert abs(plain[0]) < 0.05 and plain[1] == pytest.approx(0.8, abs=0.1)
+    spread = errors(MAX_EARLY_S)
+    assert -MAX_EARLY_S - 0.02 <= spread[0] < -0.2
+    assert spread[1] < plain[1] - 0.3
+    assert max(abs(e) for e in spread) < max(abs(e) for e in plain) - 0.3
