@@ -93,9 +93,11 @@ SPEC: dict[str, dict[str, _F]] = {
             "float",
             0.0,
             "planned auxiliary paths keep the range limit to UAV 1's plan displaced up to this much "
-            "earlier or later (tapered to 0 at the POPs, launch and landing; soft), for copters that run "
-            "ahead of or behind their plan mid-leg (0: none, as the paper; arducopter: 2)",
+            "earlier or later, in plan time before the POP-hold warp (tapered to 0 over 5 s at the POPs, "
+            "launch and landing; soft), for copters that run ahead of or behind their plan mid-leg "
+            "(0: none, as the paper; arducopter: 2; at most the 5 s taper)",
             lo=0,
+            hi=5.0,
         ),
         "start_m": _F("point", [0.0, 0.0], "UAV 1 launch point u_s"),
         "end_m": _F("point", [1000.0, 0.0], "UAV 1 landing point u_e"),

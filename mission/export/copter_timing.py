@@ -11,8 +11,8 @@ not already a hover into a hold: the copter is timed to arrive `pop_hold_s` earl
 (a NAV_WAYPOINT's param1, whole seconds) so that it leaves on the POP time. A leg that cannot
 be made on time even at the cap is flown at the cap and the lateness carried on; the holds at
 POPs and hovers absorb it (a hold is at least LOITER_RESOLUTION_S), and when the waypoint before
-it is a pass-through one, that is aimed up to MAX_EARLY_S early so the copter enters the leg
-sooner and faster (the usual case: a straight the hold warp hurries, after a slow leg).
+it is a pass-through one (and no wake-up), that is aimed MAX_EARLY_S early so the copter enters
+the leg sooner and faster (the usual case: a straight the hold warp hurries, after a slow leg).
 """
 
 from __future__ import annotations
@@ -40,9 +40,8 @@ HOVER_EARLY_S = 2.0
 HOVER_LEAD_S = 1.0
 #: Most trials of a leg's speed.
 _ITERATIONS = 6
-#: How early a pass-through waypoint may be aimed at (s) so that the copter enters a leg it
-#: cannot make on time from a slow one faster and sooner (the replay allows 1 s at a waypoint
-#: and 0.5 s at a wake-up).
+#: How early a pass-through waypoint is aimed (s) so that the copter enters a leg it cannot make
+#: on time from a slow one sooner and faster (the replay allows 1 s at a waypoint).
 MAX_EARLY_S = 0.4
 #: Lateness (s) at a waypoint below which its predecessor is not aimed early (aiming early moves
 #: the copter off its plan too, and costs separation where UAVs pass close).
@@ -68,6 +67,7 @@ def retime_for_copter(
     pop_depart_s: dict[int, float] | None = None,
     passes: int = 3,
     max_early_s: float = MAX_EARLY_S,
+    keep_on_time: Collection[int] = (),
 ) -> ThinnedPath:
     """The same kept points with copter-timed speeds (every leg gets one) and POP holds.
 
@@ -75,7 +75,8 @@ def retime_for_copter(
     The copter arrives there a whole number of seconds (pop_hold_s, fewer when it cannot be that
     early, at least LOITER_RESOLUTION_S) before it, and holds. The result carries the predicted
     flight (ThinnedPath.predicted_at). A pass-through waypoint before a leg that the copter would
-    fly late is aimed up to max_early_s early (spreading the lateness over the two)."""
+    fly more than 0.5 s late is aimed max_early_s early, where that makes the worse of the two
+    errors smaller; never one at a boundary in keep_on_time (UAV 1's wake-ups: 0.5 s allowed)."""
     verts = list(path.vertices)
     n = len(verts)
     last = n - 1
@@ -207,6 +208,7 @@ def retime_for_copter(
         return out, speeds, max_time
 
     early: dict[int, float] = {}
+    passes = max(1, passes)
 
     def passes_from(speeds: list[float], first: int) -> tuple[list[Vertex], list[float], float, list[tuple[float, np.ndarray]]]:
         # Again with the speeds found as the look-ahead's (the legs after each were guesses);
@@ -216,22 +218,35 @@ def retime_for_copter(
             out, speeds, max_time = one_pass(speeds, track if p == passes - 1 else None)
         return out, speeds, max_time, track
 
+    def error_s(out: list[Vertex], k: int) -> float:
+        return out[k].arrival_s - float(times_s[verts[k].index])
+
     out, speeds, max_time, track = passes_from(guess, 0)
     # A leg the copter cannot make on time even at the cap, after a slow one (it must first
-    # speed up): aim the waypoint before it a little early, so the copter enters the leg sooner
-    # and faster. Holds and stops absorb lateness on their own.
+    # speed up): aim the pass-through waypoint before it early, so the copter enters the leg
+    # sooner and faster. Holds absorb lateness on their own; wake-up points stay on time.
+    keep = set(int(i) for i in keep_on_time)
     for _round in range(2):
-        changed = False
+        aimed = {}
         for k in range(2, n):
-            late = out[k].arrival_s - float(times_s[verts[k].index])
             prev = k - 1
-            if hold_at[k] or late <= _LATE_S or stops(prev) or early.get(prev, 0.0) >= max_early_s - 1e-9:
+            if hold_at[k] or error_s(out, k) <= _LATE_S or stops(prev) or prev in early or verts[prev].index in keep:
                 continue
-            early[prev] = min(max_early_s, early.get(prev, 0.0) + late)
-            changed = True
-        if not changed:
+            aimed[prev] = max(abs(error_s(out, prev)), abs(error_s(out, k)))
+        if not aimed:
             break
+        early.update({prev: max_early_s for prev in aimed})
+        before = (out, speeds, max_time, track)
         out, speeds, max_time, track = passes_from(speeds, 1)
+        # Keep an aim only where it made the worse of the two errors smaller.
+        undo = [prev for prev, worst in aimed.items() if max(abs(error_s(out, prev)), abs(error_s(out, prev + 1))) >= worst - 0.05]
+        if undo:
+            for prev in undo:
+                early[prev] = 0.0
+            if len(undo) == len(aimed):
+                out, speeds, max_time, track = before
+                break
+            out, speeds, max_time, track = passes_from(speeds, 1)
     t_tr = np.array([x[0] for x in track])
     xy_tr = np.array([x[1] for x in track], dtype=float).reshape(-1, 2)
     order = np.argsort(t_tr, kind="stable")

@@ -182,10 +182,11 @@ def build_missions(
         depart: dict[int, float] = {}
 
         def retimed() -> list[ThinnedPath]:
+            # A wake-up fires where its waypoint is reached: never aimed early (copter_timing).
             return [
                 retime_for_copter(p, times, pops, model=copy.copy(copter_model), min_speed_mps=MIN_COMMAND_SPEED_MPS,
-                                  command_cap_mps=cap, pop_hold_s=pop_hold_s, pop_depart_s=depart)
-                for p in paths
+                                  command_cap_mps=cap, pop_hold_s=pop_hold_s, pop_depart_s=depart, keep_on_time=set(due))
+                for p, (_u, _p, due) in zip(paths, jobs)
             ]
 
         timed = retimed()

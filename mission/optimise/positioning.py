@@ -835,7 +835,8 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 #: The timing margin grows from 0 at a POP, launch or landing to its full value this far away
 #: (s): the exported missions hold at the POPs (and start and end at rest), so a copter is on
-#: time there, and it drifts off over the ramps out of and into the holds.
+#: time there, and it drifts off over the ramps out of and into the holds. (scenario.py bounds
+#: uavs.timing_margin_s by it, so no window reaches past a key slot.)
 TIMING_TAPER_S = 5.0
 #: Penalty per metre of the timing margin not kept (the hard limits' slack weighs 1e4).
 TIMING_WEIGHT = 10.0
@@ -844,10 +845,12 @@ TIMING_WEIGHT = 10.0
 def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, slot_s: float) -> list[np.ndarray]:
     """u1[w] - u1(t_w + d) (each (W + 1, 2), m) for the displacements d that bound UAV 1's plan
     within d_w of each slot boundary, d_w = margin_s tapered to 0 at the key slots over
-    TIMING_TAPER_S: an auxiliary at u1[w] + o[w] is within R of UAV 1 displaced by any time up
-    to d_w iff ||o[w] + shift|| <= R for every shift returned. Exact for UAV 1's piecewise-linear
-    slot model: the distance from a point to a segment's points is convex along it, so the
-    worst is at a slot boundary or at t_w +- d_w, and those are the times sampled. [] for 0."""
+    TIMING_TAPER_S: an auxiliary at u1[w] + o[w] (on its own plan) is within R of UAV 1
+    displaced by any time up to d_w iff ||o[w]|| <= R and ||o[w] + shift|| <= R for every shift
+    returned. Exact for UAV 1's piecewise-linear slot model: the distance from a point to a
+    segment's points is convex along it, so the worst is at t_w, at a slot boundary or at
+    t_w +- d_w, and those are the times sampled. Times are the plan's, before the POP-hold warp
+    (which runs the straights up to 1 / optimiser.speed_share faster). [] for 0."""
     if margin_s <= 0.0:
         return []
     u1 = np.asarray(u1_m, float)
@@ -858,6 +861,7 @@ def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, sl
     d_slots = margin_s * np.minimum(1.0, away_s / TIMING_TAPER_S) / slot_s
     out = []
     for k in range(1, math.ceil(margin_s / slot_s - 1e-9) + 1):
+        # Where d_w < k this repeats the window's end: harmless, and keeps one array per k.
         step = np.minimum(float(k), d_slots)
         for sign in (-1.0, 1.0):
             tq = np.clip(w + sign * step, 0.0, float(last))

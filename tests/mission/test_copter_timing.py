@@ -158,9 +158,9 @@ def test_a_leg_too_fast_after_a_slow_one_is_entered_early() -> None:
     path = _straight_path([(0.0, 0.0), (40.0, 0.0), (117.5, 0.0), (200.0, 0.0)], [0, 10, 18, 28])
     times = np.arange(29.0)
 
-    def errors(max_early_s: float) -> list[float]:
-        out = retime_for_copter(path, times, [], model=copter_for(2.5, 1.0), min_speed_mps=MIN_COMMAND_SPEED_MPS,
-                                command_cap_mps=10.0, max_early_s=max_early_s)
+    def errors(max_early_s: float, pops: tuple[int, ...] = (), keep: tuple[int, ...] = ()) -> list[float]:
+        out = retime_for_copter(path, times, list(pops), model=copter_for(2.5, 1.0), min_speed_mps=MIN_COMMAND_SPEED_MPS,
+                                command_cap_mps=10.0, max_early_s=max_early_s, keep_on_time=keep)
         return [v.arrival_s - times[v.index] for v in out.vertices[1:]]
 
     plain = errors(0.0)
@@ -169,3 +169,10 @@ def test_a_leg_too_fast_after_a_slow_one_is_entered_early() -> None:
     assert -MAX_EARLY_S - 0.02 <= spread[0] < -0.2
     assert spread[1] < plain[1] - 0.3
     assert max(abs(e) for e in spread) < max(abs(e) for e in plain) - 0.3
+    # A wake-up there (0.5 s allowed) stays on time, and the leg after it is as late as before.
+    kept = errors(MAX_EARLY_S, keep=(10,))
+    assert abs(kept[0]) < 0.05 and kept[1] == pytest.approx(plain[1], abs=0.02)
+    # A POP there is a hold (whole seconds), timed by the hold rule alone: the aim changes nothing.
+    assert errors(MAX_EARLY_S, pops=(10,)) == errors(0.0, pops=(10,))
+    held = retime_for_copter(path, times, [10], model=copter_for(2.5, 1.0), min_speed_mps=MIN_COMMAND_SPEED_MPS, command_cap_mps=10.0)
+    assert held.vertices[1].hold_s >= 1.0 and float(held.vertices[1].hold_s).is_integer()

@@ -254,11 +254,11 @@ def _at(u1: np.ndarray, t_slots: np.ndarray) -> np.ndarray:
 
 def test_timing_shifts_bound_uav1_displaced_in_time() -> None:
     """The shifts give the farthest point of UAV 1's plan within the displacement window of each
-    slot, as a brute-force search over a fine grid of displacements finds it."""
+    slot, as a brute-force search over a fine grid of displacements finds it (0.5 s slots)."""
     rng = np.random.default_rng(3)
     u1 = np.cumsum(rng.normal(0, 8, size=(31, 2)), axis=0)
     keys = np.array([0, 12, 30])
-    margin_s, slot_s = 1.7, 1.0
+    margin_s, slot_s = 1.7, 0.5
     shifts = timing_shifts_m(u1, keys, margin_s, slot_s)
     for w in range(31):
         away_s = np.min(np.abs(w - keys)) * slot_s
@@ -271,6 +271,20 @@ def test_timing_shifts_bound_uav1_displaced_in_time() -> None:
             bound = max([np.linalg.norm(p - u1[w])] + [np.linalg.norm(p - u1[w] + sh[w]) for sh in shifts])
             assert bound == pytest.approx(brute, abs=1e-9)
     assert timing_shifts_m(u1, keys, 0.0, slot_s) == []
+
+
+def test_timing_margin_tapers_at_the_key_slots() -> None:
+    """UAV 1 at 8 m/s on a straight line, 0.5 s slots, a 2 s margin tapered over 5 s: the largest
+    shift is 8 m/s times the window, 0 at a key slot, 8 * 2 * 0.5 / 5 = 1.6 m one slot (0.5 s)
+    from it, 8 m 2.5 s from it, 16 m from 5 s on."""
+    w = np.arange(61)
+    u1 = np.column_stack([4.0 * w, np.zeros(61)])
+    shifts = timing_shifts_m(u1, np.array([0, 30, 60]), 2.0, 0.5)
+    largest = np.max([np.linalg.norm(sh, axis=1) for sh in shifts], axis=0)
+    assert largest[30] == pytest.approx(0.0, abs=1e-12)
+    assert largest[31] == pytest.approx(1.6)
+    assert largest[35] == pytest.approx(8.0)
+    assert largest[10:21] == pytest.approx(np.full(11, 16.0))
 
 
 def _displaced_range_excess_m(sc: Scenario, pos: np.ndarray, keys: list[int], margin_s: float) -> float:
