@@ -82,6 +82,13 @@ def propulsion_power_w(speed_mps: np.ndarray | float, p: Propulsion) -> np.ndarr
     return blade + parasitic + induced
 
 
+def track_at_m(t_s: np.ndarray | float, knots_t_s: np.ndarray, knots_xy_m: np.ndarray) -> np.ndarray:
+    """Positions (..., 2) at times t_s on the track through knots (K,) -> (K, 2), linear
+    between knots and held at either end."""
+    t = np.asarray(t_s, dtype=float)
+    return np.stack([np.interp(t, knots_t_s, knots_xy_m[:, 0]), np.interp(t, knots_t_s, knots_xy_m[:, 1])], axis=-1)
+
+
 def slot_speeds_mps(positions_m: np.ndarray, slot_s: float) -> np.ndarray:
     """Speed in every slot: ||u[w] - u[w-1]|| / tau for positions (..., W + 1, 2); returns (..., W)."""
     return np.linalg.norm(np.diff(positions_m, axis=-2), axis=-1) / slot_s

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from mission.export.waypoints import read_waypoints
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_WAYPOINT, MissionItem
-from sitl_mock.flight import FlightModel, FlightParams, LegModel
+from sitl_mock.flight import FlightModel, FlightParams, LegModel, _turn_rad
 from sitl_mock.frame import local_frame
 
 #: The flights of the shared folder: (mission, parameter set).
@@ -191,9 +191,7 @@ def corner_speeds(
     ia = im = 0
     for k in range(1, len(pts) - 1):
         (_s0, a), (seq, b), (_s2, c) = pts[k - 1], pts[k], pts[k + 1]
-        u = (b[0] - a[0], b[1] - a[1])
-        w = (c[0] - b[0], c[1] - b[1])
-        turn = abs(math.degrees(math.atan2(u[0] * w[1] - u[1] * w[0], u[0] * w[0] + u[1] * w[1])))
+        turn = math.degrees(_turn_rad((b[0] - a[0], b[1] - a[1]), (c[0] - b[0], c[1] - b[1])))
         va, ia = _speed_at(ardu, b[0], b[1], ia)
         vm, im = _speed_at(mock, b[0], b[1], im)
         out.append(Corner(seq=seq, turn_deg=turn, ardu_mps=va, mock_mps=vm))

@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
-from mission.models import radio_rate_args, rate_bps, worst_case_crlb_m2, worst_case_distance_m
+from mission.models import radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
 from mission.geo import LocalFrame
 from sitl_mock.flight import EV_ARRIVED, EV_ITEM_REACHED, EV_LAND_START, EV_MISSION_START, EV_RELAY, EV_SCRIPT_MESSAGE, Frame
@@ -124,8 +124,7 @@ class FlownUav:
 
     def position_at(self, t_s: np.ndarray | float) -> np.ndarray:
         """Interpolated positions at times t_s, shape (..., 2)."""
-        t = np.asarray(t_s, dtype=float)
-        return np.stack([np.interp(t, self.t_s, self.xy_m[:, 0]), np.interp(t, self.t_s, self.xy_m[:, 1])], axis=-1)
+        return track_at_m(t_s, self.t_s, self.xy_m)
 
     def energy_at(self, t_s: float) -> float:
         return float(np.interp(t_s, self.t_s, self.energy_j))

@@ -40,6 +40,7 @@ from mission.items import (
     MAV_CMD_NAV_WAYPOINT,
     MissionItem,
 )
+from mission.models import track_at_m
 
 #: Slots slower than this are hovering. ArduCopter ignores a waypoint speed below its minimum
 #: (AC_WPNav WPNAV_WP_SPEED_MIN: 0.1 to 1 m/s depending on the version), so slower creeping
@@ -135,8 +136,7 @@ class ThinnedPath:
         """Predicted positions (..., 2) at times t_s (held at either end); needs a copter-timed path."""
         if self.predicted_t_s is None or self.predicted_xy_m is None:
             raise ValueError("this path has no predicted flight (it was not timed for a copter)")
-        t = np.asarray(t_s, float)
-        return np.stack([np.interp(t, self.predicted_t_s, self.predicted_xy_m[:, 0]), np.interp(t, self.predicted_t_s, self.predicted_xy_m[:, 1])], axis=-1)
+        return track_at_m(t_s, self.predicted_t_s, self.predicted_xy_m)
 
 
 def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], radius_m: float) -> dict[int, tuple[int, int]]:

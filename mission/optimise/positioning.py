@@ -59,6 +59,7 @@ from mission.models import (
     circle_samples_m,
     propulsion_power_w,
     slot_speeds_mps,
+    track_at_m,
     trajectory_energy_j,
     worst_case_crlb_m2,
 )
@@ -854,8 +855,7 @@ def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, sl
     if margin_s <= 0.0:
         return []
     u1 = np.asarray(u1_m, float)
-    last = u1.shape[0] - 1
-    w = np.arange(last + 1, dtype=float)
+    w = np.arange(u1.shape[0], dtype=float)
     keys = np.asarray(key_slots, float)
     away_s = np.min(np.abs(w[:, None] - keys[None, :]), axis=1) * slot_s if keys.size else np.full(w.shape, np.inf)
     d_slots = margin_s * np.minimum(1.0, away_s / TIMING_TAPER_S) / slot_s
@@ -864,9 +864,7 @@ def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, sl
         # Where d_w < k this repeats the window's end: harmless, and keeps one array per k.
         step = np.minimum(float(k), d_slots)
         for sign in (-1.0, 1.0):
-            tq = np.clip(w + sign * step, 0.0, float(last))
-            at = np.column_stack([np.interp(tq, w, u1[:, 0]), np.interp(tq, w, u1[:, 1])])
-            out.append(u1 - at)
+            out.append(u1 - track_at_m(w + sign * step, w, u1))  # held at the path's ends
     return out
 
 
