@@ -4,12 +4,12 @@ processes over loopback UDP, at several speed-ups.
 For each speed-up: wall time of the whole replay (process start, upload with readback, take-off,
 flight, logs read, validation), its parts, the achieved speed-up of the flight (simulated mission
 seconds per wall second), the spread of the mission starts, and the checks that failed. The goal
-(issue 6): under 5 s wall at --speedup 50 or more with every check passing.
+is under 5 s wall at --speedup 50 or more with every check passing.
 
 The vehicles' acceleration bound is the replay's default (the plan has none: the missions are
 flown as written, with no acceleration limit; the paper's plan changes speed by up to 30 m/s
 within one slot).
-Run: python benchmarks/bench_replay.py [--speedups 50,100] [--accel A] [--base-port 16500]
+Run: python benchmarks/bench_replay.py [--speedups 50,100] [--accel A] [--base-port PORT]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedups", default="50,100", help="comma-separated speed-ups (default %(default)s)")
     ap.add_argument("--accel", type=float, default=None, help="the vehicles' acceleration bound, m/s^2 (default: the replay's)")
-    ap.add_argument("--base-port", type=int, default=16500)
+    ap.add_argument("--base-port", type=int, default=None, help="pin the vehicles' UDP ports (default: free ports from the OS)")
     ap.add_argument("--repeat", type=int, default=1, help="replays per speed-up (the best wall time is shown)")
     args = ap.parse_args()
     t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """`gcs replay DIR`: fly a planned mission on mock vehicles and check every limit of the plan.
 
-One `python -m sitl_mock` process per UAV on loopback (UAV i on UDP base_port + 10 (i - 1),
-sysid i, booted at its launch point), each mission uploaded with the GCS transfer code and read
+One `python -m sitl_mock` process per UAV on loopback (each on a free UDP port the OS gives it,
+or UAV i on base_port + 10 (i - 1) when the port is pinned; sysid i, booted at its launch point), each mission uploaded with the GCS transfer code and read
 back, then: GUIDED, arm, take off to the plan's altitude, and once every UAV is at altitude one
 MISSION_START to each, back to back (the synchronised mission start, t = 0 of the plan). The
 telemetry is recorded; when every UAV has reached its landing point (or has landed and disarmed,
@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import select
 import signal
 import subprocess
@@ -48,8 +49,8 @@ from gcs.link import Link
 
 REPLAY_FORMAT = "wsn-mission-replay"
 REPLAY_VERSION = 1
-DEFAULT_BASE_PORT = 14550
-PORT_STEP = 10  # DESIGN.md section 4: vehicle i on 14550 + 10 i
+#: With a pinned base port, UAV i listens on base + 10 (i - 1), ArduPilot SITL's -I spacing.
+PORT_STEP = 10
 #: The vehicles' bound for a plan without an acceleration limit: none, the speeds step at the
 #: waypoints where the DO_CHANGE_SPEEDs run (the exporter's timing model). A large finite bound
 #: is not "as written": each speed change dv at speed v costs dv^2 / (2 a v) of time, and at
@@ -73,7 +74,9 @@ class ReplayError(PlannerError):
 @dataclass(frozen=True, kw_only=True)
 class ReplayConfig:
     speedup: float = 100.0
-    base_port: int = DEFAULT_BASE_PORT
+    # None: every vehicle takes a free port from the OS (two replays on one machine never meet);
+    # a number pins UAV i to base_port + PORT_STEP (i - 1), and a port held elsewhere is an error.
+    base_port: int | None = None
     host: str = "127.0.0.1"
     # The vehicles' acceleration bound (inf: none); None: the plan's own (scenario
     # uavs.max_accel_mps2), or, when the plan has none (the paper's), AS_WRITTEN_ACCEL_MPS2:
@@ -101,6 +104,7 @@ class ReplayResult:
     flown_sim_s: float  # simulated seconds from mission start to the last log line, longest UAV
     achieved_speedup: float  # simulated mission period (start to the last UAV at its landing point) / flight_wall_s
     start_spread_s: float  # largest difference between the UAVs' mission-start instants, simulated s
+    ports: tuple[int, ...]  # the UDP port each UAV's vehicle listened on, UAV 1 first
     files: tuple[Path, ...]
 
     @property
@@ -150,7 +154,7 @@ def _read_missions(out: Path, plan: Plan) -> list[list[MissionItem]]:
     for u in plan.uavs:
         path = out / f"uav{u.id}.waypoints"
         if not path.exists():
-            raise PlanFileError(f"{path}: no such mission file (run `gcs export {out}` first)")
+            raise PlanFileError(f"{path}: no such mission file (write the missions with `gcs export {out / 'plan.json'} -o {out}`)")
         items = read_waypoints(path)
         if len(items) < 2:
             raise PlanFileError(f"{path}: the mission has no items beyond home")
@@ -194,7 +198,7 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         "-m",
         cfg.vehicle_module,
         "--listen",
-        f"udpin:{cfg.host}:{v.port}",
+        f"udpin:{cfg.host}:{v.port}",  # port 0: the vehicle binds a free one and prints it
         "--sysid",
         str(v.sysid),
         "--speedup",
@@ -213,18 +217,27 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         v.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
 
 
+_LISTENING = re.compile(r"listening on udpin:[^\s:]+:(\d+)")
+
+
 def _wait_listening(vehicles: Sequence[_Vehicle], timeout_s: float) -> None:
-    """Each vehicle prints one line on stderr once its socket is open."""
+    """Each vehicle prints `... listening on udpin:HOST:PORT` on stderr once its socket is bound;
+    the port it names is the one to talk to (the one the OS chose, when it was asked for 0)."""
     end = time.monotonic() + timeout_s
     pending = list(vehicles)
     while pending:
         for v in list(pending):
             assert v.proc is not None and v.stderr_path is not None
             text = v.stderr_path.read_text(encoding="utf-8", errors="replace")
-            if "listening on" in text:
+            match = _LISTENING.search(text)
+            if match is not None:
+                v.port = int(match.group(1))
                 pending.remove(v)
             elif v.proc.poll() is not None:
-                raise ReplayError(f"uav {v.uav_id}: the vehicle process exited with status {v.proc.returncode}: {text.strip()[-300:]}")
+                last = text.strip().splitlines()[-1] if text.strip() else "no message"
+                if "already in use" in text:  # a pinned port someone else holds: the user's to change
+                    raise LinkError(f"uav {v.uav_id}: {last.removeprefix('sitl-mock: error: ')} (pick another --base-port, or leave it out for free ports)")
+                raise ReplayError(f"uav {v.uav_id}: the vehicle process exited with status {v.proc.returncode}: {last[-300:]}")
         if pending and time.monotonic() > end:
             raise ReplayError(f"uav {pending[0].uav_id}: the vehicle did not start within {timeout_s:g} s")
         if pending:
@@ -360,7 +373,7 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _upload_all(vehicles: Sequence[_Vehicle], host: str, progress: Progress) -> None:
-    """Upload every UAV's mission with the GCS transfer code (gcs.transfer, issue 5): all
+    """Upload every UAV's mission with the GCS transfer code (gcs.transfer): all
     vehicles at once, each upload done only after MISSION_ACK and an identical readback."""
     from gcs.transfer import Job, run_jobs
 
@@ -381,16 +394,54 @@ def _upload_all(vehicles: Sequence[_Vehicle], host: str, progress: Progress) -> 
 
 def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(), *, progress: Progress = lambda _m: None) -> ReplayResult:
     """Fly DIR's plan on mock vehicles and validate it; raises PlanFileError for bad input and
-    ReplayError when the flight could not be flown. Writes replay.json and replay.png."""
+    ReplayError when the flight could not be flown. Writes replay.json and replay.png; when the
+    plan was read but the flight could not be flown, replay.json still says so (every check
+    "not flown", with the reason), so a caller never meets a missing or stale report."""
     out = Path(out_dir)
     plan = Plan.load(out / "plan.json")
+    if config.base_port is not None:
+        top = config.base_port + PORT_STEP * (len(plan.uavs) - 1)
+        if not (0 < config.base_port and top < 65536):
+            raise PlanFileError(f"--base-port {config.base_port}: ports {config.base_port}..{top} are not all valid UDP ports (1-65535)")
     missions = _read_missions(out, plan)
     windows = _windows(out, plan)
     if not (config.speedup > 0 and math.isfinite(config.speedup)):
         raise PlanFileError(f"speedup must be a positive number, got {config.speedup}")
-    top_port = config.base_port + PORT_STEP * (len(plan.uavs) - 1)
-    if not (0 < config.base_port and top_port < 65536):
-        raise PlanFileError(f"ports {config.base_port}..{top_port} are not valid UDP ports")
+    try:
+        return _replay(out, plan, missions, windows, config, progress)
+    except (ReplayError, LinkError) as exc:
+        write_atomic(out / "replay.json", _not_flown_json(plan, config, str(exc)))
+        raise
+
+
+#: The checks a flown replay reports (sitl_mock.validate): a flight that did not happen fails each.
+CHECK_NAMES = ("timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning")
+
+
+def not_flown_checks(reason: str) -> list[Check]:
+    return [Check(name=n, subject="all", value=None, limit=math.nan, unit="", passed=False, detail=f"not flown: {reason}") for n in CHECK_NAMES]
+
+
+def _not_flown_json(plan: Plan, config: ReplayConfig, reason: str) -> str:
+    checks = not_flown_checks(reason)
+    data = {
+        "format": REPLAY_FORMAT,
+        "version": REPLAY_VERSION,
+        "passed": False,
+        "flown": False,
+        "error": reason,
+        "failed": [f"{c.name} ({c.subject})" for c in checks],
+        "speedup": config.speedup,
+        "checks": [{**c.to_dict(), "limit": None} for c in checks],
+    }
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
+
+
+def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress) -> ReplayResult:
+    top_port = None if config.base_port is None else config.base_port + PORT_STEP * (len(plan.uavs) - 1)
+    stale = out / "replay.json"
+    if stale.exists():
+        stale.unlink()  # a previous run's verdict must not stand for this one
     work = out / "replay"
     work.mkdir(parents=True, exist_ok=True)
     home = plan.scenario.area.home
@@ -402,11 +453,19 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         if log_path.exists():
             log_path.unlink()  # never validate a previous run's log
         vehicles.append(
-            _Vehicle(uav_id=u.id, sysid=i + 1, port=config.base_port + PORT_STEP * i, mission=items, home=(lat, lon, home.alt_m), log_path=log_path)
+            _Vehicle(
+                uav_id=u.id,
+                sysid=i + 1,
+                port=0 if config.base_port is None else config.base_port + PORT_STEP * i,
+                mission=items,
+                home=(lat, lon, home.alt_m),
+                log_path=log_path,
+            )
         )
     t0 = time.monotonic()
+    where = "free ports" if config.base_port is None else f"ports {config.base_port}..{top_port}"
     progress(
-        f"starting {len(vehicles)} vehicles on {config.host} ports {config.base_port}..{top_port} at speedup "
+        f"starting {len(vehicles)} vehicles on {config.host} {where} at speedup "
         f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}, {config.leg_model} leg model"
     )
     gcs = _Gcs(vehicles, t0, config.speedup)
@@ -414,6 +473,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         for v in vehicles:
             _start(v, config, plan, work, t0)
         _wait_listening(vehicles, timeout_s=30.0)
+        progress("vehicles listening on " + ", ".join(f"uav {v.uav_id} udp {config.host}:{v.port}" for v in vehicles))
         for v in vehicles:
             try:
                 v.link = Link(f"udpout:{config.host}:{v.port}")
@@ -490,7 +550,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     achieved = mission_sim / (t_end - t_start) if t_end > t_start else float("nan")
     files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, achieved, delays, vehicles))]
     if config.plot:
-        files.append(plot_paths(plan, flown, out / "replay.png"))
+        files.append(plot_paths(plan, flown, out / "replay.png", checks=checks))
     return ReplayResult(
         checks=tuple(checks),
         wall_s=wall,
@@ -502,6 +562,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         flown_sim_s=sim,
         achieved_speedup=achieved,
         start_spread_s=spread,
+        ports=tuple(v.port for v in vehicles),
         files=tuple(files),
     )
 
@@ -539,6 +600,8 @@ def _report_json(
         "achieved_speedup": round(achieved, 2) if math.isfinite(achieved) else None,
         "start_spread_s": round(spread_s, 4),
         "start_delays_s": [None if d is None else round(d, 4) for d in delays_s],
+        "flown": True,
+        "ports": {"host": config.host, "pinned": config.base_port is not None},
         "uavs": [
             {"id": v.uav_id, "sysid": v.sysid, "port": v.port, "items": len(v.mission), "flight_log": str(v.log_path.name)}
             for v in vehicles
@@ -548,36 +611,75 @@ def _report_json(
     return json.dumps(data, indent=1, allow_nan=False) + "\n"
 
 
-def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path) -> Path:
-    """Planned (dashed, slot boundaries) vs flown (solid) paths, sensors and POPs, as PNG."""
+def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path, *, checks: Sequence[Check] | None = None) -> Path:
+    """Planned (dashed, slot boundaries) vs flown (solid) paths, starts and ends, sensors and
+    POPs, as PNG; with `checks`, the verdict and the failed checks in the title."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 6), dpi=110)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     period = plan.slots * plan.slot_s
-    for k, (u, f) in enumerate(zip(plan.uavs, flown)):
-        c = colours[k % len(colours)]
+    tracks = []
+    for u, f in zip(plan.uavs, flown):
         span = (f.t_s >= 0) & (f.t_s <= (f.end_s if f.end_s is not None else period) + 1e-9)
-        # flown wide and pale underneath, planned thin and dashed on top: where they agree both show
-        ax.plot(f.xy_m[span, 0], f.xy_m[span, 1], "-", color=c, lw=4, alpha=0.35, label=f"uav {u.id} flown")
-        ax.plot(u.positions_m[:, 0], u.positions_m[:, 1], "--", color=c, lw=1, zorder=3, label=f"uav {u.id} planned")
+        tracks.append(f.xy_m[span])
     centres = np.array([s.estimate_m for s in plan.sensors]).reshape(-1, 2)
+    pops = [s.pop.positions_m for s in plan.sensors if s.pop is not None]
+    pts = np.vstack([*(u.positions_m for u in plan.uavs), *tracks, centres, *pops]).reshape(-1, 2)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = (pts.min(axis=0), pts.max(axis=0)) if pts.size else (np.zeros(2), np.ones(2))
+    span_xy = np.maximum(hi - lo, 1.0)
+    # Limits hug the data (equal scale, the box shaped to them): a fixed 8 x 6 box left a flat
+    # survey area with 40% of the height empty. A near-straight flight still gets some height.
+    span_xy = np.maximum(span_xy, 0.2 * span_xy.max())
+    mid = (lo + hi) / 2
+    half = span_xy / 2 + 0.04 * span_xy.max()
+    ratio = half[1] / half[0]
+    box = (7.5, max(7.5 * ratio, 1.5)) if ratio <= 1 else (max(7.5 / ratio, 1.5), 7.5)
+
+    fig, ax = plt.subplots(figsize=(box[0] + 3.0, box[1] + 1.8), dpi=110)
+    for k, (u, xy) in enumerate(zip(plan.uavs, tracks)):
+        c = colours[k % len(colours)]
+        # flown wide and pale underneath, planned thin and dashed on top: where they agree both show
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=c, lw=4, alpha=0.35, label=f"uav {u.id} flown")
+        ax.plot(u.positions_m[:, 0], u.positions_m[:, 1], "--", color=c, lw=1, zorder=3, label=f"uav {u.id} planned")
+    uc = [colours[k % len(colours)] for k in range(len(plan.uavs))]
+    for i, marker, name in ((0, "o", "start"), (-1, "s", "end")):
+        ends = np.array([u.positions_m[i] for u in plan.uavs]).reshape(-1, 2)
+        ax.scatter(ends[:, 0], ends[:, 1], marker=marker, s=40, c=uc, edgecolors="k", linewidths=0.8, zorder=5, label=f"planned {name}")
     ax.scatter(centres[:, 0], centres[:, 1], marker="^", color="k", zorder=3, label="sensors")
-    for s in plan.sensors:
-        if s.pop is not None:
-            ax.scatter(s.pop.positions_m[:, 0], s.pop.positions_m[:, 1], marker="o", facecolors="none", edgecolors="r", zorder=4)
+    for j, p in enumerate(pops):
+        ax.scatter(p[:, 0], p[:, 1], marker="o", facecolors="none", edgecolors="r", zorder=4, label="POPs" if j == 0 else None)
+    ax.set_xlim(mid[0] - half[0], mid[0] + half[0])
+    ax.set_ylim(mid[1] - half[1], mid[1] + half[1])
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("planned vs flown paths (circles: POPs)")
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    title, colour = "planned vs flown paths", "k"
+    if checks is not None:
+        bad = [c for c in checks if not c.passed]
+        if not bad:
+            verdict, colour = f"PASS: all {len(checks)} checks", "tab:green"
+        else:
+            subjects: dict[str, list[str]] = {}
+            for c in bad:
+                subjects.setdefault(c.name, []).append(c.subject)
+            named = "; ".join(f"{n} ({', '.join(s[:3])}{f' +{len(s) - 3} more' if len(s) > 3 else ''})" for n, s in subjects.items())
+            verdict, colour = f"FAIL: {len(bad)} of {len(checks)} checks: {named}", "tab:red"
+        lines = textwrap.wrap(verdict, width=int(12 * (box[0] + 3.0)))
+        title = "\n".join(lines[:4] + (["…"] if len(lines) > 4 else [])) + f"\n{title}"
+    ax.set_title(title, color=colour, fontsize=10)
+    legend = ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    for handle, text in zip(legend.legend_handles, legend.get_texts()):
+        if text.get_text() in ("planned start", "planned end"):
+            handle.set_facecolor("0.85")  # drawn in every UAV's colour: a grey key, not UAV 1's
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png")
+    fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)
     os.replace(tmp, path)
     return path

@@ -17,7 +17,6 @@ import dataclasses
 import io
 import logging
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -49,30 +48,6 @@ class RunOutcome:
         return self.row["status"] == STATUS_OK
 
 
-def _free_udp_base(count: int, step: int = 10) -> int:
-    """A base port with base + step k free on loopback for k < count (asked of the OS, so
-    concurrent replays on one machine do not collide; racy only against unrelated programs)."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + step * count >= 65536:
-            continue
-        socks = []
-        try:
-            for k in range(count):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + step * k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise OSError("no free block of UDP ports for a replay")
-
-
 def _replay(plan: Plan, plan_dir: Path) -> str:
     """Export the plan and fly it on mock vehicles; 'passed' or 'failed (n): names'."""
     from gcs.replay import ReplayConfig, replay  # the vehicles are heavy: only for replayed sweeps
@@ -81,7 +56,7 @@ def _replay(plan: Plan, plan_dir: Path) -> str:
 
     plan.save(plan_dir / "plan.json")
     prepare_export(plan, "waypoints,csv").write(plan_dir)
-    result = replay(plan_dir, ReplayConfig(base_port=_free_udp_base(len(plan.uavs)), plot=False))
+    result = replay(plan_dir, ReplayConfig(plot=False))  # each vehicle binds a free port itself
     bad = failed(result.checks)
     if not bad:
         return "passed"

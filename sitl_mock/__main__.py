@@ -1,6 +1,6 @@
 """`sitl-mock` / `python -m sitl_mock`: run one mock copter on a MAVLink connection.
 
-    sitl-mock --listen udpin:127.0.0.1:14550 --sysid 1 [--signing-key KEY]
+    sitl-mock [--listen udpin:127.0.0.1:0] --sysid 1 [--signing-key KEY]
               [--loss P --duplicate P --reorder P --seed S] [--boot-s S]
 
 The communication options are added by `add_link_arguments` and read by `link_config`, so a
@@ -30,7 +30,13 @@ _non_negative = number_arg(what="seconds", ge=0.0)
 def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     """The communication options of the mock vehicle."""
     link = parser.add_argument_group("link")
-    link.add_argument("--listen", default="udpin:127.0.0.1:14550", metavar="URL", help="pymavlink connection string (default %(default)s)")
+    link.add_argument(
+        "--listen",
+        default="udpin:127.0.0.1:0",
+        metavar="URL",
+        help="udpin:HOST:PORT to wait for GCSs on; port 0 (the default) takes a free port from the OS, and the port is "
+        "printed on stderr; a port another process holds is refused",
+    )
     link.add_argument("--sysid", type=_sysid, default=1, help="MAVLink system id (default %(default)s)")
     link.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)")
     link.add_argument("--boot-s", type=_non_negative, default=0.0, metavar="S", help="stay in MAV_STATE_BOOT this long (uploads get NO_SPACE, as ArduPilot)")
@@ -58,21 +64,23 @@ def link_config(args: argparse.Namespace) -> VehicleConfig:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sitl-mock", description="A mock ArduPilot-like copter on a MAVLink connection.")
     add_link_arguments(parser)
-    from sitl_mock.copter import add_flight_arguments  # the flight options (issue 6)
+    from sitl_mock.copter import add_flight_arguments  # the flight options
 
     add_flight_arguments(parser)
     return parser
 
 
 def serve(vehicle: Vehicle, *, name: str = "sitl-mock") -> int:
-    """Run a vehicle until SIGINT/SIGTERM; announce readiness on stderr (tests wait for it)."""
+    """Run a vehicle until SIGINT/SIGTERM; announce readiness on stderr with the bound port
+    (`... listening on udpin:HOST:PORT`: `gcs replay` and the tests read the port from it)."""
 
     def _stop(signum: int, frame: FrameType | None) -> None:
         vehicle.stop()
 
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     cfg = vehicle.config
-    print(f"{name}: sysid {cfg.sysid} listening on {cfg.listen}{' (signed)' if cfg.signing_key else ''}", file=sys.stderr, flush=True)
+    url = vehicle.listen_url
+    print(f"{name}: sysid {cfg.sysid} listening on {url}{' (signed)' if cfg.signing_key else ''}", file=sys.stderr, flush=True)
     try:
         vehicle.run()
     finally:
@@ -89,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse printed a one-line usage error
         return int(exc.code or 0)
     try:
-        from sitl_mock.copter import copter_from_args  # the Vehicle that flies its mission (issue 6)
+        from sitl_mock.copter import copter_from_args  # the Vehicle that flies its mission
 
         vehicle: Vehicle = copter_from_args(args)
     except PlannerError as exc:

@@ -6,7 +6,7 @@ mission is kept whole and served back), optionally signs and checks signatures (
 and injects faults (loss, duplication, reordering of its own sends and receives, seeded).
 Garbage bytes, bad CRCs and unsigned frames to a signing vehicle are counted and dropped.
 
-Flight and command handling plug in through three hooks, for a subclass (issue 6):
+Flight and command handling plug in through three hooks, for a subclass (sitl_mock.copter's):
 
 - `handle_message(msg, now_s)`: every valid message that is not mission protocol (COMMAND_LONG,
   SET_MODE, ...); the default ignores them.
@@ -23,6 +23,7 @@ report as current. Send with `send(msg)` (goes through signing and fault injecti
 from __future__ import annotations
 
 import logging
+import re
 import select
 import threading
 import time
@@ -31,19 +32,33 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import LinkError
 from mission.items import MissionItem
 from mission.mavlink2 import enable_signing, new_mavlink, parse, signing_timestamp
 from mission.protocol import MISSION_MESSAGE_TYPES, MissionServer, TransferConfig
+from sitl_mock.udp import UdpServer
 
 log = logging.getLogger(__name__)
 
 #: ArduCopter flight modes (custom_mode numbers of ArduPilot's Copter/mode.h).
 COPTER_MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9}
 _GUIDED_MODES = frozenset({COPTER_MODES["AUTO"], COPTER_MODES["GUIDED"], COPTER_MODES["RTL"], COPTER_MODES["LAND"]})
+
+_LISTEN = re.compile(r"^udpin:([^:\s]+):(\d{1,5})$")
+
+
+def parse_listen(url: str) -> tuple[str, int]:
+    """(host, port) of a `udpin:HOST:PORT` listen string; LinkError naming the fault otherwise."""
+    match = _LISTEN.match(url)
+    if match is None:
+        raise LinkError(f"--listen {url!r}: expected udpin:HOST:PORT (port 0 takes a free one), e.g. udpin:127.0.0.1:0")
+    port = int(match.group(2))
+    if port > 65535:
+        raise LinkError(f"--listen {url!r}: port {port} is out of range (0-65535; 0 takes a free one)")
+    return match.group(1), port
+
 
 #: A reordered datagram is held until the next one passes, or at most this long.
 REORDER_HOLD_S = 0.02
@@ -77,12 +92,12 @@ class FaultConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class VehicleConfig:
-    """How the mock vehicle talks. `listen` is a pymavlink connection string (udpin:HOST:PORT to
-    wait for GCSs); `boot_s` keeps it in MAV_STATE_BOOT (MISSION_COUNT answered NO_SPACE, as
+    """How the mock vehicle talks. `listen` is udpin:HOST:PORT, the UDP port it waits for GCSs on
+    (port 0: a free one from the OS, read back as `Vehicle.port`); `boot_s` keeps it in MAV_STATE_BOOT (MISSION_COUNT answered NO_SPACE, as
     ArduPilot does) for that long after start; `legacy_requests` asks for items with the
     deprecated MISSION_REQUEST, as ArduPilot does."""
 
-    listen: str = "udpin:127.0.0.1:14550"
+    listen: str = "udpin:127.0.0.1:0"
     sysid: int = 1
     compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1
     signing_key: bytes | None = None
@@ -172,18 +187,12 @@ class Vehicle:
     def __init__(self, config: VehicleConfig, *, clock: Callable[[], float] = time.monotonic) -> None:
         self.config = config
         self.clock = clock
-        try:
-            conn = mavutil.mavlink_connection(config.listen, source_system=config.sysid, source_component=config.compid)
-        except (OSError, ValueError) as exc:
-            raise LinkError(f"cannot listen on {config.listen}: {exc}") from exc
-        self.conn: Any = conn
+        host, port = parse_listen(config.listen)
+        # Our own socket, not pymavlink's udpin: that one sets SO_REUSEADDR, so a second vehicle
+        # on the same port would share it silently (see sitl_mock.udp).
+        self.conn = UdpServer(host, port, client_timeout_s=GCS_SILENT_TIMEOUT_S, clock=clock)
         # Our own MAVLink 2 object, not mavutil's (whose dialect comes from environment variables).
         self.mav = new_mavlink(config.sysid, config.compid, file=_FaultyWriter(self))
-        conn.mav = self.mav
-        conn.WIRE_PROTOCOL_VERSION = "2.0"
-        conn.first_byte = False
-        if hasattr(conn, "clients_last_alive"):  # mavudp in udpin mode
-            conn.timeout = GCS_SILENT_TIMEOUT_S
         if config.signing_key is not None:
             enable_signing(self.mav, config.signing_key, timestamp=signing_timestamp(time.time()))
         rng = np.random.default_rng(config.faults.seed)
@@ -207,6 +216,16 @@ class Vehicle:
         self._received = self._bad = self._sig_rejects = self._sent = 0
 
     # -- hooks (override in a subclass) ------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        """The UDP port the vehicle listens on (the one the OS chose when asked for port 0)."""
+        return self.conn.port
+
+    @property
+    def listen_url(self) -> str:
+        """`udpin:HOST:PORT` with the port actually bound."""
+        return f"udpin:{self.conn.host}:{self.conn.port}"
 
     def handle_message(self, msg: Any, now_s: float) -> None:
         """A valid message that is not mission protocol. The communication layer ignores it."""
@@ -256,7 +275,7 @@ class Vehicle:
 
     def _write(self, datagram: bytes) -> None:
         self._sent += 1
-        self.conn.write(datagram)  # mavudp: to every GCS heard from; errors are swallowed there
+        self.conn.write(datagram)  # to every GCS heard from recently; send errors are dropped there
 
     # -- the loop ----------------------------------------------------------------------------
 
@@ -300,7 +319,7 @@ class Vehicle:
     def serve_once(self, timeout_s: float = 0.0) -> None:
         """One turn: wait up to `timeout_s` for datagrams, handle them, run timers and hooks."""
         try:
-            readable, _, _ = select.select([self.conn.port], [], [], timeout_s)
+            readable, _, _ = select.select([self.conn], [], [], timeout_s)
         except (OSError, ValueError):  # socket closed under us (stop from another thread)
             self._stop.set()
             return
@@ -328,16 +347,16 @@ class Vehicle:
             self.step(now)
 
     def _recv(self) -> bytes:
-        known = len(getattr(self.conn, "clients", ()))
+        known = len(self.conn.clients)
         try:
             data = self.conn.recv()
-        except OSError:  # e.g. ICMP port unreachable surfacing on a UDP socket
+        except OSError:
             return b""
-        if len(getattr(self.conn, "clients", ())) > known:
+        if len(self.conn.clients) > known:
             # A GCS we had not heard from: greet it now rather than at the next 1 Hz beat, so
             # it need not wait up to a second to learn who we are.
             self._next_heartbeat_s = self.clock()
-        return data if isinstance(data, bytes) else data.encode("latin-1")
+        return data
 
     def _handle_datagram(self, datagram: bytes, now_s: float) -> None:
         good, bad = parse(self.mav, datagram)

@@ -9,21 +9,28 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gcs.replay import DEFAULT_BASE_PORT, ReplayConfig, format_table, replay
+from gcs.replay import PORT_STEP, ReplayConfig, format_table, replay
 from mission.argtypes import number_arg
-from mission.errors import PlanFileError
 from sitl_mock.validate import Options, failed
 
 
 _positive = number_arg(what="a positive number", gt=0.0)
 _accel = number_arg(what="a positive number or inf", gt=0.0, allow_inf=True)
+_port = number_arg(int, what="a UDP port", ge=1, le=65535)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="fly a plan's missions on mock vehicles and validate every limit")
     p.add_argument("dir", metavar="DIR", help="folder with plan.json and the exported uav<N>.waypoints (and wakeup.csv)")
     p.add_argument("--speedup", type=_positive, default=100.0, help="simulated seconds per wall second (default %(default)g)")
-    p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="UDP port of UAV 1; UAV i uses base + 10 (i - 1) (default %(default)s)")
+    p.add_argument(
+        "--base-port",
+        type=_port,
+        default=None,
+        metavar="PORT",
+        help=f"pin the vehicles' UDP ports: UAV i on PORT + {PORT_STEP} (i - 1); a port another process holds is an error "
+        "(default: each vehicle takes a free port from the OS, so replays can run side by side; the report names them)",
+    )
     p.add_argument(
         "--accel-mps2",
         type=_accel,
@@ -46,8 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 0 < args.base_port < 65536:
-        raise PlanFileError(f"--base-port {args.base_port} is not a UDP port")
     config = ReplayConfig(
         speedup=args.speedup,
         base_port=args.base_port,
@@ -69,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         f"{result.flight_wall_s:.2f} s of flight); {result.flown_sim_s:.1f} s simulated, "
         f"achieved speed-up {result.achieved_speedup:.1f}; mission starts within {result.start_spread_s:.3f} s"
     )
+    print("vehicles on UDP ports " + ", ".join(f"{port} (uav {i})" for i, port in enumerate(result.ports, 1)))
     for path in result.files:
         print(f"wrote           {path}")
     bad = failed(result.checks)

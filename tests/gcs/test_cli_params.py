@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import select
 import shutil
-import socket
 import subprocess
 import threading
 import time
@@ -40,11 +39,6 @@ pytestmark = pytest.mark.timeout(60)
 REAL32, INT16 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT16
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 class RecordingCopter(Copter):
     """A Copter that notes which parameters were set when its mission arrived."""
@@ -60,8 +54,8 @@ class RecordingCopter(Copter):
 
 @contextmanager
 def copter_running(sysid: int = 1, **config: Any) -> Iterator[tuple[RecordingCopter, str]]:
-    port = free_port()
-    vehicle = RecordingCopter(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", sysid=sysid, **config))
+    vehicle = RecordingCopter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=sysid, **config))
+    port = vehicle.port
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:
@@ -219,8 +213,8 @@ class ForgetfulCopter(RecordingCopter):
 
 def test_each_lost_param_value_is_asked_again(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     mission_file, parm = write_mission_and_parm(tmp_path, "WPNAV_SPEED 1200\nANGLE_MAX 4000\n")
-    port = free_port()
-    vehicle = ForgetfulCopter(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", sysid=1))
+    vehicle = ForgetfulCopter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=1))
+    port = vehicle.port
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:

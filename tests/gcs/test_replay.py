@@ -1,5 +1,6 @@
-"""`gcs replay` end to end: real vehicle processes, real UDP on loopback (ports 16200-16399),
-plans that pass and hand-edited missions that must fail the named check."""
+"""`gcs replay` end to end: real vehicle processes, real UDP on loopback (each vehicle on a free
+port the OS gives it, so two copies of this suite can run side by side), plans that pass and
+hand-edited missions that must fail the named check."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from export_plans import synthetic_plan  # noqa: E402  (the exporter's hand-buil
 from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's limits)
 
 # The exporter times its legs at constant speed with instantaneous speed changes (its leg model,
-# to be replaced in issue 8), and the paper's plans change speed by up to 30 m/s within one slot.
+# the as-written one), and the paper's plans change speed by up to 30 m/s within one slot.
 # Replays that must pass therefore fly the missions as written: no acceleration limit (a finite
 # bound, even 1000 m/s^2, costs dv^2 / (2 a v) per speed change). At ArduCopter's 2.5 m/s^2 they
 # miss their times (tested below).
@@ -38,8 +39,8 @@ def write_dir(tmp: Path, plan: Plan) -> Path:
     return tmp
 
 
-def replay(out: Path, port: int, *extra: str) -> tuple[int, dict]:
-    code = main(["replay", str(out), "--base-port", str(port), "--speedup", SPEEDUP, "-q", *extra])
+def replay(out: Path, *extra: str) -> tuple[int, dict]:
+    code = main(["replay", str(out), "--speedup", SPEEDUP, "-q", *extra])
     return code, json.loads((out / "replay.json").read_text())
 
 
@@ -54,7 +55,7 @@ def gentle() -> Plan:
 
 def test_three_uavs_fly_a_hand_built_plan_and_every_check_passes(tmp_path: Path, gentle: Plan, capsys) -> None:
     out = write_dir(tmp_path, gentle)
-    code, report = replay(out, 16200, "--accel-mps2", AS_WRITTEN_ACCEL)
+    code, report = replay(out, "--accel-mps2", AS_WRITTEN_ACCEL)
     printed = capsys.readouterr().out
     assert code == 0, failed(report)
     assert report["passed"] and report["failed"] == []
@@ -85,7 +86,7 @@ def test_the_built_in_scenario_plan_replays_and_passes_every_check(tmp_path: Pat
     # missions' times exactly. So every check passes, range and separation included.
     assert main(["plan", "-o", str(tmp_path), "-q"]) == 0  # plans and exports the missions
     plan = Plan.load(tmp_path / "plan.json")
-    code, report = replay(tmp_path, 16240)  # the plan has no acceleration limit: flown as written
+    code, report = replay(tmp_path)  # the plan has no acceleration limit: flown as written
     assert report["accel_mps2"] is None  # none: the speeds step at the waypoints
     names = {c["name"] for c in report["checks"]}
     assert {"timing", "speed", "energy", "wake-up", "data"} <= names
@@ -106,7 +107,7 @@ def test_the_built_in_scenario_plan_replays_and_passes_every_check(tmp_path: Pat
 
 def test_at_arducopters_acceleration_the_paper_speeds_miss_their_times(tmp_path: Path, capsys) -> None:
     out = write_dir(tmp_path, synthetic_plan(uavs=1))  # 25 m/s legs with 3 s speed ramps
-    code, report = replay(out, 16360, "--no-plot", "--accel-mps2", "2.5")  # a stock ArduCopter's WPNAV_ACCEL
+    code, report = replay(out, "--no-plot", "--accel-mps2", "2.5")  # a stock ArduCopter's WPNAV_ACCEL
     assert code == 1
     bad = failed(report)
     assert ("timing", "uav 1") in bad
@@ -123,7 +124,7 @@ def test_a_45_mps_leg_and_a_lowered_energy_budget_fail_speed_and_energy(tmp_path
     data["scenario"]["uavs"]["energy_budget_j"] = 0.9 * min(u.energy_j for u in gentle.uavs)
     (out / "plan.json").write_text(json.dumps(data))
 
-    code, report = replay(out, 16320, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot")
+    code, report = replay(out, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot")
     assert code == 1
     bad = failed(report)
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
@@ -145,7 +146,7 @@ def test_an_auxiliary_pushed_80_m_away_fails_range(tmp_path: Path, gentle: Plan,
         uav2[i] = replace(uav2[i], x=deg_to_e7(lat), y=deg_to_e7(lon))
     write_waypoints(out / "uav2.waypoints", uav2)
 
-    code, report = replay(out, 16280, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot", "--wait-landing")
+    code, report = replay(out, "--accel-mps2", AS_WRITTEN_ACCEL, "--no-plot", "--wait-landing")
     assert code == 1
     for i in (1, 2, 3):  # flown to touchdown: every vehicle landed and disarmed itself
         kinds = [json.loads(line).get("kind") for line in (out / "replay" / f"uav{i}.jsonl").read_text().splitlines()]
@@ -158,12 +159,14 @@ def test_an_auxiliary_pushed_80_m_away_fails_range(tmp_path: Path, gentle: Plan,
 
 
 def test_bad_input_is_exit_status_2(tmp_path: Path, capsys) -> None:
-    assert main(["replay", str(tmp_path / "nothing"), "--base-port", "16390"]) == 2
+    assert main(["replay", str(tmp_path / "nothing")]) == 2
     assert "no such plan file" in capsys.readouterr().err
     plan = synthetic_plan(slots=10, uavs=3)
     plan.save(tmp_path / "plan.json")
-    assert main(["replay", str(tmp_path), "--base-port", "16390"]) == 2
+    assert main(["replay", str(tmp_path)]) == 2
     assert "uav1.waypoints: no such mission file" in capsys.readouterr().err
+    assert main(["replay", str(tmp_path), "--base-port", "65530"]) == 2  # UAV 3 would be on 65550
+    assert "--base-port 65530" in capsys.readouterr().err
     assert main(["replay", str(tmp_path), "--speedup", "-3"]) == 2
 
 
@@ -181,7 +184,7 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
 
 
 def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Path) -> None:
-    # Issue 8: planned with holds at the POPs and a 2 s timing margin on the range, exported for
+    # The copter pipeline: planned with holds at the POPs and a 2 s timing margin on the range, exported for
     # ArduCopter's leg law and flown on it, the replay passes every check: each UAV at each POP
     # (within 1 m) at the POP time, on time at every waypoint (1 s) and wake-up (0.5 s), within
     # range of UAV 1 and apart from the others, speed, energy, data and the CRLB at the flown
@@ -189,7 +192,7 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
     assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
     plan = Plan.load(tmp_path / "plan.json")
     assert plan.summary["pop_hold_s"] == 2.0
-    code, report = replay(tmp_path, 16400, "--leg-model", "arducopter", "--no-plot")
+    code, report = replay(tmp_path, "--leg-model", "arducopter", "--no-plot")
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     pops = [c for c in report["checks"] if c["name"] == "timing" and c["subject"].startswith("POP")]
     assert len(pops) == len(plan.sensors)

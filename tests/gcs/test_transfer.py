@@ -65,8 +65,8 @@ def free_port() -> int:
 @contextmanager
 def vehicle_running(cls: type[Vehicle] = Vehicle, **config: Any) -> Iterator[tuple[Vehicle, str]]:
     """A mock vehicle serving in a thread; yields it and the GCS's connection string."""
-    port = free_port()
-    vehicle = cls(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", **config))
+    vehicle = cls(VehicleConfig(listen="udpin:127.0.0.1:0", **config))  # a free port, bound: no race
+    port = vehicle.port
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:
@@ -403,12 +403,15 @@ def test_mavproxy_uploads_to_sitl_mock_and_saves_it_back(tmp_path: Path) -> None
 
 
 def test_sitl_mock_command_line(tmp_path: Path) -> None:
-    port = free_port()
     env = dict(os.environ)
-    proc = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--listen", f"udpin:127.0.0.1:{port}", "--sysid", "3", "--loss", "0.05", "--seed", "1"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    # The default --listen takes a free port and names it on the readiness line.
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--sysid", "3", "--loss", "0.05", "--seed", "1"], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
     try:
         assert proc.stderr is not None
-        assert "sysid 3 listening" in proc.stderr.readline()
+        ready = proc.stderr.readline()
+        assert "sysid 3 listening on udpin:127.0.0.1:" in ready
+        port = int(ready.rsplit(":", 1)[1].split()[0])
+        assert port != 0
         link = Link(f"udpout:127.0.0.1:{port}")
         link.heartbeat()
         heartbeat = None
@@ -442,10 +445,10 @@ class _CountingVehicle(Vehicle):
 def test_vehicle_forgets_silent_gcs_and_steps_at_a_bounded_rate() -> None:
     """A GCS address silent for conn.timeout is no longer sent to (each stale one cost a sendto
     per message), the live one still is; a datagram flood does not run `step` per datagram."""
-    vehicle = _CountingVehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{free_port()}", heartbeat_period_s=0.05))
-    assert vehicle.conn.timeout == GCS_SILENT_TIMEOUT_S
-    vehicle.conn.timeout = 0.3  # shortened for the test
-    port = vehicle.conn.port.getsockname()[1]
+    vehicle = _CountingVehicle(VehicleConfig(listen="udpin:127.0.0.1:0", heartbeat_period_s=0.05))
+    assert vehicle.conn.client_timeout_s == GCS_SILENT_TIMEOUT_S
+    vehicle.conn.client_timeout_s = 0.3  # shortened for the test
+    port = vehicle.port
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     stale, live = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -3,6 +3,7 @@ refusals said in STATUSTEXT, modes in HEARTBEAT, options checked."""
 
 from __future__ import annotations
 
+import re
 import select
 import subprocess
 import sys
@@ -17,19 +18,26 @@ from gcs.link import Link
 from sitl_mock.__main__ import main
 from sitl_mock.log import read_flight_log
 
-PORT = 16050
+#: Port 0: each vehicle these tests start binds a free port of the OS's choosing.
+FREE = "udpin:127.0.0.1:0"
+
+
+def listening_port(line: bytes) -> int:
+    """The port on a vehicle's readiness line, `... listening on udpin:HOST:PORT`."""
+    match = re.search(rb"listening on udpin:[^\s:]+:(\d+)", line)
+    assert match is not None, line
+    return int(match.group(1))
 
 
 @pytest.fixture
 def vehicle(tmp_path: Path) -> Iterator[tuple[Link, Path]]:
     log = tmp_path / "flight.jsonl"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sitl_mock", "--listen", f"udpin:127.0.0.1:{PORT}", "--sysid", "3", "--speedup", "20", "--log", str(log)],
+        [sys.executable, "-m", "sitl_mock", "--sysid", "3", "--speedup", "20", "--log", str(log)],
         stderr=subprocess.PIPE,
     )
     assert proc.stderr is not None
-    assert b"listening on" in proc.stderr.readline()
-    link = Link(f"udpout:127.0.0.1:{PORT}")
+    link = Link(f"udpout:127.0.0.1:{listening_port(proc.stderr.readline())}")
     try:
         yield link, log
     finally:
@@ -83,7 +91,7 @@ def test_refusals_over_udp_say_why_and_modes_show_in_the_heartbeat(vehicle) -> N
 def test_bad_options_are_exit_status_2(capsys) -> None:
     assert main(["--speedup", "0"]) == 2
     assert main(["--home", "91,0,0"]) == 2
-    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 1}", "--propulsion", "warp=9"]) == 2
+    assert main(["--listen", FREE, "--propulsion", "warp=9"]) == 2
     assert "warp=9" in capsys.readouterr().err
 
 
@@ -93,14 +101,14 @@ def test_an_unbounded_acceleration_flies_and_logs_as_null(tmp_path: Path) -> Non
     from sitl_mock.copter import build_parser, copter_from_args
 
     log = tmp_path / "flight.jsonl"
-    args = build_parser().parse_args(["--listen", f"udpin:127.0.0.1:{PORT + 2}", "--accel-mps2", "inf", "--log", str(log)])
+    args = build_parser().parse_args(["--listen", FREE, "--accel-mps2", "inf", "--log", str(log)])
     copter = copter_from_args(args)
     try:
         assert copter.autopilot.flight.params.accel_mps2 == float("inf")
     finally:
         copter.close()
     assert read_flight_log(log).params["accel_mps2"] is None
-    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 3}", "--accel-mps2", "nan"]) == 2
+    assert main(["--listen", FREE, "--accel-mps2", "nan"]) == 2
 
 
 def test_leg_model_option() -> None:
@@ -111,7 +119,7 @@ def test_leg_model_option() -> None:
     from sitl_mock.flight import AsWrittenLegModel
 
     for argv, kind in (([], AsWrittenLegModel), (["--leg-model", "arducopter", "--accel-mps2", "4"], ArduCopterLegModel)):
-        copter = copter_from_args(build_parser().parse_args(["--listen", f"udpin:127.0.0.1:{PORT + 4}", *argv]))
+        copter = copter_from_args(build_parser().parse_args(["--listen", FREE, *argv]))
         try:
             inner = copter.autopilot.flight.leg_model.inner  # type: ignore[attr-defined]
             assert isinstance(inner, kind)
@@ -119,5 +127,5 @@ def test_leg_model_option() -> None:
                 assert inner.accel_mps2 == 4.0
         finally:
             copter.close()
-    assert main(["--listen", f"udpin:127.0.0.1:{PORT + 5}", "--leg-model", "arducopter", "--accel-mps2", "inf"]) == 2
+    assert main(["--listen", FREE, "--leg-model", "arducopter", "--accel-mps2", "inf"]) == 2
     assert main(["--leg-model", "bogus"]) == 2

@@ -4,7 +4,6 @@ on 127.0.0.1 (OS-chosen port), and what a GCS sets reaches its flight."""
 from __future__ import annotations
 
 import select
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -29,19 +28,13 @@ REAL32, INT16, UINT8 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT
 NAMES = sorted(s.name for s in ARDUCOPTER_PARAMS)
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 @pytest.fixture
 def copter() -> Iterator[tuple[Copter, Link]]:
-    port = free_port()
-    vehicle = Copter(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", sysid=2))
+    vehicle = Copter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=2))
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
-    link = Link(f"udpout:127.0.0.1:{port}")
+    link = Link(f"udpout:127.0.0.1:{vehicle.port}")
     try:
         yield vehicle, link
     finally:
@@ -195,8 +188,7 @@ def test_wpnav_accel_and_speed_reach_the_flight() -> None:
 
 
 def test_copter_routes_param_messages_and_seeds_from_its_options() -> None:
-    port = free_port()
-    vehicle = Copter(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", sysid=1), params=replace(FlightParams(), default_speed_mps=7.0, accel_mps2=3.0))
+    vehicle = Copter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=1), params=replace(FlightParams(), default_speed_mps=7.0, accel_mps2=3.0))
     try:
         # what the vehicle was started with is what it reports, without counting as set
         assert vehicle.parameters.values["WPNAV_SPEED"] == 700.0 and vehicle.parameters.values["WPNAV_ACCEL"] == 300.0
