@@ -1,12 +1,12 @@
 """ArduCopterLegModel against ArduCopter SITL: the calibration table.
 
-For every flight of shared/ardupilot-sitl (each NAME.waypoints with each parameter set it was
-flown with), ArduCopter's flown time (the README's: arrivals within 2 m or closest approach, first
+For every flight of tests/data/ardupilot-sitl (each NAME.waypoints with each parameter set it was
+flown with), ArduCopter's flown time (its README's: arrivals within 2 m or closest approach, first
 waypoint to the last point before landing) and top speed from the trace, the mock's from the same
 mission flown by sitl_mock.arducopter from rest at 100 m, and the ratios mock / ArduCopter.
 The calibration test (tests/sitl_mock/test_arducopter_calibration.py) holds them to 15% and 10%.
 
-Run: python benchmarks/bench_calibration.py [SITL_DIR]   (default: ../shared/ardupilot-sitl beside the repo)
+Run: python benchmarks/bench_calibration.py [SITL_DIR]   (default: the repository's tests/data/ardupilot-sitl)
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def arducopter(params: dict[str, float]) -> tuple[LegModel, FlightParams]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sitl_dir", nargs="?", type=Path, default=ROOT.parent / "shared" / "ardupilot-sitl")
+    parser.add_argument("sitl_dir", nargs="?", type=Path, default=ROOT / "tests" / "data" / "ardupilot-sitl")
     args = parser.parse_args(argv)
     if not args.sitl_dir.is_dir():
         print(f"bench_calibration: no ArduCopter SITL flights at {args.sitl_dir}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""Issue 8's benchmark: do our plans fly on time on a copter?
+"""The copter benchmark: do our plans fly on time on a copter?
 
 For the arducopter preset and the paper preset: plan (`gcs plan`), replay every UAV on the mock
 flying ArduCopter's leg law (`gcs replay --leg-model arducopter`), and print the planned mission

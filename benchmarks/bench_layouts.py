@@ -1,4 +1,4 @@
-"""How far the arducopter preset's result carries to other sensor layouts (issue 8).
+"""How far the arducopter preset's result carries to other sensor layouts.
 
 Plans the preset's scenario with the built-in sensors and with random layouts (`sensors.seed`
 1..7 by default), with the preset's timing margin and without it, and prints per layout what

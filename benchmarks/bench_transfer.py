@@ -1,4 +1,4 @@
-"""Mission transfer timing on loopback (issue 5, Benchmark).
+"""Mission transfer timing on loopback.
 
 Part A, the same upload by three GCSs to the same vehicle, in the same run: ours (`gcs upload
 --no-verify`), MAVProxy (`wp load`) and MAVSDK (`MissionRaw.upload_mission`). Each GCS runs in

@@ -17,7 +17,7 @@ from mission.export.waypoints import format_waypoints, parse_waypoints, read_way
 from mission.items import MAV_CMD_NAV_WAYPOINT, MissionItem, deg_to_e7
 from mission.plan import Plan
 
-SITL_DIR = Path("/work/shared/ardupilot-sitl")
+SITL_DIR = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl"
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,6 @@ def test_waypoints_layout(out_dir: Path) -> None:
     assert lines[1].split("\t")[:4] == ["0", "0", "0", "16"]  # home: seq 0, frame GLOBAL
 
 
-@pytest.mark.skipif(not SITL_DIR.is_dir(), reason="needs the recorded ArduPilot SITL missions")
 @pytest.mark.parametrize("name", ["straight", "dense", "perslot", "thinned"])
 def test_recorded_sitl_missions_round_trip_byte_for_byte(name: str) -> None:
     # Missions as uploaded to a real ArduCopter: reading and writing them back gives the same

@@ -25,7 +25,7 @@ from mission.export.params import (
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_MISSION, MissionItem
 from mission.scenario import default_scenario
 
-SITL = Path(__file__).resolve().parents[3] / "shared" / "ardupilot-sitl"
+SITL = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl"
 G = 9.80665
 
 
@@ -68,10 +68,7 @@ def test_drag_model_fitted_by_hand_and_through_both_sitl_points() -> None:
     [("straight.default-params", 30.0), ("thinned.default-params", 30.0), ("straight.angle45-accel5", 45.0), ("thinned.angle45-accel5", 45.0)],
 )
 def test_top_speed_matches_the_sitl_trace(trace: str, lean_deg: float) -> None:
-    path = SITL / f"{trace}.csv"
-    if not path.exists():
-        pytest.skip(f"{path} not available")
-    with path.open() as fh:
+    with (SITL / f"{trace}.csv").open() as fh:
         top = max(float(row["ground_speed_mps"]) for row in csv.DictReader(fh))
     assert top_speed_mps(lean_deg) == pytest.approx(top, rel=0.01)
 

@@ -72,7 +72,7 @@ def test_hand_values_one_km_north_and_east(frame: LocalFrame) -> None:
 
 
 def test_matches_the_recorded_sitl_mission() -> None:
-    # /work/shared/ardupilot-sitl/perslot.waypoints ends 1000 m east of the SITL home at
+    # tests/data/ardupilot-sitl/perslot.waypoints ends 1000 m east of the SITL home at
     # -35.36326050, 149.17623317 (8 decimals).
     ll = LocalFrame.at(HOME).to_wgs84([1000.0, 0.0])
     assert round(float(ll[0]), 8) == -35.3632605

@@ -1,4 +1,4 @@
-"""ArduCopterLegModel against ArduCopter SITL flights (shared/ardupilot-sitl): every mission with
+"""ArduCopterLegModel against ArduCopter SITL flights (tests/data/ardupilot-sitl): every mission with
 its parameter set, flown time within 15% and top speed within 10% of ArduCopter's."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from sitl_mock.arducopter import ArduCopterLegModel, braking_speed_mps, leg_peak
 from sitl_mock.calibration import FLIGHTS, calibrate, format_rows
 from sitl_mock.flight import FlightParams, LegModel
 
-#: CI has a copy of shared/ beside the clone.
-SITL_DIR = Path(__file__).parents[2].parent / "shared" / "ardupilot-sitl"
+#: The recorded flights, in the repository (their README says how they were flown).
+SITL_DIR = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl"
 
 TIME_TOLERANCE = 0.15
 SPEED_TOLERANCE = 0.10
@@ -28,8 +28,6 @@ def arducopter(params: dict[str, float]) -> tuple[LegModel, FlightParams]:
 
 @pytest.fixture(scope="module")
 def rows():  # type: ignore[no-untyped-def]
-    if not all((SITL_DIR / f"{m}.{p}.csv").is_file() and (SITL_DIR / f"{m}.waypoints").is_file() for m, p in FLIGHTS):
-        pytest.skip(f"no ArduCopter SITL flights at {SITL_DIR}")
     out = calibrate(SITL_DIR, arducopter)
     print("\n" + format_rows(out))  # the calibration table, with -s
     return out
@@ -47,7 +45,7 @@ def test_flown_time_and_top_speed_match_arducopter(rows, index: int) -> None:  #
 
 
 def test_arducopter_table_matches_the_readme(rows) -> None:  # type: ignore[no-untyped-def]
-    """The measurement is the README's: its flown times and top speeds, from the traces."""
+    """The measurement is the data README's: its flown times and top speeds, from the traces."""
     readme = {
         ("straight", "default-params"): (106.1, 10.34),
         ("straight", "angle45-accel5"): (76.0, 15.24),
@@ -105,8 +103,6 @@ def test_speed_through_each_corner_matches_arducopter(params: str, rms_limit: fl
     turn before the landing leg, which SITL takes at 1.6 m/s and the law at 3.7)."""
     from sitl_mock.calibration import corner_speeds
 
-    if not (SITL_DIR / f"thinned.{params}.csv").is_file():
-        pytest.skip(f"no ArduCopter SITL flights at {SITL_DIR}")
     corners = corner_speeds(SITL_DIR, "thinned", params, arducopter)
     assert len(corners) >= 15 and max(c.turn_deg for c in corners) > 45.0
     err = [c.mock_mps - c.ardu_mps for c in corners]
