@@ -637,7 +637,7 @@ def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path, *, checks: Seq
     # survey area with 40% of the height empty. A near-straight flight still gets some height.
     span_xy = np.maximum(span_xy, 0.2 * span_xy.max())
     mid = (lo + hi) / 2
-    half = span_xy / 2 + 0.04 * span_xy.max()
+    half = 0.53 * span_xy + 0.01 * span_xy.max()  # room for the markers, little more
     ratio = half[1] / half[0]
     box = (7.5, max(7.5 * ratio, 1.5)) if ratio <= 1 else (max(7.5 / ratio, 1.5), 7.5)
 
@@ -662,12 +662,14 @@ def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path, *, checks: Seq
     title, colour = "planned vs flown paths", "k"
     if checks is not None:
         bad = [c for c in checks if not c.passed]
-        if not bad:
+        if not checks:
+            verdict = "no checks"
+        elif not bad:
             verdict, colour = f"PASS: all {len(checks)} checks", "tab:green"
         else:
             subjects: dict[str, list[str]] = {}
             for c in bad:
-                subjects.setdefault(c.name, []).append(c.subject)
+                subjects.setdefault(c.name, []).append(c.subject.replace(" ", "\u00a0"))  # wrapped between subjects, never inside one
             named = "; ".join(f"{n} ({', '.join(s[:3])}{f' +{len(s) - 3} more' if len(s) > 3 else ''})" for n, s in subjects.items())
             verdict, colour = f"FAIL: {len(bad)} of {len(checks)} checks: {named}", "tab:red"
         lines = textwrap.wrap(verdict, width=int(12 * (box[0] + 3.0)))

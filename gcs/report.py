@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")  # headless: no display on workers or CI, and no GUI backend warnings
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
 from mission.fileio import write_atomic  # noqa: E402
 
@@ -37,20 +38,58 @@ def _float(text: str) -> float:
         return math.nan
 
 
-def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str], path: Path, *, title: str = "sweep") -> Path:
-    """Min data and mean CRLB against every numeric swept field (ok runs; failed runs as
-    crosses on the axis), and the run status counts."""
-    numeric = [f for f in fields if any(math.isfinite(_float(r.get(f, ""))) for r in rows)][:4]
-    ncol = max(len(numeric), 1) + 1
-    fig, axes = plt.subplots(2, ncol, figsize=(3.6 * ncol, 6.0), squeeze=False)
+def _ordinal(field: str, rows: Sequence[Mapping[str, str]]) -> bool:
+    """Whether a swept field's values can stand on an x axis: numbers whose order means
+    something. A seed is a number that only names a layout (seed 7 is no nearer seed 8 than
+    seed 900), and a list or a word has no order at all."""
+    key = field.rpartition(".")[2]
+    if key == "seed" or key.endswith("_seed"):
+        return False
+    values = [r.get(field, "") for r in rows if r.get(field, "") != ""]
+    return bool(values) and all(math.isfinite(_float(v)) for v in values)
+
+
+def _run_label(row: Mapping[str, str], nominal: Sequence[str]) -> str:
+    """What names a run on a per-run axis: its label, else its non-ordinal values (the seed)."""
+    if row.get("label"):
+        return row["label"]
+    text = ", ".join(f"{f.rpartition('.')[2]} {row.get(f, '')}" for f in nominal)
+    if not text:
+        return f"run {row.get('index', '?')}"
+    return text if len(text) <= 28 else text[:27] + "…"
+
+
+_METRICS = (("min_data_bits", 1e-6, "min data (Mbit)"), ("mean_crlb_m2", 1.0, "mean CRLB (m$^2$)"))
+
+
+def sweep_summary_figure(rows: Sequence[Mapping[str, str]], fields: Sequence[str], *, title: str = "sweep") -> Any:
+    """Min data and mean CRLB against every ordinal swept field (ok runs; failed runs as
+    crosses on the axis), or one bar per run when no swept field is ordinal (seeds, lists),
+    and the run status counts."""
+    ordinal = [f for f in fields if _ordinal(f, rows)][:4]
+    nominal = [f for f in fields if not _ordinal(f, rows)]
     ok = [r for r in rows if r["status"] == "ok"]
     bad = [r for r in rows if r["status"] != "ok"]
-    for j, f in enumerate(numeric):
-        for i, (col, scale, label) in enumerate((("min_data_bits", 1e-6, "min data (Mbit)"), ("mean_crlb_m2", 1.0, "mean CRLB (m$^2$)"))):
+    per_run = min(max(len(rows) / 8.0, 1.0), 4.0)  # the per-run panel widens with the runs it labels
+    ratios = [1.0] * len(ordinal) if ordinal else [per_run]
+    ratios.append(1.0)
+    fig, axes = plt.subplots(2, len(ratios), figsize=(3.6 * sum(ratios), 6.0), squeeze=False, gridspec_kw={"width_ratios": ratios})
+    for j, f in enumerate(ordinal):
+        others = [g for g in fields if g != f]
+        for i, (col, scale, label) in enumerate(_METRICS):
             ax = axes[i, j]
             x = np.array([_float(r[f]) for r in ok])
             y = np.array([_float(r[col]) * scale for r in ok])
-            ax.scatter(x, y, s=12, alpha=0.7, label="ok")
+            # Runs that differ only in f (one seed's layout, say) are joined, so each one's trend
+            # over f reads apart from the spread between layouts.
+            groups: dict[tuple[str, ...], list[int]] = {}
+            for k, r in enumerate(ok):
+                groups.setdefault(tuple(r.get(g, "") for g in others), []).append(k)
+            if others and any(len(g) > 1 for g in groups.values()) and len(groups) < len(ok):
+                for idx in groups.values():
+                    order = sorted(idx, key=lambda k: x[k])
+                    ax.plot(x[order], y[order], "-", color="tab:blue", lw=0.6, alpha=0.3, zorder=1)
+            ax.scatter(x, y, s=12, alpha=0.7, label="ok", zorder=2)
             if bad:
                 xb = np.array([_float(r[f]) for r in bad])
                 lo = np.nanmin(y) if np.isfinite(y).any() else 0.0
@@ -58,9 +97,24 @@ def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str],
             ax.set_xlabel(f)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-    if not numeric:
-        for i in range(2):
-            axes[i, 0].text(0.5, 0.5, "no numeric swept field", ha="center", va="center", transform=axes[i, 0].transAxes)
+    if not ordinal:
+        x = np.arange(len(rows))
+        labels = [_run_label(r, nominal) for r in rows]
+        step = max(1, math.ceil(len(rows) / 40))  # beyond ~40 ticks the labels overprint
+        for i, (col, scale, label) in enumerate(_METRICS):
+            ax = axes[i, 0]
+            y = np.array([_float(r[col]) * scale if r["status"] == "ok" else math.nan for r in rows])
+            ax.bar(x, np.nan_to_num(y, nan=0.0), width=0.7, color="tab:blue", alpha=0.8, label="ok")
+            failed_at = [k for k, r in enumerate(rows) if r["status"] != "ok"]
+            if failed_at:
+                ax.scatter(failed_at, np.zeros(len(failed_at)), marker="x", color="tab:red", s=30, zorder=3, label="failed")
+                ax.legend(fontsize=7)
+            ax.set_xticks(x[::step])
+            ax.set_xticklabels(labels[::step], rotation=60, ha="right", fontsize=7)
+            ax.set_xlim(-0.6, len(rows) - 0.4)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3, axis="y")
+        axes[1, 0].set_xlabel("run" + (f" ({', '.join(nominal)})" if nominal else ""))
     statuses = ["ok", "infeasible", "error"]
     counts = [sum(r["status"] == s for r in rows) for s in statuses]
     axes[0, -1].bar(statuses, counts, color=["tab:green", "tab:orange", "tab:red"])
@@ -72,7 +126,11 @@ def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str],
     axes[1, -1].set_xlabel("solve time per run (s)")
     fig.suptitle(f"{title}: {len(rows)} runs")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str], path: Path, *, title: str = "sweep") -> Path:
+    return _save(sweep_summary_figure(rows, fields, title=title), path)
 
 
 # --- the reproduction ---------------------------------------------------------------------------------
@@ -123,8 +181,42 @@ def _circle(ax: Any, c: np.ndarray, r: float, **kw: Any) -> None:
 def _sensors(ax: Any, sensors: np.ndarray, r: float) -> None:
     ax.scatter(sensors[:, 0], sensors[:, 1], marker="^", color="k", zorder=5, label="sensors")
     for j, s in enumerate(sensors):
-        _circle(ax, s, r, color="k", lw=0.6, alpha=0.5)
+        _circle(ax, s, r, color="k", lw=0.6, alpha=0.5, label=f"uncertainty circles (r = {r:g} m)" if j == 0 else None)
         ax.annotate(f"S{j + 1}", s, textcoords="offset points", xytext=(4, 4), fontsize=8)
+
+
+def _arrows(ax: Any, xy: np.ndarray, colour: Any, count: int = 3) -> None:
+    """Arrow heads at evenly spaced distances along a path, pointing the way it is flown."""
+    xy = np.asarray(xy, float)
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]
+    if arc[-1] <= 0.0:
+        return
+    for f in (np.arange(count) + 0.5) / count:
+        at = f * arc[-1]
+        i = int(np.clip(np.searchsorted(arc, at), 1, xy.shape[0] - 1))  # arc[i - 1] < at <= arc[i]: a moving segment
+        d = (xy[i] - xy[i - 1]) / (arc[i] - arc[i - 1])
+        p = xy[i - 1] + d * (at - arc[i - 1])
+        # A head only, sized in points: a segment of 1/1000 of the path is just its direction.
+        eps = 1e-3 * arc[-1]
+        ax.add_patch(FancyArrowPatch(p - d * eps, p + d * eps, arrowstyle="-|>", mutation_scale=13, color=colour, lw=0.8, zorder=6, shrinkA=0, shrinkB=0))
+
+
+def _ends(ax: Any, paths: Sequence[np.ndarray], colours: Sequence[Any]) -> None:
+    """Start (circle) and end (square) of every path, each in its path's colour."""
+    for k, marker, name in ((0, "o", "start"), (-1, "s", "end")):
+        pts = np.array([np.asarray(xy)[k] for xy in paths])
+        ax.scatter(pts[:, 0], pts[:, 1], marker=marker, s=45, c=list(colours), edgecolors="k", linewidths=0.8, zorder=7, label=name)
+
+
+def _neutral_handles(legend: Any, labels: Sequence[str]) -> None:
+    """Grey legend keys for entries drawn in every path's colour: the first path's colour alone
+    would read as "that UAV only"."""
+    for handle, text in zip(legend.legend_handles, legend.get_texts()):
+        if text.get_text() in labels and handle is not None:
+            if hasattr(handle, "set_facecolor"):
+                handle.set_facecolor("0.85")
+            else:
+                handle.set_color("0.4")
 
 
 def fig_power(p: PowerCurve, path: Path) -> Path:
@@ -180,17 +272,20 @@ def fig_simple(s: SimpleCase, r_u: float, path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_deployment(c: CollectionStudy, r_u: float, number: int, path: Path) -> Path:
+def deployment_figure(c: CollectionStudy, r_u: float, number: int) -> Any:
     fig, (a, b, r) = plt.subplots(1, 3, figsize=(16, 4.5))
     u = c.positions_m
-    a.plot(u[:, 0], u[:, 1], ".-", ms=3, label="UAV 1")
+    line, = a.plot(u[:, 0], u[:, 1], ".-", ms=3, label="UAV 1")
     a.plot([u[0, 0], u[-1, 0]], [u[0, 1], u[-1, 1]], ":", color="gray", label="straight line")
+    _arrows(a, u, line.get_color())
+    _ends(a, [u], [line.get_color()])
     _sensors(a, c.sensors_m, r_u)
     a.set_aspect("equal")
     a.set_title(f"Fig. {number}(a): UAV 1 trajectory ({c.label})")
     a.set_xlabel("x (m)")
     a.set_ylabel("y (m)")
-    a.legend(fontsize=8)
+    # Below the panel: the equal-aspect map is short, and any corner of it holds path or sensors.
+    _neutral_handles(a.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.35), ncol=3), ("start", "end"))
     t = (np.arange(c.sensor_per_slot.size) + 0.5) * c.slot_s
     b.step(t, c.sensor_per_slot, where="mid")
     b.set_yticks(range(0, c.sensors_m.shape[0] + 1))
@@ -206,22 +301,49 @@ def fig_deployment(c: CollectionStudy, r_u: float, number: int, path: Path) -> P
     r.set_title(f"Fig. {number}(c): instantaneous rate")
     r.legend(fontsize=7)
     r.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
-def fig_trajectories(studies: Sequence[CollectionStudy], labels: Sequence[str], r_u: float, title: str, path: Path) -> Path:
+def fig_deployment(c: CollectionStudy, r_u: float, number: int, path: Path) -> Path:
+    return _save(deployment_figure(c, r_u, number), path)
+
+
+TRAJECTORY_STYLES = (("-", "o"), ("--", "s"), ("-", "^"), ("-.", "D"))
+
+
+def trajectories_figure(studies: Sequence[CollectionStudy], labels: Sequence[str], r_u: float, title: str) -> Any:
     fig, ax = plt.subplots(figsize=(8, 5))
-    for c, lab in zip(studies, labels):
-        ax.plot(c.positions_m[:, 0], c.positions_m[:, 1], ".-", ms=2, label=lab)
+    n = len(studies)
+    for k, (c, lab) in enumerate(zip(studies, labels)):
+        ls, marker = TRAJECTORY_STYLES[k % len(TRAJECTORY_STYLES)]
+        # Runs often share a path (T = 100 and 200 s overfly the same sensors): each later one is
+        # narrower and drawn on top, the one beneath pale and wide enough to show round it.
+        wider = n - 1 - k
+        ax.plot(
+            c.positions_m[:, 0],
+            c.positions_m[:, 1],
+            ls=ls,
+            marker=marker,
+            markevery=max(1, c.positions_m.shape[0] // 12),
+            ms=3.5 + 2.0 * wider,
+            lw=1.3 + 1.8 * wider,
+            alpha=0.45 if wider == n - 1 and n > 1 else 0.9,
+            zorder=2 + k,
+            label=lab,
+        )
     if studies:
         _sensors(ax, studies[0].sensors_m, r_u)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # inside, it covered a sensor's loop
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+def fig_trajectories(studies: Sequence[CollectionStudy], labels: Sequence[str], r_u: float, title: str, path: Path) -> Path:
+    return _save(trajectories_figure(studies, labels, r_u, title), path)
 
 
 def fig_data(horizons: Sequence[CollectionStudy], labels: Sequence[str], path: Path) -> Path:
@@ -253,22 +375,31 @@ def fig_speeds(energies: Sequence[CollectionStudy], path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path, *, title: str = "Fig. 12: trajectories and POPs") -> Path:
+def all_uavs_figure(p: PositioningStudy, r_u: float, *, title: str) -> Any:
     fig, ax = plt.subplots(figsize=(9, 5.5))
+    colours = []
     for n in range(p.positions_m.shape[0]):
-        ax.plot(p.positions_m[n, :, 0], p.positions_m[n, :, 1], lw=1, label=f"UAV {n + 1}")
+        line, = ax.plot(p.positions_m[n, :, 0], p.positions_m[n, :, 1], lw=1, label=f"UAV {n + 1}")
+        colours.append(line.get_color())
+        _arrows(ax, p.positions_m[n], line.get_color())
+    _ends(ax, list(p.positions_m), colours)
     for m in range(p.pops_m.shape[0]):
         pts = p.pops_m[m]
         ax.plot(np.append(pts[:, 0], pts[0, 0]), np.append(pts[:, 1], pts[0, 1]), "k-", lw=0.6)
-        ax.scatter(pts[:, 0], pts[:, 1], s=25, color="red", zorder=6, label="POPs" if m == 0 else None)
+        ax.scatter(pts[:, 0], pts[:, 1], s=25, color="red", zorder=6, label="POPs (one triangle per sensor)" if m == 0 else None)
     _sensors(ax, p.sensors_m, r_u)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{title} (mean CRLB {p.mean_crlb_m2:.2f} m$^2$)")
-    ax.legend(fontsize=8)
+    ax.set_title(title)
+    # Outside the axes: eight entries inside would cover a path wherever they went.
+    _neutral_handles(ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0)), ("start", "end"))
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+def fig_all_uavs(p: PositioningStudy, r_u: float, path: Path, *, title: str = "Fig. 12: trajectories and POPs") -> Path:
+    return _save(all_uavs_figure(p, r_u, title=f"{title} (mean CRLB {p.mean_crlb_m2:.2f} m$^2$)"), path)
 
 
 def fig_convergence(c: Convergence, path: Path) -> Path:
@@ -285,21 +416,27 @@ def fig_convergence(c: Convergence, path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_noise(n: NoiseStudy, path: Path) -> Path:
+def noise_figure(n: NoiseStudy) -> Any:
     fig, ax = plt.subplots(figsize=(7, 4))
-    for j in range(n.rmse_m.shape[1]):
-        line, = ax.plot(n.noise_std_m, n.rmse_m[:, j], "o-", ms=3, label=f"S{j + 1}")
-        ax.plot(n.noise_std_m, n.sqrt_crlb_m[:, j], "--", lw=0.7, color=line.get_color())
-    ax.plot(n.noise_std_m, n.mean_rmse_m, "k-", lw=2, label="mean")
+    # The estimator meets the bound, so RMSE and sqrt(CRLB) coincide: the RMSE as markers on the
+    # dashed bound shows both, where two lines would hide one under the other.
+    ax.plot(n.noise_std_m, n.mean_rmse_m, "k-", lw=5, alpha=0.25, zorder=1, label="mean RMSE")
+    points = [ax.plot(n.noise_std_m, n.rmse_m[:, j], "o", ms=5, zorder=3, label=f"S{j + 1} RMSE")[0] for j in range(n.rmse_m.shape[1])]
+    for j, pt in enumerate(points):
+        ax.plot(n.noise_std_m, n.sqrt_crlb_m[:, j], "--", lw=1.2, color=pt.get_color(), zorder=4, label="sqrt(CRLB), per sensor" if j == 0 else None)
     ax.axhline(1.0, color="gray", ls=":", label="1 m")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("range-difference noise sigma (m)")
-    ax.set_ylabel("RMSE (m); dashed: sqrt(CRLB)")
+    ax.set_ylabel("positioning error (m)")
     ax.set_title(f"Fig. 14: error vs noise ({n.trials} trials)")
-    ax.legend(fontsize=8)
+    _neutral_handles(ax.legend(fontsize=8), ("sqrt(CRLB), per sensor",))
     ax.grid(alpha=0.3, which="both")
-    return _save(fig, path)
+    return fig
+
+
+def fig_noise(n: NoiseStudy, path: Path) -> Path:
+    return _save(noise_figure(n), path)
 
 
 FIGURES: tuple[tuple[str, str], ...] = (
@@ -356,7 +493,7 @@ def report_markdown(r: Reproduction) -> str:
         "",
         f"Mode: {'quick' if s.quick else 'full'}; wall time {r.wall_s:.1f} s on {r.workers}. "
         "Every number below is measured by this run (`gcs reproduce`); the figures are the PNGs beside this file.",
-        "Scenario: the built-in paper preset (`gcs scenario`): Table I with the decisions of DESIGN.md section 3 (Zeng et al.'s "
+        "Scenario: the built-in paper preset (`gcs scenario`): Table I with the project's decisions on the paper's gaps (docs/design.md: Zeng et al.'s "
         "propulsion constants, range-difference noise sigma = 1 m, uncertainty radius 10 m, distinct launch points) and the "
         "planner's own margins.",
         "",

@@ -210,3 +210,71 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
     assert fl is not None
     for n, r in enumerate(fl.range_m):
         assert abs(r - by["range", f"uav {n + 2}"]["value"]) <= 3.0
+
+
+def _flown_as_planned(plan: Plan) -> list:
+    """Every UAV flown exactly on its planned path: replay.png without flying."""
+    from sitl_mock.validate import FlownUav
+
+    t = np.arange(plan.slots + 1) * plan.slot_s
+    return [
+        FlownUav(id=u.id, t_s=t, xy_m=u.positions_m, speed_mps=np.zeros_like(t), energy_j=np.zeros_like(t), mission=(), arrivals={}, wake_commands=(), end_s=float(t[-1]))
+        for u in plan.uavs
+    ]
+
+
+def _drawn_replay_png(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, plan: Plan, checks):
+    """The Figure plot_paths saves (kept from its savefig) and the PNG it wrote."""
+    from matplotlib.figure import Figure
+
+    from gcs.replay import plot_paths
+
+    saved = []
+    savefig = Figure.savefig
+
+    def spy(self, *args, **kwargs):
+        saved.append(self)
+        return savefig(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    png = plot_paths(plan, _flown_as_planned(plan), tmp_path / "replay.png", checks=checks)
+    (fig,) = saved
+    return fig, png
+
+
+def test_replay_png_hugs_the_paths_and_names_the_failed_checks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    import matplotlib.image
+
+    plan = synthetic_plan()  # the paper's shape: 1000 m across, 400 m high
+    checks = [
+        SimpleNamespace(name="speed", subject="uav 1", passed=True),
+        SimpleNamespace(name="timing", subject="POP of sensor 2", passed=False),
+        SimpleNamespace(name="range", subject="uav 3", passed=False),
+    ]
+    fig, png = _drawn_replay_png(tmp_path, monkeypatch, plan, checks)
+    ax = fig.axes[0]
+    title = ax.get_title().replace("\u00a0", " ")
+    assert "FAIL" in title and "2 of 3" in title
+    assert "timing (POP of sensor 2)" in title and "range (uav 3)" in title and "speed" not in title
+    pts = np.vstack([u.positions_m for u in plan.uavs] + [s.pop.positions_m for s in plan.sensors] + [[s.estimate_m for s in plan.sensors]])
+    for lim, lo, hi in ((ax.get_xlim(), pts[:, 0].min(), pts[:, 0].max()), (ax.get_ylim(), pts[:, 1].min(), pts[:, 1].max())):
+        assert lim[0] <= lo and hi <= lim[1]
+        assert 1 - (hi - lo) / (lim[1] - lim[0]) < 0.15  # the 8 x 6 box left 40% of the height empty
+    h, w = matplotlib.image.imread(png).shape[:2]
+    assert h / w < 0.65, (h, w)
+    by_label = {c.get_label(): c for c in ax.collections}
+    assert np.allclose(by_label["planned start"].get_offsets(), [u.positions_m[0] for u in plan.uavs])
+    assert np.allclose(by_label["planned end"].get_offsets(), [u.positions_m[-1] for u in plan.uavs])
+    assert "POPs" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_replay_png_says_pass_when_every_check_passed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, gentle: Plan) -> None:
+    from types import SimpleNamespace
+
+    checks = [SimpleNamespace(name=n, subject="all", passed=True) for n in ("timing", "speed")]
+    fig, _ = _drawn_replay_png(tmp_path, monkeypatch, gentle, checks)
+    assert fig.axes[0].get_title().startswith("PASS: all 2 checks")
+    fig, _ = _drawn_replay_png(tmp_path, monkeypatch, gentle, None)
+    assert "PASS" not in fig.axes[0].get_title() and "FAIL" not in fig.axes[0].get_title()

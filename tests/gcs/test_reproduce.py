@@ -162,7 +162,7 @@ def test_noise_and_meter_level_recomputed(reproduced: tuple[Path, float]) -> Non
     for s, m in zip(sig, mean):
         assert f"{m:.3f} m at sigma {s:g} m" in measured
     assert holds.startswith("**yes**" if np.all(np.diff(mean) > 0) else "**no**")
-    # at the default sigma of 1 m the error is metres, not "meter-level" (DESIGN.md: about 3 m)
+    # at the default sigma of 1 m the error is metres, not "meter-level" (docs/design.md: about 3 m)
     assert 1.5 < float(np.interp(1.0, sig, mean)) < 5.0
 
 
@@ -176,3 +176,66 @@ def test_auxiliaries_at_range_recomputed(reproduced: tuple[Path, float]) -> None
     frac = float((d >= 0.95 * usable - 1e-6).mean())
     assert f"{100 * frac:.0f}% within 5% of that" in measured
     assert holds.startswith("**yes**" if frac >= 0.9 else "**no**")
+
+
+def test_fig8_shows_every_period_when_their_paths_coincide() -> None:
+    import itertools
+    import sys
+
+    import matplotlib.pyplot as plt
+
+    from gcs.report import trajectories_figure
+    from mission.studies import collection_study
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mission"))
+    from export_plans import synthetic_plan  # a hand-built plan: no optimiser
+
+    c = collection_study(synthetic_plan())
+    labels = ["T = 50 s", "T = 100 s", "T = 200 s"]
+    fig = trajectories_figure([c, c, c], labels, 10.0, "Fig. 8")  # the worst case: one path three times
+    ax = fig.axes[0]
+    lines = sorted((ln for ln in ax.get_lines() if ln.get_label() in labels), key=lambda ln: ln.get_zorder())
+    assert [ln.get_label() for ln in lines] == labels
+    styles = {(ln.get_linestyle(), ln.get_marker()) for ln in lines}
+    assert len(styles) == len(lines)
+    # each one drawn on top is narrower than every one beneath, so those still show round it
+    for below, above in itertools.pairwise(lines):
+        assert above.get_zorder() > below.get_zorder()
+        assert above.get_linewidth() < below.get_linewidth()
+    assert {t.get_text() for t in ax.get_legend().get_texts()} >= set(labels)
+    plt.close(fig)
+
+
+def test_fig14_draws_every_legend_entry_and_the_bound_is_not_hidden() -> None:
+    import matplotlib.pyplot as plt
+
+    from gcs.report import noise_figure
+    from mission.studies import NoiseStudy
+
+    sig = np.array([0.1, 0.3, 1.0, 3.0])
+    bound = np.outer(sig, [3.0, 3.1, 2.9])
+    rmse = bound * 1.002  # an efficient estimator: on its bound
+    n = NoiseStudy(
+        noise_std_m=sig, rmse_m=rmse, sqrt_crlb_m=bound, mean_rmse_m=rmse.mean(axis=1), trials=50,
+        rmse_per_sigma=3.0, sigma_for_1m=1 / 3.0, linear_r2=1.0, log_variance_r2=0.9,
+    )
+    fig = noise_figure(n)
+    ax = fig.axes[0]
+    entries = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("CRLB" in e for e in entries) and any("RMSE" in e for e in entries)
+    for e in entries:
+        drawn = [ln for ln in ax.get_lines() if ln.get_label() == e and ln.get_visible()]
+        assert drawn, e
+        ln = drawn[0]
+        assert np.isfinite(np.asarray(ln.get_ydata(), float)).sum() >= 2, e
+        assert ln.get_linestyle() != "None" or ln.get_marker() not in ("None", "", None), e
+    (bound_entry,) = [e for e in entries if "CRLB" in e]
+    assert next(ln for ln in ax.get_lines() if ln.get_label() == bound_entry).get_linestyle() == "--"
+    # no dashed bound lies under (or is swamped by) a solid line of its colour on the same data
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == bound.shape[1]
+    for d in dashed:
+        for s in ax.get_lines():
+            if s.get_linestyle() == "-" and s.get_color() == d.get_color() and len(s.get_ydata()) == len(d.get_ydata()):
+                assert not np.allclose(s.get_ydata(), d.get_ydata(), rtol=0.01) or s.get_linewidth() < d.get_linewidth()
+    plt.close(fig)

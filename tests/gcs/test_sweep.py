@@ -143,3 +143,73 @@ def test_existing_scheduler(tmp_path: Path) -> None:
     rows = _rows(tmp_path / "out" / "results.csv")
     assert sorted(float(r["uavs.energy_budget_j"]) for r in rows) == [5e3, 6e3]
     assert all(r["status"] == "infeasible" for r in rows)
+
+
+def _summary_row(i: int, status: str = "ok", **fields: str) -> dict[str, str]:
+    ok = status == "ok"
+    return {
+        "run_id": f"run{i}",
+        "index": str(i),
+        "label": "",
+        **fields,
+        "status": status,
+        "min_data_bits": repr(1e8 + 1e6 * i) if ok else "",
+        "mean_crlb_m2": repr(9.0 + 0.1 * i) if ok else "",
+        "solve_s": "2.5",
+    }
+
+
+def _metric_axes(fig):
+    return [ax for ax in fig.axes if ax.get_ylabel() in ("min data (Mbit)", "mean CRLB (m$^2$)")]
+
+
+def test_summary_of_a_seed_sweep_has_one_bar_per_run_named_by_its_seed() -> None:
+    import matplotlib.pyplot as plt
+
+    from gcs.report import sweep_summary_figure
+
+    seeds = ["850625", "12", "503843", "7"]
+    rows = [_summary_row(i, **{"sensors.seed": s}) for i, s in enumerate(seeds)] + [_summary_row(4, "infeasible", **{"sensors.seed": "99"})]
+    fig = sweep_summary_figure(rows, ["sensors.seed"])
+    axes = _metric_axes(fig)
+    assert len(axes) == 2
+    for ax in fig.axes:
+        assert ax.get_xlabel() != "sensors.seed"  # a seed's number is no axis
+    data = axes[0]
+    assert [t.get_text() for t in data.get_xticklabels()] == [f"seed {s}" for s in [*seeds, "99"]]
+    heights = [p.get_height() for p in data.patches]
+    assert heights[:4] == pytest.approx([float(r["min_data_bits"]) / 1e6 for r in rows[:4]]) and heights[4] == 0
+    (failed,) = [c for c in data.collections if c.get_label() == "failed"]
+    assert failed.get_offsets().tolist() == [[4.0, 0.0]]
+    plt.close(fig)
+
+
+def test_summary_plots_against_the_ordinal_field_and_joins_each_seeds_runs() -> None:
+    import matplotlib.pyplot as plt
+
+    from gcs.report import sweep_summary_figure
+
+    rows = [_summary_row(2 * d + k, **{"sensors.seed": str(1000 + d), "time.slots": slots}) for d in range(3) for k, slots in enumerate(("80", "100"))]
+    fig = sweep_summary_figure(rows, ["sensors.seed", "time.slots"])
+    axes = _metric_axes(fig)
+    assert [ax.get_xlabel() for ax in axes] == ["time.slots", "time.slots"]
+    (ok,) = [c for c in axes[0].collections if c.get_label() == "ok"]
+    assert sorted(ok.get_offsets()[:, 0]) == [80, 80, 80, 100, 100, 100]
+    joined = [ln for ln in axes[0].get_lines() if len(ln.get_xdata()) == 2]
+    assert len(joined) == 3  # one per seed, across its two periods
+    plt.close(fig)
+
+
+def test_summary_of_numeric_fields_keeps_them_on_the_x_axis() -> None:
+    import matplotlib.pyplot as plt
+
+    from gcs.report import sweep_summary_figure
+
+    rows = [_summary_row(i, **{"uavs.energy_budget_j": e}) for i, e in enumerate(("15000.0", "20000.0", "700000.0"))]
+    fig = sweep_summary_figure(rows, ["uavs.energy_budget_j"])
+    axes = _metric_axes(fig)
+    assert [ax.get_xlabel() for ax in axes] == ["uavs.energy_budget_j"] * 2
+    (ok,) = [c for c in axes[1].collections if c.get_label() == "ok"]
+    assert ok.get_offsets()[:, 0].tolist() == [15e3, 20e3, 700e3]
+    assert ok.get_offsets()[:, 1].tolist() == pytest.approx([9.0, 9.1, 9.2])
+    plt.close(fig)
