@@ -8,12 +8,32 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
+import tomllib
+from pathlib import Path
 
 from mission.errors import PlannerError
 
 # Subcommand modules, in the order `gcs --help` lists them.
 COMMANDS = ("scenario", "plan", "export", "upload", "download", "replay", "reproduce", "sweep")
+
+#: The distribution gcs is installed from (pyproject.toml's project.name).
+DISTRIBUTION = "wsn-mission"
+
+
+def package_version() -> str:
+    """The installed distribution's version, or pyproject.toml's in a source tree run without
+    being installed (PYTHONPATH=.), where there is no distribution metadata to ask."""
+    try:
+        return importlib.metadata.version(DISTRIBUTION)
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    try:
+        with open(Path(__file__).resolve().parents[1] / "pyproject.toml", "rb") as fh:
+            return str(tomllib.load(fh)["project"]["version"])
+    except (OSError, KeyError, tomllib.TOMLDecodeError):
+        return "unknown"
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -23,6 +43,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="gcs",
         description="Plan, export, upload and replay multi-UAV WSN data-collection and positioning missions.",
     )
+    parser.add_argument("--version", action="version", version=f"gcs {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS if only is None else (only,):
         importlib.import_module(f"gcs.commands.{name}").register(sub)
@@ -31,6 +52,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv == ["--version"]:  # without building the parser, which imports every command module
+        print(f"gcs {package_version()}")
+        return 0
     # `gcs COMMAND ...` needs only COMMAND's module; `gcs`, `gcs --help` or a typo get them all
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     try:

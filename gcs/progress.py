@@ -17,4 +17,5 @@ class StderrProgress:
 
     def __call__(self, p: Progress) -> None:
         if not self.quiet:
-            print(f"[{p.stage} {p.step}/{p.total}] {p.message}", file=self.stream, flush=True)
+            stopped = f"{p.stopped}; " if p.stopped else ""
+            print(f"[{p.stage} {p.step}/{p.total}] {stopped}{p.message}", file=self.stream, flush=True)

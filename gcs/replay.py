@@ -36,7 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mission.errors import LinkError, PlanFileError, PlannerError
 from mission.export.wakeup import read_wakeup_csv
 from mission.export.waypoints import read_waypoints
-from mission.fileio import write_atomic
+from mission.fileio import atomic_output, write_atomic
 from mission.geo import LocalFrame
 from mission.items import MAV_CMD_NAV_LAND, NAV_COMMANDS, MissionItem
 from mission.plan import Plan, WakeWindow
@@ -679,11 +679,9 @@ def plot_paths(plan: Plan, flown: Sequence[FlownUav], path: Path, *, checks: Seq
     for handle, text in zip(legend.legend_handles, legend.get_texts()):
         if text.get_text() in ("planned start", "planned end"):
             handle.set_facecolor("0.85")  # drawn in every UAV's colour: a grey key, not UAV 1's
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", bbox_inches="tight")
+    with atomic_output(path) as fh:
+        fig.savefig(fh, format="png", bbox_inches="tight")
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 

@@ -1,6 +1,6 @@
 """Local east/north metres around the scenario's home <-> WGS84 latitude/longitude.
 
-The local frame (DESIGN.md section 2) is x east, y north in metres with its origin at home. It is
+The local frame (docs/design.md, Conventions) is x east, y north in metres with its origin at home. It is
 realised as PROJ's ellipsoidal azimuthal equidistant projection centred at home: the distance and
 bearing of a point from home are exact geodesic ones (PROJ solves the geodesic with Karney's
 algorithm), and the scale error for distances between two points of a 1 km area is about 1e-8,

@@ -1,6 +1,6 @@
 """TDoA localisation of a sensor from the UAVs at a POP, and its Monte-Carlo check against the CRLB.
 
-Model (eqs. 2-3, Q per DESIGN.md): N UAVs at horizontal positions u_n (N, 2) and a common
+Model (eqs. 2-3, Q per docs/design.md): N UAVs at horizontal positions u_n (N, 2) and a common
 altitude difference dh = H - h above the sensor, whose height is known; UAV 1 is the reference.
 The measurements are the range differences z_n = r_n - r_1 + e_n (n = 2..N) with
 cov(e) = Q = sigma^2 / 2 (I + 1 1^T), i.e. each range carries independent noise of variance

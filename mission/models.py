@@ -116,7 +116,7 @@ def tdoa_jacobian(uavs_m: np.ndarray, sensor_m: np.ndarray, height_diff_m: float
 
 
 def tdoa_crlb_m2(uavs_m: np.ndarray, sensor_m: np.ndarray, *, height_diff_m: float, range_noise_std_m: float) -> np.ndarray:
-    """Trace of the CRLB of the sensor's horizontal position, m^2 (eq. 4, Q per DESIGN.md).
+    """Trace of the CRLB of the sensor's horizontal position, m^2 (eq. 4, Q per docs/design.md).
 
     Each range difference has variance sigma^2 and UAV 1 is the common reference, so
     Q = sigma^2 / 2 (I + 1 1^T), whose inverse is (2 / sigma^2) (I - 1 1^T / N).

@@ -1,6 +1,6 @@
 """The plan: the one artefact every later step (export, upload, replay, reports) reads.
 
-`plan.json` layout (documented in the README):
+`plan.json` layout (documented in docs/formats.md):
 
     format, version
     scenario            the resolved scenario (TOML-shaped; random sensors written out)

@@ -1,6 +1,6 @@
 """Scenario: every input of a plan, validated, in SI units.
 
-The built-in default is the paper's Table I plus the decisions of DESIGN.md section 3. One
+The built-in default is the paper's Table I plus the decisions of docs/design.md (Decisions). One
 table, `SPEC`, is the single source of every field: its type, default, range and meaning. It
 drives validation, the defaults, and the commented TOML that `gcs scenario` prints.
 
@@ -557,7 +557,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def default_scenario(preset: str = "paper") -> Scenario:
-    """A built-in scenario: "paper" (Table I with the decisions of DESIGN.md section 3) or
+    """A built-in scenario: "paper" (Table I with the decisions of docs/design.md) or
     another of PRESETS."""
     if preset not in PRESETS:
         raise ScenarioError(f"preset: {_unknown('preset', preset, PRESETS)}")

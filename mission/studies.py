@@ -329,7 +329,7 @@ def collection_study(plan: Plan, label: str = "") -> CollectionStudy:
     speeds = slot_speeds_mps(u, sc.time.slot_s)
     closest = np.linalg.norm(u[None, :, :] - sensors[:, None, :], axis=-1).min(axis=1)
     straight = _point_segment_distance_m(sensors, np.asarray(sc.uavs.start_m), np.asarray(sc.uavs.end_m))
-    # Slot w is served from u[w] (DESIGN.md time indexing), hence u[1:].
+    # Slot w is served from u[w] (docs/design.md, time indexing), hence u[1:].
     dist = np.linalg.norm(u[None, 1:, :] - sensors[:, None, :], axis=-1)  # (M, W)
     service = np.array([dist[j, sched == j + 1].mean() if (sched == j + 1).any() else np.nan for j in range(sensors.shape[0])])
     return CollectionStudy(
@@ -377,7 +377,7 @@ AT_RANGE = 0.95  # "spread to R_max": at least 95% of the usable range
 
 
 def usable_range_m(scenario: Scenario) -> float:
-    """R_max less the tracking margin the planner keeps inside it (DESIGN.md: flown paths need
+    """R_max less the tracking margin the planner keeps inside it (docs/design.md: flown paths need
     room for thinning and tracking errors), i.e. the largest auxiliary distance it can choose."""
     return scenario.uavs.max_range_m - float(getattr(scenario.uavs, "tracking_margin_m", 0.0))
 

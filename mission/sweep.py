@@ -4,7 +4,7 @@ Pure: parsing and validating a SWEEP.toml's data, expanding grids and random dra
 resolved scenarios, the id of a run, and the result row of a plan or an error. Executing the
 runs (Dask), the results file and plots are in `gcs.sweep`.
 
-SWEEP.toml (documented in the README):
+SWEEP.toml (documented in docs/sweep.md):
 
     [sweep]
     name = "deployments"          # optional, default: the file's stem

@@ -1,7 +1,7 @@
-"""The mock against ArduCopter SITL flights (shared/ardupilot-sitl: NAME.waypoints missions and
+"""The mock against ArduCopter SITL flights (tests/data/ardupilot-sitl: NAME.waypoints missions and
 NAME.PARAMS.csv traces at 10 Hz). Pure: reads files, flies FlightModel, no sockets.
 
-Flown time is measured the README's way on both sides, from sampled 10 Hz positions: the time
+Flown time is measured the data README's way on both sides, from sampled 10 Hz positions: the time
 between the arrivals (within 2 m horizontally, else the closest approach) at the first waypoint
 and at the last point before landing (see `route`). Measuring the mock from its samples too (rather than its
 exact arrival events) keeps the two definitions identical.
@@ -20,7 +20,7 @@ from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_WAYPOINT, MissionItem
 from sitl_mock.flight import FlightModel, FlightParams, LegModel, _turn_rad
 from sitl_mock.frame import local_frame
 
-#: The flights of the shared folder: (mission, parameter set).
+#: The recorded flights: (mission, parameter set).
 FLIGHTS: tuple[tuple[str, str], ...] = (
     ("straight", "default-params"),
     ("straight", "angle45-accel5"),
@@ -30,7 +30,7 @@ FLIGHTS: tuple[tuple[str, str], ...] = (
     ("thinned", "angle45-accel5"),
 )
 
-#: ArduCopter parameters of each set (the README): ANGLE_MAX centidegrees, WPNAV_ACCEL cm/s^2.
+#: ArduCopter parameters of each set (the data README): ANGLE_MAX centidegrees, WPNAV_ACCEL cm/s^2.
 PARAM_SETS: dict[str, dict[str, float]] = {
     "default-params": {"ANGLE_MAX": 3000.0, "WPNAV_ACCEL": 250.0},
     "angle45-accel5": {"ANGLE_MAX": 4500.0, "WPNAV_ACCEL": 500.0},
@@ -71,9 +71,9 @@ class Row:
 
 
 def route(items: Sequence[MissionItem]) -> list[MissionItem]:
-    """The points of the README's measured span: the first waypoint to the last point flown before
+    """The points of the data README's measured span: the first waypoint to the last point flown before
     landing, which is the NAV_LAND's own point when it has one (ArduCopter flies there, then
-    descends: thinned's land point is 400 m past its last waypoint, and the README's 288 s is the
+    descends: thinned's land point is 400 m past its last waypoint, and the data README's 288 s is the
     arrival there)."""
     out: list[MissionItem] = []
     for item in items[1:]:

@@ -24,16 +24,17 @@ from typing import Any
 from mission.argtypes import number_arg
 from mission.errors import PlannerError, ScenarioError
 from mission.items import MISSION_TYPE_MISSION, MissionItem
+from mission.readback import ardupilot_readback
 from mission.scenario import Propulsion, default_scenario
 from sitl_mock.commands import Autopilot, params_header
 from sitl_mock.arducopter import ArduCopterLegModel
 from sitl_mock.flight import FlightParams, LegModel
 from sitl_mock.frame import local_frame
-from sitl_mock.log import FlightLogWriter
+from sitl_mock.log import IDLE_SAMPLE_S, FlightLogWriter
 from sitl_mock.params import PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
 from sitl_mock.vehicle import Vehicle, VehicleConfig
 
-#: ArduPilot SITL's default location (DESIGN.md section 2).
+#: ArduPilot SITL's default location (docs/design.md, Conventions).
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
 
 
@@ -53,6 +54,9 @@ class Copter(Vehicle):
         **kw: Any,
     ) -> None:
         super().__init__(config, **kw)
+        # Stored, flown and read back as ArduCopter keeps a mission (its home as item 0, frame
+        # 0 for commands without a position, ...): a GCS that only passes against an echo fails here.
+        self.mission.keep = lambda items: ardupilot_readback(items, home=home)
         params = params or FlightParams()
         log = FlightLogWriter(log_path, sysid=config.sysid, home=home, speedup=speedup, params=params_header(params)) if log_path else None
         self.autopilot = Autopilot(
@@ -128,7 +132,12 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
     """The flight options of the mock vehicle (beside the link options of sitl_mock.__main__)."""
     g = parser.add_argument_group("flight")
     g.add_argument("--speedup", type=_positive, default=1.0, help="simulated seconds per wall second (default %(default)s)")
-    g.add_argument("--log", metavar="FILE", help="write the flight log (JSONL) to FILE")
+    g.add_argument(
+        "--log",
+        metavar="FILE",
+        help="write the flight log to FILE (JSONL: the missions accepted, every event, and the state every 0.1 simulated s "
+        f"while armed or changing; disarmed and still, every {IDLE_SAMPLE_S:g} s)",
+    )
     g.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT", help="boot location and home (default: ArduPilot SITL's)")
     g.add_argument(
         "--clock-origin",

@@ -153,7 +153,7 @@ class FlightState:
     airborne: bool
 
 
-# --- the leg / speed model (the seam issue 8 replaces) -------------------------------------
+# --- the leg / speed model (the seam sitl_mock.arducopter fills) ---------------------------
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,7 +2,7 @@
 
 Lines, each with a "type":
 
-    header    format, version, sysid, home {lat_deg, lon_deg, alt_m}, speedup, params
+    header    format, version, sysid, home {lat_deg, lon_deg, alt_m}, speedup, params, idle_sample_s
     mission   t_s, items [MissionItem fields]      a mission the vehicle accepted (whole)
     sample    t_s, lat_deg, lon_deg, alt_m, x_m, y_m, speed_mps, vz_mps, energy_j, seq, phase
     event     t_s, kind, seq, params, x_m, y_m, alt_m, detail   (sitl_mock.flight event kinds,
@@ -11,6 +11,12 @@ Lines, each with a "type":
 t_s is the vehicle's simulated clock (s since the process started); x_m, y_m are metres east and
 north of the vehicle's home (its start point). Every line is flushed as written, so a vehicle
 killed mid-flight leaves a log that reads back up to its last whole line.
+
+Samples come at the autopilot's rate (every 0.1 s of simulated time) while the vehicle is armed
+or anything in them changes. Disarmed and still, one sample per IDLE_SAMPLE_S of simulated time
+is kept: a vehicle left waiting at --speedup 50 would otherwise write about 300 MB an hour of
+identical lines. The last still sample is written before whatever ends the stillness (a change,
+an event, a mission, the end of the log), so interpolating between samples stays exact.
 """
 
 from __future__ import annotations
@@ -32,6 +38,13 @@ LOG_FORMAT = "sitl-mock-flight-log"
 LOG_VERSION = 1
 
 _SAMPLE_FIELDS = ("t_s", "lat_deg", "lon_deg", "alt_m", "x_m", "y_m", "speed_mps", "vz_mps", "energy_j")
+
+#: Simulated seconds between the samples kept while the vehicle is disarmed and nothing changes.
+IDLE_SAMPLE_S = 10.0
+
+# The command layer's arming events (sitl_mock.commands.EV_ARMED, EV_DISARMED; that module
+# imports this one): the writer learns from them whether the vehicle is armed.
+_EV_ARMED, _EV_DISARMED = "armed", "disarmed"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,10 +96,24 @@ class FlightLog:
 class FlightLogWriter:
     """Append-only JSONL writer. Use as a context manager, or call close()."""
 
-    def __init__(self, path: str | Path, *, sysid: int, home: tuple[float, float, float], speedup: float, params: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        sysid: int,
+        home: tuple[float, float, float],
+        speedup: float,
+        params: dict[str, Any],
+        idle_sample_s: float = IDLE_SAMPLE_S,
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh: IO[str] | None = self.path.open("w", encoding="utf-8")
+        self.idle_sample_s = idle_sample_s
+        self._armed = False
+        self._last_key: tuple[Any, ...] | None = None  # the last written sample without its time
+        self._last_t = -math.inf
+        self._held: dict[str, Any] | None = None  # the newest still sample not written (yet)
         self._line(
             {
                 "type": "header",
@@ -96,6 +123,7 @@ class FlightLogWriter:
                 "home": {"lat_deg": home[0], "lon_deg": home[1], "alt_m": home[2]},
                 "speedup": speedup,
                 "params": params,
+                "idle_sample_s": idle_sample_s,
             }
         )
 
@@ -105,31 +133,52 @@ class FlightLogWriter:
         self._fh.write(json.dumps(obj, allow_nan=False, separators=(",", ":")) + "\n")
         self._fh.flush()
 
+    def _flush_held(self) -> None:
+        if self._held is not None:
+            self._line(self._held)
+            self._held = None
+
     def sample(self, state: FlightState, lat_deg: float, lon_deg: float) -> None:
-        self._line(
-            {
-                "type": "sample",
-                "t_s": round(state.t_s, 6),
-                "lat_deg": lat_deg,
-                "lon_deg": lon_deg,
-                "alt_m": round(state.alt_m, 4),
-                "x_m": round(state.x_m, 4),
-                "y_m": round(state.y_m, 4),
-                "speed_mps": round(state.speed_mps, 5),
-                "vz_mps": round(state.vz_mps, 5),
-                "energy_j": round(state.energy_j, 4),
-                "seq": state.current_seq,
-                "phase": state.phase,
-            }
-        )
+        """Log the vehicle's state; while it is disarmed and unchanged, only every idle_sample_s."""
+        line = {
+            "type": "sample",
+            "t_s": round(state.t_s, 6),
+            "lat_deg": lat_deg,
+            "lon_deg": lon_deg,
+            "alt_m": round(state.alt_m, 4),
+            "x_m": round(state.x_m, 4),
+            "y_m": round(state.y_m, 4),
+            "speed_mps": round(state.speed_mps, 5),
+            "vz_mps": round(state.vz_mps, 5),
+            "energy_j": round(state.energy_j, 4),
+            "seq": state.current_seq,
+            "phase": state.phase,
+        }
+        key = tuple(v for k, v in line.items() if k != "t_s")  # as rounded for the file: what a reader sees
+        if not self._armed and key == self._last_key and line["t_s"] - self._last_t < self.idle_sample_s:
+            self._held = line
+            return
+        if key == self._last_key:
+            self._held = None  # this line, as still and newer, stands in for it
+        else:
+            self._flush_held()  # the last still moment, then the change: no slope between them
+        self._line(line)
+        self._last_key, self._last_t = key, line["t_s"]
 
     def event(self, ev: FlightEvent) -> None:
+        self._flush_held()
         self._line({"type": "event", **{k: v for k, v in asdict(ev).items()}, "params": list(ev.params)})
+        if ev.kind == _EV_ARMED:
+            self._armed = True
+        elif ev.kind == _EV_DISARMED:
+            self._armed = False
 
     def mission(self, t_s: float, items: tuple[MissionItem, ...] | list[MissionItem]) -> None:
+        self._flush_held()
         self._line({"type": "mission", "t_s": t_s, "items": [asdict(it) for it in items]})
 
     def close(self) -> None:
+        self._flush_held()  # the log covers the vehicle's whole run
         if self._fh is not None:
             self._fh.close()
             self._fh = None

@@ -1,4 +1,4 @@
-"""Flight logs + plan -> one pass/fail Check per limit (issue 6's table). Pure functions.
+"""Flight logs + plan -> one pass/fail Check per limit (the table of docs/replay.md). Pure functions.
 
 Time is mission time: seconds from each vehicle's own mission start (the replay starts them at
 one moment), so UAV logs from separate processes line up. Positions are in the plan's local
@@ -87,7 +87,7 @@ class Options:
     crlb_margin: float = 0.10  # flown CRLB may be this fraction above the planned one
     match_radius_m: float = 1.0  # a mission item within this of a planned point sits on it
     # Arriving at a hold (a loiter, a waypoint with a hold time) up to this early is on time: the
-    # exporter sends a copter early into holds so that a slow leg costs nothing (issue 8).
+    # exporter sends a copter early into holds so that a slow leg costs nothing.
     hold_early_s: float = 3.0
     # DO_CHANGE_SPEED travels as float32: a commanded V_max may come back 1 ulp above it.
     speed_slack_mps: float = 1e-5

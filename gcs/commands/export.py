@@ -1,19 +1,24 @@
 """`gcs export PLAN -o DIR [--formats ...] [--strict]`: plan.json -> per-UAV missions, ArduCopter
 parameter files and map/schedule files.
 
-Legs beyond what ArduCopter can be set for are warnings on stderr (one line per UAV and limit);
-with --strict they are an error (exit 2) and nothing is written."""
+Legs beyond what ArduCopter can be set for are warnings: one short line per UAV on stderr (all
+of them with -v, none with -q), every leg in DIR/params-warnings.txt; with --strict they are an
+error (exit 2) and nothing is written."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from collections import defaultdict
+from pathlib import Path
 
 from mission.errors import ExportError
-from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, prepare_export
+from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, ParamWarning, parse_formats, prepare_export
 from mission.export.thinning import Tolerances
 from mission.export.predicted import predicted_flight
+from mission.fileio import write_atomic
 from mission.plan import Plan
 
 
@@ -22,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "export",
         help="write each UAV's mission (.waypoints, .plan), plan.geojson and wakeup.csv from a plan.json",
     )
-    p.add_argument("plan", help="plan.json (or the folder holding it)")
+    p.add_argument("plan", metavar="PLAN", help="plan.json (or the folder holding it)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--formats",
@@ -34,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--wakeup",
         choices=WAKEUP_COMMANDS,
         default="script",
+        metavar="KIND",
         help="wake-up command: DO_SEND_SCRIPT_MESSAGE (script, default) or DO_SET_RELAY (relay)",
     )
     p.add_argument("--position-tolerance", type=float, default=1.0, metavar="M", help="thinning: path within M metres (default 1)")
@@ -46,7 +52,34 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="thinning: every planned point within M metres of the vehicle at its planned time (default 1; inf: off)",
     )
     add_strict_argument(p)
+    add_verbosity_arguments(p, progress=False)
     p.set_defaults(func=run)
+
+
+#: Every leg beyond ArduCopter's limits, one warning a line, beside the missions it is about.
+WARNINGS_FILE = "params-warnings.txt"
+
+
+def add_verbosity_arguments(p: argparse.ArgumentParser, *, progress: bool) -> None:
+    """-q / -v: how much of the warnings (and, with `progress`, of the progress) goes to stderr."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true", help=f"no {'progress or ' if progress else ''}warnings on stderr, errors only")
+    g.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help=f"every leg beyond ArduCopter's limits on stderr, not one line per UAV (DIR/{WARNINGS_FILE} has them either way)",
+    )
+
+
+def checked_formats(formats: str) -> str:
+    """--formats' value if every name is an export format, else ExportError naming the option
+    and the choices: checked before any work, so a typo costs nothing."""
+    try:
+        parse_formats(formats)
+    except ExportError as exc:
+        raise ExportError(f"--formats {formats}: {exc}") from None
+    return formats
 
 
 def add_strict_argument(p: argparse.ArgumentParser) -> None:
@@ -57,26 +90,63 @@ def add_strict_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
-def check_warnings(export: Export, *, strict: bool, command: str) -> None:
-    """Print the export's warnings on stderr, or with `strict` raise them as one ExportError
-    (before anything is written: the caller writes only after this returns)."""
+def check_warnings(export: Export, *, strict: bool) -> None:
+    """With `strict`, the export's warnings as one ExportError (before anything is written: the
+    caller writes only after this returns)."""
+    warnings = export.warnings
+    if warnings and strict:
+        raise ExportError(f"--strict: the plan asks more than ArduCopter can be set for: {'; '.join(w.message for w in warnings)}")
+
+
+def warning_summary(warnings: tuple[ParamWarning, ...]) -> list[str]:
+    """One short line per UAV: how many legs are beyond which limits, and the fastest of them."""
+    by_uav: dict[int, list[ParamWarning]] = defaultdict(list)
+    for w in warnings:
+        by_uav[w.uav_id].append(w)
+    lines = []
+    for uav, ws in sorted(by_uav.items()):
+        legs = {leg.seq: leg for w in ws for leg in w.legs}
+        noun = "leg" if len(legs) == 1 else "legs"
+        if len(ws) == 1:
+            what = f"{len(legs)} {noun} beyond {ws[0].limit}"
+        else:  # each limit's full wording would make the line as long as the list it replaces
+            what = f"{len(legs)} {noun} beyond what ArduCopter can be set for ({', '.join(f'{w.parameter} {len(w.legs)}' for w in ws)})"
+        worst = max(legs.values(), key=lambda leg: leg.speed_mps, default=None)
+        lines.append(f"uav{uav}: {what}" + (f", fastest item {worst.seq} at {worst.speed_mps:.2f} m/s" if worst is not None else ""))
+    return lines
+
+
+def report_warnings(export: Export, out_dir: str | os.PathLike[str], *, command: str, quiet: bool, verbose: bool) -> list[Path]:
+    """Write DIR/params-warnings.txt (every warning in full) and print one line per UAV on stderr
+    (-v: the full lines; -q: nothing). Returns the file written, if any."""
+    path = Path(out_dir) / WARNINGS_FILE
     warnings = export.warnings
     if not warnings:
-        return
-    if strict:
-        raise ExportError(f"--strict: the plan asks more than ArduCopter can be set for: {'; '.join(w.message for w in warnings)}")
-    for w in warnings:
-        print(f"gcs {command}: warning: {w.message}", file=sys.stderr)
+        # a list left by an earlier plan in the same folder would be read as this one's
+        path.unlink(missing_ok=True)
+        return []
+    header = f"# gcs {command}: legs beyond what ArduCopter can be set for (--strict makes them an error)\n"
+    try:
+        write_atomic(path, header + "".join(f"{w.message}\n" for w in warnings))
+    except OSError as exc:
+        raise ExportError(f"cannot write to {path.parent}: {exc.strerror or exc}") from None
+    if not quiet:
+        lines = [w.message for w in warnings] if verbose else [f"{line} (all in {path})" for line in warning_summary(warnings)]
+        for line in lines:
+            print(f"gcs {command}: warning: {line}", file=sys.stderr)
+    return [path]
 
 
 def run(args: argparse.Namespace) -> int:
+    checked_formats(args.formats)
     plan = Plan.load(args.plan)
     if not (args.position_tolerance >= 0 and args.time_tolerance >= 0 and args.sync_tolerance >= 0):  # also rejects NaN
         raise ExportError("tolerances must be >= 0")
     tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance, sync_m=args.sync_tolerance)
     export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
-    check_warnings(export, strict=args.strict, command="export")
+    check_warnings(export, strict=args.strict)
     paths = export.write(args.output)
+    paths += report_warnings(export, args.output, command="export", quiet=args.quiet, verbose=args.verbose)
     for line in summary_lines(export, plan):
         print(line)
     for path in paths:

@@ -7,21 +7,25 @@ import dataclasses
 import math
 import time
 from pathlib import Path
+from typing import Any
 
-from gcs.commands.export import add_strict_argument, check_warnings
+from gcs.commands.export import add_strict_argument, add_verbosity_arguments, check_warnings, checked_formats, report_warnings
 from gcs.commands.export import summary_lines as export_summary_lines
 from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
+from mission.fileio import check_output_dir
 from mission.plan import Plan
 from mission.scenario import PRESETS, default_scenario, load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="optimise a scenario (default: the paper's) and write DIR/plan.json")
-    p.add_argument("scenario", nargs="?", help="scenario TOML file (default: the built-in paper scenario)")
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO", help="scenario TOML file (default: the built-in paper scenario)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="built-in scenario when no file is given (default: paper)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--preset", default="paper", choices=sorted(PRESETS), metavar="NAME", help=f"built-in scenario when no file is given: {', '.join(sorted(PRESETS))} (default: paper)"
+    )
+    add_verbosity_arguments(p, progress=True)
     p.add_argument("--no-export", action="store_true", help="write plan.json only, no mission files")
     p.add_argument("--no-plot", action="store_true", help="do not draw plan.png")
     p.add_argument(
@@ -58,33 +62,50 @@ def summary_lines(plan: Plan) -> list[str]:
     return lines
 
 
-def plot_plan(plan: Plan, path: Path) -> Path:
-    """plan.png: every UAV's path, the sensors and the POPs (or UAV 1's path, schedule and rate
-    when there is no positioning)."""
-    from gcs.report import fig_all_uavs, fig_deployment  # matplotlib, only when drawing
+def plan_figure(plan: Plan) -> Any:
+    """plan.png's figure: every UAV's path, the sensors and the POPs (or UAV 1's path, schedule
+    and rate when there is no positioning), the plan's two results in the title."""
+    from gcs.report import all_uavs_figure, deployment_figure  # matplotlib, only when drawing
     from mission.studies import collection_study, positioning_study
 
     r_u = plan.scenario.sensors.uncertainty_radius_m
-    if all(s.pop is not None for s in plan.sensors) and len(plan.uavs) >= 3:
-        return fig_all_uavs(positioning_study(plan), r_u, path, title=f"plan '{plan.scenario.name}'")
-    return fig_deployment(collection_study(plan, plan.scenario.name), r_u, 1, path)
+    s = plan.summary
+    crlb = f"mean CRLB {s['mean_crlb_m2']:.2f} m$^2$" if "mean_crlb_m2" in s else "no positioning"
+    title = f"plan '{plan.scenario.name}': min data {s['min_data_bits'] / 1e6:.1f} Mbit, {crlb}"
+    if all(sp.pop is not None for sp in plan.sensors) and len(plan.uavs) >= 3:
+        return all_uavs_figure(positioning_study(plan), r_u, title=title)
+    fig = deployment_figure(collection_study(plan, plan.scenario.name), r_u, 1)
+    fig.suptitle(title, y=1.03)  # clear of the panels' own titles
+    return fig
+
+
+def plot_plan(plan: Plan, path: Path) -> Path:
+    from gcs.report import _save
+
+    return _save(plan_figure(plan), path)
 
 
 def run(args: argparse.Namespace) -> int:
+    # Every option is checked before the optimiser runs (tens of seconds): a typo must fail at once.
+    if not args.no_export:
+        checked_formats(args.formats)
+    check_output_dir(args.output, option="-o")
+    scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
+
     from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
 
-    scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
     plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})
     # Render the missions before writing anything, so a failure leaves no partial output.
     export = None if args.no_export else prepare_export(plan, args.formats)
     if export is not None:
-        check_warnings(export, strict=args.strict, command="plan")  # --strict: before plan.json too
+        check_warnings(export, strict=args.strict)  # --strict: before plan.json too
     out = Path(args.output)
     paths = [plan.save(out / "plan.json")]
     if export is not None:
         paths += export.write(out)
+        paths += report_warnings(export, out, command="plan", quiet=args.quiet, verbose=args.verbose)
     if not args.no_plot:
         paths.append(plot_plan(plan, out / "plan.png"))
     for line in summary_lines(plan):

@@ -22,7 +22,7 @@ _port = number_arg(int, what="a UDP port", ge=1, le=65535)
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="fly a plan's missions on mock vehicles and validate every limit")
     p.add_argument("dir", metavar="DIR", help="folder with plan.json and the exported uav<N>.waypoints (and wakeup.csv)")
-    p.add_argument("--speedup", type=_positive, default=100.0, help="simulated seconds per wall second (default %(default)g)")
+    p.add_argument("--speedup", type=_positive, default=100.0, metavar="X", help="simulated seconds per wall second (default %(default)g)")
     p.add_argument(
         "--base-port",
         type=_port,
@@ -35,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--accel-mps2",
         type=_accel,
         default=None,
+        metavar="ACCEL",
         help="the vehicles' acceleration bound (default: the plan's uavs.max_accel_mps2, or inf = none, the "
         "speeds as written, when it has none; 2.5 flies like a stock ArduCopter)",
     )
@@ -42,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--leg-model",
         choices=("as-written", "arducopter"),
         default="as-written",
+        metavar="MODEL",
         help="how the vehicles fly the along-track speed: as-written (default: the mission's speeds) or arducopter "
         "(like ArduCopter SITL: jerk-limited, capped at 10.3 m/s, short legs slow; WPNAV_ACCEL 2.5 unless given)",
     )

@@ -27,7 +27,7 @@ from mission.sweep import columns, run_fields
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's figures as PNGs and DIR/report.md with its claims checked")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--quick", action="store_true", help="fewer Monte Carlo trials and grid points (under a minute)")
+    p.add_argument("--quick", action="store_true", help="fewer Monte Carlo trials and grid points (about 40 s on 2 cores)")
     add_cluster_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)

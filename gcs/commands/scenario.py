@@ -9,8 +9,8 @@ from mission.scenario import PRESETS, default_scenario, load_scenario, scenario_
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenario", help="print the default scenario as TOML (or check and resolve a file)")
-    p.add_argument("file", nargs="?", help="scenario file to validate and print resolved")
-    p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="built-in scenario to print (default: paper)")
+    p.add_argument("file", nargs="?", metavar="FILE", help="scenario file to validate and print resolved")
+    p.add_argument("--preset", default="paper", choices=sorted(PRESETS), metavar="NAME", help=f"built-in scenario to print: {', '.join(sorted(PRESETS))} (default: paper)")
     p.set_defaults(func=run)
 
 

@@ -29,7 +29,7 @@ def add_cluster_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="plan every run of a SWEEP.toml on Dask; one row per run in DIR/results.csv")
-    p.add_argument("sweep", metavar="SWEEP.toml", help="sweep file (format: README, 'Sweeps')")
+    p.add_argument("sweep", metavar="SWEEP", help="sweep file, TOML (format: README, 'Sweeps')")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder (resumed if it holds results.csv)")
     add_cluster_options(p)
     p.add_argument("--replay", action="store_true", help="also fly every plan on mock vehicles (as [sweep] replay = true)")

@@ -2,6 +2,10 @@
 
     gcs upload FILE.waypoints --connect URL
     gcs upload DIR --connect URL1 --connect URL2 ...     (DIR/uav1.waypoints to URL1, ...)
+    gcs upload DIR --only uav2,uav3 --connect URL1 --connect URL2    (uav2 to URL1, uav3 to URL2)
+
+A directory's missions are all uploaded or the command refuses (exit 2, nothing sent): fewer
+--connect than missions names the ones left out, so a forgotten URL is not a silent half upload.
 
 All vehicles are served at once. Success is reported per vehicle only after MISSION_ACK
 ACCEPTED and an identical readback; a failure is one line on stderr naming the vehicle and what
@@ -11,6 +15,7 @@ went wrong (exit 2 for a link, protocol or timeout error, 1 for a readback misma
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -88,8 +93,14 @@ def report_outcomes(command: str, outcomes: list[Outcome]) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("upload", help="upload .waypoints missions over MAVLink (with readback verification)")
-    p.add_argument("path", metavar="FILE|DIR", help="a .waypoints file (one vehicle) or a directory with uav1.waypoints, uav2.waypoints, ...")
+    p.add_argument("path", metavar="PATH", help="a .waypoints file (one vehicle) or a directory with uav1.waypoints, uav2.waypoints, ...")
     p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection (pymavlink syntax, e.g. udpout:127.0.0.1:14550); repeat per vehicle")
+    p.add_argument(
+        "--only",
+        type=_mission_list,
+        metavar="LIST",
+        help="a directory's missions to upload, comma-separated (e.g. uav1,uav3); the Nth --connect goes to the Nth named (default: all, uav1 to the first)",
+    )
     p.add_argument("--no-verify", action="store_true", help="skip the readback (success after MISSION_ACK ACCEPTED alone)")
     p.add_argument(
         "--compare-home",
@@ -108,16 +119,54 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def missions_for(path: Path, urls: list[str]) -> list[tuple[str, Path]]:
-    """(label, file) per URL: a file goes to the one URL, a directory's uavN.waypoints to URL N."""
+_MISSION_LABEL = re.compile(r"uav[1-9][0-9]*")
+
+
+def _mission_list(text: str) -> tuple[str, ...]:
+    """--only's value: uav<N> labels, comma-separated, each once."""
+    labels = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [t for t in labels if not _MISSION_LABEL.fullmatch(t)]
+    if bad or not labels:
+        raise argparse.ArgumentTypeError(f"{bad[0] if bad else text!r} is not a mission: expected uav<N>[,uav<M>...], e.g. uav1,uav3")
+    if len(set(labels)) != len(labels):
+        raise argparse.ArgumentTypeError(f"{text!r} names a mission twice")
+    return labels
+
+
+def _directory_missions(path: Path) -> list[str]:
+    """The uav<N> labels of path's uav<N>.waypoints files, in N order."""
+    labels = [f.stem for f in path.glob("uav*.waypoints") if _MISSION_LABEL.fullmatch(f.stem) and f.is_file()]
+    return sorted(labels, key=lambda label: int(label[3:]))
+
+
+def missions_for(path: Path, urls: list[str], only: tuple[str, ...] | None = None) -> list[tuple[str, Path]]:
+    """(label, file) per URL: a file goes to the one URL; a directory's uavN.waypoints to URL N,
+    or with `only` the Nth named mission to URL N. Every mission of the directory must have a
+    URL unless `only` leaves it out."""
     if path.is_dir():
-        pairs = [(f"uav{i}", path / f"uav{i}.waypoints") for i in range(1, len(urls) + 1)]
+        if only is not None:
+            labels = list(only)
+            if len(urls) != len(labels):
+                raise PlanFileError(f"--only names {len(labels)} mission(s) ({', '.join(labels)}) but {len(urls)} --connect given; give one --connect per mission named")
+        else:
+            labels = [f"uav{i}" for i in range(1, len(urls) + 1)]
+        pairs = [(label, path / f"{label}.waypoints") for label in labels]
         missing = [str(f) for _, f in pairs if not f.is_file()]
         if missing:
+            if only is not None:
+                raise PlanFileError(f"--only {','.join(only)}: no {missing[0]}")
             raise PlanFileError(f"{len(urls)} vehicles given but no {missing[0]} (expected uav1.waypoints .. uav{len(urls)}.waypoints in {path})")
+        left_out = [label for label in _directory_missions(path) if label not in labels]
+        if left_out and only is None:
+            raise PlanFileError(
+                f"{path} has {len(left_out) + len(labels)} missions but {len(urls)} --connect given: {', '.join(left_out)} would not be uploaded; "
+                f"give one --connect per mission, or choose with --only {','.join(labels)}"
+            )
         return pairs
     if not path.exists():
         raise PlanFileError(f"{path}: no such mission file or directory")
+    if only is not None:
+        raise PlanFileError(f"--only chooses among a directory's missions; {path} is one mission file")
     if len(urls) != 1:
         raise PlanFileError(f"one mission file goes to one vehicle, got {len(urls)} --connect; give a directory of uavN.waypoints for several")
     return [(path.stem, path)]
@@ -126,12 +175,12 @@ def missions_for(path: Path, urls: list[str]) -> list[tuple[str, Path]]:
 def run(args: argparse.Namespace) -> int:
     options = transfer_options(args)
     jobs = []
-    for (label, file), url in zip(missions_for(Path(args.path), args.connect), args.connect):
+    for (label, file), url in zip(missions_for(Path(args.path), args.connect, args.only), args.connect):
         items = read_waypoints(file)
         jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system, compare_home=args.compare_home))
     params_status = 0
     if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its mission goes up
-        pairs = missions_for(Path(args.path), args.connect)
+        pairs = missions_for(Path(args.path), args.connect, args.only)
         param_jobs = gcs_params.param_jobs(Path(args.path), pairs, args.connect, args.params, target_system=args.target_system)
         params_status, failed = gcs_params.set_parameters(param_jobs, options, quiet=args.quiet)
         jobs = [j for j in jobs if j.label not in failed]

@@ -1,4 +1,4 @@
-"""Plan -> one MAVLink mission (a list of MissionItem) per UAV, per DESIGN.md section 4.
+"""Plan -> one MAVLink mission (a list of MissionItem) per UAV, per docs/design.md (The mission on the wire).
 
 Layout of every UAV's mission (seq: item):
 

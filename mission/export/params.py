@@ -5,7 +5,7 @@
     parse_parm(text, source=...) -> dict[str, float]  read one back (MAVProxy's rules, stricter)
 
 What goes in a UAV's file (ArduCopter 4.5 to 4.7-dev names and units, the firmware of
-`../shared/ardupilot-sitl/`):
+`tests/data/ardupilot-sitl/`):
 
 - WPNAV_SPEED (cm/s, float, range 10-2000): the fastest leg's DO_CHANGE_SPEED, rounded up to a
   whole cm/s. ArduCopter flies WPNAV_SPEED wherever no DO_CHANGE_SPEED of the mission applies:
@@ -27,6 +27,10 @@ arrival is measured within 2 m, the stock radius).
 - WPNAV_JERK (m/s^3, float, range 1-20) from `uavs.max_jerk_mps3` when finite: the exporter
   times every leg with that jerk, so the copter must fly it (the stock 1 m/s^3 when unset, as in
   the SITL flights).
+- SCR_ENABLE 1 (int8) and the WSN_* parameters of `mission/ardupilot/wsn_wakeup.lua` at the
+  script's defaults, for a mission with DO_SEND_SCRIPT_MESSAGE wake-ups (UAV 1's, with the script
+  wake-up): without the script those commands do nothing. SCR_ENABLE takes effect at the next
+  boot, and the WSN_* parameters exist only once the script runs (`gcs upload --params --reboot`).
 
 Firmware from 2026 on renamed ANGLE_MAX to ATC_ANGLE_MAX in degrees (ArduPilot PR 31978, with a
 parameter conversion); the file says so in a comment, and such a vehicle rejects ANGLE_MAX as
@@ -43,7 +47,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import PlanFileError
 from mission.export.items import UavMission
-from mission.items import MAV_CMD_DO_CHANGE_SPEED, MissionItem
+from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS
+from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MissionItem
 from mission.scenario import Scenario
 
 #: Standard gravity (m/s^2), as ArduPilot's GRAVITY_MSS.
@@ -68,6 +73,9 @@ PARAM_TYPES: dict[str, int] = {
     "WPNAV_ACCEL": mavlink.MAV_PARAM_TYPE_REAL32,
     "WPNAV_JERK": mavlink.MAV_PARAM_TYPE_REAL32,
     "ANGLE_MAX": mavlink.MAV_PARAM_TYPE_INT16,
+    "SCR_ENABLE": mavlink.MAV_PARAM_TYPE_INT8,
+    # a script's parameters are all floats (AP_Float)
+    **{p.name: mavlink.MAV_PARAM_TYPE_REAL32 for p in SCRIPT_PARAMS},
 }
 
 #: Longest parameter name MAVLink carries (PARAM_SET.param_id is char[16]).
@@ -75,7 +83,7 @@ PARAM_NAME_MAX = 16
 
 # --- speed <-> lean: drag calibrated on the SITL flights ---------------------------------------
 
-#: Top speeds flown by the stock SITL quad (`../shared/ardupilot-sitl/README.md`, straight 1000 m
+#: Top speeds flown by the stock SITL quad (`tests/data/ardupilot-sitl/README.md`, straight 1000 m
 #: leg at DO_CHANGE_SPEED 30 m/s): (ANGLE_MAX in degrees, top ground speed in m/s).
 SITL_TOP_SPEEDS: tuple[tuple[float, float], ...] = ((30.0, 10.34), (45.0, 15.24))
 
@@ -245,6 +253,18 @@ def params_for_items(
             if lean > 45.0:
                 why += "; beyond the 45 degrees flown in SITL the drag model is extrapolated"
             params.append(Parameter(name="ANGLE_MAX", value=float(angle_cdeg), param_type=PARAM_TYPES["ANGLE_MAX"], reason=why))
+
+    wakeups = sum(1 for i in items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE)
+    if wakeups:
+        params.append(Parameter(
+            name="SCR_ENABLE", value=1.0, param_type=PARAM_TYPES["SCR_ENABLE"],
+            reason=f"Lua scripting for {SCRIPT_NAME} (copy scripts/ to the vehicle's scripts/ folder), which acts on the "
+                   f"mission's {wakeups} DO_SEND_SCRIPT_MESSAGE wake-up(s); takes effect after a reboot",
+        ))
+        params += [
+            Parameter(name=p.name, value=p.default, param_type=PARAM_TYPES[p.name], reason=f"{SCRIPT_NAME}: {p.reason}")
+            for p in SCRIPT_PARAMS
+        ]
 
     return ParamSet(uav_id=uav, params=tuple(params), warnings=tuple(warnings), fastest_leg_mps=fastest)
 

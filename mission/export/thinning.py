@@ -1,7 +1,7 @@
 """Waypoint thinning, and the arrival times a mission's items promise.
 
-A plan has one point a slot; flying one waypoint a slot makes a copter crawl (DESIGN.md
-section 6), so consecutive legs are merged while every planned point stays within
+A plan has one point a slot; flying one waypoint a slot makes a copter crawl (docs/design.md,
+What a real copter does), so consecutive legs are merged while every planned point stays within
 `Tolerances.position_m` of the flown path, is passed within `Tolerances.time_s` of its planned
 time, and is within `Tolerances.sync_m` of where the vehicle is at its planned time. Forced
 points (POPs, window starts, the ends, hover starts) are always kept.

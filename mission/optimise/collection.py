@@ -9,7 +9,7 @@ Worst case: the sensor sits at the far side of its uncertainty circle, horizonta
 and increasing), so its tangent at q^l is a global lower bound that is tight at the current
 trajectory: each SCA step cannot lower the true objective, so BCD is monotone.
 
-Scaling (DESIGN.md numerical lessons): positions in units of 100 m, velocities divided by
+Scaling (docs/design.md, Numerical lessons): positions in units of 100 m, velocities divided by
 V_max, data in units of B tau (bits per slot per bit/s/Hz), energy by the hover energy.
 """
 
@@ -545,7 +545,7 @@ class TrajectoryStep:
             U[self.w] == np.asarray(s.uavs.end_m) / LENGTH_UNIT_M,
             speed <= 1.0,
             energy <= s.uavs.energy_budget_j / self.e_scale,
-            # (P6a) with the affine lower bound of ||v||^2 at v^l (DESIGN.md: eq. 25 as printed is not convex).
+            # (P6a) with the affine lower bound of ||v||^2 at v^l (docs/design.md: eq. 25 as printed is not convex).
             Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
             K - quad >= lam,
         ]
@@ -649,27 +649,37 @@ def _run_bcd(
 ) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """Algorithm 1 from one initial trajectory: returns positions, relaxed schedule, history (B tau units)."""
     opt = scenario.optimiser
+    total = opt.bcd_iterations
     u = init_m
     x, lam = schedule_lp(_data_units(scenario, u))
     history = [lam]
-    for it in range(1, opt.bcd_iterations + 1):
+
+    def report(it: int, stopped: str = "") -> None:
+        bits = lam * scenario.radio.bandwidth_hz * scenario.time.slot_s
+        progress(Progress(stage="bcd", step=it, total=total, message=f"start {label}: min data {bits / 1e6:.3f} Mbit", stopped=stopped))
+
+    report(0)  # the first trajectory step also builds the convex programme: seconds of silence otherwise
+    for it in range(1, total + 1):
         try:
             u_new = _project_limits(scenario, step.solve(u, x))
         except SolverError:
             # The current iterate is exact and feasible (the initial paths are built to be), so a
             # failed step ends this start's descent rather than the plan; solve_collection reports it.
+            report(it, "trajectory step failed, keeping the last point")
             break
         if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
-            break  # solver round-off beyond the budget: keep the last exact point
+            report(it, "stopped at the energy budget")  # solver round-off beyond it: keep the last exact point
+            break
         x_new, lam_new = schedule_lp(_data_units(scenario, u_new))
         if lam_new < lam:  # the bound is tight, so only solver inaccuracy can get here
+            report(it, "no further gain")
             break
         gain = (lam_new - lam) / max(abs(lam), 1e-12)
         u, x, lam = u_new, x_new, lam_new
         history.append(lam)
-        bits = lam * scenario.radio.bandwidth_hz * scenario.time.slot_s
-        progress(Progress(stage="bcd", step=it, total=opt.bcd_iterations, message=f"start {label}: min data {bits / 1e6:.3f} Mbit"))
-        if gain < opt.bcd_tolerance:
+        converged = gain < opt.bcd_tolerance
+        report(it, "converged" if converged and it < total else "")
+        if converged:
             break
     return u, x, history
 
@@ -702,6 +712,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     rates = _data_units(scenario, u)
     data_relaxed = (rates * x_rel).sum(axis=1) * unit_bits
 
+    progress(Progress(stage="schedule", step=0, total=1, message=f"rounding the best start's ({best}) schedule to one sensor per slot"))
     x_bin, how = schedule_binary(rates, x_rel)
     data_rounded = (rates * x_bin).sum(axis=1) * unit_bits
     # A few trajectory steps with the binary schedule fixed recover what rounding lost.
@@ -721,8 +732,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         u = u_new
     rates = _data_units(scenario, u)
     data_bits = (rates * x_bin).sum(axis=1) * unit_bits
-    total = scenario.optimiser.bcd_iterations
-    progress(Progress(stage="bcd", step=total, total=total, message=f"binary schedule ({how}): min data {data_bits.min() / 1e6:.3f} Mbit"))
+    progress(Progress(stage="schedule", step=1, total=1, message=f"binary schedule ({how}): min data {data_bits.min() / 1e6:.3f} Mbit"))
 
     i_min = scenario.sensors.min_data_bits
     if data_bits.min() < i_min:

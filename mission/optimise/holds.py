@@ -2,7 +2,7 @@
 
 TDoA needs all UAVs at their POPs at one moment. A copter cannot be put somewhere at a given
 instant to better than a second or so (jerk-limited ramps, slow legs), so the exported missions
-reach each POP early and hold there until the common POP time (issue 8). If the plan itself does
+reach each POP early and hold there until the common POP time. If the plan itself does
 not stop there, every copter is out of step with it around each POP: a stop from 8 m/s and the
 start again cost about 6 s, which is 50 m of the plan at cruise, and the range and separation
 the plan keeps between the UAVs are then lost. So the plan gets the holds.

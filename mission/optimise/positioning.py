@@ -3,12 +3,12 @@
 Given UAV 1's trajectory u1 (W + 1, 2) from sub-problem 1, choose for every sensor m
 
 * the POP slot k_m: a point of UAV 1's trajectory near the sensor (not only the nearest one:
-  a point 20-30 m off often gives a lower CRLB, DESIGN.md section 3), and
+  a point 20-30 m off often gives a lower CRLB, docs/design.md, Decisions), and
 * where the N - 1 auxiliary UAVs are at that slot, as (distance <= R_max, angle) from UAV 1
   (Algorithm 2 of the paper),
 
 minimising the mean over sensors of the worst-case CRLB over sample points of the uncertainty
-circle (eq. 4 with Q of DESIGN.md), then fly every auxiliary UAV from its launch point through
+circle (eq. 4 with Q of docs/design.md), then fly every auxiliary UAV from its launch point through
 its POPs at the POP times to its landing point within every limit at every slot.
 
 Pipeline (`solve_positioning`):
@@ -868,10 +868,13 @@ def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, sl
     return out
 
 
-def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int) -> tuple[np.ndarray, int]:
+def _solve_trajectories(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback = no_progress, label: str = ""
+) -> tuple[np.ndarray, int]:
     """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
     offsets from UAV 1, re-linearising the separation constraints. Raises _TrajectoryFailure
-    naming the constraint that still needs slack.
+    naming the constraint that still needs slack. Reports stage "trajectory", one step per
+    convex solve (`label` prefixes the messages).
 
     min  sum_n ||second difference of u_n||^2 + c sum(slacks)
     s.t. o_n = POP / launch / landing offsets at the key slots
@@ -886,6 +889,10 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
+    total = max(1, iterations)
+    # Building and compiling the programme is most of this step's time (tens of seconds on the
+    # paper scenario): say so before it starts.
+    progress(Progress(stage="trajectory", step=0, total=total, message=f"{label}building the convex programme for {a} auxiliary UAV(s) over {w_count} slots"))
     # The tracking margin in full, and half the POP margin beyond it: POPs stay strictly feasible.
     track = sc.uavs.tracking_margin_m
     margin = track + 0.5 * (st.d_lo - sc.uavs.min_separation_m - track)
@@ -965,7 +972,7 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
     ref = _reference_offsets(st, ks, ko)
     solves = 0
     last = None
-    for _ in range(max(1, iterations)):
+    for _ in range(total):
         for n in range(a):
             p_e1[n].value = _unit(ref[:, n])
         for q, (i, j) in enumerate(pairs):
@@ -989,7 +996,18 @@ def _solve_trajectories(st: _Setup, slots: np.ndarray, off: np.ndarray, iteratio
             "acceleration": max((float(np.max(s.value)) for s in s_acc), default=0.0),
         }
         last = worst
-        if max(worst.values()) <= 1e-7:
+        feasible = max(worst.values()) <= 1e-7
+        progress(
+            Progress(
+                stage="trajectory",
+                step=solves,
+                total=total,
+                message=f"{label}convex solve {solves}: largest slack {max(worst.values()):.3g} m"
+                + ("" if feasible or solves < total else "; still beyond a limit"),
+                stopped="within every limit" if feasible and solves < total else "",
+            )
+        )
+        if feasible:
             break
     assert last is not None
     if max(last.values()) > 1e-7:
@@ -1272,9 +1290,9 @@ def solve_positioning(
                     + "; ".join(_violations(st, slots, off, detour))
                 )
         off = _align_labels(st, slots, off, detour)
-        progress(Progress(stage="trajectory", step=attempt, total=options.max_repairs + 1, message="auxiliary trajectories"))
+        label = f"repair {attempt} of {options.max_repairs}: " if attempt else ""
         try:
-            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations)
+            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
             solves += k
         except _TrajectoryFailure as exc:
             solves += options.trajectory_iterations
@@ -1323,6 +1341,7 @@ def solve_positioning(
         progress(Progress(stage="reference", step=0, total=1, message="large-budget reference (slow)"))
         ref = reference_positioning(scenario, u1, options=options)
         ref_mean, ref_ratio, ref_feasible = ref.mean_crlb_m2, mean_crlb / ref.mean_crlb_m2, ref.certified
+        progress(Progress(stage="reference", step=1, total=1, message=f"reference mean CRLB {ref_mean:.4g} m^2"))
     e_max = scenario.uavs.energy_budget_j
     diag = PositioningDiagnostics(
         pso_history_cost=history,

@@ -118,8 +118,8 @@ def test_export_warns_naming_the_legs_and_strict_refuses_with_no_output(fast_pla
     assert main(["export", str(fast_plan_file), "-o", str(out)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     speed_seqs = [i.seq for i in read_waypoints(out / "uav1.waypoints") if i.command == MAV_CMD_DO_CHANGE_SPEED]
-    assert len(err) == 1 and err[0].startswith("gcs export: warning: uav1: 1 leg beyond WPNAV_SPEED's maximum of 20 m/s: ")
-    assert err[0].endswith(f"item {speed_seqs[0]} at 25.00 m/s")
+    assert len(err) == 1 and err[0].startswith("gcs export: warning: uav1: 1 leg beyond WPNAV_SPEED's maximum of 20 m/s, ")
+    assert f"fastest item {speed_seqs[0]} at 25.00 m/s" in err[0]
     assert parse_parm((out / "uav1.parm").read_text()) == {"WPNAV_SPEED": 2000.0, "ANGLE_MAX": 6500.0}  # 25 m/s: tan = (8.630 + 12.234) / 9.807 = 2.1275, 64.8 degrees
 
     strict = tmp_path / "strict"

@@ -1,4 +1,4 @@
-"""`gcs plan` end to end on the built-in scenario: plan.json as the README documents it, the
+"""`gcs plan` end to end on the built-in scenario: plan.json as docs/formats.md documents it, the
 mission files, the plot, results on stdout and progress on stderr."""
 
 from __future__ import annotations
@@ -42,3 +42,71 @@ def test_gcs_plan_writes_the_documented_plan(tmp_path: Path, capsys) -> None:
         assert (out / f"uav{n}.waypoints").read_text().startswith("QGC WPL 110")
     assert (out / "wakeup.csv").exists() and (out / "plan.geojson").exists()
     assert (out / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _hand_built(plan):
+    """A hand-built plan with the summary the planner would give it (the figure's title reads it)."""
+    import dataclasses
+
+    summary = {**plan.summary, "min_data_bits": min(s.data_bits for s in plan.sensors)}
+    if all(s.crlb_m2 is not None for s in plan.sensors):
+        summary["mean_crlb_m2"] = float(np.mean([s.crlb_m2 for s in plan.sensors]))
+    return dataclasses.replace(plan, summary=summary)
+
+
+def _mission_plans():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mission"))
+    import export_plans  # the exporter's hand-built plans: no optimiser
+
+    return export_plans
+
+
+def test_plan_png_marks_starts_ends_and_directions_and_titles_the_results() -> None:
+    from matplotlib.patches import FancyArrowPatch
+
+    from gcs.commands.plan import plan_figure
+
+    plan = _hand_built(_mission_plans().synthetic_plan())
+    fig = plan_figure(plan)
+    ax = fig.axes[0]
+    s = plan.summary
+    assert f"min data {s['min_data_bits'] / 1e6:.1f} Mbit" in ax.get_title()
+    assert f"mean CRLB {s['mean_crlb_m2']:.2f}" in ax.get_title()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    r = plan.scenario.sensors.uncertainty_radius_m
+    for want in ("start", "end", "POPs (one triangle per sensor)", f"uncertainty circles (r = {r:g} m)", "UAV 1", "UAV 3"):
+        assert want in labels, labels
+    by_label = {c.get_label(): c for c in ax.collections}
+    assert np.allclose(by_label["start"].get_offsets(), [u.positions_m[0] for u in plan.uavs])
+    assert np.allclose(by_label["end"].get_offsets(), [u.positions_m[-1] for u in plan.uavs])
+    circles = [ln for ln in ax.get_lines() if ln.get_label().startswith("uncertainty")]
+    assert np.ptp(circles[0].get_xdata()) == pytest.approx(2 * r, rel=1e-3)
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == 3 * len(plan.uavs)
+    # every arrow points the way its UAV flies: along the path from the nearest slot onward
+    for a in arrows:
+        tail, head = (np.asarray(p) for p in a._posA_posB)
+        path = min((u.positions_m for u in plan.uavs), key=lambda xy: np.linalg.norm(xy - head, axis=1).min())
+        i = int(np.linalg.norm(path[:-1] - head, axis=1).argmin())
+        step = next(path[k + 1] - path[k] for k in range(i, len(path) - 1) if np.linalg.norm(path[k + 1] - path[k]) > 0)
+        assert np.dot(head - tail, step) > 0
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_plan_png_without_positioning_still_titles_min_data_and_marks_the_ends() -> None:
+    from gcs.commands.plan import plan_figure
+
+    plan = _hand_built(_mission_plans().straight_plan())
+    fig = plan_figure(plan)
+    assert f"min data {plan.summary['min_data_bits'] / 1e6:.1f} Mbit" in fig.get_suptitle()
+    assert "no positioning" in fig.get_suptitle()
+    by_label = {c.get_label(): c for c in fig.axes[0].collections}
+    assert np.allclose(by_label["start"].get_offsets(), [plan.uavs[0].positions_m[0]])
+    assert np.allclose(by_label["end"].get_offsets(), [plan.uavs[0].positions_m[-1]])
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

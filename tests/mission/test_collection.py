@@ -101,7 +101,7 @@ def test_bcd_is_monotone_and_beats_its_starts(paper_scenario) -> None:
     h = np.array(r.history_bits)
     assert len(h) >= 3
     assert (np.diff(h) >= 0).all()
-    # The visit start (shortest sensor order) is the better start here, as DESIGN.md found.
+    # The visit start (shortest sensor order) is the better start here, as docs/design.md notes.
     assert r.starts["visit"] > r.starts["straight"]
     assert r.initial == "visit"
     # Rounding loses at most one slot's worth of data for the worst sensor.

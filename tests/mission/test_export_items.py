@@ -1,4 +1,4 @@
-"""mission.export.items: Plan -> per-UAV mission items (DESIGN.md section 4)."""
+"""mission.export.items: Plan -> per-UAV mission items (docs/design.md, The mission on the wire)."""
 
 from __future__ import annotations
 

@@ -86,7 +86,7 @@ def test_predict_times_without_a_speed_is_nan_unless_a_default_is_given() -> Non
 
 
 def test_leg_model_is_replaceable() -> None:
-    # Issue 8's hook: a model that adds 2 s per leg shifts every later arrival by 2 s per leg.
+    # The leg-model hook: a model that adds 2 s per leg shifts every later arrival by 2 s per leg.
     items = [
         MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL, z=584.0),
         _nav(1, MAV_CMD_NAV_TAKEOFF, None),

@@ -1,4 +1,4 @@
-"""The TDoA CRLB (eq. 4, Q of DESIGN.md) against values derived by hand for symmetric geometries.
+"""The TDoA CRLB (eq. 4, Q of docs/design.md) against values derived by hand for symmetric geometries.
 
 Derivation. With g_n = (u_n - s) / r_n (horizontal part of the unit vector to UAV n, r_n the 3D
 range) and Q = sigma^2/2 (I + 1 1^T), the Fisher matrix of the N - 1 range differences is

@@ -33,7 +33,7 @@ from mission.items import (
     first_difference,
 )
 
-HOME_LAT, HOME_LON = -35.363261, 149.165230  # ArduPilot SITL default home (DESIGN.md section 2)
+HOME_LAT, HOME_LON = -35.363261, 149.165230  # ArduPilot SITL default home (docs/design.md, Conventions)
 
 
 def make_mission(n: int, *, offset_m: float = 0.0) -> list[MissionItem]:
@@ -218,7 +218,7 @@ def test_mission_types_are_stored_separately() -> None:
 
 
 def test_legacy_mission_request_is_answered_with_mission_item_int() -> None:
-    # ArduPilot asks for items with the deprecated MISSION_REQUEST (ardupilot-sitl/README.md)
+    # ArduPilot asks for items with the deprecated MISSION_REQUEST (tests/data/ardupilot-sitl/README.md)
     link, client, server = pair(server_kwargs={"legacy_requests": True})
     upload(link, client, make_mission(8))
     assert {m.get_type() for m in server.sent} == {"MISSION_REQUEST", "MISSION_ACK"}

@@ -25,7 +25,7 @@ from mission.studies import (
 
 def test_power_curve_hover_and_vmax() -> None:
     p = power_curve(default_scenario())
-    # DESIGN.md: 168.5 W hovering (P_0 + P_i = 79.86 + 88.63), about 356 W at 30 m/s.
+    # docs/design.md: 168.5 W hovering (P_0 + P_i = 79.86 + 88.63), about 356 W at 30 m/s.
     assert p.hover_w == pytest.approx(79.86 + 88.63)
     assert p.power_at_vmax_w == pytest.approx(356.3, abs=0.5)
     assert_allclose(p.blade_w + p.parasitic_w + p.induced_w, p.total_w)

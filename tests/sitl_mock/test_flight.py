@@ -283,7 +283,7 @@ def test_set_current_jumps_and_start_needs_a_mission() -> None:
 
 def test_the_leg_model_is_replaceable() -> None:
     class Crawl:
-        """Ignores the mission: 2 m/s everywhere (stands in for issue 8's ArduCopter model)."""
+        """Ignores the mission: 2 m/s everywhere (stands in for the ArduCopter leg model)."""
 
         calls = 0
 

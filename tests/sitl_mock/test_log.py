@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from test_commands import MISSION, autopilot, command, set_mode
 
 from mission.errors import PlanFileError
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MissionItem
+from sitl_mock.commands import GUIDED, Autopilot
 from sitl_mock.flight import FlightEvent, FlightModel
 from sitl_mock.frame import FlatFrame
-from sitl_mock.log import FlightLogWriter, read_flight_log
+from sitl_mock.log import IDLE_SAMPLE_S, FlightLog, FlightLogWriter, read_flight_log
 
 FRAME = FlatFrame(lat0_deg=-35.363261, lon0_deg=149.165230)
 
@@ -72,3 +76,59 @@ def test_not_a_log(tmp_path: Path) -> None:
     path.write_text("")
     with pytest.raises(PlanFileError, match="empty flight log"):
         read_flight_log(path)
+
+
+# --- how often samples are written ------------------------------------------------------------
+
+
+def run_for(ap: Autopilot, start_s: float, seconds: float, tick_s: float = 0.05) -> float:
+    """Step the autopilot over `seconds` of wall time from start_s (its simulated time runs at its speedup)."""
+    now = start_s
+    for _ in range(round(seconds / tick_s)):
+        now += tick_s
+        ap.step(now)
+    return now
+
+
+def samples_between(log: FlightLog, t0: float, t1: float) -> int:
+    return int(np.count_nonzero((log.t_s > t0 + 1e-9) & (log.t_s <= t1 + 1e-9)))
+
+
+def test_an_idle_vehicle_logs_a_sample_per_10_s_and_an_armed_one_every_tenth(tmp_path: Path) -> None:
+    ap = autopilot(tmp_path, speedup=10.0)  # sim t = 10 x (now - 100)
+    now = run_for(ap, 100.0, 60.0)  # 600 simulated seconds on the ground, disarmed
+    ap.mission_accepted(MISSION, now)
+    assert set_mode(ap, GUIDED, now) == mavlink.MAV_RESULT_ACCEPTED
+    assert command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, now=now)[0] == mavlink.MAV_RESULT_ACCEPTED
+    armed_s = ap.sim_time(now)
+    now = run_for(ap, now, 3.0)  # 30 s armed, still on the ground
+    assert command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, now=now)[0] == mavlink.MAV_RESULT_ACCEPTED
+    disarmed_s = ap.sim_time(now)
+    now = run_for(ap, now, 30.0)  # 300 s disarmed again
+    end_s = ap.sim_time(now)
+    ap.close(now)
+
+    log = read_flight_log(tmp_path / "f.jsonl")
+    assert log.t_s[0] == 0.0 and end_s - ap.sample_s - 1e-6 <= log.t_s[-1] <= end_s  # the whole run is covered
+    assert 600 / IDLE_SAMPLE_S - 1 <= samples_between(log, 0.0, armed_s) <= 600 / IDLE_SAMPLE_S + 3  # O(N / 10), not 6000
+    assert samples_between(log, armed_s, disarmed_s) == pytest.approx(30 / ap.sample_s, abs=2)  # full rate while armed
+    assert samples_between(log, disarmed_s, end_s) <= 300 / IDLE_SAMPLE_S + 3
+    # nothing changed while idle, so what readers interpolate between the sparse samples is exact
+    for name in ("x_m", "y_m", "alt_m", "energy_j"):
+        assert log.interp(name, [5.0, 123.4, armed_s - 1e-3]) == pytest.approx([getattr(log, name)[0]] * 3)
+    assert [e.kind for e in log.events] == ["mode", "armed", "disarmed"]
+    assert (tmp_path / "f.jsonl").read_text().count("\n") < 400  # 930 simulated s; 9300 samples at the full rate
+
+
+def test_a_change_while_disarmed_is_logged_at_once_after_the_last_still_sample(tmp_path: Path) -> None:
+    log_path = tmp_path / "f.jsonl"
+    m = FlightModel(frame=FRAME, start_alt_m=0.0)
+    with FlightLogWriter(log_path, sysid=1, home=(FRAME.lat0_deg, FRAME.lon0_deg, 584.0), speedup=1.0, params={}) as w:
+        for k in range(45):  # 4.5 s still: only the first sample is written at once
+            m.step(0.1)
+            w.sample(m.state, FRAME.lat0_deg, FRAME.lon0_deg)
+        moved = replace(m.state, t_s=m.state.t_s + 0.1, x_m=m.state.x_m + 1.0)
+        w.sample(moved, FRAME.lat0_deg, FRAME.lon0_deg)
+    log = read_flight_log(log_path)
+    assert log.t_s == pytest.approx([0.1, 4.5, 4.6])  # the held 4.5 s sample keeps the step sharp
+    assert list(log.x_m) == pytest.approx([0.0, 0.0, 1.0])
