@@ -4,8 +4,9 @@ One loop serves every vehicle at once (one thread; the machine has 2 cores and t
 bound). Per vehicle: announce ourselves with a GCS heartbeat (a vehicle listening with udpin
 learns our address from it), wait for the vehicle's HEARTBEAT (not in MAV_STATE_BOOT, where
 ArduPilot answers uploads with NO_SPACE), then run the operation. An upload is followed by a
-download and an exact comparison with what the wire carries (readback); it counts as done only
-after MISSION_ACK ACCEPTED and an identical readback.
+download and a comparison of what the mission means (readback, `mission.readback`: an autopilot
+stores items its own way); it counts as done only after MISSION_ACK ACCEPTED and a readback
+that means the mission sent.
 
 Nothing here prints: progress goes to a callback, results and errors come back per vehicle, so
 one vehicle failing does not stop the others.
@@ -23,9 +24,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import GCS_HEARTBEAT_PERIOD_S, Link
 from mission.errors import LinkError, PlannerError, ValidationFailed
-from mission.items import MISSION_TYPE_MISSION, MissionItem, first_difference
+from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.progress import Progress
-from mission.protocol import GCS_COMPONENT, MissionClient, TransferConfig, TransferResult, to_wire
+from mission.protocol import GCS_COMPONENT, MissionClient, TransferConfig, TransferResult
+from mission.readback import differences
 
 #: How long to wait for a vehicle's first heartbeat (ArduPilot sends 1 Hz).
 DEFAULT_HEARTBEAT_TIMEOUT_S = 5.0
@@ -249,11 +251,11 @@ class _Task(VehicleTask):
                 return
             self.finish(None, now_s, items=result.items)
             return
-        # readback: the vehicle must hold exactly what the wire carried
-        sent = [to_wire(i) for i in self.job.items]
-        difference = first_difference(sent, list(result.items), compare_home=self.job.compare_home)
-        if difference is not None:
-            self.finish(ValidationFailed(f"readback from {self.job.url} differs: {difference}"), now_s)
+        # readback: the vehicle must hold what the mission means (it may store it its own way)
+        found = differences(self.job.items, result.items, compare_home=self.job.compare_home)
+        if found:
+            more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+            self.finish(ValidationFailed(f"readback from {self.job.url} differs: {found[0]}{more}"), now_s)
             return
         self.finish(None, now_s, items=self.job.items, verified=True)
 
@@ -262,10 +264,17 @@ class _Task(VehicleTask):
             self._send_all(self.client.cancel(time.monotonic()))
 
 
-def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), *, report: ProgressReport = _no_report) -> list[Outcome]:
+def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), *, report: ProgressReport = _no_report, links: Sequence[Link] | None = None) -> list[Outcome]:
     """Run every job concurrently; one Outcome per job, in order. Opening a link can raise
-    LinkError (a bad connection string is bad input for the whole command)."""
-    links: list[Link] = []
+    LinkError (a bad connection string is bad input for the whole command). `links`: run on
+    these open links (one per job, left open) instead of opening one per job's URL: a link
+    that only one socket can hold (a vehicle that sends to our port) is shared so."""
+    if links is not None:
+        now = time.monotonic()
+        shared = [_Task(job, link, options, report, now) for job, link in zip(jobs, links, strict=True)]
+        drive(shared)
+        return [t.outcome for t in shared if t.outcome is not None]
+    links = []
     try:
         for job in jobs:
             links.append(Link(job.url, source_system=options.source_system, source_component=options.source_component, signing_key=options.signing_key))

@@ -472,6 +472,7 @@ class MissionClient(_TableMachine):
         self._last_sent_seq = -1  # the item we sent last (-1: MISSION_COUNT)
         self._last_send_s = 0.0
         self._last_send_once = True  # Karn: only an answer to a message sent once is an RTT sample
+        self._duplicates = 0  # items sent again that the vehicle may already have had
         # download
         self._count = 0
         self._received: dict[int, MissionItem] = {}
@@ -599,6 +600,7 @@ class MissionClient(_TableMachine):
         self._items = tuple(i if i.mission_type == ev.mission_type else replace(i, mission_type=ev.mission_type) for i in ev.items)
         self._highest = -1
         self._last_sent_seq = -1
+        self._duplicates = 0
         self._send_count(now_s)
         self._arm_timer(now_s)
         self._report(0, len(self._items))
@@ -630,6 +632,7 @@ class MissionClient(_TableMachine):
             resend = False
         else:
             resend = ev.seq <= self._last_sent_seq  # a re-request: the vehicle lost our item
+            self._duplicates += resend
         self._send(self._items[ev.seq].to_mavlink(self.target.system, self.target.component))
         if ev.seq >= self._last_sent_seq:
             self._last_sent_seq = ev.seq
@@ -648,6 +651,13 @@ class MissionClient(_TableMachine):
             # An ACCEPTED before the vehicle asked for every item can only be a stale ACK from an
             # earlier operation: taking it would report a partial mission as uploaded.
             log.debug("client %s: ignored ACCEPTED after item %d of %d", self.target, self._highest, count)
+            return self.state
+        if ev.result == INVALID_SEQUENCE and self._duplicates > 0:
+            # ArduPilot answers an item it did not ask for (our re-send crossing its next request)
+            # with INVALID_SEQUENCE and goes on waiting for the one it asked for: one such answer
+            # per duplicate sent is not a refusal.
+            self._duplicates -= 1
+            log.debug("client %s: ignored INVALID_SEQUENCE after a re-sent item", self.target)
             return self.state
         where = "after MISSION_COUNT" if self._highest < 0 else f"at item {self._highest} of {count}"
         return self._fail(RemoteProtocolError(f"upload: vehicle answered {result_name(ev.result)} {where}"))
@@ -762,6 +772,7 @@ class MissionClient(_TableMachine):
             self._send_count(now_s, resend=True)
         elif state is ClientState.UPLOADING:
             self._send(self._items[self._last_sent_seq].to_mavlink(self.target.system, self.target.component))
+            self._duplicates += 1
             self._note_send(now_s, True)
             self._arm_timer(now_s, factor=2.0)
             return state
@@ -868,6 +879,9 @@ class MissionServer(_TableMachine):
     - While `booting` is set, MISSION_COUNT gets NO_SPACE, as ArduPilot answers in BOOT.
     - `legacy_requests` asks for items with the deprecated MISSION_REQUEST, as ArduPilot does.
     - `on_change(mission_type, items, now_s)` runs whenever a stored mission is replaced.
+    - `keep(items)` is what the vehicle makes of an accepted mission before storing it (and so
+      serving it back): identity by default; ArduPilot's is `mission.readback.ardupilot_readback`.
+      Only missions (MISSION_TYPE_MISSION) go through it.
     """
 
     TRANSITIONS = _server_table()
@@ -883,6 +897,7 @@ class MissionServer(_TableMachine):
         check_item: Callable[[MissionItem], int] = default_item_check,
         legacy_requests: bool = False,
         on_change: MissionChanged | None = None,
+        keep: Callable[[tuple[MissionItem, ...]], tuple[MissionItem, ...]] | None = None,
     ) -> None:
         self.system, self.component = system, component
         self.config = config
@@ -891,6 +906,7 @@ class MissionServer(_TableMachine):
         self.check_item = check_item
         self.legacy_requests = legacy_requests
         self.on_change = on_change
+        self.keep = keep
         self.booting = False
         self.current_seq = 0  # reported as `current` on download; the flight model moves it
         self.state = ServerState.IDLE
@@ -910,7 +926,7 @@ class MissionServer(_TableMachine):
 
     def set_mission(self, items: Sequence[MissionItem], *, mission_type: int = MISSION_TYPE_MISSION) -> None:
         """Load a mission directly (a vehicle that boots with one stored)."""
-        self._missions[mission_type] = tuple(items)
+        self._missions[mission_type] = self._kept(mission_type, tuple(items))
 
     @property
     def stats(self) -> ServerStats:
@@ -1037,8 +1053,8 @@ class MissionServer(_TableMachine):
             self._request_next(session, now_s, resend=False)
             return ServerState.RECEIVING
         items = tuple(session.items)
-        self._replace(session.mission_type, items, now_s)
-        self._completed[session.peer] = (session.mission_type, items)
+        self._replace(session.mission_type, self._kept(session.mission_type, items), now_s)
+        self._completed[session.peer] = (session.mission_type, items)  # as received: re-sent items match it
         self._accepted += 1
         self._send(_ack(session.peer, ACCEPTED, session.mission_type))
         return self._end_session(failed=False)
@@ -1075,6 +1091,11 @@ class MissionServer(_TableMachine):
         self._retries += 1
         self._request_next(session, now_s, resend=True)
         return ServerState.RECEIVING
+
+    def _kept(self, mission_type: int, items: tuple[MissionItem, ...]) -> tuple[MissionItem, ...]:
+        if self.keep is None or mission_type != MISSION_TYPE_MISSION or not items:
+            return items
+        return tuple(self.keep(items))
 
     def _replace(self, mission_type: int, items: tuple[MissionItem, ...], now_s: float) -> None:
         self._missions[mission_type] = items

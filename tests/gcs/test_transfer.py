@@ -170,7 +170,7 @@ def test_readback_mismatch_names_item_and_field_and_exits_1(tmp_path: Path, caps
     with vehicle_running(_Corrupting) as (vehicle, url):
         assert main(["upload", str(tmp_path / "m.waypoints"), "--connect", url]) == 1
         err = capsys.readouterr().err
-        assert "readback from" in err and "item 4: z" in err
+        assert "readback from" in err and "item 4 (NAV_WAYPOINT): altitude 101.2 m sent, 102.2 m read back" in err
         # without the readback, the same upload "succeeds": that is why it is on by default
         assert main(["upload", str(tmp_path / "m.waypoints"), "--connect", url, "--no-verify"]) == 0
 

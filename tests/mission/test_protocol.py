@@ -561,6 +561,38 @@ def test_invalid_sequence_both_ways() -> None:
     assert "download: vehicle answered MAV_MISSION_INVALID_SEQUENCE (13) after 0 of 3 items" in str(down.error)
 
 
+def test_invalid_sequence_answering_a_duplicate_item_does_not_end_the_upload() -> None:
+    """ArduPilot answers an item it did not ask for with INVALID_SEQUENCE and keeps waiting for
+    the one it asked for: when our timer re-sent an item it already had, the upload goes on."""
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def from_vehicle(msg: Any) -> Any:
+        msg.pack(vehicle)
+        return msg
+
+    client = p.MissionClient(target_system=1, target_component=1)
+    items = make_mission(3)
+    client.upload(items, 0.0)
+    [sent0] = client.receive(from_vehicle(mavlink.MAVLink_mission_request_message(255, 190, 0, 0)), 0.01)
+    assert sent0.seq == 0
+    [again] = client.poll(client.next_deadline_s or 0.0)  # the next request is late: item 0 again
+    assert again.get_type() == "MISSION_ITEM_INT" and again.seq == 0
+    now = (client.next_deadline_s or 0.0) - 1e-3
+    [sent1] = client.receive(from_vehicle(mavlink.MAVLink_mission_request_message(255, 190, 1, 0)), now)
+    assert sent1.seq == 1
+    assert client.receive(from_vehicle(mavlink.MAVLink_mission_ack_message(255, 190, p.INVALID_SEQUENCE, 0)), now) == []
+    assert client.busy and client.error is None
+    [sent2] = client.receive(from_vehicle(mavlink.MAVLink_mission_request_message(255, 190, 2, 0)), now)
+    client.receive(from_vehicle(mavlink.MAVLink_mission_ack_message(255, 190, p.ACCEPTED, 0)), now)
+    assert sent2.seq == 2 and client.done and client.error is None and len(client.result().items) == 3
+    # a second INVALID_SEQUENCE with no duplicate behind it is the vehicle refusing
+    other = p.MissionClient(target_system=1, target_component=1)
+    other.upload(items, 0.0)
+    other.receive(from_vehicle(mavlink.MAVLink_mission_request_message(255, 190, 0, 0)), 0.01)
+    other.receive(from_vehicle(mavlink.MAVLink_mission_ack_message(255, 190, p.INVALID_SEQUENCE, 0)), 0.02)
+    assert "vehicle answered MAV_MISSION_INVALID_SEQUENCE (13) at item 0 of 3" in str(other.error)
+
+
 def test_a_stale_accepted_ack_does_not_complete_a_partial_upload() -> None:
     client = p.MissionClient(target_system=1, target_component=1)
     client.upload(make_mission(5), 0.0)
