@@ -4,7 +4,7 @@ For the arducopter preset and the paper preset: plan (`gcs plan`), replay every 
 flying ArduCopter's leg law (`gcs replay --leg-model arducopter`), and print the planned mission
 time, each UAV's flown time (mission start to arrival at its landing point), the POP timing
 errors (per UAV, the largest over the POPs: how far in time it was from being at its POP at the
-POP time, sitl_mock.validate.presence_error_s), the waypoints per UAV, and which replay checks
+POP time, gcs.checks.presence_error_s), the waypoints per UAV, and which replay checks
 fail. Then the calibration table (benchmarks/bench_calibration.py).
 
 Run: python benchmarks/bench_copter.py [--presets arducopter,paper] [--keep DIR]
@@ -23,11 +23,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from gcs.checks import Options, flown_from_log, presence_error_s  # noqa: E402
 from mission.items import MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT  # noqa: E402
 from mission.plan import Plan  # noqa: E402
 from sitl_mock.frame import GeoFrame  # noqa: E402
 from sitl_mock.log import read_flight_log  # noqa: E402
-from sitl_mock.validate import Options, flown_from_log, presence_error_s  # noqa: E402
 
 
 def run(cmd: list[str]) -> float:

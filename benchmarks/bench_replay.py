@@ -20,11 +20,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from gcs.checks import failed
 from gcs.replay import ReplayConfig, replay
 from mission.export import export_plan
 from mission.planner import make_plan
 from mission.scenario import default_scenario
-from sitl_mock.validate import failed
 
 
 def main() -> None:

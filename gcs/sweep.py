@@ -52,7 +52,7 @@ def _replay(plan: Plan, plan_dir: Path) -> str:
     """Export the plan and fly it on mock vehicles; 'passed' or 'failed (n): names'."""
     from gcs.replay import ReplayConfig, replay  # the vehicles are heavy: only for replayed sweeps
     from mission.export import prepare_export
-    from sitl_mock.validate import failed
+    from gcs.checks import failed
 
     plan.save(plan_dir / "plan.json")
     prepare_export(plan, "waypoints,csv").write(plan_dir)

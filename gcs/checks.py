@@ -1,10 +1,31 @@
-"""Flight logs + plan -> one pass/fail Check per limit (the table of docs/replay.md). Pure functions.
+"""Flight records + plan -> one pass/fail Check per limit (the table of docs/replay.md). Pure functions.
 
-Time is mission time: seconds from each vehicle's own mission start (the replay starts them at
-one moment), so UAV logs from separate processes line up. Positions are in the plan's local
-frame (x east, y north of the scenario's home), converted from the logged WGS84 lat/lon with the
-planner's geodesy, not taken from the vehicle's own local frame (each vehicle's home is its own
-launch point).
+The checks take `gcs.records.FlightRecord`s, whatever log they came from (the mock's flight log,
+a MAVLink telemetry log, a DataFlash log), and know no vehicle. Time is mission time: seconds
+from each vehicle's own mission start (the replay starts them at one moment), so UAV logs from
+separate processes line up. Positions are in the plan's local frame (x east, y north of the
+scenario's home), converted from the logged WGS84 lat/lon with the planner's geodesy, not taken
+from the vehicle's own local frame (each vehicle's home is its own launch point). `FlownUav` is
+a record in that frame (`flown_from_record`).
+
+Arrival at a mission item: the log's own exact arrival when it has one (the mock's); otherwise
+MISSION_ITEM_REACHED (or ArduPilot's text "Reached command #N", sent for every NAV item where
+MISSION_ITEM_REACHED keeps only the last of items completed together), which comes when the item
+completes: for a hold, after it, so minus the hold. Without it, the closest approach within
+match_radius_m, searched from the previous arrival on. Three items differ: the first one (the
+launch point) is arrived at at t = 0 when the UAV is there then; NAV_LAND's MISSION_ITEM_REACHED
+is the touchdown, so the landing point is reached with the waypoint over it; an item after a
+hold at the same point (a hover split at a POP) starts where the hold ends.
+
+On the fleet flight of tests/data/ardupilot-sitl, ArduCopter's MISSION_ITEM_REACHED for a
+waypoint it flies through came -0.05 to +0.13 s from the closest approach (the copter cuts the
+corner, often more than 1 m off), and for a stop 1.9-2.3 s after the copter came within 1 m: a
+jerk-limited stop crawls its last metre.
+
+Energy: the propulsion energy the record holds (the mock integrates the plan's model); a real
+log has none, so the plan's rotary-wing model (`mission.models.propulsion_power_w`) is integrated
+over the flown ground speed instead, and the check's detail says so (with what the battery
+monitor counted, when logged).
 
 The checks, and what each measures (name, subject, value, limit):
 
@@ -16,9 +37,9 @@ The checks, and what each measures (name, subject, value, limit):
               the plan's). Limit: `timing_tolerance_s` (1 s).
 - speed       per UAV: largest horizontal ground speed between mission start and arrival at
               the landing point. Limit V_max.
-- energy      per UAV: propulsion energy the vehicle integrated over the same span (the mission
-              period the planner budgets; take-off and the final descent are reported in the
-              detail only). Limit E_max.
+- energy      per UAV: propulsion energy over the same span (the mission period the planner
+              budgets; take-off and the final descent are reported in the detail only): the
+              vehicle's own (the mock's), else the plan's model at the flown speed. Limit E_max.
 - range       per auxiliary UAV: largest distance to UAV 1 at the slot boundaries w = 0..W
               (the plan's constraint is per slot). Limit R_max.
 - separation  smallest distance between any two UAVs at the slot boundaries. Limit
@@ -35,16 +56,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
 
 import numpy as np
 
-from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
-from mission.models import radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
+from gcs.records import EV_ARRIVED, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
+from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
+from mission.models import propulsion_power_w, radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
-from mission.geo import LocalFrame
-from sitl_mock.flight import EV_ARRIVED, EV_ITEM_REACHED, EV_LAND_START, EV_MISSION_START, EV_RELAY, EV_SCRIPT_MESSAGE, Frame
-from sitl_mock.log import FlightLog
+from mission.scenario import Propulsion
+
+
+class Frame(Protocol):
+    """The plan's local frame: WGS84 degrees -> x east, y north (m). A `to_local_m_array(lat,
+    lon) -> (K, 2)` method, when the frame has one, is used for whole tracks."""
+
+    def to_local_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]: ...
+
 
 #: Distances this close count as equal when tying an item to a boundary: above the wire rounding
 #: (about 1 cm), below the 0.2 m a slot that the exporter does not call hovering moves.
@@ -107,9 +136,8 @@ class FlownUav:
     """One UAV's flight in the plan's frame and mission time (0 = its mission start).
 
     t_s (K,), xy_m (K, 2), speed_mps (K,), energy_j (K,); arrivals: seq -> arrival time;
-    end_s: arrival at the landing point (None if never reached). From a flight log, the track
-    holds the samples and the exact vertices (mission start, arrivals, departures: see
-    `flown_from_log`)."""
+    end_s: arrival at the landing point (None if never reached). From a record, see
+    `flown_from_record`."""
 
     id: int
     t_s: np.ndarray
@@ -121,6 +149,12 @@ class FlownUav:
     wake_commands: tuple[WakeCommand, ...]
     end_s: float | None
     total_energy_j: float = float("nan")  # the whole logged flight, take-off and landing included
+    #: energy_j is the plan's model over the flown ground speed, not a logged propulsion energy
+    energy_from_model: bool = False
+    battery_energy_j: np.ndarray | None = None  # (K,) what the battery monitor counted, when logged
+    ended_at_s: float | None = None  # a cut log: where it ends (mission time)
+    #: sensor -> when the mission's wake-up item (DO_SEND_SCRIPT_MESSAGE) started, for real logs
+    wake_items_started: Mapping[int, float] = field(default_factory=dict)
 
     def position_at(self, t_s: np.ndarray | float) -> np.ndarray:
         """Interpolated positions at times t_s, shape (..., 2)."""
@@ -130,55 +164,13 @@ class FlownUav:
         return float(np.interp(t_s, self.t_s, self.energy_j))
 
 
-def wake_sensor(kind: str, params: tuple[float, ...]) -> int | None:
-    """The sensor a wake-up event addresses: DO_SEND_SCRIPT_MESSAGE id (param1) is the sensor
-    number; DO_SET_RELAY instance (param1) is sensor - 1 when its setting (param2) is "on"."""
-    if kind == EV_SCRIPT_MESSAGE and params:
-        return int(round(params[0]))
-    if kind == EV_RELAY and len(params) >= 2 and params[1] >= 0.5:
-        return int(round(params[0])) + 1
-    return None
-
-
-def flown_from_log(log: FlightLog, *, uav_id: int, frame: Frame, start_s: float | None = None) -> FlownUav:
-    """A flight log in mission time and the plan's frame (`frame` is the plan's local frame).
+def flown_from_log(log: Any, *, uav_id: int, frame: Frame, start_s: float | None = None) -> FlownUav:
+    """A mock vehicle's `sitl_mock.log.FlightLog` in mission time and the plan's frame (`frame` is
+    the plan's local frame), through its record.
 
     start_s: the simulated instant of the common mission start (t = 0), when the logs share a
     time base; by default the vehicle's own mission start (then its start delay is invisible)."""
-    if log.mission_start_s is None:
-        raise ValueError(f"uav {uav_id}: the flight log has no mission start")
-    own_start = log.mission_start_s
-    start = own_start if start_s is None else start_s
-    t, xy, speed, energy = _track(log, frame, own_start)
-    mission = log.mission_at(start)
-    arrivals: dict[int, float] = {}
-    for e in log.events:
-        if e.kind == EV_ARRIVED and e.seq is not None and e.t_s >= own_start and e.seq not in arrivals:
-            arrivals[e.seq] = e.t_s - start
-    wakes = []
-    for e in log.events:
-        sensor = wake_sensor(e.kind, e.params)
-        if sensor is not None and e.t_s >= own_start:
-            wakes.append(WakeCommand(sensor=sensor, t_s=e.t_s - start, uav=uav_id))
-    end_s = None
-    land = [it.seq for it in mission if it.command == MAV_CMD_NAV_LAND]
-    if land and land[0] in arrivals:
-        end_s = arrivals[land[0]]
-    else:
-        starts = [e.t_s - start for e in log.events if e.kind == EV_LAND_START and e.t_s >= own_start]
-        end_s = starts[0] if starts else None
-    return FlownUav(
-        id=uav_id,
-        t_s=t - start,
-        xy_m=xy,
-        speed_mps=speed,
-        energy_j=energy,
-        mission=mission,
-        arrivals=arrivals,
-        wake_commands=tuple(wakes),
-        end_s=end_s,
-        total_energy_j=float(log.energy_j[-1]) if log.energy_j.size else float("nan"),
-    )
+    return flown_from_record(record_from_flight_log(log, uav_id=uav_id, start_s=start_s), frame=frame)
 
 
 def _to_plan_m(frame: Frame, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
@@ -188,36 +180,137 @@ def _to_plan_m(frame: Frame, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.nda
     return np.array([frame.to_local_m(float(a), float(b)) for a, b in zip(lat_deg, lon_deg)], dtype=float).reshape(-1, 2)
 
 
-#: Events at which the vehicle is at a corner of its path, logged at their exact instant.
-_VERTICES = (EV_MISSION_START, EV_ARRIVED, EV_ITEM_REACHED)
+def model_energy_j(t_s: np.ndarray, speed_mps: np.ndarray, propulsion: Propulsion) -> np.ndarray:
+    """The plan's propulsion energy (eq. 14's power at the horizontal speed, trapezoids between
+    samples) from the first sample on, (K,). Speeds the log could not give (NaN) count as hover."""
+    p = propulsion_power_w(np.nan_to_num(np.asarray(speed_mps, float), nan=0.0), propulsion)
+    if t_s.size < 2:
+        return np.zeros(t_s.shape)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t_s))])
 
 
-def _track(log: FlightLog, frame: Frame, own_start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The flown track in the plan's frame: (t_s (K,), xy_m (K, 2), speed (K,), energy (K,)).
+def flown_from_record(
+    record: FlightRecord, *, frame: Frame, propulsion: Propulsion | None = None, radius_m: float = 1.0
+) -> FlownUav:
+    """A record in the plan's frame. Arrivals at the items as the module doc says; `propulsion`
+    (the plan's) gives the energy of a record without one (NaN without it)."""
+    t = np.asarray(record.t_s, float)
+    xy = _to_plan_m(frame, record.lat_deg, record.lon_deg)
+    mission = tuple(record.mission)
+    if record.propulsion_energy_j is not None:
+        energy, from_model = np.asarray(record.propulsion_energy_j, float), False
+    elif propulsion is not None:
+        energy, from_model = model_energy_j(t, record.ground_speed_mps, propulsion), True
+    else:
+        energy, from_model = np.full(t.shape, np.nan), True
+    arrivals = item_arrivals(record, mission, t, xy, frame, radius_m=radius_m)
+    wakes = tuple(
+        WakeCommand(sensor=e.sensor, t_s=e.t_s, uav=record.uav_id) for e in record.events if e.kind == EV_WAKE and e.sensor is not None and e.t_s >= 0.0
+    )
+    end_s = None
+    land = [it.seq for it in mission if it.command == MAV_CMD_NAV_LAND]
+    if land and land[0] in arrivals:
+        end_s = arrivals[land[0]]
+    else:
+        starts = [e.t_s for e in record.events if e.kind == EV_LAND_START and e.t_s >= 0.0]
+        end_s = starts[0] if starts else None
+    script = {it.seq: int(round(it.param1)) for it in mission if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE}
+    started: dict[int, float] = {}
+    for e in record.events:
+        if e.kind == EV_ITEM_STARTED and e.seq in script and script[e.seq] not in started and e.t_s >= 0.0:
+            started[script[e.seq]] = e.t_s
+    return FlownUav(
+        id=record.uav_id,
+        t_s=t,
+        xy_m=xy,
+        speed_mps=np.asarray(record.ground_speed_mps, float),
+        energy_j=energy,
+        mission=mission,
+        arrivals=arrivals,
+        wake_commands=wakes,
+        end_s=end_s,
+        total_energy_j=float(energy[-1]) if energy.size and not from_model else float("nan"),
+        energy_from_model=from_model,
+        battery_energy_j=record.battery_energy_j,
+        ended_at_s=record.ended_at_s,
+        wake_items_started=started,
+    )
 
-    The samples (every 0.1 s of simulated time, on the vehicle's tick grid, not the plan's
-    slots) plus the vertices: mission start, every arrival and departure, at their exact
-    times and places from the log's events. Interpolating samples alone cuts the corners where
-    the plan changes speed or stops at a slot boundary: a stop from 20 m/s between two samples
-    0.1 s apart reads up to 20 x 0.1 / 4 = 0.5 m off, on the boundary that range and
-    separation check. With the vertices the track is exact where speeds step (no acceleration
-    limit) and off by a t^2 / 8 between samples under a bounded one. Speed and energy at a
-    vertex are interpolated from the samples (they bound the speed check and the energy)."""
-    xy = _to_plan_m(frame, log.lat_deg, log.lon_deg)
-    ev = [e for e in log.events if e.kind in _VERTICES and e.t_s >= own_start]
-    if not ev or log.t_s.size == 0:
-        return log.t_s, xy, log.speed_mps, log.energy_j
-    # Event positions are in the vehicle's own frame (its home); the same geodesy as the
-    # vehicle's (sitl_mock.frame.local_frame) takes them to WGS84, then to the plan's frame.
-    own = LocalFrame(lat0_deg=log.home_lat_deg, lon0_deg=log.home_lon_deg)
-    ll = np.asarray(own.to_wgs84(np.array([[e.x_m, e.y_m] for e in ev], dtype=float)), dtype=float).reshape(-1, 2)
-    ev_t = np.array([e.t_s for e in ev], dtype=float)
-    t = np.concatenate([log.t_s, ev_t])
-    order = np.argsort(t, kind="stable")
-    merged_xy = np.concatenate([xy, _to_plan_m(frame, ll[:, 0], ll[:, 1])])[order]
-    speed = np.concatenate([log.speed_mps, np.interp(ev_t, log.t_s, log.speed_mps)])[order]
-    energy = np.concatenate([log.energy_j, np.interp(ev_t, log.t_s, log.energy_j)])[order]
-    return t[order], merged_xy, speed, energy
+
+def _hold_s(it: MissionItem) -> float:
+    hold = float(it.param1) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
+    return hold if math.isfinite(hold) and hold > 0 else 0.0
+
+
+def item_arrivals(record: FlightRecord, mission: Sequence[MissionItem], t_s: np.ndarray, xy_m: np.ndarray, frame: Frame, *, radius_m: float) -> dict[int, float]:
+    """seq -> arrival time at every positional item the UAV got to (module doc). Items are
+    searched in flight order, each from the previous arrival on."""
+    exact: dict[int, float] = {}
+    for e in record.events:
+        if e.kind == EV_ARRIVED and e.seq is not None and e.seq not in exact and e.t_s >= 0.0:
+            exact[e.seq] = e.t_s
+    if exact:
+        return exact
+    reached: dict[int, float] = {}
+    for e in record.events:
+        if e.kind == EV_REACHED and e.seq is not None and e.t_s >= 0.0:
+            reached.setdefault(e.seq, e.t_s)
+    items = [it for it in mission if it.seq > 0 and it.command in _POSITIONAL and not (it.x == 0 and it.y == 0)]
+    points = [np.asarray(frame.to_local_m(it.lat_deg, it.lon_deg), float) for it in items]
+    out: dict[int, float] = {}
+    after = 0.0
+    for k, it in enumerate(items):
+        prev = items[k - 1] if k > 0 else None
+        same_as_prev = prev is not None and float(np.linalg.norm(points[k] - points[k - 1])) <= _TIE_M
+        at: float | None = None
+        if k == 0 and t_s.size and float(np.linalg.norm(track_at_m(0.0, t_s, xy_m) - points[0])) <= radius_m:
+            at = 0.0  # the launch point, where t = 0 finds it
+        elif it.command == MAV_CMD_NAV_LAND:
+            # its MISSION_ITEM_REACHED is the touchdown: the landing point is reached with the
+            # waypoint over it, or else where the track comes by
+            if same_as_prev and prev is not None and prev.seq in out:
+                at = out[prev.seq] + _hold_s(prev)
+            else:
+                at = _closest_within(t_s, xy_m, points[k], radius_m, after)
+        elif it.seq in reached:
+            at = reached[it.seq] - _hold_s(it)  # sent when the item completes: after its hold
+        elif same_as_prev and prev is not None and prev.seq in out:
+            at = out[prev.seq] + _hold_s(prev)  # a hover split at a POP: where the hold before ends
+        else:
+            at = _closest_within(t_s, xy_m, points[k], radius_m, after)
+        if at is not None:
+            out[it.seq] = at
+            after = max(after, at)
+    return out
+
+
+def first_within_s(f: FlownUav, point_m: np.ndarray, radius_m: float, after_s: float = 0.0) -> float | None:
+    """The first time from after_s on that the UAV was within radius_m of point_m (interpolated
+    between the samples around the entry), None if never: where a jerk-limited stop crawls its
+    last metre, this comes a second or two before the autopilot calls the point reached."""
+    d = np.linalg.norm(f.xy_m - np.asarray(point_m, float), axis=1)
+    idx = np.flatnonzero((d <= radius_m) & (f.t_s >= after_s))
+    if not idx.size:
+        return None
+    k = int(idx[0])
+    if k == 0 or f.t_s[k - 1] < after_s or d[k - 1] == d[k]:
+        return float(f.t_s[k])
+    frac = (d[k - 1] - radius_m) / (d[k - 1] - d[k])
+    return float(f.t_s[k - 1] + frac * (f.t_s[k] - f.t_s[k - 1]))
+
+
+def _closest_within(t_s: np.ndarray, xy_m: np.ndarray, point: np.ndarray, radius_m: float, after_s: float) -> float | None:
+    """The time of the closest approach to point in the first pass within radius_m from after_s
+    on, None if the track never comes that close."""
+    d = np.linalg.norm(xy_m - point, axis=1)
+    inside = (d <= radius_m) & (t_s >= after_s)
+    idx = np.flatnonzero(inside)
+    if not idx.size:
+        return None
+    lo = hi = int(idx[0])
+    while hi + 1 < d.size and inside[hi + 1]:
+        hi += 1
+    return float(t_s[lo + int(np.argmin(d[lo : hi + 1]))])
 
 
 # --- tying mission items to the plan ------------------------------------------------------
@@ -318,19 +411,24 @@ def _lower(name: str, subject: str, value: float | None, limit: float, unit: str
 
 def validate(
     plan: Plan,
-    flown: Sequence[FlownUav],
+    flown: Sequence[FlightRecord | FlownUav],
     *,
     frame: Frame,
     windows: Sequence[WakeWindow] | None = None,
     options: Options = Options(),
 ) -> list[Check]:
-    """Every check of the replay. `flown` has one entry per plan UAV (matched by id); `frame` is
-    the plan's local frame (to place mission items); `windows` is the authoritative wake schedule
-    (wakeup.csv), the plan's own when None."""
+    """Every check of the replay. `flown` has one record per plan UAV (matched by id; a
+    `FlownUav` is a record already in the plan's frame); `frame` is the plan's local frame (to
+    place mission items); `windows` is the authoritative wake schedule (wakeup.csv), the plan's
+    own when None."""
     sc = plan.scenario
     tau = plan.slot_s
     times = plan.times_s()  # (W + 1,)
-    by_id = {f.id: f for f in flown}
+    projected = [
+        f if isinstance(f, FlownUav) else flown_from_record(f, frame=frame, propulsion=sc.propulsion, radius_m=options.match_radius_m)
+        for f in flown
+    ]
+    by_id = {f.id: f for f in projected}
     missing = [u.id for u in plan.uavs if u.id not in by_id]
     if missing:
         raise ValueError(f"no flight for uav {', '.join(map(str, missing))}")
@@ -364,7 +462,13 @@ def validate(
         # The largest error measured; an item that sits on no planned point, or was never reached,
         # fails the check whatever the others measured (the mission is not the plan's).
         value: float | None = abs(worst[0]) if errs else None
-        detail = "; ".join(problems[:3] + ([worst[1]] if worst[1] else []))
+        notes = [] if f.ended_at_s is None else [f"the log ends at t = {f.ended_at_s:.1f} s"]
+        if f.end_s is not None:
+            late = f.end_s - float(times[-1])
+            near = first_within_s(f, u.positions_m[-1], options.match_radius_m)
+            within = "" if near is None else f" (within {options.match_radius_m:g} m from t = {near:.2f} s)"
+            notes.append(f"at its landing point at t = {f.end_s:.2f} s, {abs(late):.2f} s {'late' if late >= 0 else 'early'}{within}")
+        detail = "; ".join(problems[:3] + ([worst[1]] if worst[1] else []) + notes)
         if not matches:
             detail = "no positional mission items"
         check = _upper("timing", f"uav {u.id}", value, options.timing_tolerance_s, "s", detail)
@@ -397,6 +501,12 @@ def validate(
         checks.append(_upper("speed", f"uav {u.id}", top, sc.uavs.max_speed_mps, "m/s", f"at t = {at:.1f} s", slack=options.speed_slack_mps))
         used = f.energy_at(end) - f.energy_at(0.0)
         note = "" if f.end_s is not None else "never reached its landing point; "
+        if f.energy_from_model:
+            note += "no propulsion energy in the log: the plan's power model at the flown ground speed; "
+        tail = f"whole logged flight {f.total_energy_j:.0f} J" if math.isfinite(f.total_energy_j) else ""
+        if f.battery_energy_j is not None and f.t_s.size:
+            battery = float(np.interp(end, f.t_s, f.battery_energy_j) - np.interp(0.0, f.t_s, f.battery_energy_j))
+            tail = "; ".join(x for x in (tail, f"battery monitor {battery:.0f} J over the same period") if x)
         checks.append(
             _upper(
                 "energy",
@@ -404,7 +514,7 @@ def validate(
                 used,
                 sc.uavs.energy_budget_j,
                 "J",
-                f"{note}mission period 0-{end:.1f} s; planned {u.energy_j:.0f} J; whole logged flight {f.total_energy_j:.0f} J",
+                f"{note}mission period 0-{end:.1f} s; planned {u.energy_j:.0f} J" + (f"; {tail}" if tail else ""),
             )
         )
 
@@ -459,7 +569,9 @@ def validate(
         cands = [(abs(c.t_s - win.start_s), k) for k, c in enumerate(commands) if c.sensor == win.sensor and k not in used_cmd]
         subject = f"sensor {win.sensor} at {win.start_s:g} s"
         if not cands:
-            checks.append(_upper("wake-up", subject, None, options.wakeup_tolerance_s, "s", "no wake-up command for this window"))
+            ran = [f"uav {f.id}'s wake-up item started at t = {f.wake_items_started[win.sensor]:.2f} s, no wake-up reported"
+                   for f in uavs if win.sensor in f.wake_items_started]
+            checks.append(_upper("wake-up", subject, None, options.wakeup_tolerance_s, "s", "; ".join(["no wake-up command for this window", *ran])))
             continue
         err, k = min(cands)
         used_cmd.add(k)
@@ -511,3 +623,30 @@ def validate(
 
 def failed(checks: Sequence[Check]) -> list[Check]:
     return [c for c in checks if not c.passed]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanFrame:
+    """`mission.geo.LocalFrame` at the plan's home behind this module's `Frame` (scalar and
+    whole-track conversions)."""
+
+    lat0_deg: float
+    lon0_deg: float
+
+    @classmethod
+    def of(cls, plan: Plan) -> PlanFrame:
+        home = plan.scenario.area.home
+        return cls(lat0_deg=float(home.lat_deg), lon0_deg=float(home.lon_deg))
+
+    def _frame(self) -> Any:
+        from mission.geo import LocalFrame
+
+        return LocalFrame(lat0_deg=self.lat0_deg, lon0_deg=self.lon0_deg)
+
+    def to_local_m(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        xy = self._frame().to_local([lat_deg, lon_deg])
+        return float(xy[0]), float(xy[1])
+
+    def to_local_m_array(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
+        ll = np.stack([np.asarray(lat_deg, float), np.asarray(lon_deg, float)], axis=-1)
+        return np.asarray(self._frame().to_local(ll), dtype=float).reshape(-1, 2)

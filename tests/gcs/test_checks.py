@@ -1,4 +1,4 @@
-"""validate: a hand-made plan and flights that pass, and one broken flight per limit."""
+"""gcs.checks: a hand-made plan and flights that pass, and one broken flight per limit."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from gcs.checks import Check, FlownUav, Options, WakeCommand, failed, match_waypoints, validate
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem, deg_to_e7
 from mission.models import propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_crlb_m2, worst_case_rates_bps
 from mission.plan import Plan, Pop, SensorPlan, UavPlan
 from mission.scenario import default_scenario
 from sitl_mock.frame import FlatFrame
-from sitl_mock.validate import Check, FlownUav, Options, WakeCommand, failed, match_waypoints, validate
 
 W = 20
 SCEN = default_scenario().with_values(
@@ -255,11 +255,11 @@ def test_the_flown_track_has_its_exact_corners_not_only_the_10_hz_samples(tmp_pa
     # 20 m/s east for 101 m, no acceleration limit, then a 3 s loiter: the stop is at t = 5.05 s,
     # between the samples at 5.0 s (x = 100 m) and 5.1 s (x = 101 m), which alone read 100.5 m
     # there. The log's arrival and departure events put the corners at their exact times.
+    from gcs.checks import flown_from_log
     from mission.items import MAV_CMD_DO_CHANGE_SPEED
     from sitl_mock.flight import FlightModel, FlightParams
     from sitl_mock.frame import GeoFrame, local_frame
     from sitl_mock.log import FlightLogWriter, read_flight_log
-    from sitl_mock.validate import flown_from_log
 
     lat0, lon0 = HOME.lat_deg, HOME.lon_deg
     vehicle = local_frame(lat0, lon0)
