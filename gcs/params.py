@@ -23,6 +23,11 @@ than the vehicle reported is a ValidationFailed (exit 1).
 as gcs.transfer sends it, the same TransferOptions), all vehicles in one select loop. It is a
 phase of its own, before gcs.transfer.run_jobs uploads the missions: parameters must be confirmed
 before a mission goes up, so nothing is lost by not interleaving the two.
+
+`set_parameters` (the `gcs upload --params [--reboot]` step) runs in up to three passes, because
+SCR_ENABLE takes effect only at boot and the wake-up script's WSN_* parameters exist only once
+the script runs: everything but the script's parameters; a reboot (gcs.reboot) of the vehicles
+whose SCR_ENABLE changed, with --reboot; then the script's parameters.
 """
 
 from __future__ import annotations
@@ -32,14 +37,16 @@ import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import Link
+from gcs.reboot import REBOOT_PARAMS, RebootJob, run_reboot_jobs
 from gcs.transfer import TransferOptions, VehicleTask, drive
+from mission.ardupilot import SCRIPT_NAME, is_script_param
 from mission.errors import PlanFileError, PlannerError, RemoteProtocolError, TransferTimeout, ValidationFailed
 from mission.export.params import parse_parm
 from mission.protocol import RttEstimator, TransferConfig
@@ -207,7 +214,10 @@ class ParamClient:
         if p.phase == "read":
             p.param_type, p.old_value = param_type, value
             return [self._enter(p, "set", now_s)]
-        if param_type != p.param_type:
+        # ArduCopter 4.7 (SITL, measured) answers some PARAM_SETs with a REAL32 echo although the
+        # parameter reads back as another type (SCR_ENABLE: read as INT8, echoed as REAL32), so
+        # a REAL32 echo confirms the value; any other change of type is not an echo of ours.
+        if param_type != p.param_type and param_type != mavlink.MAV_PARAM_TYPE_REAL32:
             return self._fail(ValidationFailed(f"{name}: PARAM_VALUE echo is type {param_type}, the vehicle reported type {p.param_type}"))
         p.last_echo = value
         if same_on_wire(value, p.value):
@@ -232,6 +242,8 @@ class ParamClient:
                 continue
             if p.sends > self.config.retries:
                 what = "PARAM_REQUEST_READ (unknown to the vehicle?)" if p.phase == "read" else "PARAM_SET"
+                if p.phase == "read" and is_script_param(p.name):
+                    what += f" ({SCRIPT_NAME} declares it: is the script in the vehicle's scripts/ folder, and was SCR_ENABLE 1 at boot?)"
                 return self._fail(TransferTimeout(f"{p.name}: no PARAM_VALUE after {p.sends} x {what}{self._vehicle_says(p.name)}"))
             out.append(self._send(p, now_s))
         return out
@@ -321,9 +333,15 @@ class _Task(VehicleTask):
             self.finish(error, now_s)
 
 
-def run_param_jobs(jobs: Sequence[ParamJob], options: TransferOptions = TransferOptions(), *, report: ParamReport = _no_report) -> list[ParamOutcome]:
-    """Set and confirm every job's parameters, all vehicles at once; one ParamOutcome per job."""
-    links: list[Link] = []
+def run_param_jobs(jobs: Sequence[ParamJob], options: TransferOptions = TransferOptions(), *, report: ParamReport = _no_report, links: Sequence[Link] | None = None) -> list[ParamOutcome]:
+    """Set and confirm every job's parameters, all vehicles at once; one ParamOutcome per job.
+    `links`: run on these open links (one per job, left open) instead of opening new ones."""
+    if links is not None:
+        now = time.monotonic()
+        shared = [_Task(job, link, options, report, now) for job, link in zip(jobs, links, strict=True)]
+        drive(shared)
+        return [t.outcome for t in shared if t.outcome is not None]
+    links = []
     try:
         for job in jobs:
             links.append(Link(job.url, source_system=options.source_system, source_component=options.source_component, signing_key=options.signing_key))
@@ -362,21 +380,95 @@ def param_jobs(path: Path, missions: Sequence[tuple[str, Path]], urls: Sequence[
     return jobs
 
 
-def set_parameters(jobs: Sequence[ParamJob], options: TransferOptions, *, quiet: bool, command: str = "upload") -> tuple[int, set[str]]:
+def set_parameters(
+    jobs: Sequence[ParamJob], options: TransferOptions, *, quiet: bool, command: str = "upload", reboot: bool = False
+) -> tuple[int, set[str]]:
     """Run the parameter step: progress on stderr, one result line per vehicle on stdout, one
     error line per failure on stderr. Returns the first failure's exit status (0 if none) and the
-    labels of the vehicles that failed (their missions must not go up)."""
+    labels of the vehicles that failed (their missions must not go up).
+
+    A parameter ArduPilot reads only at boot (gcs.reboot.REBOOT_PARAMS: SCR_ENABLE) that changed
+    is said on stderr; with `reboot` the vehicle is then rebooted and waited for (out of
+    MAV_STATE_BOOT). A file that sets SCR_ENABLE has its script parameters (WSN_*, which exist only
+    once the script runs) set after that: at once when SCR_ENABLE was already as asked, after the
+    reboot otherwise, and without `reboot` not at all (named on stderr: the next run sets them)."""
 
     def progress(label: str, name: str, old: float, new: float) -> None:
         if not quiet:
             print(f"gcs {command}: {label}: {name} = {new:g} (was {old:g})", file=sys.stderr, flush=True)
 
     status, failed = 0, set()
-    for o in run_param_jobs(jobs, options, report=progress):
-        if o.error is None:
-            print(f"{o.job.label} {o.job.url}: set and verified {len(o.results)} parameters in {o.transfer_s:.2f} s, {o.retries} retries")
-        else:
-            print(f"gcs {command}: error: {o.job.label} ({o.job.url}): {o.error}", file=sys.stderr)
-            failed.add(o.job.label)
-            status = status or o.error.exit_status
+
+    def fail(job: ParamJob, error: PlannerError) -> None:
+        nonlocal status
+        print(f"gcs {command}: error: {job.label} ({job.url}): {error}", file=sys.stderr)
+        failed.add(job.label)
+        status = status or error.exit_status
+
+    # Per vehicle: the parameters of the first pass, and the script's, held back while they may not exist yet.
+    later: dict[str, tuple[tuple[str, float], ...]] = {}
+    first: list[ParamJob] = []
+    for job in jobs:
+        held = tuple((n, v) for n, v in job.params if is_script_param(n)) if any(n in REBOOT_PARAMS for n, _ in job.params) else ()
+        later[job.label] = held
+        first.append(replace(job, params=tuple(p for p in job.params if p not in held)))
+    done: dict[str, list[ParamOutcome]] = {job.label: [] for job in jobs}
+    for o in run_param_jobs([j for j in first if j.params], options, report=progress):
+        done[o.job.label].append(o)
+        if o.error is not None:
+            fail(o.job, o.error)
+
+    to_reboot: list[ParamJob] = []
+    rebooted: dict[str, float] = {}
+    skipped: dict[str, int] = {}
+    for job in jobs:
+        if job.label in failed:
+            continue
+        changed = [r.name for o in done[job.label] for r in o.results if r.name in REBOOT_PARAMS and not same_on_wire(r.old_value, r.value)]
+        if not changed:
+            continue
+        names = ", ".join(changed)
+        if reboot:
+            to_reboot.append(job)
+            print(f"gcs {command}: {job.label}: {names} changed: takes effect after a reboot; rebooting", file=sys.stderr, flush=True)
+            continue
+        print(f"gcs {command}: {job.label}: {names} changed: takes effect only after a reboot (reboot the vehicle, or use --reboot)", file=sys.stderr)
+        if later[job.label]:
+            print(
+                f"gcs {command}: {job.label}: not set, as they exist only once the script runs after that reboot: "
+                f"{', '.join(n for n, _ in later[job.label])}",
+                file=sys.stderr,
+            )
+            skipped[job.label] = len(later[job.label])
+            later[job.label] = ()
+    if to_reboot:
+        reboot_jobs = [RebootJob(label=j.label, url=j.url, target_system=j.target_system) for j in to_reboot]
+        for job, r in zip(to_reboot, run_reboot_jobs(reboot_jobs, options)):
+            if r.error is not None:
+                fail(job, r.error)
+                continue
+            rebooted[job.label] = r.down_s
+            if not quiet:
+                print(f"gcs {command}: {job.label}: rebooted, out of MAV_STATE_BOOT {r.down_s:.1f} s after the ACK", file=sys.stderr, flush=True)
+
+    second = [replace(j, params=later[j.label]) for j in jobs if j.label not in failed and later[j.label]]
+    for o in run_param_jobs(second, options, report=progress) if second else []:
+        done[o.job.label].append(o)
+        if o.error is not None:
+            fail(o.job, o.error)
+
+    for job in jobs:
+        if job.label in failed:
+            continue
+        outcomes = done[job.label]
+        count = sum(len(o.results) for o in outcomes)
+        line = (
+            f"{job.label} {job.url}: set and verified {count} parameters in {sum(o.transfer_s for o in outcomes):.2f} s, "
+            f"{sum(o.retries for o in outcomes)} retries"
+        )
+        if job.label in rebooted:
+            line += f", rebooted ({rebooted[job.label]:.1f} s)"
+        if job.label in skipped:
+            line += f"; {skipped[job.label]} left until the vehicle reboots"
+        print(line)
     return status, failed

@@ -3,13 +3,20 @@ with the autopilot of `sitl_mock.commands` plugged into its hooks, and the fligh
 
     sitl-mock ... [--speedup 50] [--log flight.jsonl] [--home LAT,LON,ALT]
                   [--accel-mps2 2.5] [--wpnav-speed-mps 10] [--propulsion NAME=VALUE ...]
-                  [--leg-model as-written|arducopter]
+                  [--leg-model as-written|arducopter] [--scripts DIR] [--param NAME=VALUE ...]
 
 `--home` is where the vehicle boots (SITL's --home, heading omitted): its home and the origin
 of its own local frame. The flight log is written as the vehicle flies and closed on exit.
 `--leg-model arducopter` flies like ArduCopter SITL (sitl_mock.arducopter: jerk, lean-limited
 top speed, short legs slow); the default `as-written` flies the mission's speeds with a bounded
-acceleration.
+acceleration. An accepted mission is stored, flown and read back as ArduCopter keeps it
+(mission.readback.ardupilot_readback: its home as item 0, frame 0 for commands without a
+position, whole seconds and centimetres, ...), not echoed byte for byte.
+
+`--scripts DIR` is the vehicle's scripts folder (SITL's working folder scripts/, an SD card's
+APM/scripts/): at every boot with SCR_ENABLE 1 its `*.lua` run under sitl_mock.scripting, read
+afresh, as ArduPilot loads them. `--param NAME=VALUE` is a value the vehicle has saved when it
+boots (SCR_ENABLE=1 for scripting from the start).
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -31,7 +39,8 @@ from sitl_mock.arducopter import ArduCopterLegModel
 from sitl_mock.flight import FlightParams, LegModel
 from sitl_mock.frame import local_frame
 from sitl_mock.log import IDLE_SAMPLE_S, FlightLogWriter
-from sitl_mock.params import PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
+from sitl_mock.params import ARDUCOPTER_PARAMS, PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
+from sitl_mock.scripting import ScriptHost
 from sitl_mock.vehicle import Vehicle, VehicleConfig
 
 #: ArduPilot SITL's default location (docs/design.md, Conventions).
@@ -51,9 +60,12 @@ class Copter(Vehicle):
         log_path: str | Path | None = None,
         clock_origin_s: float | None = None,
         leg_model: LegModel | None = None,
+        scripts_dir: str | Path | None = None,
+        boot_params: dict[str, float] | None = None,
         **kw: Any,
     ) -> None:
         super().__init__(config, **kw)
+        self.scripts_dir = None if scripts_dir is None else Path(scripts_dir)
         # Stored, flown and read back as ArduCopter keeps a mission (its home as item 0, frame
         # 0 for commands without a position, ...): a GCS that only passes against an echo fails here.
         self.mission.keep = lambda items: ardupilot_readback(items, home=home)
@@ -73,9 +85,18 @@ class Copter(Vehicle):
             leg_model=leg_model,
         )
         # ArduPilot-like parameters (sitl_mock.params); what a GCS sets reaches the flight at once.
-        self.parameters = ParamStore(sysid=config.sysid, compid=config.compid, initial=initial_values(params))
+        self.parameters = ParamStore(sysid=config.sysid, compid=config.compid, initial={**initial_values(params), **(boot_params or {})})
         self.parameters.on_change = lambda name, value: configure_flight(self.autopilot.flight, self.parameters)
         configure_flight(self.autopilot.flight, self.parameters)
+        self._boot_scripts()
+
+    def _boot_scripts(self) -> None:
+        # A new boot: the scripts of the last one are gone, with their queue and outputs.
+        self.autopilot.scripts = None
+        if self.parameters.scripting and self.scripts_dir is not None:
+            host = ScriptHost(self.parameters, now_ms=self.autopilot.sim_ms)
+            host.load_folder(self.scripts_dir)
+            self.autopilot.scripts = host
 
     def _sync(self) -> None:
         # The communication layer reports these in HEARTBEAT and in mission downloads.
@@ -90,6 +111,9 @@ class Copter(Vehicle):
             return
         for reply in self.autopilot.handle_message(msg, now_s):
             self.send(reply)
+        if self.autopilot.reboot_requested:
+            self.autopilot.reboot_requested = False
+            self.reboot(now_s)  # after the ACK went out, as ArduPilot acknowledges first
         self._sync()
 
     def step(self, now_s: float) -> None:
@@ -101,6 +125,12 @@ class Copter(Vehicle):
         if mission_type == MISSION_TYPE_MISSION:
             self.autopilot.mission_accepted(items, now_s)
             self._sync()
+
+    def rebooted(self, now_s: float) -> None:
+        self.autopilot.rebooted()
+        self.parameters.reboot()
+        self._boot_scripts()
+        self._sync()
 
     def close(self) -> None:
         self.autopilot.close(self.clock())
@@ -167,22 +197,65 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         help=f"energy model constant ({', '.join(_PROPULSION_FIELDS)}; default: the paper scenario's)",
     )
+    v = parser.add_argument_group("onboard")
+    v.add_argument(
+        "--scripts",
+        metavar="DIR",
+        help="the vehicle's scripts folder (SITL's scripts/): its *.lua run as ArduPilot's Lua scripting at a boot with SCR_ENABLE 1",
+    )
+    v.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"a parameter as saved on the vehicle when it boots, e.g. SCR_ENABLE=1 ({', '.join(s.name for s in ARDUCOPTER_PARAMS)})",
+    )
+
+
+def _name_value(option: str, text: str, names: Sequence[str]) -> tuple[str, float]:
+    """NAME=VALUE of a repeatable option, NAME one of names; ScenarioError naming the option."""
+    name, sep, value = text.partition("=")
+    if not sep or name not in names:
+        raise ScenarioError(f"{option} {text!r}: expected NAME=VALUE with NAME one of {', '.join(names)}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise ScenarioError(f"{option} {text!r}: {value!r} is not a number") from None
 
 
 def flight_params(args: argparse.Namespace) -> FlightParams:
     prop = {f: getattr(default_scenario().propulsion, f) for f in _PROPULSION_FIELDS}
     for text in args.propulsion:
-        name, sep, value = text.partition("=")
-        if not sep or name not in prop:
-            raise ScenarioError(f"--propulsion {text!r}: expected NAME=VALUE with NAME one of {', '.join(_PROPULSION_FIELDS)}")
-        try:
-            prop[name] = float(value)
-        except ValueError:
-            raise ScenarioError(f"--propulsion {text!r}: {value!r} is not a number") from None
+        name, value = _name_value("--propulsion", text, _PROPULSION_FIELDS)
+        prop[name] = value
     try:
         return FlightParams(accel_mps2=args.accel_mps2, default_speed_mps=args.wpnav_speed_mps, propulsion=Propulsion(**prop))
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
+
+
+def boot_params(texts: list[str]) -> dict[str, float]:
+    """--param NAME=VALUE options as values; ScenarioError for a name the vehicle does not have
+    or a value it would refuse from a GCS."""
+    store = ParamStore(sysid=1, compid=1)
+    out: dict[str, float] = {}
+    for text in texts:
+        name, number = _name_value("--param", text, store.names)
+        why = store.check(name, number, store.specs[name].param_type) if math.isfinite(number) else "not a finite number"
+        if why is not None:
+            raise ScenarioError(f"--param {text!r}: {why}")
+        out[name] = number
+    return out
+
+
+def scripts_dir(text: str | None) -> Path | None:
+    """--scripts DIR, which must be a folder; ScenarioError otherwise."""
+    if text is None:
+        return None
+    path = Path(text)
+    if not path.is_dir():
+        raise ScenarioError(f"--scripts {text!r}: no such folder (the vehicle's scripts folder, e.g. the scripts/ gcs export writes)")
+    return path
 
 
 #: --leg-model choices. None is FlightModel's own default (AsWrittenLegModel).
@@ -218,6 +291,8 @@ def copter_from_args(args: argparse.Namespace) -> Copter:
         log_path=args.log,
         clock_origin_s=args.clock_origin,
         leg_model=leg_model(args),
+        scripts_dir=scripts_dir(args.scripts),
+        boot_params=boot_params(args.param),
     )
 
 

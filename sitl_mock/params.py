@@ -17,6 +17,14 @@ Protocol (mavlink.io parameter protocol, as ArduPilot implements it):
   sends the parameter's type; anything else is a GCS bug); a non-whole value for an integer
   parameter or one outside its type; and, for the parameters this project sets, a value outside
   the documented range (stricter than ArduPilot, which clamps at use: a GCS should hear about it).
+- Script parameters (the WSN_* of `mission/ardupilot/wsn_wakeup.lua`) exist once a running script
+  declares them (`add_table`, `add_param`: the `param` binding of sitl_mock.scripting), so only
+  after a boot with SCR_ENABLE 1 and the script in the vehicle's scripts folder, as on ArduPilot:
+  until then they are unknown (no answer, not listed), and every boot forgets them until a script
+  declares them again. They are floats with no range, at the value saved for them (every
+  PARAM_SET, and `initial`) or else the script's default. SCR_ENABLE itself takes effect at the
+  next boot (`ParamStore.reboot`, on MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN). Values survive a reboot
+  (ArduPilot saves every PARAM_SET).
 
 Flight (`ParamLegModel`, `configure_flight`): once the GCS has set them, WPNAV_ACCEL is the
 flight's acceleration (the leg model's and the braking's), WPNAV_JERK the jerk of a leg model
@@ -76,6 +84,7 @@ ARDUCOPTER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(name="ANGLE_MAX", param_type=INT16, default=3000, minimum=1000, maximum=8000),
     ParamSpec(name="FORMAT_VERSION", param_type=INT16, default=120, read_only=True),
     ParamSpec(name="LAND_SPEED", param_type=INT16, default=50, minimum=30, maximum=200),
+    ParamSpec(name="SCR_ENABLE", param_type=INT8, default=0, minimum=0, maximum=1),
     ParamSpec(name="SYSID_MYGCS", param_type=INT16, default=255),
     ParamSpec(name="WPNAV_ACCEL", param_type=REAL32, default=250.0, minimum=50.0, maximum=500.0),
     ParamSpec(name="WPNAV_JERK", param_type=REAL32, default=1.0, minimum=1.0, maximum=20.0),
@@ -84,6 +93,18 @@ ARDUCOPTER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(name="WPNAV_SPEED_DN", param_type=REAL32, default=150.0, minimum=10.0, maximum=500.0),
     ParamSpec(name="WPNAV_SPEED_UP", param_type=REAL32, default=250.0, minimum=10.0, maximum=1000.0),
 )
+
+#: AP_MAX_NAME_SIZE: the longest parameter name.
+PARAM_NAME_LEN = 16
+
+
+@dataclass(kw_only=True)
+class ScriptTable:
+    """A table of script parameters (`param:add_table`): what was declared, by 1-based index."""
+
+    prefix: str
+    size: int
+    params: dict[int, ParamSpec]
 
 
 def float32(value: float) -> float:
@@ -100,19 +121,87 @@ def _name(raw: Any) -> str:
 
 class ParamStore:
     """Parameters of one vehicle. `sysid`/`compid` select the messages addressed to it; `initial`
-    overrides defaults without counting as set by a GCS (the flight ignores those)."""
+    overrides defaults without counting as set by a GCS (the flight ignores those): a vehicle
+    that booted with SCR_ENABLE 1, say. A name `specs` does not have is a value saved for a
+    script parameter, taken when a script declares it. `scripting` is SCR_ENABLE at the last boot."""
 
-    def __init__(self, *, sysid: int, compid: int, specs: Sequence[ParamSpec] = ARDUCOPTER_PARAMS, initial: dict[str, float] | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        sysid: int,
+        compid: int,
+        specs: Sequence[ParamSpec] = ARDUCOPTER_PARAMS,
+        initial: dict[str, float] | None = None,
+    ) -> None:
         self.sysid = sysid
         self.compid = compid
-        self.specs = {s.name: s for s in sorted(specs, key=lambda s: s.name)}
-        self.names = tuple(self.specs)
-        self.values = {s.name: self._stored(s, s.default) for s in self.specs.values()}
+        self._firmware = {s.name: s for s in sorted(specs, key=lambda s: s.name)}
+        self.values = {s.name: self._stored(s, s.default) for s in self._firmware.values()}
+        self._saved: dict[str, float] = {}  # script parameters' values, kept across boots
         for name, value in (initial or {}).items():
-            self.values[name] = self._stored(self.specs[name], value)
+            if name in self._firmware:
+                self.values[name] = self._stored(self._firmware[name], value)
+            else:
+                self._saved[name] = float32(value)
+        self.reboot()
         self.set_by_gcs: set[str] = set()
         self.on_change: Callable[[str, float], None] | None = None
         self.rejected = 0
+
+    def reboot(self) -> None:
+        """What a boot does to the table: scripts will run if SCR_ENABLE is 1, and no script
+        has declared anything yet."""
+        self.scripting = self.values.get("SCR_ENABLE", 0.0) >= 1.0
+        for name in set(self.values) - set(self._firmware):
+            del self.values[name]
+        self.tables: dict[int, ScriptTable] = {}
+        self._index()
+
+    def _index(self) -> None:
+        self.specs = {**self._firmware}
+        for table in self.tables.values():
+            self.specs.update((spec.name, spec) for spec in table.params.values())
+        self.specs = dict(sorted(self.specs.items()))
+        self.names = tuple(self.specs)
+
+    # --- what scripts declare (sitl_mock.scripting's `param` binding) ---------------------
+
+    def add_table(self, key: int, prefix: str, n: int) -> bool:
+        """`param:add_table`: False when the key is held with another prefix, or the prefix by
+        another key (the key is the table's identity in storage)."""
+        held = self.tables.get(key)
+        if held is not None:
+            if held.prefix != prefix:
+                return False
+            held.size = max(held.size, n)
+            return True
+        if any(t.prefix == prefix for t in self.tables.values()):
+            return False
+        self.tables[key] = ScriptTable(prefix=prefix, size=n, params={})
+        return True
+
+    def add_param(self, key: int, index: int, name: str, default: float) -> bool:
+        """`param:add_param`: the parameter prefix + name exists from now on, at its saved value
+        or else `default`. False without the table, with index outside it or holding another
+        name, or a name the firmware has; ValueError for a name longer than PARAM_NAME_LEN."""
+        table = self.tables.get(key)
+        if table is None or not 1 <= index <= table.size:
+            return False
+        full = table.prefix + name
+        if len(full) > PARAM_NAME_LEN:
+            raise ValueError(f"parameter name too long: {full}")
+        held = table.params.get(index)
+        elsewhere = any(p.name == full for k, t in self.tables.items() for i, p in t.params.items() if (k, i) != (key, index))
+        if full in self._firmware or elsewhere or (held is not None and held.name != full):
+            return False
+        table.params[index] = ParamSpec(name=full, param_type=REAL32, default=float32(default))
+        self.values[full] = self._saved.get(full, float32(default))
+        self._index()
+        return True
+
+    def get(self, name: str) -> float | None:
+        """`param:get`: the value of a parameter that exists now, else None."""
+        return self.values.get(name) if name in self.specs else None
 
     # --- values ---------------------------------------------------------------------------
 
@@ -142,6 +231,8 @@ class ParamStore:
             self.rejected += 1
             return why
         self.values[name] = self._stored(self.specs[name], value)
+        if name not in self._firmware:
+            self._saved[name] = self.values[name]
         self.set_by_gcs.add(name)
         if self.on_change is not None:
             self.on_change(name, self.values[name])
@@ -175,12 +266,14 @@ class ParamStore:
 
     # --- messages -------------------------------------------------------------------------
 
-    def value_message(self, name: str) -> Message:
+    def value_message(self, name: str, *, echo: bool = False) -> Message:
+        """PARAM_VALUE of `name`; `echo`: the answer to a PARAM_SET, in the parameter's own type,
+        except for those ArduCopter echoes as REAL32 (REAL32_ECHO, measured on 4.7 SITL)."""
         spec = self.specs[name]
         return mavlink.MAVLink_param_value_message(
             param_id=name.encode("ascii"),
             param_value=float(self.values[name]),
-            param_type=spec.param_type,
+            param_type=mavlink.MAV_PARAM_TYPE_REAL32 if echo and name in REAL32_ECHO else spec.param_type,
             param_count=len(self.names),
             param_index=self.names.index(name),
         )
@@ -200,16 +293,22 @@ class ParamStore:
             if index >= 0:
                 return [self.value_message(self.names[index])] if index < len(self.names) else []
             name = _name(msg.param_id)
-            return [self.value_message(name)] if name in self.specs else []
+            return [self.value_message(name)] if name in self.names else []
         name = _name(msg.param_id)
         value = float(msg.param_value)
-        if name not in self.specs or not math.isfinite(value):
+        if name not in self.names or not math.isfinite(value):
             return []
         why = self.set(name, value, int(msg.param_type))
         if why is None:
-            return [self.value_message(name)]
+            return [self.value_message(name, echo=True)]
         text = f"Param denied: {why}"[:50]  # STATUSTEXT carries 50 characters
-        return [mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode("ascii", "replace")), self.value_message(name)]
+        return [mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode("ascii", "replace")), self.value_message(name, echo=True)]
+
+
+#: Parameters whose PARAM_SET ArduCopter 4.7 SITL answers with a REAL32 PARAM_VALUE although
+#: they read back as another type (SCR_ENABLE: INT8 on read, REAL32 in the echo); ANGLE_MAX,
+#: WPNAV_* and the others keep their own type. A GCS that refuses the echo fails on a real vehicle.
+REAL32_ECHO = frozenset({"SCR_ENABLE"})
 
 
 # --- the flight -----------------------------------------------------------------------------

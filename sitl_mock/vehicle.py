@@ -14,6 +14,9 @@ Flight and command handling plug in through three hooks, for a subclass (sitl_mo
   (not once per datagram: during a mission upload that would run the flight model a thousand
   times a second for nothing); advance the flight model and send telemetry from here.
 - `mission_changed(mission_type, items, now_s)`: a new mission was accepted (or cleared).
+- `rebooted(now_s)`: the vehicle is back from `reboot(now_s)` (which the subclass calls once it
+  has acknowledged MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN): silent for `reboot_silence_s`, datagrams
+  to it dropped, then heartbeats in MAV_STATE_BOOT for `reboot_boot_s`, as ArduPilot restarting.
 
 `now_s` is the vehicle's monotonic wall clock (`clock`), the same one the protocol timers use.
 The accepted mission is `self.mission.mission()`; `self.mission.current_seq` is what downloads
@@ -107,6 +110,8 @@ class VehicleConfig:
     protocol: TransferConfig = field(default_factory=TransferConfig)
     legacy_requests: bool = False
     capacity: int = 0xFFFF
+    reboot_silence_s: float = 0.5
+    reboot_boot_s: float = 1.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -209,6 +214,9 @@ class Vehicle:
         self.armed = False
         self.custom_mode = COPTER_MODES["STABILIZE"]
         self.started_s = self.clock()
+        self._boot_until_s = self.started_s + config.boot_s
+        self._silent_until_s: float | None = None
+        self.reboots = 0
         self.mission.booting = config.boot_s > 0
         self._next_heartbeat_s = self.started_s
         self._next_step_s = self.started_s
@@ -236,11 +244,20 @@ class Vehicle:
     def mission_changed(self, mission_type: int, items: tuple[MissionItem, ...], now_s: float) -> None:
         """A mission of `mission_type` was accepted whole (or cleared: `items` empty)."""
 
+    def rebooted(self, now_s: float) -> None:
+        """Back from a reboot (now in MAV_STATE_BOOT)."""
+
+    def reboot(self, now_s: float) -> None:
+        """Restart as ArduPilot does after acknowledging a reboot command: silent, then booting."""
+        self._silent_until_s = now_s + self.config.reboot_silence_s
+        self._boot_until_s = self._silent_until_s + self.config.reboot_boot_s
+        self.reboots += 1
+
     # -- state reported in HEARTBEAT ---------------------------------------------------------
 
     @property
     def booting(self) -> bool:
-        return self.clock() - self.started_s < self.config.boot_s
+        return self.clock() < self._boot_until_s
 
     @property
     def base_mode(self) -> int:
@@ -311,6 +328,8 @@ class Vehicle:
 
     def _sleep_s(self, now_s: float) -> float:
         deadlines = [self._next_heartbeat_s, now_s + self.step_period_s]
+        if self._silent_until_s is not None:
+            deadlines.append(self._silent_until_s)
         for deadline in (self.mission.next_deadline_s, self._in_faults.next_release_s, self._out_faults.next_release_s):
             if deadline is not None:
                 deadlines.append(deadline)
@@ -324,6 +343,15 @@ class Vehicle:
             self._stop.set()
             return
         now = self.clock()
+        if self._silent_until_s is not None:
+            if now < self._silent_until_s:
+                for _ in range(256 if readable else 0):  # what reaches a restarting vehicle is lost
+                    if not self._recv():
+                        break
+                return
+            self._silent_until_s = None
+            self._next_heartbeat_s = now  # the first heartbeat of the new boot, in BOOT
+            self.rebooted(now)
         self.mission.booting = self.booting
         if readable:
             # a bounded batch, so a flood cannot starve heartbeats and timers
@@ -359,6 +387,8 @@ class Vehicle:
         return data
 
     def _handle_datagram(self, datagram: bytes, now_s: float) -> None:
+        if self._silent_until_s is not None:
+            return  # the rest of a batch that held a reboot command
         good, bad = parse(self.mav, datagram)
         for frame in bad:
             if "signature" in str(getattr(frame, "reason", "")):

@@ -3,13 +3,15 @@
     gcs upload FILE.waypoints --connect URL
     gcs upload DIR --connect URL1 --connect URL2 ...     (DIR/uav1.waypoints to URL1, ...)
     gcs upload DIR --only uav2,uav3 --connect URL1 --connect URL2    (uav2 to URL1, uav3 to URL2)
+    gcs upload DIR --params [--reboot] --connect URL ...   (DIR/uav<N>.parm first; gcs.params)
 
 A directory's missions are all uploaded or the command refuses (exit 2, nothing sent): fewer
 --connect than missions names the ones left out, so a forgotten URL is not a silent half upload.
 
 All vehicles are served at once. Success is reported per vehicle only after MISSION_ACK
-ACCEPTED and an identical readback; a failure is one line on stderr naming the vehicle and what
-went wrong (exit 2 for a link, protocol or timeout error, 1 for a readback mismatch).
+ACCEPTED and a readback that means the mission sent (mission.readback); a failure is one line
+on stderr naming the vehicle and what went wrong (exit 2 for a link, protocol or timeout error,
+1 for a readback mismatch).
 """
 
 from __future__ import annotations
@@ -115,6 +117,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="before the missions, set and verify ArduPilot parameters: DIR/uav<N>.parm, or FILE (default NAME.parm beside the mission) for one file",
     )
+    p.add_argument(
+        "--reboot",
+        action="store_true",
+        help="with --params: reboot a vehicle whose SCR_ENABLE changed (it takes effect only at boot), wait until it is out of BOOT, "
+        "then set the script's WSN_* parameters and upload its mission",
+    )
     add_transfer_arguments(p)
     p.set_defaults(func=run)
 
@@ -174,6 +182,8 @@ def missions_for(path: Path, urls: list[str], only: tuple[str, ...] | None = Non
 
 def run(args: argparse.Namespace) -> int:
     options = transfer_options(args)
+    if args.reboot and args.params is None:
+        raise PlanFileError("--reboot goes with --params (it reboots a vehicle whose SCR_ENABLE the parameters changed)")
     jobs = []
     for (label, file), url in zip(missions_for(Path(args.path), args.connect, args.only), args.connect):
         items = read_waypoints(file)
@@ -182,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its mission goes up
         pairs = missions_for(Path(args.path), args.connect, args.only)
         param_jobs = gcs_params.param_jobs(Path(args.path), pairs, args.connect, args.params, target_system=args.target_system)
-        params_status, failed = gcs_params.set_parameters(param_jobs, options, quiet=args.quiet)
+        params_status, failed = gcs_params.set_parameters(param_jobs, options, quiet=args.quiet, reboot=args.reboot)
         jobs = [j for j in jobs if j.label not in failed]
     outcomes = run_jobs(jobs, options, report=ProgressPrinter(quiet=args.quiet, command="upload")) if jobs else []
     mission_status = report_outcomes("upload", outcomes)

@@ -6,7 +6,9 @@
 
 Files (ALL_FORMATS): "waypoints" -> uav<N>.waypoints (QGC WPL 110), "plan" -> uav<N>.plan
 (QGroundControl JSON), "geojson" -> plan.geojson, "csv" -> wakeup.csv, "parm" -> uav<N>.parm
-(ArduCopter parameters, mission.export.params). Everything is rendered
+(ArduCopter parameters, mission.export.params), "script" -> scripts/wsn_wakeup.lua (the onboard
+Lua script of mission.ardupilot, when UAV 1's mission has DO_SEND_SCRIPT_MESSAGE wake-ups: the
+folder goes to the vehicle's scripts/). Everything is rendered
 before the first file is written, and each file is written atomically, so a failure leaves no
 half-written file.
 
@@ -21,6 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from mission.ardupilot import SCRIPT_NAME, script_text
 from mission.errors import ExportError
 from mission.export.geojson import format_geojson
 from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
@@ -30,9 +33,13 @@ from mission.export.thinning import Tolerances, predict_times
 from mission.export.wakeup import format_wakeup_csv, wakeup_rows
 from mission.export.waypoints import format_waypoints, read_waypoints, write_waypoints
 from mission.fileio import write_atomic
+from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE
 from mission.plan import Plan
 
-ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm")
+ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "script")
+
+#: Where the "script" format puts the onboard script, relative to the output folder.
+SCRIPT_PATH = f"scripts/{SCRIPT_NAME}"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,7 +58,11 @@ class Export:
         out = Path(out_dir)
         try:
             out.mkdir(parents=True, exist_ok=True)
-            return [write_atomic(out / name, text) for name, text in self.files]
+            written = []
+            for name, text in self.files:
+                (out / name).parent.mkdir(parents=True, exist_ok=True)  # scripts/: made only once its turn comes
+                written.append(write_atomic(out / name, text))
+            return written
         except OSError as exc:
             raise ExportError(f"cannot write to {out}: {exc.strerror or exc}") from None
 
@@ -90,6 +101,8 @@ def prepare_export(
         files.append(("wakeup.csv", format_wakeup_csv(wakeup_rows(plan, missions[0]))))
     if "parm" in chosen:
         files += [(f"uav{p.uav_id}.parm", format_parm(p)) for p in params]
+    if "script" in chosen and any(i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE for i in missions[0].items):
+        files.append((SCRIPT_PATH, script_text()))
     return Export(missions=missions, files=tuple(files), params=params)
 
 
@@ -110,6 +123,7 @@ def export_plan(
 
 __all__ = [
     "ALL_FORMATS",
+    "SCRIPT_PATH",
     "WAKEUP_COMMANDS",
     "Export",
     "ParamSet",

@@ -22,6 +22,7 @@ from replay_plans import gentle_plan
 from gcs.cli import main
 from gcs.link import Link
 from gcs.params import ParamClient
+from mission.ardupilot import is_script_param
 from mission.errors import RemoteProtocolError, TransferTimeout, ValidationFailed
 from mission.export import prepare_export
 from mission.export.params import format_parm, params_for_items, parse_parm
@@ -29,7 +30,8 @@ from mission.export.waypoints import read_waypoints, write_waypoints
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, MissionItem
 from mission.mavlink2 import new_mavlink, parse
 from mission.plan import Plan, SensorPlan, UavPlan
-from mission.protocol import TransferConfig, to_wire
+from mission.protocol import TransferConfig
+from mission.readback import differences
 from mission.scenario import default_scenario
 from sitl_mock.copter import Copter
 from sitl_mock.vehicle import FaultConfig, VehicleConfig
@@ -120,7 +122,8 @@ def test_export_warns_naming_the_legs_and_strict_refuses_with_no_output(fast_pla
     speed_seqs = [i.seq for i in read_waypoints(out / "uav1.waypoints") if i.command == MAV_CMD_DO_CHANGE_SPEED]
     assert len(err) == 1 and err[0].startswith("gcs export: warning: uav1: 1 leg beyond WPNAV_SPEED's maximum of 20 m/s, ")
     assert f"fastest item {speed_seqs[0]} at 25.00 m/s" in err[0]
-    assert parse_parm((out / "uav1.parm").read_text()) == {"WPNAV_SPEED": 2000.0, "ANGLE_MAX": 6500.0}  # 25 m/s: tan = (8.630 + 12.234) / 9.807 = 2.1275, 64.8 degrees
+    flight = {k: v for k, v in parse_parm((out / "uav1.parm").read_text()).items() if k != "SCR_ENABLE" and not is_script_param(k)}
+    assert flight == {"WPNAV_SPEED": 2000.0, "ANGLE_MAX": 6500.0}  # 25 m/s: tan = (8.630 + 12.234) / 9.807 = 2.1275, 64.8 degrees
 
     strict = tmp_path / "strict"
     assert main(["export", str(fast_plan_file), "-o", str(strict), "--strict"]) == 2
@@ -160,9 +163,11 @@ def test_upload_params_sets_and_verifies_each_vehicle_before_its_mission(gentle_
         wall_s = time.monotonic() - t0
         out, err = capsys.readouterr()
         for i, (vehicle, url) in enumerate(running, start=1):
-            want = parse_parm((gentle_dir / f"uav{i}.parm").read_text())
+            # without --reboot the script's parameters wait for the boot that starts it (tests/gcs/test_reboot.py)
+            want = {k: v for k, v in parse_parm((gentle_dir / f"uav{i}.parm").read_text()).items() if not is_script_param(k)}
             assert vehicle.params_at_mission == want  # all set before the mission arrived
-            assert list(vehicle.mission.mission()) == [to_wire(x) for x in read_waypoints(gentle_dir / f"uav{i}.waypoints")]
+            # stored as ArduCopter keeps it (sitl_mock.copter): the same mission, not the same bytes
+            assert differences(read_waypoints(gentle_dir / f"uav{i}.waypoints"), vehicle.mission.mission()) == []
             assert f"uav{i} {url}: set and verified {len(want)} parameters" in out
             assert f"gcs upload: uav{i}: WPNAV_SPEED = {want['WPNAV_SPEED']:g} (was 1000)" in err
             assert read_back(url, "WPNAV_SPEED", sysid=i) == (want["WPNAV_SPEED"], REAL32)
@@ -290,7 +295,7 @@ def test_mavproxy_param_load_accepts_our_file_against_sitl_mock(tmp_path: Path) 
             try:
                 # `param load` only sets parameters MAVProxy has fetched: wait for the list first
                 end = time.monotonic() + 20.0
-                while "Received 10 parameters" not in log_path.read_text() and time.monotonic() < end:
+                while f"Received {len(vehicle.parameters.names)} parameters" not in log_path.read_text() and time.monotonic() < end:
                     time.sleep(0.05)
                 assert proc.stdin is not None
                 proc.stdin.write(f"param load {parm}\n")
@@ -393,5 +398,16 @@ def test_client_type_change_fails_validation_and_other_systems_are_ignored() -> 
     [stray], _ = parse(v.gcs, mavlink.MAVLink_param_value_message(b"ANGLE_MAX", 1.0, INT16, 1, 0).pack(other))
     assert c.receive(stray, 0.01) == []  # another vehicle's answer
     c.receive(v.value("ANGLE_MAX", 3000.0, INT16), 0.02)
+    c.receive(v.value("ANGLE_MAX", 4500.0, mavlink.MAV_PARAM_TYPE_INT32), 0.03)
+    assert isinstance(c.error, ValidationFailed) and c.error.exit_status == 1 and "type 6, the vehicle reported type 4" in str(c.error)
+
+
+def test_a_real32_echo_is_arducopters_answer_to_any_param_set() -> None:
+    # Measured on ArduCopter 4.7 SITL: SCR_ENABLE reads back as INT8 (2), and the PARAM_VALUE
+    # that answers its PARAM_SET says REAL32 (9) (ANGLE_MAX keeps INT16). A confirmation.
+    v = Vehicle()
+    c = ParamClient([("ANGLE_MAX", 4500.0)], target_system=1, target_component=1, config=CONFIG)
+    c.start(0.0)
+    c.receive(v.value("ANGLE_MAX", 3000.0, INT16), 0.02)
     c.receive(v.value("ANGLE_MAX", 4500.0, REAL32), 0.03)
-    assert isinstance(c.error, ValidationFailed) and c.error.exit_status == 1 and "type 9, the vehicle reported type 4" in str(c.error)
+    assert c.done and c.error is None

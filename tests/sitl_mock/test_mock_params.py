@@ -97,7 +97,12 @@ def test_set_stores_and_echoes_with_the_parameters_own_type(copter: tuple[Copter
     assert (echo.param_value, echo.param_type) == (4500.0, INT16)
     [back] = values(exchange(link, read("WPNAV_SPEED"), got_value("WPNAV_SPEED")))
     assert back.param_value == 1234.5
-    assert vehicle.parameters.set_by_gcs == {"WPNAV_SPEED", "ANGLE_MAX"}
+    # SCR_ENABLE reads as INT8 but its PARAM_SET is echoed as REAL32, as ArduCopter 4.7 does
+    [back] = values(exchange(link, read("SCR_ENABLE"), got_value("SCR_ENABLE")))
+    assert back.param_type == mavlink.MAV_PARAM_TYPE_INT8
+    [echo] = values(exchange(link, param_set("SCR_ENABLE", 1.0), got_value("SCR_ENABLE")))
+    assert (echo.param_value, echo.param_type) == (1.0, REAL32)
+    assert vehicle.parameters.set_by_gcs == {"WPNAV_SPEED", "ANGLE_MAX", "SCR_ENABLE"}
 
 
 @pytest.mark.parametrize(
