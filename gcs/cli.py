@@ -16,7 +16,7 @@ from pathlib import Path
 from mission.errors import PlannerError
 
 # Subcommand modules, in the order `gcs --help` lists them.
-COMMANDS = ("scenario", "plan", "export", "upload", "download", "replay", "reproduce", "sweep")
+COMMANDS = ("scenario", "plan", "export", "upload", "download", "fly", "replay", "check", "reproduce", "sweep")
 
 #: The distribution gcs is installed from (pyproject.toml's project.name).
 DISTRIBUTION = "wsn-mission"

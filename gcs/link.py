@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import socket
 import time
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink import mavutil
@@ -124,6 +125,8 @@ class Link:
         self.signed = signing_key is not None
         if signing_key is not None:
             enable_signing(self.mav, signing_key, timestamp=signing_timestamp(time.time()))
+        #: Called with every message sent or received (a recorder: gcs.tlog.TlogWriter.write).
+        self.tap: Callable[[Any], None] | None = None
         self.bad_frames = 0
         self.signature_rejects = 0
         self.signed_frames_seen = 0
@@ -137,6 +140,8 @@ class Link:
 
     def send(self, msg: Any) -> None:
         self.mav.send(msg)
+        if self.tap is not None:
+            self.tap(msg)
 
     def heartbeat(self) -> None:
         """Announce ourselves: a UDP vehicle listening with udpin only learns our address this way."""
@@ -163,6 +168,9 @@ class Link:
                 # unsigned GCS that the vehicle signs (and so will ignore us)
                 if msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED:
                     self.signed_frames_seen += 1
+            if self.tap is not None:
+                for msg in good:
+                    self.tap(msg)
             out.extend(good)
         return out
 

@@ -1,17 +1,21 @@
-"""`gcs replay DIR`: fly a planned mission on mock vehicles and check every limit of the plan.
+"""`gcs replay DIR`: fly a planned mission on simulated vehicles and check every limit of the plan.
 
-One `python -m sitl_mock` process per UAV on loopback (each on a free UDP port the OS gives it,
-or UAV i on base_port + 10 (i - 1) when the port is pinned; sysid i, booted at its launch point), each mission uploaded with the GCS transfer code and read
-back, then: GUIDED, arm, take off to the plan's altitude, and once every UAV is at altitude one
-MISSION_START to each, back to back (the synchronised mission start, t = 0 of the plan). The
-telemetry is recorded; when every UAV has reached its landing point (or has landed and disarmed,
-with `wait_landing`) the vehicles are stopped, their flight logs read, and
-`sitl_mock.validate` checks them against plan.json.
+The vehicles: one `python -m sitl_mock` process per UAV on loopback (the default; each on a free
+UDP port the OS gives it, or UAV i on base_port + 10 (i - 1) when the port is pinned), or, with
+`vehicle="ardupilot-sitl"`, one ArduCopter SITL per UAV (`gcs.sitl`: no fixed ports either).
+Each is booted at its UAV's launch point with sysid i, and then flown by the same driver as
+`gcs fly` (`gcs.flight`): missions uploaded and read back (for SITL, the uav<N>.parm first),
+pre-flight, GUIDED, arm, take-off, MISSION_START to all in one pass (t = 0 of the plan), the
+status and fault watch, every link recorded as a .tlog. When every UAV has reached its landing
+point (or has landed and disarmed, with `wait_landing`) the vehicles are stopped and the flight
+is checked (`gcs.checks`): the mock's own truth logs for the mock, the recorded tlogs for SITL
+(as `gcs check` reads a real fleet's).
 
 Inputs in DIR: plan.json, uav<N>.waypoints (from `gcs export`), wakeup.csv (optional; the
-authoritative wake-up schedule, else the plan's). Outputs: DIR/replay.json (every check: value,
-limit, pass), DIR/replay.png (planned vs flown paths), DIR/replay/ (flight logs, telemetry and
-vehicle stderr per UAV). Progress goes to the `progress` callback (stderr in the CLI).
+authoritative wake-up schedule, else the plan's), for SITL uav<N>.parm and scripts/. Outputs:
+DIR/replay.json (every check: value, limit, pass), DIR/replay.png (planned vs flown paths),
+DIR/replay/ (per UAV: the tlog, the mock's flight log and stderr, or SITL's folder). Progress
+goes to the `progress` callback (stderr in the CLI).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import json
 import math
 import os
 import re
-import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -28,24 +32,24 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import LinkError, PlanFileError, PlannerError
 from mission.export.wakeup import read_wakeup_csv
 from mission.export.waypoints import read_waypoints
 from mission.fileio import atomic_output, write_atomic
 from mission.geo import LocalFrame
-from mission.items import MAV_CMD_NAV_LAND, NAV_COMMANDS, MissionItem
+from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MissionItem
 from mission.plan import Plan, WakeWindow
 from mission.scenario import Propulsion
 from sitl_mock.frame import GeoFrame
 from sitl_mock.log import read_flight_log
-from sitl_mock.validate import Check, FlownUav, Options, failed, flown_from_log, validate
+from gcs.checks import Check, FlownUav, Options, failed, flown_from_log, validate
 
-from gcs.link import Link
+from gcs.flight import Fleet, FleetVehicle, FlightError, FlightOutcome, FlyOptions, PreflightLimits, fly
+from gcs.params import ParamJob, run_param_jobs
+from gcs.transfer import Job, run_jobs
 
 REPLAY_FORMAT = "wsn-mission-replay"
 REPLAY_VERSION = 1
@@ -59,7 +63,6 @@ PORT_STEP = 10
 AS_WRITTEN_ACCEL_MPS2 = math.inf
 #: The bound of the arducopter leg model when neither the plan nor --accel-mps2 gives one: WPNAV_ACCEL.
 ARDUCOPTER_ACCEL_MPS2 = 2.5
-GUIDED = mavlink.COPTER_MODE_GUIDED
 
 Progress = Callable[[str], None]
 
@@ -90,6 +93,11 @@ class ReplayConfig:
     plot: bool = True
     command_timeout_s: float = 3.0  # wall time for a COMMAND_ACK (three sends)
     vehicle_module: str = "sitl_mock"
+    # "mock" (sitl_mock processes) or "ardupilot-sitl" (ArduPilot's own SITL, `sitl` the
+    # binary and `sitl_defaults` its copter.parm; their environment variables when None).
+    vehicle: str = "mock"
+    sitl: str | None = None
+    sitl_defaults: str | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,7 +125,7 @@ class ReplayResult:
 
 @dataclass
 class _Vehicle:
-    """One vehicle process and what the GCS knows of it from telemetry."""
+    """One mock vehicle process."""
 
     uav_id: int
     sysid: int
@@ -127,26 +135,6 @@ class _Vehicle:
     log_path: Path
     proc: subprocess.Popen[bytes] | None = None
     stderr_path: Path | None = None
-    link: Link | None = None
-    telemetry: IO[str] | None = None
-    heard: bool = False
-    armed: bool = False
-    status: int = 0
-    rel_alt_m: float = 0.0
-    reached: set[int] = field(default_factory=set)
-    acks: dict[int, int] = field(default_factory=dict)
-    texts: list[str] = field(default_factory=list)
-
-    @property
-    def end_seq(self) -> int | None:
-        """The item whose completion ends the mission period: the last NAV item before NAV_LAND
-        (the waypoint at the landing point), or the last NAV item when there is no landing."""
-        nav = [it.seq for it in self.mission if it.seq > 0 and it.command in NAV_COMMANDS]
-        land = [it.seq for it in self.mission if it.command == MAV_CMD_NAV_LAND]
-        if land:
-            before = [s for s in nav if s < land[0]]
-            return before[-1] if before else land[0]
-        return nav[-1] if nav else None
 
 
 def _read_missions(out: Path, plan: Plan) -> list[list[MissionItem]]:
@@ -212,9 +200,19 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         *(["--leg-model", cfg.leg_model] if cfg.leg_model != "as-written" else []),
         f"--clock-origin={clock_origin_s!r}",
         *_propulsion_args(plan.scenario.propulsion),
+        *_script_args(v, work.parent / "scripts"),
     ]
     with v.stderr_path.open("wb") as err:
         v.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+
+
+def _script_args(v: _Vehicle, scripts: Path) -> list[str]:
+    """A vehicle whose mission has script wake-ups (UAV 1's) boots as its uav<N>.parm and the
+    exported scripts/ set up a real one: the folder as its scripts, SCR_ENABLE 1. Only then, so
+    the other vehicles' command lines stay what every vehicle module accepts."""
+    if not scripts.is_dir() or not any(it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE for it in v.mission):
+        return []
+    return [f"--scripts={scripts}", "--param=SCR_ENABLE=1"]
 
 
 _LISTENING = re.compile(r"listening on udpin:[^\s:]+:(\d+)")
@@ -255,138 +253,69 @@ def _stop(vehicles: Sequence[_Vehicle]) -> None:
             except subprocess.TimeoutExpired:
                 v.proc.kill()
                 v.proc.wait()
-        if v.link is not None:
-            v.link.close()
-            v.link = None
-        if v.telemetry is not None:
-            v.telemetry.close()
-            v.telemetry = None
 
 
-# --- the GCS loop --------------------------------------------------------------------------
-
-_RECORDED = frozenset(
-    {"HEARTBEAT", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK"}
-)
+# --- the flight, as `gcs fly` flies it ----------------------------------------------------
 
 
-class _Gcs:
-    """Pumps every vehicle's link: records telemetry, keeps per-vehicle state, sends heartbeats."""
+@dataclass(frozen=True, kw_only=True)
+class _Flown:
+    """Wall instants of the flight's phases (monotonic s) and its outcome."""
 
-    def __init__(self, vehicles: Sequence[_Vehicle], t0: float, speedup: float) -> None:
-        self.vehicles = list(vehicles)
-        self.t0 = t0
-        self.speedup = speedup
-        self._next_hb = 0.0
-        self.on_message: Callable[[_Vehicle, Any, float], None] | None = None
-
-    def announce(self) -> None:
-        """A GCS heartbeat on every link at the next pump."""
-        self._next_hb = 0.0
-
-    def pump(self, timeout_s: float = 0.01) -> None:
-        links = [v.link for v in self.vehicles if v.link is not None]
-        now = time.monotonic()
-        if now >= self._next_hb:
-            for link in links:
-                link.heartbeat()
-            self._next_hb = now + 1.0
-        select.select([lk.fileno() for lk in links], [], [], timeout_s)
-        now = time.monotonic()
-        for v in self.vehicles:
-            if v.link is None:
-                continue
-            for msg in v.link.receive():
-                if msg.get_srcSystem() != v.sysid:
-                    continue
-                self._note(v, msg, now)
-                if self.on_message is not None:
-                    self.on_message(v, msg, now)
-
-    def _note(self, v: _Vehicle, msg: Any, now: float) -> None:
-        kind = msg.get_type()
-        v.heard = True  # any message: its telemetry starts before its next 1 Hz heartbeat
-        if kind == "HEARTBEAT":
-            v.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            v.status = int(msg.system_status)
-        elif kind == "GLOBAL_POSITION_INT":
-            v.rel_alt_m = msg.relative_alt / 1000.0
-        elif kind == "MISSION_ITEM_REACHED":
-            v.reached.add(int(msg.seq))
-        elif kind == "COMMAND_ACK":
-            v.acks[int(msg.command)] = int(msg.result)
-        elif kind == "STATUSTEXT":
-            v.texts.append(str(msg.text))
-        if kind in _RECORDED and v.telemetry is not None:
-            d = msg.to_dict()
-            d.pop("mavpackettype", None)
-            # "msg", not "type": HEARTBEAT and BATTERY_STATUS have a field called type
-            v.telemetry.write(json.dumps({"t_wall_s": round(now - self.t0, 4), "msg": kind, **_plain(d)}) + "\n")
-
-    def wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
-        end = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > end:
-                raise ReplayError(f"timed out after {timeout_s:.1f} s waiting for {what}")
-            for v in self.vehicles:
-                if v.proc is not None and v.proc.poll() is not None:
-                    raise ReplayError(f"uav {v.uav_id}: the vehicle process died (status {v.proc.returncode})")
-            self.pump()
-
-    def command(self, cmd: int, params: Sequence[float], *, timeout_s: float, name: str, set_mode: int | None = None) -> None:
-        """Send a command to every vehicle (re-sent until acknowledged) and require ACCEPTED."""
-        key = mavlink.MAVLINK_MSG_ID_SET_MODE if set_mode is not None else cmd
-        for v in self.vehicles:
-            v.acks.pop(key, None)
-        sends = 3
-        for attempt in range(sends):
-            for v in self.vehicles:
-                if key in v.acks or v.link is None:
-                    continue
-                if set_mode is not None:
-                    v.link.send(mavlink.MAVLink_set_mode_message(v.sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, set_mode))
-                else:
-                    p = list(params) + [0.0] * (7 - len(params))
-                    v.link.send(mavlink.MAVLink_command_long_message(v.sysid, 1, cmd, attempt, *p))
-            try:
-                self.wait(lambda: all(key in v.acks for v in self.vehicles), timeout_s / sends, f"{name} acknowledgements")
-                break
-            except ReplayError:
-                if attempt == sends - 1:
-                    missing = [v.uav_id for v in self.vehicles if key not in v.acks]
-                    raise ReplayError(f"uav {', '.join(map(str, missing))}: no answer to {name}") from None
-        for v in self.vehicles:
-            if v.acks[key] != mavlink.MAV_RESULT_ACCEPTED:
-                why = v.texts[-1] if v.texts else "no reason given"
-                raise ReplayError(f"uav {v.uav_id} refused {name} (MAV_RESULT {v.acks[key]}): {why}")
+    t_ready: float
+    t_upload: float
+    t_armed: float
+    t_start: float
+    t_end: float
+    outcome: FlightOutcome
 
 
-def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (bytes, bytearray)):
-            v = v.decode("latin-1")
-        elif isinstance(v, float) and not math.isfinite(v):
-            v = None
-        out[k] = v
-    return out
-
-
-def _upload_all(vehicles: Sequence[_Vehicle], host: str, progress: Progress) -> None:
-    """Upload every UAV's mission with the GCS transfer code (gcs.transfer): all
-    vehicles at once, each upload done only after MISSION_ACK and an identical readback."""
-    from gcs.transfer import Job, run_jobs
-
-    jobs = [
-        Job(label=f"uav {v.uav_id}", url=f"udpout:{host}:{v.port}", operation="upload", items=tuple(v.mission), target_system=v.sysid)
-        for v in vehicles
-    ]
-    for v, outcome in zip(vehicles, run_jobs(jobs)):
-        if outcome.error is not None:
-            raise ReplayError(f"uav {v.uav_id}: upload failed: {outcome.error}")
-        if not outcome.verified:
-            raise ReplayError(f"uav {v.uav_id}: the upload was not read back")
-        progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back in {outcome.duration_s:.2f} s ({outcome.retries} re-sends)")
+def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progress, *, params: Sequence[ParamJob] = ()) -> _Flown:
+    """Heartbeats, parameters (when given), missions with readback, then `gcs.flight.fly`."""
+    fleet.open()
+    fleet.wait_heartbeats(30.0)
+    t_ready = time.monotonic()
+    links = [v.link for v in fleet.vehicles]
+    if params:
+        for v, o in zip(fleet.vehicles, run_param_jobs(params, links=links)):  # type: ignore[arg-type]
+            if o.error is not None:
+                raise ReplayError(f"uav {v.uav_id}: parameters not set: {o.error}")
+            progress(f"uav {v.uav_id}: {len(o.results)} parameters set and verified")
+    t_up = time.monotonic()
+    jobs = [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(v.mission), target_system=v.sysid) for v in fleet.vehicles]
+    for v, o in zip(fleet.vehicles, run_jobs(jobs, links=links)):  # type: ignore[arg-type]
+        if o.error is not None:
+            raise ReplayError(f"uav {v.uav_id}: upload failed: {o.error}")
+        progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back in {o.duration_s:.2f} s ({o.retries} re-sends)")
+    fleet.announce()
+    t_armed = time.monotonic()
+    alt = float(plan.uavs[0].altitude_m)
+    period = plan.slots * plan.slot_s
+    landing_sim = (alt / 1.5 + 30.0) if config.wait_landing else 0.0
+    options = FlyOptions(
+        speedup=config.speedup,
+        wait_landing=config.wait_landing,
+        # a vehicle's GPS and home come within seconds of simulated time
+        limits=PreflightLimits(wait_s=10.0 + 60.0 / config.speedup),
+        climb_timeout_s=10.0 + 3.0 * alt / 2.5 / config.speedup,
+        mission_timeout_s=10.0 + 3.0 * (period + 30.0 + landing_sim) / config.speedup,
+        # a little more simulated time after a fault, so the log shows what the abort did
+        after_abort_s=2.0 / config.speedup + 0.05,
+        status_period_s=math.inf,
+    )
+    outcome = fly(fleet, plan, options)
+    if not outcome.preflight_passed:
+        bad = "; ".join(f"uav {c.uav_id} {c.name}: {c.detail}" for c in outcome.preflight if not c.passed)
+        raise ReplayError(f"pre-flight failed: {bad}")
+    t_start = fleet.mission_origin_s()
+    for f in outcome.faults:
+        progress(f"warning: {f.detail}; checking what was flown")
+    t_end = t_start + outcome.flight_wall_s
+    # A little more simulated time so the arrival's own log lines (NAV_LAND's) are written.
+    settle = time.monotonic() + 2.0 / config.speedup + 0.05
+    while time.monotonic() < settle:
+        fleet.pump(0.005)
+    return _Flown(t_ready=t_ready, t_upload=t_up, t_armed=t_armed, t_start=t_start, t_end=t_end, outcome=outcome)
 
 
 # --- the replay ----------------------------------------------------------------------------
@@ -408,13 +337,15 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
     if not (config.speedup > 0 and math.isfinite(config.speedup)):
         raise PlanFileError(f"speedup must be a positive number, got {config.speedup}")
     try:
+        if config.vehicle == "ardupilot-sitl":
+            return _replay_sitl(out, plan, missions, windows, config, progress)
         return _replay(out, plan, missions, windows, config, progress)
     except (ReplayError, LinkError) as exc:
         write_atomic(out / "replay.json", _not_flown_json(plan, config, str(exc)))
         raise
 
 
-#: The checks a flown replay reports (sitl_mock.validate): a flight that did not happen fails each.
+#: The checks a flown replay reports (gcs.checks): a flight that did not happen fails each.
 CHECK_NAMES = ("timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning")
 
 
@@ -468,58 +399,26 @@ def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: l
         f"starting {len(vehicles)} vehicles on {config.host} {where} at speedup "
         f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}, {config.leg_model} leg model"
     )
-    gcs = _Gcs(vehicles, t0, config.speedup)
+    fleet = Fleet(
+        [FleetVehicle(uav_id=v.uav_id, sysid=v.sysid, url="", mission=v.mission, launch_deg=v.home[:2]) for v in vehicles],
+        record_dir=work,
+        progress=progress,
+    )
     try:
         for v in vehicles:
             _start(v, config, plan, work, t0)
         _wait_listening(vehicles, timeout_s=30.0)
         progress("vehicles listening on " + ", ".join(f"uav {v.uav_id} udp {config.host}:{v.port}" for v in vehicles))
-        for v in vehicles:
-            try:
-                v.link = Link(f"udpout:{config.host}:{v.port}")
-            except LinkError as exc:
-                raise ReplayError(f"uav {v.uav_id}: {exc}") from None
-            v.telemetry = (work / f"uav{v.uav_id}.telemetry.jsonl").open("w", encoding="utf-8")
-        gcs.wait(lambda: all(v.heard and v.status != mavlink.MAV_STATE_BOOT for v in vehicles), 15.0, "every vehicle's heartbeat")
-        t_ready = time.monotonic()
-        progress(f"all vehicles up after {t_ready - t0:.2f} s; uploading")
-        t_up = time.monotonic()
-        _upload_all(vehicles, config.host, progress)
-        # The vehicles forget a GCS address that has been quiet (pymavlink's udpin client
-        # timeout); the upload ran on the transfer code's own links, so announce ours again now.
-        gcs.announce()
-        t_armed = time.monotonic()
-        alt = float(plan.uavs[0].altitude_m)
-        gcs.command(0, (), timeout_s=config.command_timeout_s, name="GUIDED mode", set_mode=GUIDED)
-        gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), timeout_s=config.command_timeout_s, name="arming")
-        gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), timeout_s=config.command_timeout_s, name="take-off")
-        climb_wall = alt / 2.5 / config.speedup
-        progress(f"armed; taking off to {alt:g} m")
-        gcs.wait(lambda: all(v.rel_alt_m >= alt - 0.05 for v in vehicles), 10.0 + 3.0 * climb_wall, "every UAV at altitude")
-        # The synchronised start: one MISSION_START to each vehicle, back to back.
-        t_start = time.monotonic()
-        gcs.command(mavlink.MAV_CMD_MISSION_START, (), timeout_s=config.command_timeout_s, name="mission start")
-        progress("missions started")
-        period = plan.slots * plan.slot_s
-        landing_sim = (alt / 1.5 + 30.0) if config.wait_landing else 0.0
-        budget = 10.0 + 3.0 * (period + 30.0 + landing_sim) / config.speedup
-
-        def finished() -> bool:
-            if config.wait_landing:
-                return all(not v.armed and v.end_seq is not None and v.end_seq in v.reached for v in vehicles)
-            return all(v.end_seq is None or v.end_seq in v.reached for v in vehicles)
-
+        for v, fv in zip(vehicles, fleet.vehicles):
+            fv.url = f"udpout:{config.host}:{v.port}"
         try:
-            gcs.wait(finished, budget, "every UAV to reach its landing point")
-        except ReplayError as exc:
-            progress(f"warning: {exc}; validating what was flown")
-        # A little more simulated time so the arrival's own log lines (NAV_LAND's) are written.
-        t_end = time.monotonic()
-        settle = time.monotonic() + 2.0 / config.speedup + 0.05
-        while time.monotonic() < settle:
-            gcs.pump(0.005)
+            flight = _fly_fleet(fleet, plan, config, progress)
+        except FlightError as exc:
+            raise ReplayError(str(exc)) from None
     finally:
+        fleet.close()
         _stop(vehicles)
+    t_ready, t_up, t_armed, t_start, t_end = flight.t_ready, flight.t_upload, flight.t_armed, flight.t_start, flight.t_end
     progress(f"flown in {t_end - t_start:.2f} s wall; validating")
     frame = GeoFrame(lat0_deg=home.lat_deg, lon0_deg=home.lon_deg)
     flown: list[FlownUav] = []
@@ -563,6 +462,102 @@ def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: l
         achieved_speedup=achieved,
         start_spread_s=spread,
         ports=tuple(v.port for v in vehicles),
+        files=tuple(files),
+    )
+
+
+#: How to get an ArduCopter SITL binary, for the errors that need one.
+HOW_TO_GET_SITL = (
+    "build ArduPilot's SITL (./waf configure --board sitl && ./waf copter: build/sitl/bin/arducopter, "
+    "defaults Tools/autotest/default_params/copter.parm) and give --sitl PATH --sitl-defaults FILE, "
+    "or set ARDUCOPTER_SITL and ARDUCOPTER_DEFAULTS"
+)
+
+
+def sitl_paths(config: ReplayConfig) -> tuple[str, str]:
+    """The SITL binary and its defaults file: the config's, else the environment's."""
+    binary = config.sitl or os.environ.get("ARDUCOPTER_SITL")
+    defaults = config.sitl_defaults or os.environ.get("ARDUCOPTER_DEFAULTS")
+    if not binary or not defaults:
+        raise PlanFileError(f"--vehicle ardupilot-sitl needs an ArduCopter SITL binary and its copter.parm: {HOW_TO_GET_SITL}")
+    return binary, defaults
+
+
+def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress) -> ReplayResult:
+    """The replay on ArduPilot's own SITL, checked from the recorded tlogs as a real fleet's."""
+    from gcs.checks import PlanFrame, flown_from_record
+    from gcs.commands.check import load_records
+    from gcs.sitl import ArduCopterSitl
+
+    binary, defaults = sitl_paths(config)
+    stale = out / "replay.json"
+    if stale.exists():
+        stale.unlink()
+    work = out / "replay"
+    work.mkdir(parents=True, exist_ok=True)
+    home = plan.scenario.area.home
+    plan_frame = LocalFrame.at(home)
+    launches = [tuple(float(x) for x in plan_frame.to_wgs84(u.launch_m)) for u in plan.uavs]
+    parms = []
+    for u in plan.uavs:
+        parm = out / f"uav{u.id}.parm"
+        if not parm.is_file():
+            raise PlanFileError(f"{parm}: no such parameter file (ArduCopter flies the plan with it: `gcs export {out / 'plan.json'} -o {out}` writes it)")
+        parms.append([parm])
+    scripts = out / "scripts"
+    t0 = time.monotonic()
+    progress(f"starting {len(plan.uavs)} ArduCopter SITL instances at speedup {config.speedup:g}")
+    sitl_dir = work / "sitl"
+    if sitl_dir.exists():
+        shutil.rmtree(sitl_dir)  # never check a previous run's logs
+    sitl_dir.mkdir()
+    with ArduCopterSitl.start(
+        binary,
+        defaults,
+        homes=[(lat, lon, home.alt_m) for lat, lon in launches],
+        speedup=config.speedup,
+        workdir=sitl_dir,
+        instance_defaults=parms,
+        scripts=scripts if scripts.is_dir() else None,
+    ) as sitl:
+        fleet = Fleet(
+            [FleetVehicle(uav_id=u.id, sysid=inst.sysid, url=inst.url, mission=items, launch_deg=(lat, lon)) for u, items, inst, (lat, lon) in zip(plan.uavs, missions, sitl.instances, launches)],
+            record_dir=work,
+            progress=progress,
+        )
+        try:
+            flight = _fly_fleet(fleet, plan, config, progress)
+        except FlightError as exc:
+            raise ReplayError(str(exc)) from None
+        finally:
+            fleet.close()
+    progress(f"flown in {flight.t_end - flight.t_start:.2f} s wall; checking the recorded tlogs")
+    records = load_records(out, plan, {u.id: work / f"uav{u.id}.tlog" for u in plan.uavs})
+    frame = PlanFrame.of(plan)
+    opts = config.options
+    flown = [flown_from_record(r, frame=frame, propulsion=plan.scenario.propulsion, radius_m=opts.match_radius_m) for r, _ in records]
+    checks = validate(plan, flown, frame=frame, windows=windows, options=opts)
+    spread_sim = flight.outcome.start_spread_s * config.speedup if flight.outcome.start_spread_s is not None else 0.0
+    wall = time.monotonic() - t0
+    ends = [f.end_s for f in flown if f.end_s is not None]
+    sim = max(float(r.t_s[-1]) for r, _ in records)
+    achieved = (max(ends) if ends else sim) / (flight.t_end - flight.t_start) if flight.t_end > flight.t_start else float("nan")
+    pseudo = [_Vehicle(uav_id=u.id, sysid=inst.sysid, port=int(inst.url.rsplit(":", 1)[1]), mission=items, home=(lat, lon, home.alt_m), log_path=work / f"uav{u.id}.tlog") for u, items, inst, (lat, lon) in zip(plan.uavs, missions, sitl.instances, launches)]
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, flight.t_ready - t0, flight.t_end - flight.t_start, spread_sim, achieved, [None] * len(pseudo), pseudo))]
+    if config.plot:
+        files.append(plot_paths(plan, flown, out / "replay.png", checks=checks))
+    return ReplayResult(
+        checks=tuple(checks),
+        wall_s=wall,
+        start_wall_s=flight.t_ready - t0,
+        flight_wall_s=flight.t_end - flight.t_start,
+        upload_wall_s=flight.t_armed - flight.t_upload,
+        takeoff_wall_s=flight.t_start - flight.t_armed,
+        validate_wall_s=time.monotonic() - flight.t_end,
+        flown_sim_s=sim,
+        achieved_speedup=achieved,
+        start_spread_s=spread_sim,
+        ports=tuple(v.port for v in pseudo),
         files=tuple(files),
     )
 

@@ -21,6 +21,20 @@ LOITER 5, RTL 6, LAND 9, BRAKE 17):
   current item).
 - MAV_CMD_DO_SET_MISSION_CURRENT: sets the next item (jumps at once while the mission runs).
 - After touchdown the vehicle disarms itself (ArduCopter's auto-disarm), ending the flight.
+- MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1 1 (or 3, reboot to the bootloader, taken as 1):
+  ACCEPTED and `reboot_requested` set (the vehicle layer goes silent and comes back in
+  MAV_STATE_BOOT, sitl_mock.vehicle); refused (FAILED) while armed, as ArduPilot refuses; any
+  other param1 (shutdown, companion only) is UNSUPPORTED.
+
+Scripts (`scripts`, a sitl_mock.scripting.ScriptHost the vehicle installs at a boot with
+SCR_ENABLE 1): they run at their own times on the simulated clock, the flight advanced to each
+run first. A DO_SEND_SCRIPT_MESSAGE the mission runs goes to their queue, and the autopilot says
+nothing of its own about it, with scripts or without (where it is only in the flight log): what a
+GCS hears of it is what a script sends. (ArduPilot says "Mission: N Scripting", as it says
+"Mission: N ..." of every item it starts; the mock says that of no item.)
+What the scripts do goes out as ArduPilot sends it: STATUSTEXT, NAMED_VALUE_FLOAT stamped with
+the run's time; relay and servo changes, logger:write records, scripts loaded and stopped go to
+the flight log as events (`EV_SCRIPT_*`).
 """
 
 from __future__ import annotations
@@ -33,7 +47,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.items import MissionItem
-from sitl_mock import telemetry
+from sitl_mock import scripting, telemetry
 from sitl_mock.flight import (
     EV_ITEM_REACHED,
     EV_LANDED,
@@ -62,6 +76,7 @@ LAND = mavlink.COPTER_MODE_LAND
 BRAKE = mavlink.COPTER_MODE_BRAKE
 MODE_NAMES = {STABILIZE: "STABILIZE", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", LAND: "LAND", BRAKE: "BRAKE"}
 
+MAV_CMD_REQUEST_MESSAGE = 512  # common.xml; answered for HOME_POSITION only
 FORCE_DISARM = 21196  # ArduPilot's magic param2 for arming/disarming without checks
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -73,6 +88,14 @@ UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 EV_ARMED = "armed"
 EV_DISARMED = "disarmed"
 EV_MODE = "mode"
+# What the vehicle's scripts did (sitl_mock.scripting), at the time they did it.
+EV_SCRIPT_RELAY = "script_relay"  # params (instance, on)
+EV_SCRIPT_SERVO = "script_servo"  # params (servo function, pwm)
+EV_SCRIPT_CHANNEL = "script_servo_channel"  # params (channel, pwm, timeout_ms)
+EV_SCRIPT_LOG = "script_log"  # detail "NAME Label=value,...", params the values when all are finite numbers
+EV_SCRIPT_LOADED = "script_loaded"  # detail: the script
+EV_SCRIPT_STOPPED = "script_stopped"  # detail: "NAME: Lua: ..." as said
+_SCRIPT_OUTPUTS = {scripting.RELAY: EV_SCRIPT_RELAY, scripting.SERVO_FUNCTION: EV_SCRIPT_SERVO, scripting.SERVO_CHANNEL: EV_SCRIPT_CHANNEL}
 
 
 class Autopilot:
@@ -110,6 +133,8 @@ class Autopilot:
         self._next_sample = 0.0
         self._given = 0.0
         self._disarm_due = False
+        self.reboot_requested = False
+        self.scripts: scripting.ScriptHost | None = None
         self._out: list[Message] = []
 
     # --- the clock --------------------------------------------------------------------------
@@ -117,27 +142,71 @@ class Autopilot:
     def sim_time(self, now_s: float) -> float:
         return (now_s - self._t0) * self.speedup
 
+    @property
+    def sim_ms(self) -> int:
+        """The simulated clock handed to the flight so far, in whole ms (the scripts' millis())."""
+        return int(self._given * 1000.0 + 1e-6)
+
     def _advance(self, now_s: float) -> None:
-        """Fly to the simulated time of now_s, logging a sample every sample_s of simulated time
-        and turning events into log lines and messages."""
+        """Fly to the simulated time of now_s, logging a sample every sample_s of simulated time,
+        running the scripts when they are due, and turning events into log lines and messages."""
         target = self.sim_time(now_s)
-        f = self.flight
-        # _given is the simulated time handed to the model so far; the model itself runs whole
-        # ticks and carries the rest, so its t_s may trail _given by less than a tick.
-        while self._next_sample <= target:
-            for ev in f.step(max(self._next_sample - self._given, 0.0)):
-                self._on_event(ev)
-            self._given = max(self._given, self._next_sample)
-            self._sample()
-            self._next_sample += self.sample_s
+        while True:
+            due_ms = self.scripts.next_due_ms if self.scripts is not None else None
+            if due_ms is not None and due_ms / 1000.0 <= target and due_ms / 1000.0 < self._next_sample:
+                self._fly_to(due_ms / 1000.0)
+                self._run_scripts(due_ms)
+            elif self._next_sample <= target:
+                self._fly_to(self._next_sample)
+                self._sample()
+                self._next_sample += self.sample_s
+            else:
+                break
         if target > self._given:
-            for ev in f.step(target - self._given):
-                self._on_event(ev)
-            self._given = target
+            self._fly_to(target)
+        self._script_effects()
         if self._disarm_due:
             self._disarm_due = False
             if self.armed:
                 self._disarm("auto-disarm after landing")
+
+    def _fly_to(self, t_s: float) -> None:
+        # _given is the simulated time handed to the model so far; the model itself runs whole
+        # ticks and carries the rest, so its t_s may trail _given by less than a tick.
+        for ev in self.flight.step(max(t_s - self._given, 0.0)):
+            self._on_event(ev)
+        self._given = max(self._given, t_s)
+
+    def _run_scripts(self, now_ms: int) -> None:
+        assert self.scripts is not None
+        self.scripts.run_due(now_ms)
+        self._script_effects()
+
+    def _script_effects(self) -> None:
+        """What the scripts did, as the vehicle sends and logs it."""
+        if self.scripts is None:
+            return
+        s = self.flight.state
+        for call in self.scripts.take_calls():
+            kind, params, detail = "", call.args, ""
+            if call.what == scripting.SEND_TEXT:
+                self._text(call.args[1], call.args[0])
+            elif call.what == scripting.SEND_NAMED_FLOAT:
+                self._out.append(telemetry.named_value_float(call.t_ms, *call.args))
+            elif call.what in _SCRIPT_OUTPUTS and call.changed:
+                kind = _SCRIPT_OUTPUTS[call.what]
+            elif call.what == scripting.LOG_WRITE:
+                name, labels, _fmt, *values = call.args
+                kind, detail = EV_SCRIPT_LOG, f"{name} " + ",".join(f"{k}={v}" for k, v in zip(labels.split(","), values))
+                numeric = all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+                params = tuple(values) if numeric else ()
+            elif call.what == scripting.SCRIPT_LOADED:
+                kind, params, detail = EV_SCRIPT_LOADED, (), call.args[0]
+            elif call.what == scripting.SCRIPT_STOPPED:
+                kind, params, detail = EV_SCRIPT_STOPPED, (), f"{call.args[0]}: {call.args[1]}"
+            if kind:
+                p = tuple(float(v) for v in params)
+                self._log_event(FlightEvent(t_s=call.t_ms / 1000.0, kind=kind, params=p, x_m=s.x_m, y_m=s.y_m, alt_m=s.alt_m, detail=detail))
 
     def _sample(self) -> None:
         if self.log is None:
@@ -163,9 +232,9 @@ class Autopilot:
             self._text("Takeoff complete")
         elif ev.kind == EV_MISSION_COMPLETE:
             self._text("Mission complete")
-        elif ev.kind == EV_SCRIPT_MESSAGE:
+        elif ev.kind == EV_SCRIPT_MESSAGE and self.scripts is not None:
             p = ev.params
-            self._text(f"Script message id {p[0]:g} p1 {p[1]:g} p2 {p[2]:g}")
+            self.scripts.mission_command(time_ms=int(ev.t_s * 1000.0 + 1e-6), p1=p[0], p2=p[1], p3=p[2], p4=p[3])
         elif ev.kind == EV_RELAY:
             self._text(f"Relay {ev.params[0]:g} set {ev.params[1]:g}")
         elif ev.kind == EV_UNSUPPORTED:
@@ -196,7 +265,11 @@ class Autopilot:
         if self.streams.due("battery", now_s):
             self._out.append(telemetry.battery_status(s))
         if self.streams.due("sys_status", now_s):
-            self._out.append(telemetry.sys_status(s))
+            self._out.append(telemetry.sys_status(s, prearm_ok=self.flight.has_mission()))
+            self._out.append(telemetry.ekf_status_report())
+        if self.streams.due("gps", now_s):
+            lat, lon = self.frame.to_global_deg(s.x_m, s.y_m)
+            self._out.append(telemetry.gps_raw_int(s, lat, lon, self.home[2]))
         return self._take()
 
     def mission_accepted(self, items: Sequence[MissionItem], now_s: float) -> None:
@@ -280,6 +353,13 @@ class Autopilot:
             return self._takeoff(p[6])
         if command == mavlink.MAV_CMD_MISSION_START:
             return self._mission_start(int(p[0]))
+        if command == MAV_CMD_REQUEST_MESSAGE:
+            if int(p[0]) != mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+                return UNSUPPORTED
+            self._out.append(telemetry.home_position(*self.home))
+            return ACCEPTED
+        if command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return self._reboot(int(p[0]))
         if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             try:
                 self.flight.set_current(int(p[0]))
@@ -287,6 +367,20 @@ class Autopilot:
                 return self._refuse(f"Set mission current: {exc}")
             return ACCEPTED
         return UNSUPPORTED
+
+    def _reboot(self, action: int) -> int:
+        if action not in (1, 3):
+            return UNSUPPORTED
+        if self.armed:
+            return self._refuse("Reboot refused: vehicle is armed")
+        self.reboot_requested = True
+        return ACCEPTED
+
+    def rebooted(self) -> None:
+        """The vehicle came back from a reboot: modes start over (the mission is kept, as
+        ArduPilot keeps it in storage)."""
+        self._change_mode(STABILIZE)
+        self.flight.hold()
 
     def _arm(self, *, force: bool) -> int:
         if self.armed:

@@ -2,8 +2,8 @@
 
 What ArduCopter streams and the mock copies: GLOBAL_POSITION_INT (time_boot_ms is the simulated
 clock, as SITL reports it; alt mm AMSL, relative_alt mm above home, velocities cm/s NED),
-MISSION_CURRENT, BATTERY_STATUS (energy_consumed in hJ, the field MAVLink has for energy) and
-SYS_STATUS. Streams run at a rate in *wall* time: at --speedup 100 a 10 Hz simulated stream
+MISSION_CURRENT, BATTERY_STATUS (energy_consumed in hJ, the field MAVLink has for energy),
+SYS_STATUS (sensor health and the pre-arm bit), GPS_RAW_INT, and HOME_POSITION on request. Streams run at a rate in *wall* time: at --speedup 100 a 10 Hz simulated stream
 would be 1000 messages a second per vehicle, which loopback carries but a 2-core CI box running
 three vehicles and a GCS does not need; the flight log has the full-rate truth.
 """
@@ -61,11 +61,26 @@ def battery_status(state: FlightState) -> mavlink.MAVLink_battery_status_message
     )
 
 
-def sys_status(state: FlightState) -> mavlink.MAVLink_sys_status_message:
+#: The sensors the mock reports as present, enabled and healthy (gyro, accelerometer, compass,
+#: barometer, GPS, AHRS), as ArduCopter does on a good day.
+SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_AHRS
+)
+
+
+def sys_status(state: FlightState, *, prearm_ok: bool = True) -> mavlink.MAVLink_sys_status_message:
+    """Sensor health and ArduPilot's pre-arm bit (MAV_SYS_STATUS_PREARM_CHECK: present and enabled
+    always, healthy while arming would be allowed), as a GCS reads the autopilot's own verdict."""
+    prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
     return mavlink.MAVLink_sys_status_message(
-        onboard_control_sensors_present=0,
-        onboard_control_sensors_enabled=0,
-        onboard_control_sensors_health=0,
+        onboard_control_sensors_present=SENSORS | prearm,
+        onboard_control_sensors_enabled=SENSORS | prearm,
+        onboard_control_sensors_health=SENSORS | (prearm if prearm_ok else 0),
         load=0,
         voltage_battery=65535,
         current_battery=-1,
@@ -79,8 +94,63 @@ def sys_status(state: FlightState) -> mavlink.MAVLink_sys_status_message:
     )
 
 
+def gps_raw_int(state: FlightState, lat_deg: float, lon_deg: float, home_alt_m: float) -> mavlink.MAVLink_gps_raw_int_message:
+    """A 3D fix with a good geometry where the vehicle is (the mock's GPS never fails)."""
+    hdg = math.degrees(math.atan2(state.vx_mps, state.vy_mps)) % 360.0 if state.speed_mps > 0.01 else 0.0
+    return mavlink.MAVLink_gps_raw_int_message(
+        time_usec=int(state.t_s * 1e6),
+        fix_type=mavlink.GPS_FIX_TYPE_3D_FIX,
+        lat=int(round(lat_deg * 1e7)),
+        lon=int(round(lon_deg * 1e7)),
+        alt=int(round((home_alt_m + state.alt_m) * 1000.0)),
+        eph=80,
+        epv=120,
+        vel=int(round(state.speed_mps * 100.0)) & 0xFFFF,
+        cog=int(round(hdg * 100.0)) % 36000,
+        satellites_visible=12,
+    )
+
+
+def ekf_status_report() -> mavlink.MAVLink_ekf_status_report_message:
+    """ArduPilot's EKF summary: the mock's estimate is the truth, so every solution is good."""
+    flags = (
+        mavlink.EKF_ATTITUDE
+        | mavlink.EKF_VELOCITY_HORIZ
+        | mavlink.EKF_VELOCITY_VERT
+        | mavlink.EKF_POS_HORIZ_REL
+        | mavlink.EKF_POS_HORIZ_ABS
+        | mavlink.EKF_POS_VERT_ABS
+        | mavlink.EKF_PRED_POS_HORIZ_REL
+        | mavlink.EKF_PRED_POS_HORIZ_ABS
+    )
+    return mavlink.MAVLink_ekf_status_report_message(
+        flags=flags, velocity_variance=0.01, pos_horiz_variance=0.01, pos_vert_variance=0.01, compass_variance=0.01, terrain_alt_variance=0.0
+    )
+
+
+def home_position(lat_deg: float, lon_deg: float, alt_m: float) -> mavlink.MAVLink_home_position_message:
+    """HOME_POSITION (alt mm AMSL), sent on MAV_CMD_REQUEST_MESSAGE and when home is set."""
+    return mavlink.MAVLink_home_position_message(
+        latitude=int(round(lat_deg * 1e7)),
+        longitude=int(round(lon_deg * 1e7)),
+        altitude=int(round(alt_m * 1000.0)),
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        q=[1.0, 0.0, 0.0, 0.0],
+        approach_x=0.0,
+        approach_y=0.0,
+        approach_z=0.0,
+    )
+
+
 def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_statustext_message:
     return mavlink.MAVLink_statustext_message(severity=severity, text=text[:STATUSTEXT_LEN].encode("ascii", "replace"))
+
+
+def named_value_float(time_ms: int, name: str, value: float) -> mavlink.MAVLink_named_value_float_message:
+    """NAMED_VALUE_FLOAT as ArduPilot's gcs:send_named_float sends it: stamped with the boot clock (ms)."""
+    return mavlink.MAVLink_named_value_float_message(time_boot_ms=int(time_ms) & 0xFFFFFFFF, name=name[:10].encode("ascii", "replace"), value=float(value))
 
 
 def _i16(v: float) -> int:
@@ -92,7 +162,7 @@ class Streams:
     """Wall-clock rate limiter for the periodic streams: `due(name, now_s)` is True at most
     `hz[name]` times a second."""
 
-    hz: dict[str, float] = field(default_factory=lambda: {"position": 20.0, "mission_current": 2.0, "battery": 2.0, "sys_status": 1.0})
+    hz: dict[str, float] = field(default_factory=lambda: {"position": 20.0, "mission_current": 2.0, "battery": 2.0, "sys_status": 1.0, "gps": 1.0})
     _next: dict[str, float] = field(default_factory=dict)
 
     def due(self, name: str, now_s: float) -> bool:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gcs.checks import Options, failed
 from gcs.replay import PORT_STEP, ReplayConfig, format_table, replay
 from mission.argtypes import number_arg
-from sitl_mock.validate import Options, failed
 
 
 _positive = number_arg(what="a positive number", gt=0.0)
@@ -47,6 +47,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="how the vehicles fly the along-track speed: as-written (default: the mission's speeds) or arducopter "
         "(like ArduCopter SITL: jerk-limited, capped at 10.3 m/s, short legs slow; WPNAV_ACCEL 2.5 unless given)",
     )
+    p.add_argument(
+        "--vehicle",
+        choices=("mock", "ardupilot-sitl"),
+        default="mock",
+        metavar="KIND",
+        help="what flies: mock (default: sitl_mock processes) or ardupilot-sitl (ArduPilot's own SITL, one per UAV, "
+        "checked from the recorded tlogs; needs --sitl and --sitl-defaults or ARDUCOPTER_SITL and ARDUCOPTER_DEFAULTS)",
+    )
+    p.add_argument("--sitl", metavar="PATH", help="the ArduCopter SITL binary (ArduPilot: ./waf configure --board sitl && ./waf copter)")
+    p.add_argument("--sitl-defaults", metavar="FILE", help="its defaults file (ArduPilot's Tools/autotest/default_params/copter.parm)")
     p.add_argument("--timing-tolerance", type=_positive, default=1.0, metavar="S", help="arrival time limit at POPs and waypoints (default %(default)g s)")
     p.add_argument("--wait-landing", action="store_true", help="fly on until every UAV has landed and disarmed")
     p.add_argument("--no-plot", action="store_true", help="do not draw replay.png")
@@ -60,6 +70,9 @@ def run(args: argparse.Namespace) -> int:
         base_port=args.base_port,
         accel_mps2=args.accel_mps2,
         leg_model=args.leg_model,
+        vehicle=args.vehicle,
+        sitl=args.sitl,
+        sitl_defaults=args.sitl_defaults,
         wait_landing=args.wait_landing,
         plot=not args.no_plot,
         options=Options(timing_tolerance_s=args.timing_tolerance),

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
 from gcs.cli import main
 from mission.export import export_plan
@@ -74,9 +75,14 @@ def test_three_uavs_fly_a_hand_built_plan_and_every_check_passes(tmp_path: Path,
     assert (out / "replay.png").stat().st_size > 10_000
     for i in (1, 2, 3):
         assert (out / "replay" / f"uav{i}.jsonl").stat().st_size > 0
-        lines = (out / "replay" / f"uav{i}.telemetry.jsonl").read_text().splitlines()
-        kinds = {json.loads(line)["msg"] for line in lines}
-        assert {"GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK"} <= kinds
+        # the link's traffic both ways, as a .tlog any MAVLink tool reads
+        tlog = mavutil.mavlink_connection(str(out / "replay" / f"uav{i}.tlog"))
+        kinds: set[str] = set()
+        while (msg := tlog.recv_match()) is not None:
+            kinds.add(msg.get_type())
+        tlog.close()
+        assert {"GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS", "STATUSTEXT", "COMMAND_ACK", "GPS_RAW_INT", "HOME_POSITION"} <= kinds
+        assert {"MISSION_ITEM_INT", "COMMAND_LONG"} <= kinds  # what the GCS sent
 
 
 def test_the_built_in_scenario_plan_replays_and_passes_every_check(tmp_path: Path) -> None:
@@ -214,7 +220,7 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
 
 def _flown_as_planned(plan: Plan) -> list:
     """Every UAV flown exactly on its planned path: replay.png without flying."""
-    from sitl_mock.validate import FlownUav
+    from gcs.checks import FlownUav
 
     t = np.arange(plan.slots + 1) * plan.slot_s
     return [

@@ -1,0 +1,46 @@
+"""`gcs replay --vehicle ardupilot-sitl`: the plan flown by ArduPilot's own SITL (three instances,
+on ports the OS chose), driven by the same code as `gcs fly`, checked from the recorded tlogs.
+
+The plan is the one a real fleet of three ArduCopter SITL vehicles flew for the test data
+(tests/data/ardupilot-sitl/fleet-arducopter), exported anew; its flight there was recorded and
+checked independently (tests/gcs/test_cli_check.py). The replay must see what that flight saw:
+the same lateness at the POPs, the same range and separation failures."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from gcs.cli import main
+from sitl_support import requires_sitl
+
+FLEET = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl" / "fleet-arducopter"
+
+
+@requires_sitl
+def test_the_fleet_plan_on_three_arducopter_sitl_fails_as_the_recorded_fleet_did(tmp_path: Path, capsys) -> None:
+    shutil.copy(FLEET / "plan.json", tmp_path / "plan.json")
+    assert main(["export", str(tmp_path / "plan.json"), "-o", str(tmp_path), "-q"]) == 0
+    assert (tmp_path / "scripts" / "wsn_wakeup.lua").is_file() and "SCR_ENABLE" in (tmp_path / "uav1.parm").read_text()
+    code = main(["replay", str(tmp_path), "--vehicle", "ardupilot-sitl", "--speedup", "10", "--no-plot", "-q"])
+    out = capsys.readouterr().out
+    report = json.loads((tmp_path / "replay.json").read_text())
+    by = {(c["name"], c["subject"]): c for c in report["checks"]}
+    assert code == 1 and report["flown"] and not report["passed"]
+    # The recorded fleet: POP 1 met (0.5 m off), POPs 3-5 missed by 6.5 / 9.9 / 11.7 s, UAV 2
+    # 72.4 m from UAV 1, a pair 5.1 m apart. SITL is deterministic but the starts are not
+    # (each vehicle's own MISSION_START, a few ms apart), so within a few seconds and metres.
+    assert by["timing", "POP of sensor 1"]["pass"]
+    for sensor, recorded in ((3, 6.46), (4, 9.92), (5, 11.72)):
+        assert abs(by["timing", f"POP of sensor {sensor}"]["value"] - recorded) < 2.0, by["timing", f"POP of sensor {sensor}"]
+    assert abs(by["range", "uav 2"]["value"] - 72.4) < 5.0
+    assert by["separation", "all"]["value"] < 8.0
+    # The wake-up script ran on UAV 1 (SCR_ENABLE 1 from uav1.parm, scripts/ installed): every
+    # window's wake-up was seen in the tlog, late as UAV 1 is late.
+    wakes = [c for c in report["checks"] if c["name"] == "wake-up"]
+    assert len(wakes) == 5 and all(c["value"] is not None for c in wakes)
+    assert [u["port"] for u in report["uavs"]] != [0, 0, 0]
+    assert "vehicles on UDP ports" in out
+    for n in (1, 2, 3):
+        assert (tmp_path / "replay" / f"uav{n}.tlog").stat().st_size > 100_000
