@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import LinkError, PlanFileError, PlannerError
-from mission.export.wakeup import read_wakeup_csv
+from mission.export.wakeup import wake_windows_in
 from mission.export.waypoints import read_waypoints
 from mission.fileio import atomic_output, write_atomic
 from mission.geo import LocalFrame
@@ -148,16 +148,6 @@ def _read_missions(out: Path, plan: Plan) -> list[list[MissionItem]]:
             raise PlanFileError(f"{path}: the mission has no items beyond home")
         missions.append(items)
     return missions
-
-
-def _windows(out: Path, plan: Plan) -> list[WakeWindow]:
-    path = out / "wakeup.csv"
-    if not path.exists():
-        return plan.wake_windows()
-    return [
-        WakeWindow(sensor=r.sensor, first_slot=r.first_slot, last_slot=r.last_slot, start_s=r.start_s, end_s=r.end_s)
-        for r in read_wakeup_csv(path)
-    ]
 
 
 def _propulsion_args(p: Propulsion) -> list[str]:
@@ -333,7 +323,7 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         if not (0 < config.base_port and top < 65536):
             raise PlanFileError(f"--base-port {config.base_port}: ports {config.base_port}..{top} are not all valid UDP ports (1-65535)")
     missions = _read_missions(out, plan)
-    windows = _windows(out, plan)
+    windows = wake_windows_in(out, plan)
     if not (config.speedup > 0 and math.isfinite(config.speedup)):
         raise PlanFileError(f"speedup must be a positive number, got {config.speedup}")
     try:

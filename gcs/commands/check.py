@@ -29,10 +29,10 @@ from gcs.checks import Check, FlownUav, Options, PlanFrame, failed, first_within
 from gcs.records import FlightRecord, read_record, uav_from_name
 from mission.argtypes import number_arg
 from mission.errors import PlanFileError
-from mission.export.wakeup import read_wakeup_csv
+from mission.export.wakeup import wake_windows_in
 from mission.export.waypoints import read_waypoints
 from mission.fileio import write_atomic
-from mission.plan import Plan, WakeWindow
+from mission.plan import Plan
 
 CHECK_FORMAT = "wsn-mission-check"
 CHECK_VERSION = 1
@@ -114,16 +114,6 @@ def _log_paths(given: list[str], folder: str | None, kind: str | None) -> dict[i
     return logs
 
 
-def _windows(out: Path, plan: Plan) -> list[WakeWindow]:
-    path = out / "wakeup.csv"
-    if not path.exists():
-        return plan.wake_windows()
-    return [
-        WakeWindow(sensor=r.sensor, first_slot=r.first_slot, last_slot=r.last_slot, start_s=r.start_s, end_s=r.end_s)
-        for r in read_wakeup_csv(path)
-    ]
-
-
 def load_records(out: Path, plan: Plan, logs: Mapping[int, str | Path], *, progress: bool = False) -> list[tuple[FlightRecord, str]]:
     """Each plan UAV's record (plan order) with where its mission came from; PlanFileError naming
     the log and the reason for one that cannot be read or is not this plan's."""
@@ -181,7 +171,7 @@ def check_records(out: Path, plan: Plan, logs: Mapping[int, str | Path], *, quie
     records = load_records(out, plan, logs, progress=not quiet)
     frame = PlanFrame.of(plan)
     flown = [flown_from_record(r, frame=frame, propulsion=plan.scenario.propulsion, radius_m=options.match_radius_m) for r, _ in records]
-    checks = validate(plan, flown, frame=frame, windows=_windows(out, plan), options=options)
+    checks = validate(plan, flown, frame=frame, windows=wake_windows_in(out, plan), options=options)
     period = plan.slots * plan.slot_s
     near = [first_within_s(f, u.positions_m[-1], options.match_radius_m) for u, f in zip(plan.uavs, flown)]
     path = write_atomic(out / "check.json", _report_json(plan, checks, records, flown, near, period))

@@ -20,7 +20,7 @@ from mission.export.copter_legs import copter_for
 from mission.export.items import UavMission
 from mission.export.thinning import predict_times
 from mission.geo import LocalFrame
-from mission.plan import Plan
+from mission.plan import Plan, WakeWindow
 
 COLUMNS = (
     "sensor",
@@ -135,3 +135,12 @@ def read_wakeup_csv(path: str | os.PathLike[str]) -> list[WakeupRow]:
         except ValueError as exc:
             raise PlanFileError(f"{where}: {exc}") from None
     return rows
+
+
+def wake_windows_in(folder: str | os.PathLike[str], plan: Plan) -> list[WakeWindow]:
+    """The wake-up schedule a flight of `plan` is checked against: folder/wakeup.csv when it is
+    there (the authoritative schedule the payload was given), else the plan's own windows."""
+    path = Path(folder) / "wakeup.csv"
+    if not path.exists():
+        return plan.wake_windows()
+    return [WakeWindow(sensor=r.sensor, first_slot=r.first_slot, last_slot=r.last_slot, start_s=r.start_s, end_s=r.end_s) for r in read_wakeup_csv(path)]

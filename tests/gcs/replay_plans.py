@@ -10,6 +10,8 @@ served in slots 1-36, sensor 2 in slots 37-72; each sensor's POP is in the middl
 from __future__ import annotations
 
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 
@@ -92,3 +94,10 @@ def gentle_plan() -> Plan:
         for i in range(3)
     )
     return Plan(scenario=scenario, uavs=uavs, sensor_per_slot=sched, sensors=tuple(sensors), summary={"hand_built": True})
+
+
+def copy_plan_dir(src: Path, dst: Path) -> Path:
+    """A fresh copy of an exported plan folder (plan.json, missions, scripts/), without the
+    outputs of earlier flights, so each test flies its own."""
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("replay", "flight", "replay.json", "check.json"))
+    return dst

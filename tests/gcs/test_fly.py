@@ -5,9 +5,7 @@ the others the abort action while the recording goes on."""
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -26,7 +24,7 @@ from mission.plan import Plan
 from sitl_mock.log import read_flight_log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's limits, 72 s)
+from replay_plans import copy_plan_dir, gentle_plan  # noqa: E402  (3 UAVs within a copter's limits, 72 s)
 
 LISTENING = re.compile(r"listening on udpin:127\.0\.0\.1:(\d+)")
 SPEEDUP = 10.0  # the 72 s plan in about 7 s of wall time: long enough to break into
@@ -82,22 +80,12 @@ def fly_argv(plan_dir: Path, urls: list[str], *extra: str) -> list[str]:
     return args + ["--upload", "--speedup", str(SPEEDUP), "--preflight-wait", "5", *extra]
 
 
-def copy_plan(src: Path, dst: Path) -> Path:
-    dst.mkdir()
-    for f in src.iterdir():
-        if f.is_file():
-            (dst / f.name).write_bytes(f.read_bytes())
-        elif f.name == "scripts":
-            shutil.copytree(f, dst / f.name)
-    return dst
-
-
 def events(log: Path, kind: str) -> list:
     return read_flight_log(log).events_of(kind)
 
 
 def test_dry_run_checks_every_vehicle_and_arms_none(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         r = subprocess.run(fly_argv(out, urls, "--dry-run"), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -109,7 +97,7 @@ def test_dry_run_checks_every_vehicle_and_arms_none(plan_dir: Path, tmp_path: Pa
 
 
 def test_no_confirmation_no_terminal_nothing_armed(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         r = subprocess.run(fly_argv(out, urls), capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert r.returncode == 2 and "--yes" in r.stderr and "Traceback" not in r.stderr
@@ -117,7 +105,7 @@ def test_no_confirmation_no_terminal_nothing_armed(plan_dir: Path, tmp_path: Pat
 
 
 def test_a_home_away_from_the_launch_point_fails_the_preflight(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path, home_offset_m=(30.0, 40.0)) as (urls, _procs, logs):
         r = subprocess.run(fly_argv(out, urls, "--yes"), capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
@@ -129,7 +117,7 @@ def test_a_home_away_from_the_launch_point_fails_the_preflight(plan_dir: Path, t
 
 
 def test_the_fleet_flies_the_plan_records_it_and_the_check_passes(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         r = subprocess.run(fly_argv(out, urls, "--yes"), capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -169,7 +157,7 @@ def modes_after_start(log: Path) -> list[str]:
 
 
 def test_a_silent_vehicle_sends_the_others_the_abort_action(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, procs, logs):
         with flying(out, urls, "--link-timeout", "1", "--abort", "brake") as fly:
             procs[1].send_signal(signal.SIGSTOP)  # uav 2's link goes dead
@@ -185,7 +173,7 @@ def test_a_silent_vehicle_sends_the_others_the_abort_action(plan_dir: Path, tmp_
 
 
 def test_a_mode_change_not_ours_sends_the_others_the_abort_action(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         with flying(out, urls) as fly:
             pilot = Link(urls[2], source_system=254)  # another ground station takes uav 3
@@ -204,7 +192,7 @@ def test_a_mode_change_not_ours_sends_the_others_the_abort_action(plan_dir: Path
 
 
 def test_ctrl_c_sends_every_vehicle_the_abort_action_and_keeps_the_record(plan_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(plan_dir, tmp_path / "plan")
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         with flying(out, urls, "--abort", "land") as fly:
             fly.send_signal(signal.SIGINT)

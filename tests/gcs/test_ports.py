@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import socket
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from gcs.replay import CHECK_NAMES, ReplayConfig, ReplayError, replay
 from mission.export import export_plan
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's limits)
+from replay_plans import copy_plan_dir, gentle_plan  # noqa: E402  (3 UAVs within a copter's limits)
 
 LISTENING = re.compile(r"listening on udpin:127\.0\.0\.1:(\d+)")
 
@@ -98,16 +97,8 @@ def gentle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def copy_plan(src: Path, dst: Path) -> Path:
-    dst.mkdir(parents=True)
-    for f in src.iterdir():
-        if f.is_file():
-            shutil.copy2(f, dst / f.name)
-    return dst
-
-
 def test_two_replays_of_one_plan_at_once_both_pass_on_their_own_ports(gentle_dir: Path, tmp_path: Path) -> None:
-    dirs = [copy_plan(gentle_dir, tmp_path / f"run{k}") for k in (1, 2)]
+    dirs = [copy_plan_dir(gentle_dir, tmp_path / f"run{k}") for k in (1, 2)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     argv = ["--speedup", "100", "--accel-mps2", "inf", "--no-plot", "-q"]
     procs = [subprocess.Popen([sys.executable, "-m", "gcs", "replay", str(d), *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for d in dirs]
@@ -126,7 +117,7 @@ def test_two_replays_of_one_plan_at_once_both_pass_on_their_own_ports(gentle_dir
 
 
 def test_a_pinned_port_someone_holds_is_an_error_and_the_report_says_not_flown(gentle_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = copy_plan(gentle_dir, tmp_path / "run")
+    out = copy_plan_dir(gentle_dir, tmp_path / "run")
     holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     holder.bind(("127.0.0.1", 0))
     port = holder.getsockname()[1] - 10  # UAV 2's port is held
@@ -144,7 +135,7 @@ def test_a_pinned_port_someone_holds_is_an_error_and_the_report_says_not_flown(g
 
 
 def test_a_flight_that_cannot_start_still_writes_replay_json(gentle_dir: Path, tmp_path: Path) -> None:
-    out = copy_plan(gentle_dir, tmp_path / "run")
+    out = copy_plan_dir(gentle_dir, tmp_path / "run")
     (out / "replay.json").write_text('{"passed": true}')  # a stale verdict must not survive
     t0 = time.monotonic()
     with pytest.raises(ReplayError, match="exited with status"):
