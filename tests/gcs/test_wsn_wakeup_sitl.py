@@ -163,7 +163,8 @@ def test_script_wakes_the_sensor_at_the_planned_time_on_sitl(tmp_path: Path, cap
             t0, _ = monitor.wait("mission start (item 2 reached)", lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, 10.0)
             t_wake, wake = monitor.wait("the wake-up", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN wake sensor"), 10.0)
             t_end, _ = monitor.wait("the window's end", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN sensor 3 window end"), 10.0)
-            for _ in range(10):  # the servo output's state after the window
+            settle = time.monotonic() + 1.5  # 15 simulated s: the output after the window, logged and flushed
+            while time.monotonic() < settle:
                 monitor.pump()
         finally:
             monitor.close()
@@ -175,19 +176,24 @@ def test_script_wakes_the_sensor_at_the_planned_time_on_sitl(tmp_path: Path, cap
     assert abs((t_end - t_wake) - WINDOW.length_s * 1000) <= 200
     named = [(m.time_boot_ms, m.value) for _, m in monitor.seen if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "WSN_WAKE"]
     assert len(named) == 1 and named[0][1] == 3.0 and abs(named[0][0] - planned_ms) <= 500
-    servo = [(m.time_usec // 1000, getattr(m, f"servo{SERVO_CH}_raw")) for _, m in monitor.seen if m.get_type() == "SERVO_OUTPUT_RAW"]
-    during = [pwm for t, pwm in servo if t_wake + 100 <= t <= t_end - 100]
-    after = [pwm for t, pwm in servo if t >= t_end + 200]
-    assert during and set(during) == {1900} and after and set(after) == {1100}, servo
-
-    # The vehicle's own DataFlash log has the window as the script wrote it (on and off).
-    records = []
+    # The vehicle's own DataFlash log has the window as the script wrote it (on and off), and the
+    # servo output it drove (RCOU, the vehicle's truth: SERVO_OUTPUT_RAW carries channels above 8
+    # only in MAVLink 2 extension fields, which a link may leave out).
+    records, windows, servo = [], [], []
     for path in sorted((inst.workdir / "logs").glob("*.BIN")):
         log = DFReader_binary(str(path))
         try:
-            while (m := log.recv_match(type="WSNW")) is not None:
-                records.append((m.Sensor, round(m.Win, 3), round(m.Plan, 3), m.On))
+            while (m := log.recv_match(type=["WSNW", "RCOU"])) is not None:
+                if m.get_type() == "WSNW":
+                    records.append((m.Sensor, round(m.Win, 3), round(m.Plan, 3), m.On))
+                    windows.append(m.TimeUS / 1e6)
+                else:
+                    servo.append((m.TimeUS / 1e6, getattr(m, f"C{SERVO_CH}")))
         finally:
             log.close()
     assert records == [(3, 2.0, 4.0, 1), (3, 2.0, 4.0, 0)]
+    on_s, off_s = windows
+    during = [pwm for t, pwm in servo if on_s + 0.1 <= t <= off_s - 0.1]
+    after = [pwm for t, pwm in servo if off_s + 0.2 <= t <= off_s + 2.0]
+    assert during and set(during) == {1900} and after and set(after) == {1100}, servo[-40:]
     assert time.monotonic() - wall0 < 60.0
