@@ -58,7 +58,8 @@ def test_export_prints_one_short_line_per_uav_and_lists_every_leg_in_a_file(fast
     for line in lines:
         assert line.startswith("gcs export: warning: uav") and "3 legs beyond WPNAV_SPEED's maximum of 20 m/s" in line
         assert "fastest item" in line and "at 27.01 m/s" in line and str(listing) in line
-        assert "21.00" not in line and len(line) < 200  # the slower legs are in the file, not here
+        # the slower legs are in the file, not here; short but for the folder the user chose
+        assert "21.00" not in line and len(line.replace(str(listing), "FILE")) < 140
     text = listing.read_text()
     assert text.count("\n") == 3 and text.startswith("# gcs export: ")  # a header, one line per warning
     assert "uav1: 3 legs beyond WPNAV_SPEED's maximum of 20 m/s: item 3 at 21.00 m/s, item 8 at 24.00 m/s, item 12 at 27.01 m/s" in text
