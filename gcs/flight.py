@@ -603,15 +603,15 @@ def fly(
     plan: Plan,
     options: FlyOptions = FlyOptions(),
     *,
-    confirm: Callable[[], bool] = lambda: True,
+    confirm: Callable[[Sequence[PreflightCheck]], bool] = lambda _checks: True,
     status: Callable[[str], None] = lambda _m: None,
 ) -> FlightOutcome:
-    """Pre-flight, then (unless a check fails, `dry_run`, or `confirm()` says no) the start,
+    """Pre-flight, then (unless a check fails, `dry_run`, or `confirm(checks)` says no) the start,
     the flight with its status lines and fault watch, until every UAV is done or a fault ends it.
     Ctrl-C during the flight is a fault like the others: the abort goes out, then it returns."""
     checks = tuple(fleet.preflight(options.limits))
     nothing = FlightOutcome(preflight=checks, flown=False, completed=False, start_spread_s=None, faults=(), abort_problems=(), flight_wall_s=0.0)
-    if not all(c.passed for c in checks) or options.dry_run or not confirm():
+    if not all(c.passed for c in checks) or options.dry_run or not confirm(checks):
         return nothing
     alt = float(plan.uavs[0].altitude_m)
     fleet.progress(f"pre-flight passed on {len(fleet.vehicles)} vehicles; GUIDED, arm, take-off to {alt:g} m")

@@ -118,7 +118,9 @@ class ParamClient:
         target_component: int,
         config: TransferConfig = TransferConfig(),
         report: Callable[[str, float, float], None] | None = None,
+        read_only: bool = False,
     ) -> None:
+        self.read_only = read_only  # compare the vehicle's values with `params`, set nothing
         self.target_system = target_system
         self.target_component = target_component
         self.config = config
@@ -213,6 +215,11 @@ class ParamClient:
         value, param_type = float(msg.param_value), int(msg.param_type)
         if p.phase == "read":
             p.param_type, p.old_value = param_type, value
+            if self.read_only:
+                if not same_on_wire(value, p.value):
+                    return self._fail(ValidationFailed(f"{name} is {value:g} on the vehicle but {p.value:g} in the file (set it with --params)"))
+                p.phase, p.last_echo = "done", value
+                return self._fill_window(now_s)
             return [self._enter(p, "set", now_s)]
         # ArduCopter 4.7 (SITL, measured) answers some PARAM_SETs with a REAL32 echo although the
         # parameter reads back as another type (SCR_ENABLE: read as INT8, echoed as REAL32), so
@@ -261,6 +268,7 @@ class ParamJob:
     params: tuple[tuple[str, float], ...]
     source: str = ""
     target_system: int | None = None
+    read_only: bool = False  # read back and compare only
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -308,6 +316,7 @@ class _Task(VehicleTask):
                 target_component=msg.get_srcComponent(),
                 config=self.options.config,
                 report=lambda name, old, new: self.report(self.job.label, name, old, new),
+                read_only=self.job.read_only,
             )
             self.started_s = now_s
             self._send_all(self.client.start(now_s))

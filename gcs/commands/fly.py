@@ -3,7 +3,8 @@ per UAV in id order.
 
 Pre-flight per vehicle, each check named (heartbeat, GPS, the autopilot's pre-arm state, battery,
 home at the launch point, the mission on the vehicle equal to DIR/uav<N>.waypoints: uploaded
-with readback by `--upload`, else read back only; `--params` sets DIR/uav<N>.parm first). Then,
+with readback by `--upload`, else read back only; the parameters equal to DIR/uav<N>.parm: set
+and confirmed by `--params`, else read back only). Then,
 after `--yes` or a typed confirmation: GUIDED, arm, take off, and MISSION_START to all at once.
 While flying, a status line per second on stderr; every vehicle's telemetry goes to
 DIR/flight/uav<N>.tlog. A silent vehicle, a mode change not ours, a failsafe or Ctrl-C sends the
@@ -11,12 +12,14 @@ others the `--abort` action and the recording goes on. When the missions end (or
 the records are checked as `gcs check` does.
 
 Exit status: 0 flown and every check passes; 1 a pre-flight check, a fault or a flight check
-failed; 2 bad input (no plan, wrong number of URLs, no confirmation possible).
+failed, or the flight was not confirmed; 2 bad input (no plan, wrong number of URLs, no confirmation possible).
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -27,7 +30,7 @@ from mission.argtypes import number_arg
 from mission.errors import PlanFileError
 from mission.export.waypoints import read_waypoints
 from mission.geo import LocalFrame
-from mission.items import first_difference
+from mission.readback import differences
 from mission.mavlink2 import signing_key
 from mission.plan import Plan
 from mission.protocol import to_wire
@@ -81,13 +84,17 @@ def mission_checks(fleet: Fleet, args: argparse.Namespace) -> list[PreflightChec
     assert all(link is not None for link in links)
     checks: list[PreflightCheck] = []
     failed: set[int] = set()
-    if args.params:
+    have_parm = all((Path(args.dir) / f"uav{v.uav_id}.parm").is_file() for v in fleet.vehicles)
+    if args.params or have_parm:
+        # With --params: set and confirm; without: read back and compare, so a vehicle flying
+        # other speeds or limits than the plan was exported for is caught before it arms.
         pairs = [(f"uav{v.uav_id}", Path(args.dir) / f"uav{v.uav_id}.waypoints") for v in fleet.vehicles]
         jobs = gcs_params.param_jobs(Path(args.dir), pairs, [v.url for v in fleet.vehicles], "")
-        jobs = [j.__class__(**{**j.__dict__, "target_system": v.sysid}) for j, v in zip(jobs, fleet.vehicles)]
+        jobs = [replace(j, target_system=v.sysid, read_only=not args.params) for j, v in zip(jobs, fleet.vehicles)]
         for v, o in zip(fleet.vehicles, gcs_params.run_param_jobs(jobs, options, links=links)):  # type: ignore[arg-type]
             ok = o.error is None
-            checks.append(PreflightCheck(uav_id=v.uav_id, name="parameters", passed=ok, detail=f"{len(o.results)} set and verified" if ok else str(o.error)))
+            done = "set and verified" if args.params else f"as in uav{v.uav_id}.parm"
+            checks.append(PreflightCheck(uav_id=v.uav_id, name="parameters", passed=ok, detail=f"{len(o.results)} {done}" if ok else str(o.error)))
             if not ok:
                 failed.add(v.uav_id)
     op = "upload" if args.upload else "download"
@@ -100,9 +107,11 @@ def mission_checks(fleet: Fleet, args: argparse.Namespace) -> list[PreflightChec
         if args.upload:
             checks.append(PreflightCheck(uav_id=v.uav_id, name="mission", passed=True, detail=f"{len(v.mission)} items uploaded and read back"))
             continue
-        diff = first_difference([to_wire(i) for i in v.mission], list(o.items))
-        detail = f"{len(v.mission)} items on the vehicle as in uav{v.uav_id}.waypoints" if diff is None else f"the vehicle's mission differs from uav{v.uav_id}.waypoints: {diff} (use --upload)"
-        checks.append(PreflightCheck(uav_id=v.uav_id, name="mission", passed=diff is None, detail=detail))
+        # What the mission means, as the upload's readback compares it: ArduPilot stores its own
+        # home as item 0, frame 0 for commands without a position, whole centimetres.
+        diffs = differences([to_wire(i) for i in v.mission], list(o.items))
+        detail = f"{len(v.mission)} items on the vehicle as in uav{v.uav_id}.waypoints" if not diffs else f"the vehicle's mission differs from uav{v.uav_id}.waypoints: {diffs[0]} (use --upload)"
+        checks.append(PreflightCheck(uav_id=v.uav_id, name="mission", passed=not diffs, detail=detail))
     fleet.announce()
     return checks
 
@@ -138,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
         dry_run=args.dry_run,
         wait_landing=args.wait_landing,
         speedup=args.speedup,
+        # ten seconds of the vehicles' time, so a sped-up SITL or mock is not waited on for long
+        after_abort_s=10.0 / args.speedup,
     )
     key = signing_key(args.signing_key) if args.signing_key is not None else None
     try:
@@ -145,18 +156,30 @@ def run(args: argparse.Namespace) -> int:
         fleet.wait_heartbeats(args.heartbeat_timeout)
         progress("every vehicle heard: " + ", ".join(f"uav {v.uav_id} = sysid {v.sysid}" for v in vehicles))
         transfer = mission_checks(fleet, args)
-        outcome = fly(fleet, plan, options, confirm=lambda: all(c.passed for c in transfer) and _confirm(args, len(vehicles)), status=lambda line: None if args.quiet else print(line, file=sys.stderr, flush=True))
+        shown = []
+
+        def confirm(preflight: Sequence[PreflightCheck]) -> bool:
+            # The operator sees every check before being asked to arm.
+            print(format_preflight(transfer + list(preflight)), end="", flush=True)
+            shown.append(True)
+            return all(c.passed for c in transfer) and _confirm(args, len(vehicles))
+
+        outcome = fly(fleet, plan, options, confirm=confirm, status=lambda line: None if args.quiet else print(line, file=sys.stderr, flush=True))
     finally:
         fleet.close()
     checks = transfer + list(outcome.preflight)
-    print(format_preflight(checks), end="")
+    if not shown:
+        print(format_preflight(checks), end="")
     if not all(c.passed for c in checks):
         bad = ", ".join(f"{c.name} (uav {c.uav_id})" for c in checks if not c.passed)
         print(f"gcs fly: pre-flight failed: {bad}; nothing was armed", file=sys.stderr)
         return 1
     if not outcome.flown:
-        print("dry run: pre-flight passed, nothing armed" if args.dry_run else "not confirmed: nothing armed")
-        return 0
+        if args.dry_run:
+            print("dry run: pre-flight passed, nothing armed")
+            return 0
+        print("gcs fly: not confirmed: nothing was armed", file=sys.stderr)
+        return 1
     print(f"mission starts within {outcome.start_spread_s * 1000:.0f} ms wall; flown for {outcome.flight_wall_s:.1f} s wall")
     print(f"recorded {', '.join(str(record / f'uav{v.uav_id}.tlog') for v in vehicles)}")
     for f in outcome.faults:

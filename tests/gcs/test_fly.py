@@ -77,7 +77,7 @@ def fly_argv(plan_dir: Path, urls: list[str], *extra: str) -> list[str]:
     args = [sys.executable, "-m", "gcs", "fly", str(plan_dir)]
     for url in urls:
         args += ["--connect", url]
-    return args + ["--upload", "--speedup", str(SPEEDUP), "--preflight-wait", "5", *extra]
+    return args + ["--upload", "--params", "--speedup", str(SPEEDUP), "--preflight-wait", "5", *extra]
 
 
 def events(log: Path, kind: str) -> list:
@@ -88,11 +88,29 @@ def test_dry_run_checks_every_vehicle_and_arms_none(plan_dir: Path, tmp_path: Pa
     out = copy_plan_dir(plan_dir, tmp_path / "plan")
     with mock_fleet(out, tmp_path) as (urls, _procs, logs):
         r = subprocess.run(fly_argv(out, urls, "--dry-run"), capture_output=True, text=True, timeout=120)
+        # again without --upload: the missions on board are read back and mean what the files say
+        # (the mock stores them as ArduPilot does: its own home as item 0, frame 0 for DO_ items)
+        again = subprocess.run([a for a in fly_argv(out, urls, "--dry-run") if a != "--upload"], capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert re.search(r"^uav 3\s+mission\s+pass\s+\d+ items on the vehicle as in uav3.waypoints", again.stdout, re.M), again.stdout
     assert r.returncode == 0, r.stderr
     for uav in (1, 2, 3):
-        for name in ("heartbeat", "gps", "prearm", "battery", "home", "mission"):
+        for name in ("parameters", "heartbeat", "gps", "prearm", "battery", "home", "mission"):
             assert re.search(rf"^uav {uav}\s+{name}\s+pass", r.stdout, re.M), (uav, name, r.stdout)
     assert "dry run" in r.stdout
+    assert all(events(log, "armed") == [] for log in logs)
+
+
+def test_without_params_the_vehicles_parameters_are_read_back_and_a_difference_fails(plan_dir: Path, tmp_path: Path) -> None:
+    # The mocks boot with the stock WPNAV_SPEED (10 m/s); the plan's uav<N>.parm asks 9.96 m/s.
+    out = copy_plan_dir(plan_dir, tmp_path / "plan")
+    with mock_fleet(out, tmp_path) as (urls, _procs, logs):
+        argv = [a for a in fly_argv(out, urls, "--dry-run") if a != "--params"]
+        r = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    line = re.search(r"^uav 1\s+parameters\s+FAIL\s+(.*)$", r.stdout, re.M)
+    assert line is not None and "WPNAV_SPEED is 1000 on the vehicle but 996 in the file" in line.group(1), r.stdout
+    assert "nothing was armed" in r.stderr
     assert all(events(log, "armed") == [] for log in logs)
 
 

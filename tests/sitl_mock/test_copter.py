@@ -74,7 +74,14 @@ def test_refusals_over_udp_say_why_and_modes_show_in_the_heartbeat(vehicle) -> N
     seen = exchange(link, start, acked(mavlink.MAV_CMD_MISSION_START))
     assert [m.result for m in seen if m.get_type() == "COMMAND_ACK"] == [mavlink.MAV_RESULT_FAILED]
     assert any("disarmed" in m.text for m in seen if m.get_type() == "STATUSTEXT")
-    seen = exchange(link, mavlink.MAVLink_set_mode_message(3, 1, mavlink.COPTER_MODE_GUIDED), lambda s: any(m.get_type() == "HEARTBEAT" and m.custom_mode == 4 for m in s))
+    # until a GUIDED heartbeat and a position after it: on a loaded machine the heartbeat can
+    # come first and alone
+    def guided_then_position(s: list) -> bool:
+        kinds = [(m.get_type(), getattr(m, "custom_mode", None)) for m in s]
+        first = next((i for i, k in enumerate(kinds) if k == ("HEARTBEAT", 4)), None)
+        return first is not None and any(k[0] == "GLOBAL_POSITION_INT" for k in kinds[first:])
+
+    seen = exchange(link, mavlink.MAVLink_set_mode_message(3, 1, mavlink.COPTER_MODE_GUIDED), guided_then_position)
     hb = [m for m in seen if m.get_type() == "HEARTBEAT"][-1]
     assert hb.custom_mode == mavlink.COPTER_MODE_GUIDED and hb.type == mavlink.MAV_TYPE_QUADROTOR
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
