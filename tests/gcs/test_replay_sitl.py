@@ -29,12 +29,14 @@ def test_the_fleet_plan_on_three_arducopter_sitl_fails_as_the_recorded_fleet_did
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     assert code == 1 and report["flown"] and not report["passed"]
     # The recorded fleet: POP 1 met (0.5 m off), POPs 3-5 missed by 6.5 / 9.9 / 11.7 s, UAV 2
-    # 72.4 m from UAV 1, a pair 5.1 m apart. SITL is deterministic but the starts are not
-    # (each vehicle's own MISSION_START, a few ms apart), so within a few seconds and metres.
+    # 72.4 m from UAV 1, a pair 5.1 m apart. SITL is deterministic but the starts are not: each
+    # vehicle takes its own MISSION_START, tens of ms apart, which at --speedup 10 on a loaded
+    # machine is up to a second of simulated time between UAVs (a second suite beside this one
+    # gave 79 m). So within a few seconds, and the range well over its limit, as recorded.
     assert by["timing", "POP of sensor 1"]["pass"]
     for sensor, recorded in ((3, 6.46), (4, 9.92), (5, 11.72)):
-        assert abs(by["timing", f"POP of sensor {sensor}"]["value"] - recorded) < 2.0, by["timing", f"POP of sensor {sensor}"]
-    assert abs(by["range", "uav 2"]["value"] - 72.4) < 5.0
+        assert abs(by["timing", f"POP of sensor {sensor}"]["value"] - recorded) < 3.0, by["timing", f"POP of sensor {sensor}"]
+    assert 60.0 < by["range", "uav 2"]["value"] < 90.0
     assert by["separation", "all"]["value"] < 8.0
     # The wake-up script ran on UAV 1 (SCR_ENABLE 1 from uav1.parm, scripts/ installed): every
     # window's wake-up was seen in the tlog, late as UAV 1 is late.
