@@ -11,6 +11,7 @@ parser. Runs until SIGINT or SIGTERM; bad options are one line on stderr and exi
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import signal
 import sys
 from types import FrameType
@@ -61,8 +62,17 @@ def link_config(args: argparse.Namespace) -> VehicleConfig:
     )
 
 
+def _version() -> str:
+    """The installed distribution's version (the same as `gcs --version`)."""
+    try:
+        return importlib.metadata.version("wsn-mission")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sitl-mock", description="A mock ArduPilot-like copter on a MAVLink connection.")
+    parser.add_argument("--version", action="version", version=f"sitl-mock {_version()}")
     add_link_arguments(parser)
     from sitl_mock.copter import add_flight_arguments  # the flight options
 

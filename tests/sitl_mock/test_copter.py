@@ -1,4 +1,4 @@
-"""`python -m sitl_mock` (the flying mock copter) over real UDP on loopback (port 16050):
+"""`python -m sitl_mock` (the flying mock copter) over real UDP on loopback (a free port the vehicle binds):
 refusals said in STATUSTEXT, modes in HEARTBEAT, options checked."""
 
 from __future__ import annotations
@@ -93,6 +93,13 @@ def test_refusals_over_udp_say_why_and_modes_show_in_the_heartbeat(vehicle) -> N
         time.sleep(0.05)
     (mode,) = read_flight_log(log).events_of("mode")
     assert mode.detail == "GUIDED" and mode.t_s > 0
+
+
+def test_version(capsys) -> None:
+    import importlib.metadata
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"sitl-mock {importlib.metadata.version('wsn-mission')}"
 
 
 def test_bad_options_are_exit_status_2(capsys) -> None:
