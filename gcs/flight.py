@@ -94,6 +94,7 @@ class VehicleState:
     reached: set[int] = field(default_factory=set)
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)  # command -> (result, when)
     texts: list[tuple[float, int, str]] = field(default_factory=list)  # (when, severity, text)
+    alarms: list[tuple[float, str]] = field(default_factory=list)  # failsafe texts (when, text), sorted at arrival
     gps_fix: int = 0
     satellites: int = 0
     sensors: tuple[int, int, int] | None = None  # SYS_STATUS present, enabled, health
@@ -398,10 +399,9 @@ class Fleet:
             if ours is not None and v.uav_id in self._mode_seen and s.custom_mode != ours and flying(v):
                 out.append(Fault(uav_id=v.uav_id, kind="mode", detail=f"{v.label}: mode changed to {MODE_NAMES.get(s.custom_mode, s.custom_mode)} (not by us: a pilot or a failsafe)", t_s=now - t0))
                 continue
-            for when, sev, text in s.texts:
-                if when >= (v.start_s or math.inf) and sev <= mavlink.MAV_SEVERITY_CRITICAL and any(w in text.lower() for w in FAILSAFE_WORDS):
-                    out.append(Fault(uav_id=v.uav_id, kind="failsafe", detail=f"{v.label}: {text}", t_s=now - t0))
-                    break
+            alarm = next((text for when, text in s.alarms if when >= (v.start_s or math.inf)), None)
+            if alarm is not None:
+                out.append(Fault(uav_id=v.uav_id, kind="failsafe", detail=f"{v.label}: {alarm}", t_s=now - t0))
         return out
 
     def abort(self, action: str, *, spare: Sequence[int] = ()) -> list[str]:
@@ -469,8 +469,12 @@ def note(s: VehicleState, msg: Any, now_s: float) -> None:
         s.acks[int(msg.command)] = (int(msg.result), now_s)
     elif kind == "STATUSTEXT":
         text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
-        s.texts.append((now_s, int(msg.severity), text.rstrip("\x00")))
+        text = text.rstrip("\x00")
+        s.texts.append((now_s, int(msg.severity), text))
         del s.texts[:-200]
+        # Told apart here, once per message, not on every pass of the fault watch.
+        if msg.severity <= mavlink.MAV_SEVERITY_CRITICAL and any(w in text.lower() for w in FAILSAFE_WORDS):
+            s.alarms.append((now_s, text))
     elif kind == "GPS_RAW_INT":
         s.gps_fix, s.satellites = int(msg.fix_type), int(msg.satellites_visible)
     elif kind == "SYS_STATUS":

@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -437,7 +438,7 @@ def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: l
     ends = [f.end_s for f in flown if f.end_s is not None]
     mission_sim = max(ends) if ends else sim
     achieved = mission_sim / (t_end - t_start) if t_end > t_start else float("nan")
-    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, achieved, delays, vehicles))]
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, t_ready - t0, t_end - t_start, spread, achieved, delays, [_uav_row(v.uav_id, v.sysid, v.port, v.mission, v.log_path) for v in vehicles]))]
     if config.plot:
         files.append(plot_paths(plan, flown, out / "replay.png", checks=checks))
     return ReplayResult(
@@ -532,8 +533,8 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
     ends = [f.end_s for f in flown if f.end_s is not None]
     sim = max(float(r.t_s[-1]) for r, _ in records)
     achieved = (max(ends) if ends else sim) / (flight.t_end - flight.t_start) if flight.t_end > flight.t_start else float("nan")
-    pseudo = [_Vehicle(uav_id=u.id, sysid=inst.sysid, port=int(inst.url.rsplit(":", 1)[1]), mission=items, home=(lat, lon, home.alt_m), log_path=work / f"uav{u.id}.tlog") for u, items, inst, (lat, lon) in zip(plan.uavs, missions, sitl.instances, launches)]
-    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, flight.t_ready - t0, flight.t_end - flight.t_start, spread_sim, achieved, [None] * len(pseudo), pseudo))]
+    rows = [_uav_row(u.id, inst.sysid, int(inst.url.rsplit(":", 1)[1]), items, work / f"uav{u.id}.tlog") for u, items, inst in zip(plan.uavs, missions, sitl.instances)]
+    files = [write_atomic(out / "replay.json", _report_json(plan, checks, config, wall, sim, flight.t_ready - t0, flight.t_end - flight.t_start, spread_sim, achieved, [None] * len(rows), rows))]
     if config.plot:
         files.append(plot_paths(plan, flown, out / "replay.png", checks=checks))
     return ReplayResult(
@@ -547,7 +548,7 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
         flown_sim_s=sim,
         achieved_speedup=achieved,
         start_spread_s=spread_sim,
-        ports=tuple(v.port for v in pseudo),
+        ports=tuple(int(r["port"]) for r in rows),
         files=tuple(files),
     )
 
@@ -556,6 +557,11 @@ def _start_spread_s(starts: Sequence[float | None]) -> float:
     """How far apart the UAVs' mission starts were, simulated seconds (the logs share a clock)."""
     known = [s for s in starts if s is not None]
     return max(known) - min(known) if len(known) > 1 else 0.0
+
+
+def _uav_row(uav_id: int, sysid: int, port: int, mission: Sequence[MissionItem], log: Path) -> dict[str, Any]:
+    """One UAV's line of replay.json: who it was, where it listened, what it flew and logged."""
+    return {"id": uav_id, "sysid": sysid, "port": port, "items": len(mission), "flight_log": log.name}
 
 
 def _report_json(
@@ -569,7 +575,7 @@ def _report_json(
     spread_s: float,
     achieved: float,
     delays_s: Sequence[float | None],
-    vehicles: Sequence[_Vehicle],
+    uavs: Sequence[dict[str, Any]],
 ) -> str:
     data = {
         "format": REPLAY_FORMAT,
@@ -587,10 +593,7 @@ def _report_json(
         "start_delays_s": [None if d is None else round(d, 4) for d in delays_s],
         "flown": True,
         "ports": {"host": config.host, "pinned": config.base_port is not None},
-        "uavs": [
-            {"id": v.uav_id, "sysid": v.sysid, "port": v.port, "items": len(v.mission), "flight_log": str(v.log_path.name)}
-            for v in vehicles
-        ],
+        "uavs": list(uavs),
         "checks": [c.to_dict() for c in checks],
     }
     return json.dumps(data, indent=1, allow_nan=False) + "\n"
