@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import replace
 
 import numpy as np
 
 from mission.errors import InfeasibleError
-from mission.export.copter_legs import copter_for, curve_speed_mps
-from mission.export.items import COPTER_TOLERANCES
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
 from mission.optimise.holds import warp_for_holds
 from mission.optimise.positioning import PositioningResult, solve_positioning
-from mission.plan import Plan, Pop, SensorPlan, UavPlan, schedule_runs
+from mission.plan import Plan, Pop, SensorPlan, UavPlan
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
@@ -101,58 +98,15 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         sensors=sensors,
         summary={**collection_summary(col), **(positioning_summary(pos) if pos is not None else {})},
     )
-    if math.isfinite(scenario.uavs.max_accel_mps2):
-        plan = merge_short_windows(plan, COPTER_MIN_WINDOW_SLOTS)
     if scenario.positioning.pop_hold_s > 0 and pos is not None:
         plan = add_pop_holds(plan, progress=progress)
     return plan
-
-
-#: A copter needs a waypoint at every window start (the wake-up fires there) and crawls on short
-#: legs, so its plan serves every sensor for at least this many slots at a time.
-COPTER_MIN_WINDOW_SLOTS = 5
 
 
 def _sensor_data_bits(scenario: Scenario, rates_bps: np.ndarray, schedule: np.ndarray) -> np.ndarray:
     """Worst-case data of every sensor (M,) from its rates (M, W) over the slots it is scheduled."""
     sched = np.asarray(schedule)
     return np.array([scenario.time.slot_s * rates_bps[j, sched == j + 1].sum() for j in range(rates_bps.shape[0])])
-
-
-def merge_short_windows(plan: Plan, min_slots: int) -> Plan:
-    """The schedule without windows shorter than min_slots: the max-min rounding interleaves a
-    few single slots where two sensors' rates cross, and each is a wake-up (a waypoint, a short
-    leg) for a copter. Each short window goes to a neighbour, whichever leaves the larger
-    minimum data, shortest first; a merge that would drop any sensor below
-    sensors.min_data_bits is not made."""
-    sched = np.asarray(plan.sensor_per_slot).copy()
-    need = plan.scenario.sensors.min_data_bits
-    rates = worst_case_rates_bps(plan.scenario, plan.uavs[0].positions_m[1:])  # (M, W): the path stays
-    tried: set[tuple[int, int]] = set()
-    while True:
-        windows = [w for w in schedule_runs(sched) if w[2] - w[1] + 1 < min_slots and (w[1], w[2]) not in tried]
-        if not windows:
-            break
-        m, a, b = min(windows, key=lambda w: w[2] - w[1])
-        tried.add((a, b))
-        options = []
-        for nb in (a - 1, b + 1):
-            if 0 <= nb < sched.size and sched[nb] != 0 and sched[nb] != m:
-                cand = sched.copy()
-                cand[a : b + 1] = sched[nb]
-                if (cand == m).any() or m == 0:  # never drop a sensor's last slots
-                    data = _sensor_data_bits(plan.scenario, rates, cand)
-                    if data.min() >= need:
-                        options.append((float(data.min()), cand))
-        if options:
-            sched = max(options, key=lambda o: o[0])[1]
-            tried.clear()
-    if np.array_equal(sched, plan.sensor_per_slot):
-        return plan
-    data = _sensor_data_bits(plan.scenario, rates, sched)
-    sensors = tuple(replace(s, data_bits=float(data[j])) for j, s in enumerate(plan.sensors))
-    summary = {**plan.summary, "min_data_bits_before_window_merge": plan.summary.get("min_data_bits"), "min_data_bits": float(data.min())}
-    return replace(plan, sensor_per_slot=sched, sensors=sensors, summary=summary)
 
 
 def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Plan:
@@ -164,31 +118,22 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     if not pops:
         return plan
     progress(Progress(stage="holds", step=0, total=1, message=f"re-timing for {sc.positioning.pop_hold_s:g} s holds at {len(pops)} POPs"))
-    copter = copter_for(sc.uavs.max_accel_mps2, sc.uavs.max_jerk_mps3)  # the law the exporter times
-    warp_args = dict(
+    profile = sc.vehicle
+    # The copter ramps into and out of every hold at its own limits; the re-timed plan flies no
+    # faster than the profile's share of the speed limit, so an onboard time-keeper has the rest
+    # to win back what corners and ramps cost it in flight.
+    warp_cap_mps = profile.plan_speed_share * sc.uavs.max_speed_mps
+    warp = warp_for_holds(
+        plan.positions_m(),
+        plan.sensor_per_slot,
+        np.array([p.slot for p in pops]),
         slot_s=plan.slot_s,
         hold_s=sc.positioning.pop_hold_s,
-        max_speed_mps=sc.uavs.max_speed_mps,
+        max_speed_mps=warp_cap_mps,
         # without an acceleration limit the ramps are (all but) instant
-        accel_mps2=copter.accel_mps2 if copter is not None else 1e9,
-        jerk_mps3=copter.jerk_mps3 if copter is not None else math.inf,
+        accel_mps2=sc.uavs.max_accel_mps2 if math.isfinite(sc.uavs.max_accel_mps2) else 1e9,
+        jerk_mps3=sc.uavs.max_jerk_mps3,
     )
-    pop_slots = np.array([p.slot for p in pops])
-    curves = copter is not None
-    try:
-        # A copter's corners cost it speed on curves: the warp slows the curves, hurries the straights.
-        curve = None if copter is None else functools.partial(
-            curve_speed_mps, copter, tolerance_m=COPTER_TOLERANCES.position_m, cap_mps=sc.uavs.max_speed_mps
-        )
-        warp = warp_for_holds(plan.positions_m(), plan.sensor_per_slot, pop_slots, curve_speed=curve, **warp_args)  # type: ignore[arg-type]
-    except InfeasibleError as exc:
-        if copter is None:
-            raise
-        # The curves at the copter's pace leave no room for the holds: keep the plan's time on
-        # them instead (the copter will be late there; the export's prediction says by how much).
-        progress(Progress(stage="holds", step=0, total=1, message=f"curves at the copter's pace do not fit ({exc}); keeping the plan's time on them"))
-        warp = warp_for_holds(plan.positions_m(), plan.sensor_per_slot, pop_slots, **warp_args)  # type: ignore[arg-type]
-        curves = False
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s
     sched = np.asarray(warp.sensor_per_slot)
@@ -229,7 +174,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
             "uav1_max_speed_mps": float(speed[0]),
             "pop_hold_s": warp.hold_s,
             "pop_hold_speed_levels_mps": [float(r) for r in warp.speed_levels_mps],
-            "pop_hold_curve_speeds": curves,
+            "pop_hold_speed_cap_mps": warp_cap_mps,
         }
     )
     progress(Progress(stage="holds", step=1, total=1, message=f"holds added; top speed {warp.max_speed_mps:.2f} m/s"))

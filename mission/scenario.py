@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from mission.errors import ScenarioError
+from mission.profile import PROFILES, VehicleProfile, vehicle_profile
 from mission.fileio import read_toml
 
 # The paper gives no sensor layout (Figs. 6-7 show two); this one spreads five sensors on both
@@ -37,7 +38,7 @@ PAPER_SENSORS_M: tuple[tuple[float, float], ...] = (
 @dataclass(frozen=True)
 class _F:
     """One scenario field: kind is "float", "int", "point" (x, y), "points" (list of x, y),
-    "points?" (optional list), "home" (inline table)."""
+    "points?" (optional list), "home" (inline table), "choice" (one of `choices`)."""
 
     kind: str
     default: Any
@@ -46,6 +47,7 @@ class _F:
     hi: float | None = None  # inclusive upper bound
     gt: float | None = None  # exclusive lower bound
     allow_inf: bool = False  # +inf means "no limit"
+    choices: tuple[str, ...] = ()
 
 
 SPEC: dict[str, dict[str, _F]] = {
@@ -62,6 +64,13 @@ SPEC: dict[str, dict[str, _F]] = {
         "slot_s": _F("float", 1.0, "slot length tau, s", gt=0),
     },
     "uavs": {
+        "profile": _F(
+            "choice",
+            "paper",
+            "the vehicle that flies the plan (mission.profile): paper (flies as written) or arducopter "
+            "(ArduCopter in AUTO, keeping the plan's time onboard with the exported time-keeper script)",
+            choices=tuple(PROFILES),
+        ),
         "count": _F("int", 3, "number of UAVs N (UAV 1 collects; N >= 3 for 2D TDoA)", lo=1, hi=16),
         "altitude_m": _F("float", 100.0, "flight altitude H above home", gt=0),
         "max_speed_mps": _F("float", 30.0, "maximum horizontal speed V_max", gt=0),
@@ -78,6 +87,14 @@ SPEC: dict[str, dict[str, _F]] = {
             "maximum horizontal jerk of the flown missions (inf: none, as the paper; ArduCopter's WPNAV_JERK: 1)",
             gt=0,
             allow_inf=True,
+        ),
+        "design_wind_mps": _F(
+            "float",
+            0.0,
+            "the steady wind the missions are set up to fly in: the copters' lean limit (ANGLE_MAX) is set for "
+            "their top speed into it (0: calm air, as the paper; arducopter: 5)",
+            lo=0,
+            hi=30,
         ),
         "max_range_m": _F("float", 50.0, "maximum distance R_max of an auxiliary UAV to UAV 1", gt=0),
         "energy_budget_j": _F("float", 700e3, "propulsion energy budget E_max per UAV", gt=0),
@@ -178,9 +195,9 @@ _SECTION_ORDER = tuple(SPEC)
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
     "arducopter": {
-        "uavs": {"max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0, "timing_margin_s": 2.0},
+        "uavs": {"profile": "arducopter", "max_speed_mps": 10.0, "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0, "timing_margin_s": 2.0, "design_wind_mps": 5.0},
         "time": {"slots": 250},
-        "optimiser": {"speed_share": 0.7},
+        "optimiser": {"speed_share": 0.66},
         "positioning": {"pop_hold_s": 2.0},
     },
 }
@@ -214,11 +231,13 @@ class TimeGrid:
 
 @dataclass(frozen=True, kw_only=True)
 class Uavs:
+    profile: str
     count: int
     altitude_m: float
     max_speed_mps: float
     max_accel_mps2: float
     max_jerk_mps3: float
+    design_wind_mps: float
     max_range_m: float
     energy_budget_j: float
     min_separation_m: float
@@ -353,6 +372,11 @@ class Scenario:
         return out
 
     @property
+    def vehicle(self) -> VehicleProfile:
+        """The vehicle profile the plan is made for (uavs.profile)."""
+        return vehicle_profile(self.uavs.profile)
+
+    @property
     def planning_speed_mps(self) -> float:
         """The speed limit the plan is optimised for: optimiser.speed_share x uavs.max_speed_mps."""
         return self.optimiser.speed_share * self.uavs.max_speed_mps
@@ -430,6 +454,10 @@ def _check_point(path: str, value: Any) -> tuple[float, float]:
 
 
 def _check_field(path: str, value: Any, spec: _F) -> Any:
+    if spec.kind == "choice":
+        if not isinstance(value, str) or value not in spec.choices:
+            raise ScenarioError(f"{path}: {_unknown('value', str(value), dict.fromkeys(spec.choices))}")
+        return value
     if spec.kind in ("float", "int"):
         return _check_number(path, value, spec)
     if spec.kind == "point":
@@ -514,6 +542,13 @@ def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario") -> Scenar
 
 def _check_consistency(s: Scenario) -> None:
     """Cross-field checks: what no single field can say."""
+    if vehicle_profile(s.uavs.profile).jerk_limited:
+        for key, stock in (("max_accel_mps2", "WPNAV_ACCEL 2.5"), ("max_jerk_mps3", "WPNAV_JERK 1")):
+            if not math.isfinite(getattr(s.uavs, key)):
+                raise ScenarioError(
+                    f"uavs.{key}: the {s.uavs.profile} profile flies jerk-limited legs and needs a finite limit "
+                    f"(stock ArduCopter: {stock}); set it, or choose uavs.profile = \"paper\""
+                )
     n = s.uavs.count
     for key in ("launch_m", "land_m"):
         pts = getattr(s.uavs, key)

@@ -1,11 +1,10 @@
 """Holds at the POPs: every UAV at rest at its POP for a while, by one time warp of all paths.
 
-TDoA needs all UAVs at their POPs at one moment. A copter cannot be put somewhere at a given
-instant to better than a second or so (jerk-limited ramps, slow legs), so the exported missions
-reach each POP early and hold there until the common POP time. If the plan itself does
-not stop there, every copter is out of step with it around each POP: a stop from 8 m/s and the
-start again cost about 6 s, which is 50 m of the plan at cruise, and the range and separation
-the plan keeps between the UAVs are then lost. So the plan gets the holds.
+TDoA needs all UAVs at their POPs at one moment, and a measurement takes a while: every UAV
+stops at its POP and holds there until the common POP time (the time-keeper, wsn_timekeeper.lua,
+keeps every UAV on this clock in flight). A stop from 8 m/s and the start again take a copter
+about 6 s, which is 50 m of the plan at cruise: the stop belongs in the plan, where range and
+separation between the UAVs are kept, not only in the missions.
 
 The holds are added by re-timing, not re-planning: the paths' geometry (hence the CRLB at every
 POP, the range and separation between UAVs at corresponding moments) is kept, and the clock along
@@ -15,7 +14,10 @@ UAVs' speed is r times their planned one, so this is a copter's stop), and a con
 1 between the holds that wins the time back; s(0) = 0 and s(T) = T, so the mission period is
 unchanged. The rate above 1 is what optimiser.speed_share < 1 leaves room for: the speed becomes
 r times the planned one, and the warp is refused (InfeasibleError) when that passes
-uavs.max_speed_mps. The POP moment is the end of its hold: the UAVs arrive `hold_s` before it.
+the speed cap given (the vehicle profile's share of uavs.max_speed_mps: the rest is the
+time-keeper's headroom). The POP moment is the end of its hold: the UAVs arrive `hold_s` before
+it. The mission's ends are ramped the same way: the optimiser's paths leave the launch point and
+reach the landing point faster than a copter starts and stops.
 
 The schedule is warped with the paths (new slot -> the plan slot at its middle, so windows stay
 contiguous), and the data each sensor uploads is recomputed on the new slots; accelerations grow
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -102,6 +103,8 @@ RATE_MAX = 2.0
 #: A heading change per slot above this (rad) is a turn, which the warp does not speed up.
 TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
+#: The mission's ends are ramped to the fastest speed of the paths within this long of them (s).
+END_RAMP_S = 12.0
 
 
 class _Segment:
@@ -204,15 +207,11 @@ def warp_for_holds(
     max_speed_mps: float,
     accel_mps2: float,
     jerk_mps3: float,
-    curve_speed: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> HoldWarp:
     """Warp every path (N, W + 1, 2) so that all UAVs hold `hold_s` (rounded up to whole slots)
     at each POP boundary of `pop_slots` (any order), see the module note.
 
-    curve_speed: radius of a curve (m) -> the speed (m/s) the flying vehicle keeps along it
-    (mission.export.copter_legs.curve_speed_mps for a copter). Given, no slot is flown faster than
-    its UAVs' curves allow (the warp slows the curves, below the plan's own speed if need be, and
-    wins the time back on the straights); without it, turns merely keep the plan's time.
+    Where any UAV turns, the plan keeps its time (the warp does not speed a turn up).
     Raises InfeasibleError when the time won back needs more than max_speed_mps or the holds do
     not fit in the mission period."""
     pos = np.asarray(positions_m, float)
@@ -242,24 +241,24 @@ def warp_for_holds(
     acc[:, -1] = np.maximum(acc[:, -1], np.linalg.norm(vel[:, -1], axis=-1) * 2 / slot_s)  # to rest
     a_slot = acc.max(axis=0)
     rate_cap = np.sqrt(a_r / np.maximum(a_slot, 1e-9)) if math.isfinite(a_r) else np.full(w, math.inf)
-    # Nor a curve beyond its flier's pace: a copter takes corners far slower than its acceleration
-    # limit would allow (mission.export.copter_legs' corner law). With that law no slot is faster
-    # than its UAVs' curves allow; without it, where any UAV turns the plan keeps its time.
-    if curve_speed is None:
-        heading = np.arctan2(vel[..., 1], vel[..., 0])
-        turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
-        turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
-        turning = np.zeros(w, bool)
-        turning[1:] |= (turn > TURN_RAD).any(axis=0)
-        turning[:-1] |= (turn > TURN_RAD).any(axis=0)
-        rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
-    else:
-        rate_cap = np.minimum(rate_cap, _curve_rate_cap(pos, speed, slot_s, curve_speed))
+    # Nor a turn: where any UAV turns, the plan keeps its time.
+    heading = np.arctan2(vel[..., 1], vel[..., 0])
+    turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi)
+    turn[np.linalg.norm(vel[:, 1:], axis=-1) < 0.5] = 0.0  # hovering: no heading to speak of
+    turning = np.zeros(w, bool)
+    turning[1:] |= (turn > TURN_RAD).any(axis=0)
+    turning[:-1] |= (turn > TURN_RAD).any(axis=0)
+    rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
     sigma = pops * slot_s
     v_pop = _pop_speeds_mps(speed, pops)
     bounds = np.concatenate([[0.0], sigma, [t_total]])
+    # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
+    # landing point faster than a copter starts and stops, so the ends are ramped like the holds,
+    # to the speed the paths reach within END_RAMP_S of them.
+    ends = min(w, max(1, math.ceil(END_RAMP_S / slot_s)))
+    v_launch, v_land = float(speed[:, :ends].max()), float(speed[:, -ends:].max())
     segs = [
-        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else 0.0, v_pop[i] if i < k else 0.0, a_r, j_r, rate_cap)
+        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap)
         for i in range(k + 1)
     ]
     lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
@@ -324,40 +323,6 @@ def warp_for_holds(
     )
 
 
-#: Half-width (s of plan time) of the three points a path's radius of curvature is taken from:
-#: about half a copter leg at cruise, the scale on which its corners cost speed.
-CURVE_WINDOW_S = 3.0
-
-
-def radii_m(positions_m: np.ndarray, half_window: int) -> np.ndarray:
-    """Radius of curvature (m) at every boundary of paths (N, W + 1, 2): the circle through the
-    points half_window boundaries before and after; inf on a straight line, at the ends, or
-    where the UAV barely moves."""
-    pos = np.asarray(positions_m, float)
-    k = max(1, int(half_window))
-    out = np.full(pos.shape[:2], np.inf)
-    if pos.shape[1] <= 2 * k:
-        return out
-    a, b, c = pos[:, : -2 * k], pos[:, k:-k], pos[:, 2 * k :]
-    ab, bc, ca = (np.linalg.norm(x, axis=-1) for x in (b - a, c - b, a - c))
-    cross = np.abs((b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = ab * bc * ca / (2.0 * cross)
-    r[(cross <= 1e-9) | (np.minimum(ab, bc) < 1.0)] = np.inf
-    out[:, k:-k] = r
-    return out
-
-
-def _curve_rate_cap(pos: np.ndarray, speed: np.ndarray, slot_s: float, curve_speed: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    """Per slot (W,): the largest rate at which no moving UAV is faster than its curve allows."""
-    r = radii_m(pos, round(CURVE_WINDOW_S / slot_s))
-    r_slot = np.minimum(r[:, :-1], r[:, 1:])  # (N, W)
-    v_c = np.asarray(curve_speed(r_slot), float).reshape(r_slot.shape)
-    with np.errstate(divide="ignore"):
-        cap = np.where(speed > 0.5, v_c / np.maximum(speed, 1e-9), np.inf)
-    return cap.min(axis=0)
-
-
 class _Total:
     """All segments as one, for the common level's bisection."""
 
@@ -368,4 +333,4 @@ class _Total:
         return sum(sg.duration_s(level) for sg in self.segs) + self.holds_s
 
 
-__all__ = ["CURVE_WINDOW_S", "radii_m", "RATE_MAX", "RATE_MIN", "RAMP_SHARE", "HoldWarp", "ramp_duration_s", "scurve_fraction", "warp_for_holds"]
+__all__ = ["RATE_MAX", "RATE_MIN", "RAMP_SHARE", "HoldWarp", "ramp_duration_s", "scurve_fraction", "warp_for_holds"]
