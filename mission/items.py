@@ -24,6 +24,7 @@ MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF  # 22
 MAV_CMD_DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED  # 178
 MAV_CMD_DO_SET_RELAY = mavlink.MAV_CMD_DO_SET_RELAY  # 181
 MAV_CMD_DO_SEND_SCRIPT_MESSAGE = 217  # ArduPilot: payload/script message (not in every dialect version)
+MAV_CMD_NAV_SCRIPT_TIME = 42702  # ArduPilot: hand the vehicle to a Lua script for a time (no position)
 
 MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 

@@ -20,7 +20,7 @@ mission code:
 
 | command | ArduPilot reads back | PX4 reads back |
 | --- | --- | --- |
-| without a position (DO_*) | frame 0 (GLOBAL) for 2 (MISSION), x, y, z as 0 | frame 2, all kept |
+| without a position (DO_*, NAV_SCRIPT_TIME) | frame 0 (GLOBAL) for 2 (MISSION), x, y, z as 0 | frame 2, all kept |
 | with a position | frame 3 for 6, 0 for 5 and 2; altitude truncated to whole cm | frame 6 for 3, 5 for 0 |
 | NAV_WAYPOINT | hold time whole seconds; radii and yaw 0 (not stored) | pass radius 0; yaw in [0, 360) |
 | NAV_TAKEOFF | pitch whole degrees; flags, yaw 0 | pitch 0; yaw in [0, 360) |
@@ -56,6 +56,7 @@ from mission.items import (
     MAV_CMD_DO_SET_RELAY,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_SCRIPT_TIME,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
@@ -219,6 +220,17 @@ COMMANDS: dict[int, Command] = {
         name="DO_SET_RELAY",
         positional=False,
         params={1: Param(name="relay instance", ardupilot=_unsigned(8)), 2: Param(name="setting", ardupilot=_unsigned(8))},
+    ),
+    MAV_CMD_NAV_SCRIPT_TIME: Command(
+        name="NAV_SCRIPT_TIME",
+        positional=False,
+        params={
+            # AP_Mission keeps the command and the timeout as uint8 (a timeout of 280 s reads back 24).
+            1: Param(name="script command", ardupilot=_unsigned(8)),
+            2: Param(name="timeout", ardupilot=_unsigned(8)),
+            3: Param(name="arg1"),
+            4: Param(name="arg2"),
+        },
     ),
     MAV_CMD_DO_SEND_SCRIPT_MESSAGE: Command(
         name="DO_SEND_SCRIPT_MESSAGE",

@@ -7,7 +7,13 @@ holds a relay or servo output on for the window and reports it (STATUSTEXT `WSN 
 for 51 s (plan 12 s)`, NAMED_VALUE_FLOAT `WSN_WAKE`, DataFlash `WSNW`). `gcs export` writes it
 to `DIR/scripts/`, which goes to the vehicle's `scripts/` folder.
 
-It lives in the `mission` package, beside the exporter that writes the commands it parses, so
+`wsn_timekeeper.lua` keeps every UAV on the plan's clock in AUTO: it reads the planned arrival
+and departure of each navigation item from the mission's timing marks (DO_SEND_SCRIPT_MESSAGE
+id 0, written by the exporter before each timed item), commands the speed that closes the
+lateness (`vehicle:set_desired_speed`), and ends each hold at its planned departure
+(`mission:set_current_cmd`). Its parameters have the prefix `WTK_`.
+
+They live in the `mission` package, beside the exporter that writes the commands it parses, so
 the two sides of the param layout ship (and are tested) together, and `pip install` puts it
 where `importlib.resources` finds it with no path to configure.
 
@@ -50,17 +56,48 @@ SCRIPT_PARAMS: tuple[ScriptParam, ...] = (
     ScriptParam(name="WSN_SERVO_CH", default=9.0, reason="output channel SERVOn for WSN_OUT_TYPE 3 (overridden during a window)"),
     ScriptParam(name="WSN_PWM_ON", default=1900.0, reason="servo PWM (us) during a window"),
     ScriptParam(name="WSN_PWM_OFF", default=1100.0, reason="servo PWM (us) outside windows"),
+    ScriptParam(name="WSN_CLOCK", default=1.0, reason="1: open each window at its planned start on the mission clock (0: when the mission runs its command)"),
 )
 
 
-def script_text() -> str:
-    """The Lua source of `wsn_wakeup.lua`, as installed with the package."""
-    return resources.files(__name__).joinpath(SCRIPT_NAME).read_text(encoding="utf-8")
+#: DO_SEND_SCRIPT_MESSAGE id of a time-keeper mark (a sensor wake-up's id is the sensor's, from 1).
+TIMING_MARK_ID = 0
+#: NAV_SCRIPT_TIME command number (param1) the time-keeper takes the vehicle for.
+TRACK_COMMAND = 1
+
+#: The time-keeper's file name on the vehicle, and the prefix of its parameters.
+TIMEKEEPER_NAME = "wsn_timekeeper.lua"
+TIMEKEEPER_PARAM_PREFIX = "WTK_"
+
+#: In the time-keeper's table order (its PARAMS list).
+TIMEKEEPER_PARAMS: tuple[ScriptParam, ...] = (
+    ScriptParam(name="WTK_ENABLE", default=1.0, reason="1: fly the timed path in the NAV_SCRIPT_TIME (0: leave it at once; the waypoints fly untimed)"),
+    ScriptParam(name="WTK_ARRIVE_M", default=2.0, reason="distance (m) from the landing point at which the landing starts"),
+    ScriptParam(name="WTK_WARN_M", default=5.0, reason="distance (m) behind the planned position reported as STATUSTEXT"),
+)
+
+
+def script_text(name: str = SCRIPT_NAME) -> str:
+    """The Lua source of one of the package's scripts (default `wsn_wakeup.lua`), as installed."""
+    return resources.files(__name__).joinpath(name).read_text(encoding="utf-8")
 
 
 def is_script_param(name: str) -> bool:
-    """True for a parameter the script declares (so it exists only while the script runs)."""
-    return name.upper().startswith(SCRIPT_PARAM_PREFIX)
+    """True for a parameter one of the scripts declares (so it exists only while the script runs)."""
+    upper = name.upper()
+    return upper.startswith(SCRIPT_PARAM_PREFIX) or upper.startswith(TIMEKEEPER_PARAM_PREFIX)
 
 
-__all__ = ["SCRIPT_NAME", "SCRIPT_PARAMS", "SCRIPT_PARAM_PREFIX", "ScriptParam", "is_script_param", "script_text"]
+__all__ = [
+    "SCRIPT_NAME",
+    "SCRIPT_PARAMS",
+    "SCRIPT_PARAM_PREFIX",
+    "TIMEKEEPER_NAME",
+    "TIMEKEEPER_PARAMS",
+    "TIMEKEEPER_PARAM_PREFIX",
+    "TIMING_MARK_ID",
+    "TRACK_COMMAND",
+    "ScriptParam",
+    "is_script_param",
+    "script_text",
+]

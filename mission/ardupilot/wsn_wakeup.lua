@@ -18,6 +18,16 @@
 --   WSN_PWM_ON   1900  servo PWM (us) during a window
 --   WSN_PWM_OFF  1100  servo PWM (us) outside windows
 --
+--   WSN_CLOCK    1     1: open each window at its planned start on the mission clock (below)
+--
+-- By the clock: mission time 0 is the moment the vehicle is first seen in AUTO with its mission
+-- running (the ground station's MISSION_START after a GUIDED take-off; AUTO again further on is a
+-- resume on the same clock). Then the script reads every wake-up of the mission at once and opens
+-- each window at its planned start (param3), whether or not the mission runs that item (a
+-- vehicle flown by wsn_timekeeper.lua in a NAV_SCRIPT_TIME never runs them); the message the
+-- mission may still send for a window already open is dropped. A window without a planned start
+-- (param3 < 0), and any message while there is no mission clock, opens when the mission runs it.
+--
 -- Windows that overlap (the next wake-up runs before the previous window is over, e.g. a copter a
 -- little ahead of its plan) share the one output: it stays on until the last open window ends, and
 -- each window's end is still reported at its own time. Every window ends by the clock, never by
@@ -34,6 +44,7 @@ local PARAMS = {               -- order is the table index: never reorder, only 
   {'SERVO_CH', 9},
   {'PWM_ON', 1900},
   {'PWM_OFF', 1100},
+  {'CLOCK', 1},
 }
 local DEFAULTS = {}
 for _, p in ipairs(PARAMS) do DEFAULTS[p[1]] = p[2] end
@@ -46,6 +57,17 @@ local ERROR_REPEAT_MS = 5000
 local OVERRIDE_MAX_MS = 1000
 
 local open = {}       -- windows being held: {sensor, start_ms, length_ms, plan_s}
+local CMD_SCRIPT_MESSAGE = 217
+local MODE_AUTO = 3
+local clock_t0_ms = nil  -- millis() at mission time 0, nil before the mission starts
+local in_auto = false    -- AUTO with the mission running, at the last step
+local due = {}           -- the mission's wake-ups by planned start: {sensor, length_s, plan_s}
+local READ_CHUNK = 25    -- mission items read per run
+local REREAD_MS = 3000
+local reading = nil      -- the read under way: {next, count, wakeups}
+local snapshot = nil     -- the last whole read of the mission
+local ready = false      -- due holds this start's wake-ups
+local opened = {}        -- "sensor@plan_s" of the windows the clock opened
 local active = nil    -- the output that is on: {type, target, pwm_off}, nil when off
 local last_error, last_error_ms = nil, nil
 
@@ -221,16 +243,94 @@ local function open_window(time_ms, p1, p2, p3)
   report(w, true)
 end
 
+local function key(sensor, plan_s)
+  return string.format('%d@%.3f', sensor, plan_s)
+end
+
+local function read_some(t)
+  -- Read READ_CHUNK more mission items into the pass under way; a finished pass becomes the
+  -- wake-up list the clock starts from. A whole mission in one run could pass the instruction
+  -- budget of a run (SCR_VM_I_COUNT, 10 000 by default); a pass starts again REREAD_MS after the
+  -- last, at once when the item count changes.
+  local n = mission:num_commands()
+  if reading == nil then
+    if snapshot ~= nil and snapshot.count == n and t - snapshot.done_ms < REREAD_MS then return end
+    reading = {next = 1, count = n, wakeups = {}}
+  elseif reading.count ~= n then
+    reading = nil
+    return
+  end
+  local last = math.min(n - 1, reading.next + READ_CHUNK - 1)
+  for i = reading.next, last do
+    local item = mission:get_item(i)
+    if item ~= nil and item:command() == CMD_SCRIPT_MESSAGE then
+      local sensor = math.floor(item:param1() + 0.5)
+      if sensor >= 1 and item:param3() >= 0 and item:param2() > 0 then
+        reading.wakeups[#reading.wakeups + 1] = {sensor = sensor, length_s = item:param2(), plan_s = item:param3()}
+      end
+    end
+  end
+  reading.next = last + 1
+  if reading.next > n - 1 then
+    table.sort(reading.wakeups, function(a, b) return a.plan_s < b.plan_s end)
+    reading.done_ms = t
+    snapshot, reading = reading, nil
+  end
+end
+
+local function keep_clock(t)
+  -- Mission time from the start of AUTO; nil when there is none (no vehicle bindings, or the
+  -- clock is off).
+  if get('CLOCK') < 0.5 or type(vehicle) ~= 'table' and type(vehicle) ~= 'userdata' then return end
+  if vehicle:get_mode() ~= MODE_AUTO or mission:state() ~= mission.MISSION_RUNNING then
+    in_auto = false
+    read_some(t)  -- keep a fresh reading of the mission for the start
+    return
+  end
+  if not in_auto then
+    in_auto = true
+    if clock_t0_ms == nil or mission:get_current_nav_index() <= 2 then
+      clock_t0_ms, due, opened, ready = t, {}, {}, false
+    end
+  end
+  if not ready then
+    -- The wake-ups of the last whole reading of this mission (one sent just before the start
+    -- is read now, and its windows open late by the time that takes).
+    if snapshot == nil or snapshot.count ~= mission:num_commands() then
+      read_some(t)
+    end
+    if snapshot ~= nil and snapshot.count == mission:num_commands() then
+      for i, w in ipairs(snapshot.wakeups) do due[i] = w end
+      ready = true
+    end
+  end
+  while #due > 0 and (t - clock_t0_ms) / 1000.0 >= due[1].plan_s do
+    local w = table.remove(due, 1)
+    local start = clock_t0_ms + math.floor(w.plan_s * 1000.0 + 0.5)
+    close_windows(start)
+    opened[key(w.sensor, w.plan_s)] = true
+    open_window(start, w.sensor, w.length_s, w.plan_s)
+  end
+end
+
 local function step()
   local t = now_ms()
   while true do
     local time_ms, p1, p2, p3 = mission_receive()
     if time_ms == nil then break end
     local start = time_ms:toint()
-    -- Windows that were over before this one began are closed first, so the reports keep order.
-    close_windows(start)
-    open_window(start, p1, p2, p3)
+    local sensor = math.tointeger(p1)
+    if sensor == 0 then
+      -- wsn_timekeeper.lua's timing mark, not a wake-up
+    elseif sensor ~= nil and p3 ~= nil and opened[key(sensor, p3)] then
+      opened[key(sensor, p3)] = nil  -- the clock opened this window already
+    else
+      -- Windows that were over before this one began are closed first, so the reports keep order.
+      close_windows(start)
+      open_window(start, p1, p2, p3)
+    end
   end
+  keep_clock(t)
   if get('ENABLE') < 0.5 then
     close_windows(math.huge)
   end

@@ -23,7 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mission.ardupilot import SCRIPT_NAME, script_text
+from mission.ardupilot import SCRIPT_NAME, TIMEKEEPER_NAME, TIMING_MARK_ID, script_text
 from mission.errors import ExportError
 from mission.export.geojson import format_geojson
 from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
@@ -40,6 +40,7 @@ ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "script")
 
 #: Where the "script" format puts the onboard script, relative to the output folder.
 SCRIPT_PATH = f"scripts/{SCRIPT_NAME}"
+TIMEKEEPER_PATH = f"scripts/{TIMEKEEPER_NAME}"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,8 +102,12 @@ def prepare_export(
         files.append(("wakeup.csv", format_wakeup_csv(wakeup_rows(plan, missions[0]))))
     if "parm" in chosen:
         files += [(f"uav{p.uav_id}.parm", format_parm(p)) for p in params]
-    if "script" in chosen and any(i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE for i in missions[0].items):
-        files.append((SCRIPT_PATH, script_text()))
+    if "script" in chosen:
+        script_items = [i for m in missions for i in m.items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
+        if any(int(i.param1) != TIMING_MARK_ID for i in script_items):
+            files.append((SCRIPT_PATH, script_text()))
+        if any(int(i.param1) == TIMING_MARK_ID for i in script_items):
+            files.append((TIMEKEEPER_PATH, script_text(TIMEKEEPER_NAME)))
     return Export(missions=missions, files=tuple(files), params=params)
 
 
@@ -124,6 +129,7 @@ def export_plan(
 __all__ = [
     "ALL_FORMATS",
     "SCRIPT_PATH",
+    "TIMEKEEPER_PATH",
     "WAKEUP_COMMANDS",
     "Export",
     "ParamSet",

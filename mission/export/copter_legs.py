@@ -18,14 +18,11 @@ distance runs out), and returns the arrival time at the end of every leg.
 from __future__ import annotations
 
 import copy
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-from numpy.typing import ArrayLike
 
 
 def _stock_top_speed_mps() -> float:
@@ -328,47 +325,6 @@ def fly_legs_s(legs: Sequence[CopterLeg], model: CopterLegs | None = None) -> li
     return out
 
 
-#: Radii (m) of the curve-speed table: a copter's corner law makes curves tighter than a few
-#: hundred metres slow (see curve_speed_mps); beyond the last it flies its cap.
-_CURVE_RADII_M = (10.0, 20.0, 30.0, 50.0, 75.0, 100.0, 150.0, 200.0, 300.0, 450.0, 650.0, 900.0, 1300.0, 2000.0)
-
-
-def _arc_speed_mps(model: CopterLegs, radius_m: float, leg_m: float, cap_mps: float) -> float:
-    """Mean speed over the middle third of a long polyline of legs of leg_m inscribed in a circle."""
-    turn = 2.0 * math.asin(min(1.0, leg_m / (2.0 * radius_m)))
-    n = max(6, int(math.ceil(400.0 / leg_m)))
-    legs = [CopterLeg(length_m=leg_m, speed_mps=cap_mps, turn_rad=turn) for _ in range(n - 1)]
-    legs.append(CopterLeg(length_m=leg_m, speed_mps=cap_mps, stop_at_end=True))
-    t = fly_legs_s(legs, model)
-    a, b = n // 3, 2 * n // 3
-    return (b - a) * leg_m / (t[b] - t[a])
-
-
-@functools.lru_cache(maxsize=16)
-def _curve_table(accel_mps2: float, jerk_mps3: float, cap_mps: float, leg_speed_factor: float, corner_radius_m: float, tolerance_m: float) -> tuple[float, ...]:
-    """curve_speed_mps at _CURVE_RADII_M (a pure function of the law: memoised, it costs ~1 s)."""
-    model = CopterLegs(accel_mps2=accel_mps2, jerk_mps3=jerk_mps3, speed_cap_mps=cap_mps,
-                       leg_speed_factor=leg_speed_factor, corner_radius_m=corner_radius_m)
-    speeds = []
-    for r in _CURVE_RADII_M:
-        longest = min(2.0 * r, math.sqrt(8.0 * r * tolerance_m))
-        speeds.append(max(_arc_speed_mps(model, r, f * longest, cap_mps) for f in (0.4, 0.55, 0.7, 0.85, 1.0)))
-    return tuple(float(v) for v in np.maximum.accumulate(speeds))
-
-
-def curve_speed_mps(model: CopterLegs, radius_m: ArrayLike, *, tolerance_m: float, cap_mps: float = math.inf) -> np.ndarray:
-    """The mean speed (m/s) a copter flying `model`'s law keeps along a curve of radius_m, flown
-    as pass-through legs whose chords stay within tolerance_m of it (the thinning's rule: legs up
-    to sqrt(8 R tol)), the leg length the best of a few: long legs turn sharply at their corners,
-    short ones are held to their own S-curve peak. Interpolated in log radius from a table of
-    the law; a straight line (beyond the table) is flown at the cap."""
-    cap = min(cap_mps, model.speed_cap_mps)
-    table = _curve_table(model.accel_mps2, model.jerk_mps3, cap, model.leg_speed_factor, model.corner_radius_m, round(tolerance_m, 6))
-    r = np.asarray(radius_m, dtype=float)
-    out = np.interp(np.log(np.maximum(r, 1e-3)), np.log(_CURVE_RADII_M), table)
-    return np.where(r > _CURVE_RADII_M[-1], np.maximum(out, cap), out)
-
-
 def _time_to_cover_s(distance_m: float, v0: float, v1: float, h: float) -> float:
     """Root of v0 t + (v1 - v0) t^2 / (2 h) = distance_m in [0, h] (as the flight model's)."""
     if h <= 0.0 or distance_m <= 0.0:
@@ -385,7 +341,6 @@ __all__ = [
     "STOCK_JERK_MPS3",
     "braking_speed_mps",
     "copter_for",
-    "curve_speed_mps",
     "fly_leg",
     "fly_legs_s",
     "leg_peak_mps",

@@ -4,14 +4,22 @@ Layout of every UAV's mission (seq: item):
 
     0        home: NAV_WAYPOINT, frame GLOBAL, the UAV's launch point, altitude AMSL (ArduPilot
              overwrites it with its own home on upload; other readers take it as the home)
-    1        NAV_TAKEOFF to the scenario altitude at the launch point
-    2        NAV_WAYPOINT at the launch point: the mission start, t = 0 (every UAV at altitude;
+    1..      a vehicle that keeps time onboard (mission.profile): NAV_SCRIPT_TIME, command 1,
+             timeout the mission period plus the profile's slack, in pieces of at most 255 s
+             (AP_Mission keeps the timeout in a byte): wsn_timekeeper.lua flies the timed path
+             below from here, and moves the mission on to NAV_LAND at the end
+    .        NAV_TAKEOFF to the scenario altitude at the launch point
+    .        NAV_WAYPOINT at the launch point: the mission start, t = 0 (every UAV at altitude;
              a NAV_LOITER_TIME instead when the UAV starts by hovering)
     ...      per kept point: [DO_CHANGE_SPEED for the leg into it, when the speed changes]
-             NAV_WAYPOINT (pass-through) or NAV_LOITER_TIME (hover, whole seconds), then
-             UAV 1's wake-up command(s) for the windows opening there
+             [the time-keeper's timing mark] NAV_WAYPOINT (pass-through) or NAV_LOITER_TIME
+             (hover, whole seconds), then UAV 1's wake-up command(s) for the windows opening there
     n - 2    NAV_WAYPOINT at the landing point, t = T (or the last loiter when it ends hovering)
     n - 1    NAV_LAND at the landing point
+
+A timing mark is a DO_SEND_SCRIPT_MESSAGE with param1 = 0, param2 = the planned arrival at the
+navigation item after it and param3 = the planned departure (s of mission time). The waypoints
+are what a vehicle without the script flies (untimed, once the NAV_SCRIPT_TIME has timed out).
 
 Navigation items use frame GLOBAL_RELATIVE_ALT; commands without a position use frame MISSION
 (2), as ArduPilot's own missions do (it ignores their frame).
@@ -19,36 +27,28 @@ Navigation items use frame GLOBAL_RELATIVE_ALT; commands without a position use 
 Timing: ArduPilot runs the DO commands that follow a NAV command once that NAV command is done:
 after a waypoint when it is reached, after a loiter when its time is up. So a wake-up sits right
 after the item the vehicle completes at the window's start; a window that opens as a hover
-begins gets a waypoint, the wake-up, then the loiter.
+begins gets a waypoint, the wake-up, then the loiter. (wsn_wakeup.lua opens the windows by the
+mission clock from param3 instead, so a tracked vehicle, which runs none of these items, wakes
+the sensors on time.)
 
 Wake-up commands (UAV 1 only):
 - "script": MAV_CMD_DO_SEND_SCRIPT_MESSAGE (217), param1 = sensor id, param2 = window length s,
-  param3 = planned window start s (lets the payload script compare with its own clock).
+  param3 = planned window start s (the payload script opens the window then, on its own clock).
 - "relay": DO_SET_RELAY, param1 = relay instance sensor - 1, param2 = 1 at the window's start
   and 0 at its end (so window ends are kept points too). At most 16 sensors (RELAY1..16).
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
+from mission.ardupilot import TIMING_MARK_ID, TRACK_COMMAND
 from mission.errors import ExportError
-from mission.export.copter_legs import copter_for
-from mission.export.copter_thinning import copter_kept_points
-from mission.export.copter_timing import POP_HOLD_S, pop_arrivals_s, retime_for_copter
-from mission.export.thinning import (
-    LOITER_RESOLUTION_S,
-    MIN_COMMAND_SPEED_MPS,
-    ThinnedPath,
-    Tolerances,
-    hover_runs,
-    thin_path,
-)
+from mission.export.thinning import ThinnedPath, Tolerances, thin_path
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -56,6 +56,7 @@ from mission.items import (
     MAV_CMD_DO_SET_RELAY,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_SCRIPT_TIME,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
@@ -64,15 +65,6 @@ from mission.items import (
     MissionItem,
 )
 from mission.plan import Plan, WakeWindow
-
-#: Thinning for a copter: a copter keeps speed only over legs of tens of metres, so curves are cut
-#: by up to position_m; the kept points are chosen by mission.export.copter_thinning, and timing
-#: is left to the copter timing (the greedy thinning's constant-speed time check would only add
-#: waypoints, which slow a copter).
-COPTER_TOLERANCES = Tolerances(position_m=5.0, time_s=math.inf, sync_m=math.inf)
-#: (The kept points are not held within some metres of a copter flying each leg at one speed at
-#: the planned times: 4 and 6 m were tried on the arducopter preset; each made more, shorter legs,
-#: and the copters later and further off, range 87 and 51 m, separation 2.3 and 4.4 m.)
 
 WAKEUP_COMMANDS = ("script", "relay")
 MAX_RELAYS = 16  # ArduPilot RELAY1..RELAY16
@@ -112,15 +104,14 @@ def build_missions(
     wakeup_command: str = "script",
     tolerances: Tolerances = Tolerances(),
     thin: bool = True,
-    copter_tolerances: Tolerances = COPTER_TOLERANCES,
-    pop_hold_s: float = POP_HOLD_S,
+    timekeeping: bool | None = None,
 ) -> tuple[UavMission, ...]:
     """Every UAV's mission, UAV 1 first. thin=False keeps one waypoint a slot (for comparison).
 
-    With a finite uavs.max_accel_mps2 (a copter: the arducopter preset) the path is thinned with
-    `copter_tolerances` (dense waypoints make a copter crawl) and every leg's speed is then set
-    for ArduCopter's leg law (mission.export.copter_timing.retime_for_copter), with a hold of
-    about pop_hold_s at every POP so the UAVs leave it together.
+    A vehicle profile that keeps time onboard (the arducopter profile, mission.profile) gets the
+    time-keeper's missions: NAV_SCRIPT_TIME first, then every timed point after its timing mark
+    (`timekeeping` overrides the profile, for comparisons). The path is thinned with `tolerances`
+    either way: a tracked path is flown as timed however dense it is.
 
     Raises ExportError for an unknown wake-up command, relay mode with more than 16 sensors, or a
     POP outside the plan's slots."""
@@ -143,8 +134,9 @@ def build_missions(
         pops.append(s.pop.slot)
     # Never command faster than the scenario allows or than the plan itself flies.
     cap = max(plan.scenario.uavs.max_speed_mps, max(u.max_speed_mps for u in plan.uavs))
-    copter_model = copter_for(plan.scenario.uavs.max_accel_mps2, plan.scenario.uavs.max_jerk_mps3)
-    jobs = []
+    profile = plan.scenario.vehicle
+    marks = profile.timekeeping if timekeeping is None else timekeeping
+    out = []
     for n, uav in enumerate(plan.uavs):
         collector = n == 0
         # Boundary -> DO items due there: (planned time, item without seq, window index or None).
@@ -156,51 +148,9 @@ def build_missions(
                     due[w.last_slot].append((_wakeup_item(w, wakeup_command, on=False), None))
         forced = set(pops) | set(due)
         points = uav.positions_m
-        if copter_model is not None and thin:
-            # The kept points chosen for the copter's law (legs long enough to fly at speed),
-            # then the greedy thinning only builds the legs between them.
-            last = points.shape[0] - 1
-            stops = forced | {0, last}
-            runs = hover_runs(points, plan.slot_s, stops, radius_m=min(0.5, copter_tolerances.position_m / 2))
-            forced = forced | copter_kept_points(
-                points, times, stops | set(runs), runs, position_m=copter_tolerances.position_m - 0.05, model=copter_model, cap_mps=cap
-            )
-        path = thin_path(
-            points,
-            wire_positions_m(frame, points),
-            times,
-            forced,
-            speed_cap_mps=cap,
-            tolerances=copter_tolerances if copter_model is not None and thin else tolerances,
-            thin=thin,
-        )
-        jobs.append((uav, path, due))
-    paths = [p for _u, p, _d in jobs]
-    if copter_model is not None:
-        # Copter timing; POPs in time order get one common departure: the latest copter arrival
-        # plus a whole second (never before the planned time), so the UAVs leave them together.
-        depart: dict[int, float] = {}
-
-        def retimed() -> list[ThinnedPath]:
-            # A wake-up fires where its waypoint is reached: never aimed early (copter_timing).
-            return [
-                retime_for_copter(p, times, pops, model=copy.copy(copter_model), min_speed_mps=MIN_COMMAND_SPEED_MPS,
-                                  command_cap_mps=cap, pop_hold_s=pop_hold_s, pop_depart_s=depart, keep_on_time=set(due))
-                for p, (_u, _p, due) in zip(paths, jobs)
-            ]
-
-        timed = retimed()
-        for slot in sorted(set(pops)):
-            if all(v.is_hover for p in paths for v in p.vertices if v.index == slot):
-                continue  # a hover of the plan for every UAV (POP holds): each leaves on its own time
-            latest = max(pop_arrivals_s(p, [slot]).get(slot, -math.inf) for p in timed)
-            if latest + LOITER_RESOLUTION_S > float(times[slot]) + 1e-9:
-                depart[slot] = latest + LOITER_RESOLUTION_S
-                timed = retimed()
-        paths = timed
-    out = []
-    for (uav, _p, due), path in zip(jobs, paths):
-        out.append(_assemble(plan, frame, uav.id, uav.role, uav.altitude_m, path, due, times))
+        path = thin_path(points, wire_positions_m(frame, points), times, forced, speed_cap_mps=cap, tolerances=tolerances, thin=thin)
+        out.append(_assemble(plan, frame, uav.id, uav.role, uav.altitude_m, path, due, times,
+                             timing_marks=marks, track_slack_s=profile.track_slack_s))
     return tuple(out)
 
 
@@ -232,6 +182,9 @@ def _assemble(
     path: ThinnedPath,
     due: dict[int, list[tuple[MissionItem, int | None]]],
     times: np.ndarray,
+    *,
+    timing_marks: bool = False,
+    track_slack_s: float = 0.0,
 ) -> UavMission:
     alt = round(float(altitude_m), 6)
     verts = path.vertices
@@ -249,6 +202,12 @@ def _assemble(
 
     done: set[int] = set()
 
+    def add_timed(item: MissionItem, t_arr: float, t_dep: float | None = None) -> None:
+        # The time-keeper's mark goes first: it times the nav item after it.
+        if timing_marks:
+            add(_timing_mark(t_arr, t_arr if t_dep is None else t_dep), planned_dep[-1])
+        add(item, t_arr, t_dep)
+
     def add_due(boundary: int) -> None:
         # A boundary can close one hover part and open the next: its commands go out once.
         if boundary in done:
@@ -261,6 +220,16 @@ def _assemble(
 
     home_alt = round(float(plan.scenario.area.home.alt_m), 6)
     add(MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL, x=int(launch[0]), y=int(launch[1]), z=home_alt), None)
+    if timing_marks:
+        # The time-keeper flies the timed path below from the first item (wsn_timekeeper.lua):
+        # the vehicle took off in GUIDED, and a take-off item first would hold it for most of a
+        # second while the plan's clock runs. The timeout bounds the script's flight; without
+        # the script the vehicle hovers that long and then flies the waypoints untimed. AP_Mission
+        # keeps the timeout in a byte, so a longer mission takes several in a row: one times out,
+        # the next begins, and the script flies on on the same clock.
+        total = math.ceil(float(times[-1]) + track_slack_s)
+        for timeout in _track_timeouts_s(total):
+            add(MissionItem(seq=0, command=MAV_CMD_NAV_SCRIPT_TIME, frame=MAV_FRAME_MISSION, param1=float(TRACK_COMMAND), param2=float(timeout)), 0.0)
     add(MissionItem(seq=0, command=MAV_CMD_NAV_TAKEOFF, x=int(launch[0]), y=int(launch[1]), z=alt), None)
     for k, (v, (lat, lon)) in enumerate(zip(verts, e7)):
         if v.speed_mps is not None:
@@ -272,19 +241,19 @@ def _assemble(
             add(speed, t_set)
         t_arr = float(times[v.index])
         if not v.is_hover:
-            add(_nav(MAV_CMD_NAV_WAYPOINT, int(lat), int(lon), alt), t_arr)
+            add_timed(_nav(MAV_CMD_NAV_WAYPOINT, int(lat), int(lon), alt), t_arr)
             add_due(v.index)
             continue
         if due.get(v.index) and v.index not in done:
             # A window opening as the hover begins: reach the point, wake, then hold.
-            add(_nav(MAV_CMD_NAV_WAYPOINT, int(lat), int(lon), alt), t_arr)
+            add_timed(_nav(MAV_CMD_NAV_WAYPOINT, int(lat), int(lon), alt), t_arr)
             add_due(v.index)
-        add(_nav(MAV_CMD_NAV_LOITER_TIME, int(lat), int(lon), alt, param1=v.hold_s), t_arr, float(times[v.depart_index]))
+        add_timed(_nav(MAV_CMD_NAV_LOITER_TIME, int(lat), int(lon), alt, param1=v.hold_s), t_arr, float(times[v.depart_index]))
         add_due(v.depart_index)
     last = verts[-1]
     if not last.is_hover and int(last.index) != int(plan.slots):  # pragma: no cover - thin_path ends at W
         raise AssertionError("the thinned path does not end at the last boundary")
-    add(MissionItem(seq=0, command=MAV_CMD_NAV_LAND, x=int(land[0]), y=int(land[1]), z=0.0), float(times[-1]))
+    add_timed(MissionItem(seq=0, command=MAV_CMD_NAV_LAND, x=int(land[0]), y=int(land[1]), z=0.0), float(times[-1]))
     return UavMission(
         uav_id=uav_id,
         role=role,
@@ -293,6 +262,31 @@ def _assemble(
         planned_depart_s=tuple(planned_dep),
         path=path,
         wakeup_seq=wake_seq,
+    )
+
+
+#: NAV_SCRIPT_TIME's longest timeout (s): AP_Mission stores it as a uint8.
+MAX_SCRIPT_TIMEOUT_S = 255
+
+
+def _track_timeouts_s(total_s: int) -> list[int]:
+    """Timeouts (whole s, each at most MAX_SCRIPT_TIMEOUT_S) that add up to total_s, as even as can be."""
+    n = max(1, math.ceil(total_s / MAX_SCRIPT_TIMEOUT_S))
+    base, extra = divmod(int(total_s), n)
+    return [base + (1 if i < extra else 0) for i in range(n)]
+
+
+def _timing_mark(arrive_s: float, depart_s: float) -> MissionItem:
+    """The time-keeper's schedule entry for the navigation item after it (wsn_timekeeper.lua):
+    DO_SEND_SCRIPT_MESSAGE id 0 (sensor wake-ups use ids from 1), planned arrival and departure
+    (s of mission time; a hold when they differ)."""
+    return MissionItem(
+        seq=0,
+        command=MAV_CMD_DO_SEND_SCRIPT_MESSAGE,
+        frame=MAV_FRAME_MISSION,
+        param1=float(TIMING_MARK_ID),
+        param2=round(arrive_s, 3),
+        param3=round(depart_s, 3),
     )
 
 

@@ -47,7 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import PlanFileError
 from mission.export.items import UavMission
-from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS
+from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, TIMEKEEPER_NAME, TIMEKEEPER_PARAMS, TIMING_MARK_ID
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MissionItem
 from mission.scenario import Scenario
 
@@ -75,7 +75,7 @@ PARAM_TYPES: dict[str, int] = {
     "ANGLE_MAX": mavlink.MAV_PARAM_TYPE_INT16,
     "SCR_ENABLE": mavlink.MAV_PARAM_TYPE_INT8,
     # a script's parameters are all floats (AP_Float)
-    **{p.name: mavlink.MAV_PARAM_TYPE_REAL32 for p in SCRIPT_PARAMS},
+    **{p.name: mavlink.MAV_PARAM_TYPE_REAL32 for p in SCRIPT_PARAMS + TIMEKEEPER_PARAMS},
 }
 
 #: Longest parameter name MAVLink carries (PARAM_SET.param_id is char[16]).
@@ -185,6 +185,12 @@ def speed_legs(uav_id: int, items: Sequence[MissionItem]) -> tuple[Leg, ...]:
     )
 
 
+#: The time-keeper commands at most uavs.max_speed_mps less this (m/s).
+TIMEKEEPER_SPEED_MARGIN_MPS = 0.3
+#: A tracked flight's WPNAV_ACCEL is this times the plan's acceleration limit.
+TRACK_ACCEL_HEADROOM = 1.5
+
+
 def _ceil(value: float) -> int:
     # round first: 10 m/s is 1000.0000000000001 cm/s in binary, which must stay 1000
     return math.ceil(round(value, 6))
@@ -193,12 +199,14 @@ def _ceil(value: float) -> int:
 def mission_params(mission: UavMission, scenario: Scenario) -> ParamSet:
     """The parameters `mission` needs on its copter, and warnings for what cannot be set."""
     return params_for_items(
-        mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2, max_jerk_mps3=scenario.uavs.max_jerk_mps3
+        mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2, max_jerk_mps3=scenario.uavs.max_jerk_mps3,
+        max_speed_mps=scenario.uavs.max_speed_mps, design_wind_mps=scenario.uavs.design_wind_mps,
     )
 
 
 def params_for_items(
-    uav_id: int, items: Sequence[MissionItem], *, max_accel_mps2: float, max_jerk_mps3: float = math.inf
+    uav_id: int, items: Sequence[MissionItem], *, max_accel_mps2: float, max_jerk_mps3: float = math.inf,
+    max_speed_mps: float | None = None, design_wind_mps: float = 0.0,
 ) -> ParamSet:
     """mission_params on the items alone (uav_id names the UAV in warnings)."""
     uav = uav_id
@@ -207,7 +215,15 @@ def params_for_items(
     params: list[Parameter] = []
     warnings: list[ParamWarning] = []
 
-    if fastest is None:
+    script_items = [i for i in items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
+    marks = sum(1 for i in script_items if int(i.param1) == TIMING_MARK_ID)
+    if marks and max_speed_mps is not None and math.isfinite(max_speed_mps):
+        # The time-keeper sets every leg's speed and never goes above WPNAV_SPEED; ArduCopter
+        # overshoots a commanded speed by up to about 0.1 m/s.
+        speed_cms = float(min(max(round((max_speed_mps - TIMEKEEPER_SPEED_MARGIN_MPS) * 100.0), WPNAV_SPEED_MIN_CMS), WPNAV_SPEED_MAX_CMS))
+        why = (f"the time-keeper's top speed ({TIMEKEEPER_NAME} commands every leg's speed up to it): uavs.max_speed_mps "
+               f"{max_speed_mps:g} m/s less {TIMEKEEPER_SPEED_MARGIN_MPS:g} m/s, as ArduCopter overshoots a commanded speed a little")
+    elif fastest is None:
         speed_cms = 1000.0
         why = "no DO_CHANGE_SPEED in the mission: the stock 10 m/s"
     else:
@@ -219,10 +235,16 @@ def params_for_items(
             why += "; capped at the 20 m/s maximum"
     params.append(Parameter(name="WPNAV_SPEED", value=speed_cms, param_type=PARAM_TYPES["WPNAV_SPEED"], reason=why))
 
-    # The limits the plan was made (and the exporter timed) with: the copter must fly them.
+    # The limits the plan was made (and the exporter timed) with: the copter must fly them. A
+    # tracked flight's position controller gets headroom over the plan's acceleration: at the
+    # limit itself it falls metres behind a plan that brakes as hard as it may.
+    accel_mps2, accel_why = max_accel_mps2, f"the plan's acceleration limit uavs.max_accel_mps2 = {max_accel_mps2:g} m/s^2"
+    if marks and math.isfinite(max_accel_mps2):
+        accel_mps2 = max_accel_mps2 * TRACK_ACCEL_HEADROOM
+        accel_why = (f"{TRACK_ACCEL_HEADROOM:g} x the plan's acceleration limit uavs.max_accel_mps2 = {max_accel_mps2:g} m/s^2: "
+                     f"the headroom {TIMEKEEPER_NAME}'s position targets need to be flown without falling behind")
     for name, value, scale, lo, hi, unit, why in (
-        ("WPNAV_ACCEL", max_accel_mps2, 100.0, WPNAV_ACCEL_MIN_CMSS, WPNAV_ACCEL_MAX_CMSS, "m/s^2",
-         f"the plan's acceleration limit uavs.max_accel_mps2 = {max_accel_mps2:g} m/s^2"),
+        ("WPNAV_ACCEL", accel_mps2, 100.0, WPNAV_ACCEL_MIN_CMSS, WPNAV_ACCEL_MAX_CMSS, "m/s^2", accel_why),
         ("WPNAV_JERK", max_jerk_mps3, 1.0, WPNAV_JERK_MIN_MPS3, WPNAV_JERK_MAX_MPS3, "m/s^3",
          f"the jerk the exporter timed every leg with, uavs.max_jerk_mps3 = {max_jerk_mps3:g} m/s^3"),
     ):
@@ -238,8 +260,13 @@ def params_for_items(
             why += f"; outside the {lo / scale:g}-{hi / scale:g} {unit} range, written as {raw / scale:g}"
         params.append(Parameter(name=name, value=float(raw), param_type=PARAM_TYPES[name], reason=why))
 
-    if fastest is not None:
-        lean = lean_for_speed_deg(fastest)
+    # The lean limit is set for the fastest airspeed the missions need: their fastest ground
+    # speed (the time-keeper's cap, for a tracked mission) into the design wind.
+    airspeed = speed_cms / 100.0 if marks else fastest
+    if airspeed is not None:
+        airspeed += design_wind_mps
+    if airspeed is not None:
+        lean = lean_for_speed_deg(airspeed)
         angle_cdeg = 100 * _ceil(lean)
         if angle_cdeg > ANGLE_MAX_MAX_CDEG:
             reach = top_speed_mps(ANGLE_MAX_MAX_CDEG / 100.0)
@@ -249,21 +276,31 @@ def params_for_items(
             )
             angle_cdeg = ANGLE_MAX_MAX_CDEG
         if angle_cdeg > ANGLE_MAX_STOCK_CDEG:
-            why = f"fastest leg {fastest:.2f} m/s needs a {lean:.1f} degree lean (stock 30 degrees tops out at {top_speed_mps(30.0):.1f} m/s)"
+            wind = f" into a {design_wind_mps:g} m/s wind (uavs.design_wind_mps)" if design_wind_mps > 0 else ""
+            why = (f"{'top speed' if marks else 'fastest leg'} {airspeed - design_wind_mps:.2f} m/s{wind} needs a {lean:.1f} degree lean "
+                   f"(stock 30 degrees tops out at {top_speed_mps(30.0):.1f} m/s)")
             if lean > 45.0:
                 why += "; beyond the 45 degrees flown in SITL the drag model is extrapolated"
             params.append(Parameter(name="ANGLE_MAX", value=float(angle_cdeg), param_type=PARAM_TYPES["ANGLE_MAX"], reason=why))
 
-    wakeups = sum(1 for i in items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE)
-    if wakeups:
+    wakeups = len(script_items) - marks
+    if script_items:
+        acts = [f"{wakeups} DO_SEND_SCRIPT_MESSAGE wake-up(s) ({SCRIPT_NAME})"] if wakeups else []
+        acts += [f"{marks} timing marks ({TIMEKEEPER_NAME})"] if marks else []
         params.append(Parameter(
             name="SCR_ENABLE", value=1.0, param_type=PARAM_TYPES["SCR_ENABLE"],
-            reason=f"Lua scripting for {SCRIPT_NAME} (copy scripts/ to the vehicle's scripts/ folder), which acts on the "
-                   f"mission's {wakeups} DO_SEND_SCRIPT_MESSAGE wake-up(s); takes effect after a reboot",
+            reason=f"Lua scripting (copy scripts/ to the vehicle's scripts/ folder) for the mission's "
+                   f"{' and '.join(acts)}; takes effect after a reboot",
         ))
+    if wakeups:
         params += [
             Parameter(name=p.name, value=p.default, param_type=PARAM_TYPES[p.name], reason=f"{SCRIPT_NAME}: {p.reason}")
             for p in SCRIPT_PARAMS
+        ]
+    if marks:
+        params += [
+            Parameter(name=p.name, value=p.default, param_type=PARAM_TYPES[p.name], reason=f"{TIMEKEEPER_NAME}: {p.reason}")
+            for p in TIMEKEEPER_PARAMS
         ]
 
     return ParamSet(uav_id=uav, params=tuple(params), warnings=tuple(warnings), fastest_leg_mps=fastest)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,7 +40,6 @@ from mission.items import (
     MAV_CMD_NAV_WAYPOINT,
     MissionItem,
 )
-from mission.models import track_at_m
 
 #: Slots slower than this are hovering. ArduCopter ignores a waypoint speed below its minimum
 #: (AC_WPNav WPNAV_WP_SPEED_MIN: 0.1 to 1 m/s depending on the version), so slower creeping
@@ -127,16 +126,6 @@ class ThinnedPath:
     over_tolerance: int  # legs and holds kept although over tolerance (no valid choice existed); 0 normally
     # largest distance of a planned point from the predicted position at its planned time
     max_sync_error_m: float = 0.0
-    # A copter-timed path's predicted flight (mission.export.copter_timing): times (K,) and
-    # positions (K, 2) in the plan's frame, from the first departure to the last arrival.
-    predicted_t_s: np.ndarray | None = field(default=None, compare=False)
-    predicted_xy_m: np.ndarray | None = field(default=None, compare=False)
-
-    def predicted_at(self, t_s: np.ndarray) -> np.ndarray:
-        """Predicted positions (..., 2) at times t_s (held at either end); needs a copter-timed path."""
-        if self.predicted_t_s is None or self.predicted_xy_m is None:
-            raise ValueError("this path has no predicted flight (it was not timed for a copter)")
-        return track_at_m(t_s, self.predicted_t_s, self.predicted_xy_m)
 
 
 def hover_runs(points_m: np.ndarray, slot_s: float, forced: Collection[int], radius_m: float) -> dict[int, tuple[int, int]]:

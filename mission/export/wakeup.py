@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mission.errors import PlanFileError
-from mission.export.copter_legs import copter_for
 from mission.export.items import UavMission
 from mission.export.thinning import predict_times
 from mission.geo import LocalFrame
@@ -54,9 +53,10 @@ class WakeupRow:
 
 def wakeup_rows(plan: Plan, uav1: UavMission) -> list[WakeupRow]:
     frame = LocalFrame.at(plan.scenario.area.home)
-    # A copter (finite acceleration limit) is timed with ArduCopter's leg law, as it was exported.
-    copter = copter_for(plan.scenario.uavs.max_accel_mps2, plan.scenario.uavs.max_jerk_mps3)
-    fired = predict_times(uav1.items, copter=copter).depart_s
+    # A vehicle that keeps time onboard opens every window at its planned start, on the mission
+    # clock (wsn_wakeup.lua); any other fires the command where the mission reaches it.
+    clock = plan.scenario.vehicle.timekeeping
+    fired = None if clock else predict_times(uav1.items).depart_s
     sensors = {s.id: s for s in plan.sensors}
     rows = []
     for k, w in enumerate(plan.wake_windows()):
@@ -75,7 +75,7 @@ def wakeup_rows(plan: Plan, uav1: UavMission) -> list[WakeupRow]:
                 lon_deg=lon,
                 uncertainty_radius_m=s.uncertainty_radius_m,
                 command_seq=seq,
-                predicted_start_s=round(float(fired[seq]), 6),
+                predicted_start_s=round(w.start_s if fired is None else float(fired[seq]), 6),
             )
         )
     return rows
