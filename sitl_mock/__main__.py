@@ -2,6 +2,7 @@
 
     sitl-mock [--listen udpin:127.0.0.1:0] --sysid 1 [--signing-key KEY]
               [--loss P --duplicate P --reorder P --seed S] [--boot-s S]
+              [flight, onboard and wind options: sitl_mock.copter]
 
 The communication options are added by `add_link_arguments` and read by `link_config`, so a
 flight-model front end can add its own options and build a `Vehicle` subclass from the same

@@ -35,6 +35,17 @@ GCS hears of it is what a script sends. (ArduPilot says "Mission: N Scripting", 
 What the scripts do goes out as ArduPilot sends it: STATUSTEXT, NAMED_VALUE_FLOAT stamped with
 the run's time; relay and servo changes, logger:write records, scripts loaded and stopped go to
 the flight log as events (`EV_SCRIPT_*`).
+
+The scripts' view of the vehicle (sitl_mock.scripting.ScriptVehicleState) is the autopilot's:
+`vehicle:get_mode()` is its mode, `vehicle:set_desired_speed` reaches the flight in AUTO only
+(as ArduCopter, whose other modes take no speed from a script), `mission:*` the flight's
+mission (the stored items, its state, the NAV item flown, jumps), `ahrs:*` the flight's position
+(lat/lon of the local frame, altitude above sea level: home's plus the flight's) and velocity.
+The EKF origin is home; positions from it (north, east, down) are reckoned as ArduPilot's
+Location does (a flat earth on its sphere: `ned_from_origin_m`, `offset_from_origin_deg`), so a
+waypoint a script places by `origin:get_distance_NE(loc)` is flown where the mission has it.
+NAV_SCRIPT_TIME and its targets (`vehicle:nav_script_time`, `set_target_posvel_NED`) reach the
+flight in AUTO only.
 """
 
 from __future__ import annotations
@@ -46,6 +57,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mission.export.params import top_speed_mps
 from mission.items import MissionItem
 from sitl_mock import scripting, telemetry
 from sitl_mock.flight import (
@@ -62,6 +74,7 @@ from sitl_mock.flight import (
     FlightParams,
     Frame,
     LegModel,
+    Wind,
 )
 from sitl_mock.log import FlightLogWriter
 
@@ -98,6 +111,32 @@ EV_SCRIPT_STOPPED = "script_stopped"  # detail: "NAME: Lua: ..." as said
 _SCRIPT_OUTPUTS = {scripting.RELAY: EV_SCRIPT_RELAY, scripting.SERVO_FUNCTION: EV_SCRIPT_SERVO, scripting.SERVO_CHANNEL: EV_SCRIPT_CHANNEL}
 
 
+#: AP_Common's LOCATION_SCALING_FACTOR: metres per 1e-7 degree of latitude (ArduPilot's sphere, 6378100 m).
+LOCATION_SCALING_FACTOR_M = 0.011131884502145034
+
+
+def _longitude_scale(lat_deg: float) -> float:
+    return max(math.cos(math.radians(lat_deg)), 0.01)
+
+
+def ned_from_origin_m(origin_deg: tuple[float, float], lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    """(north, east) m from origin to (lat, lon) as Location::get_distance_NE reckons it: the
+    longitude scaled at the mean latitude, wrapped at 180 degrees."""
+    lat0, lon0 = origin_deg
+    dlon = (lon_deg - lon0 + 180.0) % 360.0 - 180.0
+    k = 1e7 * LOCATION_SCALING_FACTOR_M
+    return (lat_deg - lat0) * k, dlon * k * _longitude_scale(0.5 * (lat0 + lat_deg))
+
+
+def offset_from_origin_deg(origin_deg: tuple[float, float], north_m: float, east_m: float) -> tuple[float, float]:
+    """The (lat, lon) north_m, east_m from origin: the inverse of ned_from_origin_m (Location::offset)."""
+    lat0, lon0 = origin_deg
+    k = 1e7 * LOCATION_SCALING_FACTOR_M
+    lat = lat0 + north_m / k
+    lon = lon0 + east_m / (k * _longitude_scale(0.5 * (lat0 + lat)))
+    return lat, (lon + 180.0) % 360.0 - 180.0
+
+
 class Autopilot:
     """One vehicle's autopilot behind the UDP loop. `now_s` is the caller's monotonic wall clock."""
 
@@ -115,6 +154,7 @@ class Autopilot:
         log: FlightLogWriter | None = None,
         sample_s: float = 0.1,
         streams: telemetry.Streams | None = None,
+        wind: Wind | None = None,
     ) -> None:
         if not (math.isfinite(speedup) and speedup > 0):
             raise ValueError(f"speedup must be a positive number, got {speedup!r}")
@@ -123,7 +163,10 @@ class Autopilot:
         self.frame = frame
         self.home = home
         self.speedup = speedup
-        self.flight = FlightModel(frame=frame, params=params, leg_model=leg_model)
+        self.flight = FlightModel(frame=frame, params=params, leg_model=leg_model, wind=wind)
+        # Guided control (NAV_SCRIPT_TIME) keeps to the airframe's top speed: the leg model's cap
+        # where it has one, else the stock lean limit's (ANGLE_MAX 30 degrees).
+        self.flight.top_speed_mps = float(getattr(leg_model, "speed_cap_mps", None) or top_speed_mps(30.0))
         self.log = log
         self.sample_s = sample_s
         self.streams = streams or telemetry.Streams()
@@ -250,6 +293,82 @@ class Autopilot:
     def _take(self) -> list[Message]:
         out, self._out = self._out, []
         return out
+
+    # --- what the scripts see of the vehicle (sitl_mock.scripting.ScriptVehicleState) --------
+
+    def is_armed(self) -> bool:
+        return self.armed
+
+    def mode_number(self) -> int:
+        return self.mode
+
+    def mission_state(self) -> int:
+        if self.flight.state.mission_running:
+            return scripting.MISSION_RUNNING
+        return scripting.MISSION_COMPLETE if self.flight.mission_complete else scripting.MISSION_STOPPED
+
+    def mission_items(self) -> Sequence[MissionItem]:
+        return self.flight.mission
+
+    def current_nav_index(self) -> int:
+        return self.flight.current_nav_index
+
+    def set_current_cmd(self, index: int) -> bool:
+        return self.flight.set_current_cmd(index)
+
+    def location_e7(self) -> tuple[int, int, int] | None:
+        s = self.flight.state
+        lat, lon = self.frame.to_global_deg(s.x_m, s.y_m)
+        return round(lat * 1e7), round(lon * 1e7), round((self.home[2] + s.alt_m) * 100.0)
+
+    def ground_velocity_ne_mps(self) -> tuple[float, float]:
+        s = self.flight.state
+        return s.vy_mps, s.vx_mps
+
+    def set_desired_speed(self, speed_mps: float) -> bool:
+        if self.mode != AUTO:
+            return False
+        self.flight.set_desired_speed(speed_mps)
+        return True
+
+    def nav_script_time(self) -> tuple[int, int, float, float, int, int] | None:
+        nav = self.flight.script_nav if self.mode == AUTO else None
+        return None if nav is None else (nav.id, nav.command, nav.arg1, nav.arg2, nav.arg3, nav.arg4)
+
+    def nav_script_time_done(self, script_id: int) -> None:
+        if self.mode == AUTO:
+            self.flight.script_time_done(script_id)
+
+    @property
+    def _origin_deg(self) -> tuple[float, float]:
+        # As the script reads it (ahrs:get_origin, whole 1e-7 degrees).
+        lat, lon, _ = self.origin_e7()
+        return lat / 1e7, lon / 1e7
+
+    def set_target_ned(
+        self, pos_ned_m: tuple[float, float, float], vel_ned_mps: tuple[float, float, float], accel_ned_mps2: tuple[float, float, float]
+    ) -> bool:
+        if self.mode != AUTO:
+            return False
+        origin = self._origin_deg
+
+        def local(north: float, east: float) -> tuple[float, float]:
+            return self.frame.to_local_m(*offset_from_origin_deg(origin, north, east))
+
+        x, y = local(pos_ned_m[0], pos_ned_m[1])
+        # Velocity and acceleration through the same mapping (1 s of each), so the two frames
+        # agree on their scale as on the position's.
+        vx, vy = local(pos_ned_m[0] + vel_ned_mps[0], pos_ned_m[1] + vel_ned_mps[1])
+        ax, ay = local(pos_ned_m[0] + accel_ned_mps2[0], pos_ned_m[1] + accel_ned_mps2[1])
+        return self.flight.set_script_target(x, y, vx - x, vy - y, ax - x, ay - y)
+
+    def origin_e7(self) -> tuple[int, int, int]:
+        return round(self.home[0] * 1e7), round(self.home[1] * 1e7), round(self.home[2] * 100.0)
+
+    def position_ned_m(self) -> tuple[float, float, float]:
+        s = self.flight.state
+        north, east = ned_from_origin_m(self._origin_deg, *self.frame.to_global_deg(s.x_m, s.y_m))
+        return north, east, -s.alt_m
 
     # --- hooks for the vehicle loop ---------------------------------------------------------
 

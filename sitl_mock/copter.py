@@ -4,6 +4,7 @@ with the autopilot of `sitl_mock.commands` plugged into its hooks, and the fligh
     sitl-mock ... [--speedup 50] [--log flight.jsonl] [--home LAT,LON,ALT]
                   [--accel-mps2 2.5] [--wpnav-speed-mps 10] [--propulsion NAME=VALUE ...]
                   [--leg-model as-written|arducopter] [--scripts DIR] [--param NAME=VALUE ...]
+                  [--wind-mps 0 --wind-dir-deg 180 --wind-gust-mps 0 --wind-seed 0]
 
 `--home` is where the vehicle boots (SITL's --home, heading omitted): its home and the origin
 of its own local frame. The flight log is written as the vehicle flies and closed on exit.
@@ -16,7 +17,16 @@ position, whole seconds and centimetres, ...), not echoed byte for byte.
 `--scripts DIR` is the vehicle's scripts folder (SITL's working folder scripts/, an SD card's
 APM/scripts/): at every boot with SCR_ENABLE 1 its `*.lua` run under sitl_mock.scripting, read
 afresh, as ArduPilot loads them. `--param NAME=VALUE` is a value the vehicle has saved when it
-boots (SCR_ENABLE=1 for scripting from the start).
+boots (SCR_ENABLE=1 for scripting from the start). The scripts reach the vehicle through the
+autopilot (`vehicle`, `mission`, `ahrs` bindings: sitl_mock.scripting, sitl_mock.commands).
+
+Wind (sitl_mock.flight.Wind): `--wind-mps`, `--wind-dir-deg` (the direction it blows from,
+clockwise from north) are the values the vehicle boots with of SITL's own parameters
+SIM_WIND_SPD and SIM_WIND_DIR (default 0 m/s from 180 degrees, as SITL), which the `sitl-mock`
+vehicle has as ArduPilot SITL has them: `--param SIM_WIND_SPD=5`, or a PARAM_SET at any time,
+does the same, so one parameter file serves both. `--wind-gust-mps G` adds a gust of up to G
+m/s on top, deterministic for `--wind-seed`. A Copter built without `wind` has no SIM_
+parameters (and calm air).
 """
 
 from __future__ import annotations
@@ -25,7 +35,7 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,15 +46,33 @@ from mission.readback import ardupilot_readback
 from mission.scenario import Propulsion, default_scenario
 from sitl_mock.commands import Autopilot, params_header
 from sitl_mock.arducopter import ArduCopterLegModel
-from sitl_mock.flight import FlightParams, LegModel
+from sitl_mock.flight import FlightParams, LegModel, Wind
 from sitl_mock.frame import local_frame
 from sitl_mock.log import IDLE_SAMPLE_S, FlightLogWriter
-from sitl_mock.params import ARDUCOPTER_PARAMS, PARAM_MESSAGE_TYPES, ParamStore, configure_flight, initial_values
+from sitl_mock.params import ARDUCOPTER_PARAMS, PARAM_MESSAGE_TYPES, REAL32, ParamSpec, ParamStore, configure_flight, initial_values
 from sitl_mock.scripting import ScriptHost
 from sitl_mock.vehicle import Vehicle, VehicleConfig
 
 #: ArduPilot SITL's default location (docs/design.md, Conventions).
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
+
+#: SITL's wind parameters (libraries/SITL: SIM_WIND_SPD m/s, SIM_WIND_DIR degrees the wind comes
+#: from), with SITL's defaults; ranged, as the parameters this project sets are (sitl_mock.params).
+SIM_WIND_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(name="SIM_WIND_DIR", param_type=REAL32, default=180.0, minimum=0.0, maximum=360.0),
+    ParamSpec(name="SIM_WIND_SPD", param_type=REAL32, default=0.0, minimum=0.0, maximum=50.0),
+)
+
+
+def copter_param_specs(with_sim: bool) -> tuple[ParamSpec, ...]:
+    """The vehicle's parameter table: ArduCopter's, and SITL's wind parameters with_sim."""
+    return ARDUCOPTER_PARAMS + (SIM_WIND_PARAMS if with_sim else ())
+
+
+def wind_of(base: Wind, store: ParamStore) -> Wind:
+    """The wind SIM_WIND_SPD and SIM_WIND_DIR say now, with base's gust and response."""
+    speed, from_deg = store.get("SIM_WIND_SPD"), store.get("SIM_WIND_DIR")
+    return replace(base, speed_mps=base.speed_mps if speed is None else speed, from_deg=base.from_deg if from_deg is None else from_deg)
 
 
 class Copter(Vehicle):
@@ -62,6 +90,7 @@ class Copter(Vehicle):
         leg_model: LegModel | None = None,
         scripts_dir: str | Path | None = None,
         boot_params: dict[str, float] | None = None,
+        wind: Wind | None = None,
         **kw: Any,
     ) -> None:
         super().__init__(config, **kw)
@@ -70,7 +99,19 @@ class Copter(Vehicle):
         # 0 for commands without a position, ...): a GCS that only passes against an echo fails here.
         self.mission.keep = lambda items: ardupilot_readback(items, home=home)
         params = params or FlightParams()
-        log = FlightLogWriter(log_path, sysid=config.sysid, home=home, speedup=speedup, params=params_header(params)) if log_path else None
+        # ArduPilot-like parameters (sitl_mock.params); what a GCS sets reaches the flight at once.
+        # With a wind, SITL's SIM_WIND_* too, booting at the wind's values unless saved otherwise.
+        initial = {**initial_values(params)}
+        if wind is not None:
+            initial.update({"SIM_WIND_SPD": wind.speed_mps, "SIM_WIND_DIR": wind.from_deg})
+        self.parameters = ParamStore(
+            sysid=config.sysid, compid=config.compid, specs=copter_param_specs(wind is not None), initial={**initial, **(boot_params or {})}
+        )
+        self._wind = wind
+        header = params_header(params)
+        if wind is not None and not wind_of(wind, self.parameters).calm:
+            header["wind"] = asdict(wind_of(wind, self.parameters))
+        log = FlightLogWriter(log_path, sysid=config.sysid, home=home, speedup=speedup, params=header) if log_path else None
         self.autopilot = Autopilot(
             sysid=config.sysid,
             compid=config.compid,
@@ -84,17 +125,22 @@ class Copter(Vehicle):
             log=log,
             leg_model=leg_model,
         )
-        # ArduPilot-like parameters (sitl_mock.params); what a GCS sets reaches the flight at once.
-        self.parameters = ParamStore(sysid=config.sysid, compid=config.compid, initial={**initial_values(params), **(boot_params or {})})
-        self.parameters.on_change = lambda name, value: configure_flight(self.autopilot.flight, self.parameters)
-        configure_flight(self.autopilot.flight, self.parameters)
+        self.parameters.on_change = lambda name, value: self._configure_flight()
+        self._configure_flight()
         self._boot_scripts()
+
+    def _configure_flight(self) -> None:
+        configure_flight(self.autopilot.flight, self.parameters)
+        if self.parameters.speed_cap_mps is not None:
+            self.autopilot.flight.top_speed_mps = self.parameters.speed_cap_mps
+        if self._wind is not None:
+            self.autopilot.flight.set_wind(wind_of(self._wind, self.parameters))
 
     def _boot_scripts(self) -> None:
         # A new boot: the scripts of the last one are gone, with their queue and outputs.
         self.autopilot.scripts = None
         if self.parameters.scripting and self.scripts_dir is not None:
-            host = ScriptHost(self.parameters, now_ms=self.autopilot.sim_ms)
+            host = ScriptHost(self.parameters, now_ms=self.autopilot.sim_ms, vehicle=self.autopilot)
             host.load_folder(self.scripts_dir)
             self.autopilot.scripts = host
 
@@ -142,6 +188,8 @@ class Copter(Vehicle):
 
 _positive = number_arg(what="a positive number", gt=0.0)
 _accel = number_arg(what="a positive number or inf", gt=0.0, allow_inf=True)
+_wind_speed = number_arg(what="a wind speed in m/s (0-50)", ge=0.0, le=50.0)
+_wind_dir = number_arg(what="a direction in degrees (0-360)", ge=0.0, le=360.0)
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -208,8 +256,25 @@ def add_flight_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help=f"a parameter as saved on the vehicle when it boots, e.g. SCR_ENABLE=1 ({', '.join(s.name for s in ARDUCOPTER_PARAMS)})",
+        help=f"a parameter as saved on the vehicle when it boots, e.g. SCR_ENABLE=1 ({', '.join(s.name for s in copter_param_specs(True))})",
     )
+    w = parser.add_argument_group("wind (SITL's SIM_WIND_SPD, SIM_WIND_DIR; sitl_mock.flight.Wind)")
+    w.add_argument("--wind-mps", type=_wind_speed, default=0.0, metavar="SPEED", help="steady wind speed: SIM_WIND_SPD at boot (default %(default)s)")
+    w.add_argument(
+        "--wind-dir-deg",
+        type=_wind_dir,
+        default=180.0,
+        metavar="DIR",
+        help="direction the wind blows FROM, degrees clockwise from north: SIM_WIND_DIR at boot (default %(default)s, as SITL)",
+    )
+    w.add_argument(
+        "--wind-gust-mps",
+        type=_wind_speed,
+        default=0.0,
+        metavar="G",
+        help="gust on top of the steady wind, 0 to G m/s: G (2 + sin(2 pi t / 7 s + p1) + sin(2 pi t / 23 s + p2)) / 4 (default %(default)s)",
+    )
+    w.add_argument("--wind-seed", type=int, default=0, metavar="S", help="seed of the gust's phases p1, p2 (default %(default)s)")
 
 
 def _name_value(option: str, text: str, names: Sequence[str]) -> tuple[str, float]:
@@ -234,10 +299,11 @@ def flight_params(args: argparse.Namespace) -> FlightParams:
         raise ScenarioError(str(exc)) from None
 
 
-def boot_params(texts: list[str]) -> dict[str, float]:
+def boot_params(texts: list[str], *, with_sim: bool = True) -> dict[str, float]:
     """--param NAME=VALUE options as values; ScenarioError for a name the vehicle does not have
-    or a value it would refuse from a GCS."""
-    store = ParamStore(sysid=1, compid=1)
+    (with_sim: the `sitl-mock` vehicle's, SITL's SIM_WIND_* included) or a value it would refuse
+    from a GCS."""
+    store = ParamStore(sysid=1, compid=1, specs=copter_param_specs(with_sim))
     out: dict[str, float] = {}
     for text in texts:
         name, number = _name_value("--param", text, store.names)
@@ -280,6 +346,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def wind_from_args(args: argparse.Namespace) -> Wind:
+    """The wind of the --wind-* options (its speed and direction: SIM_WIND_* at boot)."""
+    try:
+        return Wind(
+            speed_mps=getattr(args, "wind_mps", 0.0),
+            from_deg=getattr(args, "wind_dir_deg", 180.0),
+            gust_mps=getattr(args, "wind_gust_mps", 0.0),
+            seed=getattr(args, "wind_seed", 0),
+        )
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
 def copter_from_args(args: argparse.Namespace) -> Copter:
     from sitl_mock.__main__ import link_config
 
@@ -293,6 +372,7 @@ def copter_from_args(args: argparse.Namespace) -> Copter:
         leg_model=leg_model(args),
         scripts_dir=scripts_dir(args.scripts),
         boot_params=boot_params(args.param),
+        wind=wind_from_args(args),
     )
 
 

@@ -33,16 +33,52 @@ What it flies (ArduCopter's AUTO semantics, simplified where the note says so):
 - NAV_LAND descends at `descent_rate_mps` (WPNAV_SPEED_DN, 1.5 m/s) down to `land_alt_low_m`
   (LAND_ALT_LOW, 10 m), then at `land_speed_mps` (LAND_SPEED, 0.5 m/s).
 
-Energy: the rotary-wing model of `mission.models.propulsion_power_w` at the horizontal speed,
+- Scripts steer it as ArduCopter's scripting does (sitl_mock.commands passes the calls on):
+  `set_desired_speed` is a DO_CHANGE_SPEED from now on (the leg model decides how the flown
+  speed follows it), `set_current_cmd` jumps as AP_Mission does (a hold being flown ends there).
+- NAV_SCRIPT_TIME hands the vehicle to a script (ArduCopter's ModeAuto NAV_SCRIPT_TIME: guided
+  control inside AUTO) until the script says it is done or the item's timeout (param2 s, 0:
+  none) runs out. Meanwhile `set_script_target` (vehicle:set_target_posvel(accel)_NED) gives a
+  position, velocity and acceleration target, which its velocity and acceleration move on
+  between updates (both zeroed after 3 s without one), and the copter flies ArduPilot's
+  position-controller shaping toward it (AP_Math shape_pos_vel_accel_xy): a sqrt controller on
+  the position error (gain 0.5 PSC_JERK_XY / WPNAV_ACCEL, second-order limit WPNAV_ACCEL / 2,
+  the correction within WPNAV_SPEED) plus the target's velocity, within `top_speed_mps` (the
+  lean-limited top speed); a sqrt controller on the velocity error (gain PSC_JERK_XY /
+  WPNAV_ACCEL) to an acceleration within WPNAV_ACCEL, plus the target's; the acceleration moving
+  at PSC_JERK_XY (5 m/s^3). Integrated tick by tick, the copter being the controller's target
+  (the attitude loop's own lag is not modelled). Until the first target it holds at its stopping
+  point, as guided's start does. Altitude is held (a target's down coordinate is not flown).
+
+Energy: the rotary-wing model of `mission.models.propulsion_power_w` at the horizontal AIRSPEED,
 plus a climb term `weight_n * climb rate` (the potential energy gained; weight 20 N, the airframe
 of Zeng, Xu, Zhang 2019 whose constants the scenario uses). Descent recovers nothing (the term is
 clamped at zero), so a descent costs the level-flight power. On the ground the motors are off.
+
+Wind (`Wind`: SITL's SIM_WIND_SPD / SIM_WIND_DIR, and a gust), as ArduCopter's position
+controller sees it: the controller tracks the ground track, so the path and its timing are the
+calm-air ones and the wind is paid in airspeed, |ground velocity - wind|, which the power is
+computed at (a hover in a steady wind W costs the power of forward flight at W). What the
+controller cannot hide is a change of wind: until it has re-trimmed (leaned into the new wind,
+time constant `Wind.response_s`) the airframe is carried by a fraction `Wind.drag_fraction` of
+the change, which displaces it from its track:
+
+    trim' = (w - trim) / tau,   disturbance d = beta (w - trim),   offset' = d - offset / tau
+
+(tau = response_s, beta = drag_fraction; the offset, along-track and cross-track alike, is
+pulled back by the position controller at the same tau). A steady wind leaves d and the offset
+at zero: the controller starts trimmed for the wind at t = 0, and on the ground. The offset
+shows in the position and velocity reported (FlightState, and what scripts read), not in the
+track flown or the arrival times. Calm air (the default) leaves every figure as without wind.
+The lean-limited top speed stays a ground speed (a head wind does not lower it: not modelled).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+import functools
+import random
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
@@ -52,6 +88,7 @@ from mission.items import (
     MAV_CMD_DO_SET_RELAY,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_SCRIPT_TIME,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MissionItem,
@@ -61,7 +98,7 @@ from mission.scenario import Propulsion, default_scenario
 
 #: Commands the model flies to a point. NAV_TAKEOFF is positional too but climbs in place.
 _LEG_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND})
-_NAV_COMMANDS = _LEG_COMMANDS | {MAV_CMD_NAV_TAKEOFF}
+_NAV_COMMANDS = _LEG_COMMANDS | {MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_SCRIPT_TIME}
 
 #: A leg with less than this left is flown (m): float round-off of the along-track sums.
 _ARRIVE_M = 1e-12
@@ -69,6 +106,14 @@ _ARRIVE_M = 1e-12
 _TIME_EPS_S = 1e-12
 #: Pieces per tick before the rest is flown on one answer of the leg model (see FlightModel._fly).
 _MAX_PIECES = 64
+#: AC_WPNav's WPNAV_WP_SPEED_MIN_CMS (10 cm/s): a slower commanded speed is ignored.
+_MIN_WP_SPEED_MPS = 0.1
+#: AC_PosControl's PSC_JERK_XY default (m/s^3): the jerk of guided control (NAV_SCRIPT_TIME).
+_PSC_JERK_MPS3 = 5.0
+#: ModeGuided's timeout: a velocity target not renewed for this long (s) is zeroed.
+_GUIDED_TIMEOUT_S = 3.0
+#: WPNAV_ACCEL's stock value (m/s^2): guided control's when the flight has no acceleration bound.
+_STOCK_ACCEL_MPS2 = 2.5
 
 # Event kinds (FlightEvent.kind).
 EV_TAKEOFF_DONE = "takeoff_done"  # GUIDED take-off reached its altitude
@@ -82,6 +127,7 @@ EV_UNSUPPORTED = "unsupported"  # an item the model does not fly; skipped
 EV_MISSION_COMPLETE = "mission_complete"
 EV_LAND_START = "land_start"  # vertical descent begins (NAV_LAND or LAND mode)
 EV_LANDED = "landed"
+EV_SCRIPT_TIME_DONE = "script_time_done"  # a NAV_SCRIPT_TIME ended by its script (not its timeout)
 
 
 class FlightError(ValueError):
@@ -151,6 +197,88 @@ class FlightState:
     current_seq: int  # mission item the vehicle is working on (MISSION_CURRENT)
     mission_running: bool
     airborne: bool
+    airspeed_mps: float = 0.0  # horizontal, |ground velocity - wind|: what the power is computed at
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScriptNav:
+    """The NAV_SCRIPT_TIME being flown, as vehicle:nav_script_time returns it: its id (one more at
+    every NAV_SCRIPT_TIME started), param1 (command), param3, param4 (arg1, arg2) and x, y (arg3,
+    arg4, int16)."""
+
+    id: int
+    command: int
+    arg1: float
+    arg2: float
+    arg3: int
+    arg4: int
+
+
+# --- wind ------------------------------------------------------------------------------------
+
+#: Periods (s) of the gust's two sinusoids: incommensurate, so the gust does not repeat within
+#: a flight, and of the few-to-tens of seconds of gusts near the ground.
+GUST_PERIODS_S = (7.0, 23.0)
+
+
+@functools.lru_cache(maxsize=64)
+def gust_phases_rad(seed: int) -> tuple[float, float]:
+    """The gust sinusoids' phases: a pure function of the seed (its own generator, no global state)."""
+    rng = random.Random(seed)
+    return (rng.uniform(0.0, 2.0 * math.pi), rng.uniform(0.0, 2.0 * math.pi))
+
+
+def gust_fraction(t_s: float, seed: int) -> float:
+    """g(t) in [0, 1]: (2 + sin(2 pi t / T1 + p1) + sin(2 pi t / T2 + p2)) / 4, T = GUST_PERIODS_S."""
+    p1, p2 = gust_phases_rad(seed)
+    t1, t2 = GUST_PERIODS_S
+    return 0.25 * (2.0 + math.sin(2.0 * math.pi * t_s / t1 + p1) + math.sin(2.0 * math.pi * t_s / t2 + p2))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Wind:
+    """A steady wind and a deterministic gust, blowing from from_deg (degrees clockwise from north,
+    as SIM_WIND_DIR; 180 is its default): speed(t) = speed_mps + gust_mps * gust_fraction(t, seed),
+    so between speed_mps and speed_mps + gust_mps. drag_fraction (beta) and response_s (tau) are
+    the controller's response to a change (see the module docstring): a 5 m/s step of wind
+    displaces the copter by at most beta * 5 * tau / e = 0.55 m."""
+
+    speed_mps: float = 0.0
+    from_deg: float = 180.0
+    gust_mps: float = 0.0
+    seed: int = 0
+    drag_fraction: float = 0.3
+    response_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("speed_mps", "gust_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"Wind.{name} must be a number >= 0, got {value!r}")
+        if not math.isfinite(self.from_deg):
+            raise ValueError(f"Wind.from_deg must be a finite number, got {self.from_deg!r}")
+        if not 0.0 <= self.drag_fraction <= 1.0:
+            raise ValueError(f"Wind.drag_fraction must be in [0, 1], got {self.drag_fraction!r}")
+        if not (math.isfinite(self.response_s) and self.response_s > 0.0):
+            raise ValueError(f"Wind.response_s must be a positive number, got {self.response_s!r}")
+
+    @property
+    def calm(self) -> bool:
+        return self.speed_mps == 0.0 and self.gust_mps == 0.0
+
+    def speed_at(self, t_s: float) -> float:
+        """Wind speed (m/s) at t_s."""
+        if self.gust_mps == 0.0:
+            return self.speed_mps
+        return self.speed_mps + self.gust_mps * gust_fraction(t_s, self.seed)
+
+    def xy_mps(self, t_s: float) -> tuple[float, float]:
+        """The wind's velocity at t_s in the local frame (east, north), m/s: towards from_deg + 180."""
+        if self.calm:
+            return (0.0, 0.0)
+        speed = self.speed_at(t_s)
+        toward = math.radians(self.from_deg + 180.0)
+        return (speed * math.sin(toward), speed * math.cos(toward))
 
 
 # --- the leg / speed model (the seam sitl_mock.arducopter fills) ---------------------------
@@ -317,6 +445,7 @@ class FlightModel:
         leg_model: LegModel | None = None,
         start_m: tuple[float, float] = (0.0, 0.0),
         start_alt_m: float = 0.0,
+        wind: Wind | None = None,
     ) -> None:
         self.params = params or FlightParams()
         self.frame = frame
@@ -349,26 +478,63 @@ class FlightModel:
         self._seg_energy, self._seg_s, self._seg_v = 0.0, 0.0, 0.0
         self._power_v = math.nan
         self._power_p = 0.0
+        self._nav_index = 0  # NAV item flown or to be resumed (mission:get_current_nav_index)
+        self._complete = False  # the mission ran to its end (AP_Mission's MISSION_COMPLETE)
+        # NAV_SCRIPT_TIME: the one being flown, its end, the target (x, y, vx, vy, ax, ay) and
+        # when it was set, and the copter's velocity and acceleration vectors while a script flies it.
+        self._script: ScriptNav | None = None
+        self._script_ids = 0
+        self._script_until = math.inf
+        self._target: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._target_t = 0.0
+        self._vel = (0.0, 0.0)
+        self._acc = (0.0, 0.0)
+        # The lean-limited top ground speed guided control keeps to (the owner sets it from
+        # ANGLE_MAX, as the leg model's cap); inf: none.
+        self.top_speed_mps = math.inf
+        # Wind: the trim the controller holds, the offset from the track and its rate (see the
+        # module docstring), and per tick the air-relative offset (rate - wind), None in calm air.
+        self.wind = wind or Wind()
+        self._trim = self.wind.xy_mps(0.0)
+        self._off = (0.0, 0.0)
+        self._off_rate = (0.0, 0.0)
+        self._air: tuple[float, float] | None = None
 
     # --- queries ------------------------------------------------------------------------------
 
     @property
     def state(self) -> FlightState:
+        vx, vy = self._v * self._hx, self._v * self._hy
+        speed = self._v
+        if self._off_rate != (0.0, 0.0):
+            vx, vy = vx + self._off_rate[0], vy + self._off_rate[1]
+            speed = math.hypot(vx, vy)
         return FlightState(
             t_s=self._t,
-            x_m=self._x,
-            y_m=self._y,
+            x_m=self._x + self._off[0],
+            y_m=self._y + self._off[1],
             alt_m=self._alt,
-            vx_mps=self._v * self._hx,
-            vy_mps=self._v * self._hy,
+            vx_mps=vx,
+            vy_mps=vy,
             vz_mps=self._vz,
-            speed_mps=self._v,
+            speed_mps=speed,
             energy_j=self._energy,
             phase=self._phase,
             current_seq=self._current,
             mission_running=self._running,
             airborne=self._airborne(),
+            airspeed_mps=self._airspeed(self._v, self._air_now()) if self._airborne() else 0.0,
         )
+
+    @property
+    def current_nav_index(self) -> int:
+        """The NAV item being flown (or resumed at the next start); 0 before there is one."""
+        return self._nav_index
+
+    @property
+    def mission_complete(self) -> bool:
+        """The mission ran to its end (until it is started again or replaced)."""
+        return self._complete
 
     @property
     def mission(self) -> tuple[MissionItem, ...]:
@@ -385,10 +551,13 @@ class FlightModel:
         would carry on with the new items)."""
         self._items = tuple(items)
         self._start_index = 1
+        self._end_script()
         if self._running:
             self._running = False
             self._enter_hold()
         self._current = 0 if len(self._items) <= 1 else 1
+        self._nav_index = 0
+        self._complete = False
 
     def has_mission(self) -> bool:
         """True when the mission has something to fly beyond the home item."""
@@ -400,10 +569,81 @@ class FlightModel:
             raise FlightError(f"mission item {seq} does not exist (mission has items 1..{len(self._items) - 1})")
         if self._running:
             self.leg_model.reset()
+            self._end_script()
             self._advance_from(seq)
         else:
             self._start_index = seq
             self._current = seq
+            self._nav_index = self._next_nav(seq) or 0
+
+    def set_current_cmd(self, index: int) -> bool:
+        """mission:set_current_cmd, as AP_Mission::set_current_cmd: False for an index past the end
+        or a mission of home alone (0 is the first item). A running mission goes on from `index`
+        at once: a hold being flown ends now (ITEM_REACHED, as when its own time runs out), the
+        DO items up to the next NAV item run and that item starts from where the vehicle is
+        (False, and the mission complete, when there is none). A stopped or complete mission
+        will start there (a stopped one: its next NAV item is the current one)."""
+        n = len(self._items)
+        if not 0 <= index < n or n <= 1:
+            return False
+        index = max(index, 1)
+        if not self._running:
+            nav = self._next_nav(index)
+            if nav is None:
+                return False
+            self._start_index = index
+            self._current = self._nav_index = nav
+            self._complete = False
+            return True
+        if self._nav == "hold":
+            self._emit(EV_ITEM_REACHED, seq=self._current, detail="hold ended by set_current_cmd")
+        self._end_script()
+        self._leg = None
+        self.leg_model.reset()
+        self._advance_from(index)
+        return self._running
+
+    def set_desired_speed(self, speed_mps: float) -> None:
+        """vehicle:set_desired_speed (the mode is the caller's to check): the commanded horizontal
+        speed from now on, as a DO_CHANGE_SPEED ground speed, until the next one (a mission's own
+        DO_CHANGE_SPEED replaces it as it runs). Set before a leg starts it is that leg's speed;
+        mid-leg the leg model decides how the flown speed follows (ArduCopterLegModel:
+        jerk-limited, not above its cap, an increase not while braking for the leg's end).
+        Below AC_WPNav's minimum (0.1 m/s) it is ignored, as ArduCopter ignores it."""
+        if not (math.isfinite(speed_mps) and speed_mps >= _MIN_WP_SPEED_MPS):
+            return
+        self._speed = float(speed_mps)
+        self._replan_ahead()
+
+    @property
+    def script_nav(self) -> ScriptNav | None:
+        """The NAV_SCRIPT_TIME a script flies now (vehicle:nav_script_time), else None."""
+        return self._script if self._running and self._nav == "script" else None
+
+    def script_time_done(self, script_id: int) -> None:
+        """vehicle:nav_script_time_done: the NAV_SCRIPT_TIME of that id ends now and the mission
+        goes on (another id, or none being flown, is ignored, as ArduCopter ignores it)."""
+        nav = self.script_nav
+        if nav is None or nav.id != script_id:
+            return
+        self._emit(EV_SCRIPT_TIME_DONE, seq=self._current)
+        self._end_script()
+        self._complete_nav(self._current)
+
+    def set_script_target(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, ax_mps2: float = 0.0, ay_mps2: float = 0.0) -> bool:
+        """vehicle:set_target_posvel(accel)_NED in the local frame: the position, velocity and
+        acceleration target of the NAV_SCRIPT_TIME being flown; False when none is (ArduCopter
+        takes targets only in guided control)."""
+        values = (x_m, y_m, vx_mps, vy_mps, ax_mps2, ay_mps2)
+        if self.script_nav is None or not all(math.isfinite(v) for v in values):
+            return False
+        self._target = tuple(float(v) for v in values)  # type: ignore[assignment]
+        self._target_t = self._now()
+        return True
+
+    def set_wind(self, wind: Wind) -> None:
+        """The wind from now on. The controller is trimmed for the old one: a change is a gust."""
+        self.wind = wind
 
     def takeoff(self, alt_m: float) -> None:
         """GUIDED take-off: climb in place to alt_m above home, then hold there."""
@@ -419,6 +659,7 @@ class FlightModel:
         if not self.has_mission():
             raise FlightError("no mission loaded")
         self._running = True
+        self._complete = False
         self._phase = "mission"
         # ArduCopter enters AUTO at WPNAV_SPEED; a value set since the model was built counts.
         self._speed = self.params.default_speed_mps
@@ -429,12 +670,14 @@ class FlightModel:
     def hold(self) -> None:
         """Stop the mission and hover here (GUIDED with no target, or LOITER)."""
         self._running = False
+        self._end_script()
         if self._airborne():
             self._enter_hold()
 
     def land(self) -> None:
         """LAND mode: brake, then descend where the vehicle is."""
         self._running = False
+        self._end_script()
         if self._airborne():
             self._phase = "landing"
             self._nav = "brake"
@@ -458,6 +701,9 @@ class FlightModel:
         alt0, v0 = self._alt, self._v
         t_end = self._t + dt
         self._seg_energy, self._seg_s, self._seg_v = 0.0, 0.0, v0
+        wind_xy = self.wind.xy_mps(self._t + 0.5 * dt)  # held over the tick: the gust is slow
+        air = (self._off_rate[0] - wind_xy[0], self._off_rate[1] - wind_xy[1])
+        self._air = None if air == (0.0, 0.0) else air
         phase = self._phase
         if phase == "takeoff":
             done = self._climb_to(self._target_alt, dt)
@@ -484,13 +730,46 @@ class FlightModel:
             # a speed linear in time: midpoint rule), the midpoint rule over the rest; plus the
             # climb term (none for descent).
             rest = max(dt - self._seg_s, 0.0)
-            power_j = self._seg_energy + (self._power_w(0.5 * (self._seg_v + self._v)) * rest if rest > 0.0 else 0.0)
+            power_j = self._seg_energy + (self._power_w(self._airspeed(0.5 * (self._seg_v + self._v), self._air)) * rest if rest > 0.0 else 0.0)
             self._energy += power_j + self.params.weight_n * max(self._vz, 0.0) * dt
+        self._respond_to_wind(wind_xy, dt)
+
+    def _air_now(self) -> tuple[float, float] | None:
+        """The air-relative offset (offset rate - wind) at the model's time, None in calm air."""
+        w = self.wind.xy_mps(self._t)
+        air = (self._off_rate[0] - w[0], self._off_rate[1] - w[1])
+        return None if air == (0.0, 0.0) else air
+
+    def _airspeed(self, speed_mps: float, air: tuple[float, float] | None) -> float:
+        """Horizontal airspeed at along-track speed speed_mps: |v h + offset rate - wind|."""
+        if air is None:
+            return speed_mps
+        return math.hypot(speed_mps * self._hx + air[0], speed_mps * self._hy + air[1])
+
+    def _respond_to_wind(self, wind_xy: tuple[float, float], dt: float) -> None:
+        """One tick of the controller's response to the wind (module docstring), exact for a wind
+        held over the tick: the trim error e decays as e0 exp(-t / tau), and the offset, driven by
+        beta e with the same time constant, is (o0 + beta e0 t) exp(-t / tau)."""
+        if not self._airborne():
+            # On the ground: nothing to displace, and trimmed for whatever blows at take-off.
+            self._trim, self._off, self._off_rate = wind_xy, (0.0, 0.0), (0.0, 0.0)
+            return
+        if self._trim == wind_xy and self._off == (0.0, 0.0):
+            self._off_rate = (0.0, 0.0)
+            return
+        w = self.wind
+        decay = math.exp(-dt / w.response_s)
+        ex, ey = wind_xy[0] - self._trim[0], wind_xy[1] - self._trim[1]
+        ox = (self._off[0] + w.drag_fraction * ex * dt) * decay
+        oy = (self._off[1] + w.drag_fraction * ey * dt) * decay
+        self._off_rate = ((ox - self._off[0]) / dt, (oy - self._off[1]) / dt)
+        self._trim = (wind_xy[0] - ex * decay, wind_xy[1] - ey * decay)
+        self._off = (ox, oy)
 
     def _segment(self, v0: float, v1: float, h: float) -> None:
         """Account a piece of the tick of h seconds whose speed went linearly from v0 to v1."""
         if h > 0.0:
-            self._seg_energy += self._power_w(0.5 * (v0 + v1)) * h
+            self._seg_energy += self._power_w(self._airspeed(0.5 * (v0 + v1), self._air)) * h
             self._seg_s += h
         self._seg_v = v1
 
@@ -517,6 +796,7 @@ class FlightModel:
             self._do(item)
             i += 1
         self._running = False
+        self._complete = True
         self._current = max(len(items) - 1, 0)
         self._emit(EV_MISSION_COMPLETE)
         if self._airborne():
@@ -535,15 +815,19 @@ class FlightModel:
                 elif kind == 3:
                     self._descent_rate = speed
             self._emit(EV_SPEED, seq=item.seq, params=(float(kind), speed))
-            if self._leg is not None and self._nav == "leg":
-                self._leg.ahead = self._path_after(self._leg.seq)
-                self._leg.turn_rad = self._turn_into_ahead(self._leg)
+            self._replan_ahead()
         elif c == MAV_CMD_DO_SEND_SCRIPT_MESSAGE:
             self._emit(EV_SCRIPT_MESSAGE, seq=item.seq, params=(item.param1, item.param2, item.param3, item.param4))
         elif c == MAV_CMD_DO_SET_RELAY:
             self._emit(EV_RELAY, seq=item.seq, params=(item.param1, item.param2))
         else:
             self._emit(EV_UNSUPPORTED, seq=item.seq, detail=f"command {c} is not flown by the mock; skipped")
+
+    def _replan_ahead(self) -> None:
+        """A new commanded speed: the legs ahead of the one being flown carry it from now on."""
+        if self._leg is not None and self._nav == "leg":
+            self._leg.ahead = self._path_after(self._leg.seq)
+            self._leg.turn_rad = self._turn_into_ahead(self._leg)
 
     def _target_of(self, item: MissionItem) -> tuple[float, float, float]:
         """Local point and altitude of a positional item; lat = lon = 0 means the current point."""
@@ -626,7 +910,10 @@ class FlightModel:
 
     def _start_nav(self, index: int) -> None:
         item = self._items[index]
-        self._current = index
+        self._current = self._nav_index = index
+        if item.command == MAV_CMD_NAV_SCRIPT_TIME:
+            self._start_script(item)
+            return
         if item.command == MAV_CMD_NAV_TAKEOFF:
             alt = float(item.z)
             if self._alt >= alt - 0.05:
@@ -707,6 +994,8 @@ class FlightModel:
             self._descend(dt, t_end)
         elif nav == "idle":
             self._brake(dt)
+        elif nav == "script":
+            self._track(dt, t_end)
 
     def _fly(self, t: float, t_end: float) -> None:
         """Fly legs and holds from t to t_end exactly: the tick is split at every arrival, hold
@@ -769,6 +1058,80 @@ class FlightModel:
         self._arrive(leg.seq, at=at)
         return at
 
+    # --- NAV_SCRIPT_TIME: guided control by a script ---------------------------------------
+
+    def _start_script(self, item: MissionItem) -> None:
+        self._script_ids = (self._script_ids + 1) & 0xFFFF  # ArduCopter's uint16 id++
+        self._script = ScriptNav(
+            id=self._script_ids, command=int(item.param1), arg1=float(item.param3), arg2=float(item.param4), arg3=_int16(item.x), arg4=_int16(item.y)
+        )
+        now = self._now()
+        timeout = float(item.param2)
+        self._script_until = now + timeout if timeout > 0 else math.inf
+        self._leg = None
+        self._nav = "script"
+        vx, vy = self._v * self._hx, self._v * self._hy
+        self._vel, self._acc = (vx, vy), (0.0, 0.0)
+        # Guided's start: hold at the stopping point of the motion it takes over.
+        a = self._guided_accel()
+        reach = self._v / (2.0 * a)
+        self._target = (self._x + vx * reach, self._y + vy * reach, 0.0, 0.0, 0.0, 0.0)
+        self._target_t = now
+
+    def _end_script(self) -> None:
+        if self._nav == "script":
+            self._nav = ""
+        self._script = None
+        self._script_until = math.inf
+
+    def _guided_accel(self) -> float:
+        a = self.params.accel_mps2
+        return a if math.isfinite(a) else _STOCK_ACCEL_MPS2
+
+    def _track(self, dt: float, t_end: float) -> None:
+        """One tick of guided control toward the script's target (module docstring)."""
+        t0 = t_end - dt
+        tx, ty, tvx, tvy, tax, tay = self._target
+        if t0 - self._target_t > _GUIDED_TIMEOUT_S:
+            tvx = tvy = tax = tay = 0.0
+        # The target moves on by its own velocity and acceleration, as guided advances it every loop.
+        tx, ty = tx + tvx * dt + 0.5 * tax * dt * dt, ty + tvy * dt + 0.5 * tay * dt * dt
+        tvx, tvy = tvx + tax * dt, tvy + tay * dt
+        self._target = (tx, ty, tvx, tvy, tax, tay)
+        a, jerk = self._guided_accel(), _PSC_JERK_MPS3
+        (x, y), (vx, vy), (ax, ay) = (self._x, self._y), self._vel, self._acc
+        # shape_pos_vel_accel_xy: the velocity that closes the position error, plus the target's.
+        cx, cy = _limit(*_sqrt_controller(tx - x, ty - y, 0.5 * jerk / a, 0.5 * a, dt), self.params.default_speed_mps)
+        # Within the airframe's top speed: the lean limit, which the real copter meets as drag.
+        dvx, dvy = _limit(tvx + cx, tvy + cy, self.top_speed_mps)
+        # shape_vel_accel_xy: the acceleration that closes the velocity error; shape_accel_xy.
+        wx, wy = _limit(*_sqrt_controller(dvx - vx, dvy - vy, jerk / a, jerk, dt), a)
+        wx, wy = wx + tax, wy + tay  # plus the target's own acceleration
+        dax, day = _limit(wx - ax, wy - ay, jerk * dt)
+        ax1, ay1 = ax + dax, ay + day
+        vx1, vy1 = vx + 0.5 * (ax + ax1) * dt, vy + 0.5 * (ay + ay1) * dt
+        top = self.top_speed_mps
+        speed = math.hypot(vx1, vy1)
+        if speed > top:
+            # The lean limit: no faster than the top speed, and no thrust left to speed up.
+            ux, uy = vx1 / speed, vy1 / speed
+            vx1, vy1 = ux * top, uy * top
+            along = ax1 * ux + ay1 * uy
+            if along > 0.0:
+                ax1, ay1 = ax1 - along * ux, ay1 - along * uy
+        self._x, self._y = x + 0.5 * (vx + vx1) * dt, y + 0.5 * (vy + vy1) * dt
+        self._vel, self._acc = (vx1, vy1), (ax1, ay1)
+        v0, v1 = self._v, math.hypot(vx1, vy1)
+        if v1 > 0.0:
+            self._hx, self._hy = vx1 / v1, vy1 / v1
+        self._segment(v0, v1, dt)
+        self._v = v1
+        if self._script_until <= t_end + _TIME_EPS_S:
+            at = max(self._script_until, t0)
+            self._event_t = at
+            self._end_script()
+            self._complete_nav(self._current, at=at)
+
     # --- primitives -----------------------------------------------------------------------------
 
     def _enter_hold(self) -> None:
@@ -829,6 +1192,7 @@ class FlightModel:
             i += 1
         self._leg = None
         self._nav = ""
+        self._complete = True
         self._emit(EV_MISSION_COMPLETE)
 
     def _emit(self, kind: str, *, seq: int | None = None, params: tuple[float, ...] = (), at: float | None = None, detail: str = "") -> None:
@@ -844,6 +1208,32 @@ class FlightModel:
                 detail=detail,
             )
         )
+
+
+def _int16(value: int) -> int:
+    """A NAV_SCRIPT_TIME's x or y as the int16 ArduPilot keeps it."""
+    return (int(value) + 0x8000) % 0x10000 - 0x8000
+
+
+def _limit(x: float, y: float, length: float) -> tuple[float, float]:
+    """(x, y) scaled down to at most `length` long."""
+    n = math.hypot(x, y)
+    if n <= length or n == 0.0:
+        return x, y
+    return x * length / n, y * length / n
+
+
+def _sqrt_controller(ex: float, ey: float, p: float, second_ord_lim: float, dt: float) -> tuple[float, float]:
+    """AP_Math's sqrt_controller on a 2D error: p times the error near zero, the square-root
+    (constant-deceleration) curve beyond second_ord_lim / p^2, and never more than the error
+    corrected in one dt."""
+    n = math.hypot(ex, ey)
+    if n == 0.0:
+        return 0.0, 0.0
+    linear = second_ord_lim / (p * p)
+    rate = math.sqrt(2.0 * second_ord_lim * (n - 0.5 * linear)) if n > linear else n * p
+    rate = min(rate, n / dt)
+    return ex * rate / n, ey * rate / n
 
 
 def _turn_rad(a: tuple[float, float], b: tuple[float, float]) -> float:

@@ -32,6 +32,40 @@ generated bindings: integers where they take one, in the binding's range):
   GCS reads and sets.
 - `logger:write(name, labels, format, ...)`: checked against the format as ArduPilot's logger.
 
+Vehicle bindings (what `mission/ardupilot/wsn_timekeeper.lua` uses), answered by the
+`ScriptVehicleState` the host is given (sitl_mock.commands.Autopilot). A host without one (a
+script tested on its own) answers as a vehicle with nothing to do, so scripts idle: mode 0
+(STABILIZE), MISSION_STOPPED, no commands, no location, speed and jumps refused.
+
+- `arming:is_armed()`; `vehicle:get_mode()`: the ArduCopter mode number (AUTO 3, GUIDED 4, ...);
+  `vehicle:set_desired_speed(speed_mps)`: the commanded horizontal speed, true only in AUTO
+  (Copter's flight mode decides; only AUTO's waypoint navigation takes it).
+- `mission:state()` with `mission.MISSION_STOPPED` 0, `MISSION_RUNNING` 1, `MISSION_COMPLETE` 2;
+  `mission:num_commands()` (home, item 0, included); `mission:get_item(index)`: a copy of the
+  stored item with the getters (and setters, on the copy) of mavlink_mission_item_int_t:
+  `command()`, `param1()`..`param4()`, `x()`, `y()` (lat/lon, int32 1e-7 degrees), `z()`,
+  `frame()`, `seq()`, `current()`, `autocontinue()`; nil out of range;
+  `mission:get_current_nav_index()` (0 when there is none); `mission:set_current_cmd(index)`: as
+  AP_Mission, a running mission goes on from that item (its DO items up to the next NAV item
+  run, then that item starts), a stopped one will resume there; false out of range.
+- `vehicle:nav_script_time()`: (id, cmd, arg1, arg2, arg3, arg4) of the NAV_SCRIPT_TIME being
+  flown in AUTO, else nothing; `vehicle:nav_script_time_done(id)`: that one is over;
+  `vehicle:set_target_posvel_NED(pos, vel)` (Vector3f, m and m/s north-east-down from the EKF
+  origin) and `vehicle:set_target_posvelaccel_NED(pos, vel, accel, use_yaw, yaw_deg,
+  use_yaw_rate, yaw_rate_degs, yaw_relative)` (the yaw arguments checked, not flown): the target
+  of guided control, true only while a NAV_SCRIPT_TIME is flown (the mock's only guided control
+  a script reaches).
+- `ahrs:get_location()`: a Location, or nil; `ahrs:groundspeed_vector()`: Vector2f (x north,
+  y east, m/s); `ahrs:get_origin()`: the EKF origin (a Location), or nil;
+  `ahrs:get_relative_position_NED_origin()`: Vector3f (m north, east, down from it), or nil.
+- `Location()`: `lat()`/`lat(v)`, `lng()`/`lng(v)` (int32 1e-7 degrees), `alt()`/`alt(v)` (cm),
+  `relative_alt()`, `get_distance(loc)` (m, horizontal), `get_distance_NE(loc)` (Vector2f, m
+  north and east from self to loc), `offset(north_m, east_m)`, `copy()`; with ArduPilot's
+  Location arithmetic (LOCATION_SCALING_FACTOR, longitude scale at the mean latitude, longitude
+  wrapped at 180 degrees), in doubles. `Vector2f()`: `x()`/`x(v)`, `y()`/`y(v)`, `length()`,
+  `copy()`, `+`, `-`. `Vector3f()`: `x()`, `y()`, `z()` (and setters), `length()`, `xy()`,
+  `is_zero()`, `dot(v)`, `scale(k)`, `copy()`, `+`, `-`.
+
 Whatever reaches outside the scripts is a `ScriptCall` (what, when on the simulated clock,
 arguments) that the vehicle takes with `take_calls()` and turns into MAVLink and flight-log lines
 (sitl_mock.commands). Output calls say whether they changed the output, so a loop refreshing one
@@ -39,7 +73,8 @@ arguments) that the vehicle takes with `take_calls()` and turns into MAVLink and
 
 Differences from a vehicle: Lua 5.3 with 64-bit integers and doubles (ArduPilot builds 32-bit
 ones); no `io` or `require` (no files or modules of scripts/modules), only the bindings above; no
-memory limit; texts over STATUSTEXT's 50 characters are cut, not sent in chunks; a script is run again no sooner than 1 ms after the start of its run (a
+memory limit; Location, Vector2f and mission items are tables (methods only, as userdata), so
+`type()` says 'table'; texts over STATUSTEXT's 50 characters are cut, not sent in chunks; a script is run again no sooner than 1 ms after the start of its run (a
 delay of 0 would otherwise hold the simulated clock still); scripts start when the vehicle boots,
 without the real one's delay.
 """
@@ -48,12 +83,13 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from mission.errors import PlannerError
+from mission.items import MissionItem
 
 #: ArduPilot's SCR_VM_I_COUNT default: Lua instructions one run of a script may take.
 VM_STEPS = 10_000
@@ -70,6 +106,13 @@ SERVO_CHANNELS = 32
 
 SEV_CRITICAL = 2
 SEV_DEBUG = 7
+
+#: AP_Mission's states, as `mission:state()` returns them.
+MISSION_STOPPED = 0
+MISSION_RUNNING = 1
+MISSION_COMPLETE = 2
+#: ArduCopter's STABILIZE: what a host without a vehicle reports, a mode no script acts in.
+MODE_STABILIZE = 0
 
 # ScriptCall.what
 SEND_TEXT = "send_text"  # (severity, text)
@@ -92,6 +135,70 @@ class ScriptParams(Protocol):
     def get(self, name: str) -> float | None: ...
 
     def set(self, name: str, value: float) -> str | None: ...
+
+
+class ScriptVehicleState(Protocol):
+    """The vehicle the `vehicle`, `mission` and `ahrs` bindings reach (sitl_mock.commands.Autopilot).
+    Called from a script's run, at the simulated time of that run."""
+
+    def mode_number(self) -> int:
+        """The flight mode's number (ArduCopter: STABILIZE 0, AUTO 3, GUIDED 4, ...)."""
+        ...
+
+    def is_armed(self) -> bool:
+        """The motors are armed (`arming:is_armed()`)."""
+        ...
+
+    def mission_state(self) -> int:
+        """MISSION_STOPPED, MISSION_RUNNING or MISSION_COMPLETE."""
+        ...
+
+    def mission_items(self) -> Sequence[MissionItem]:
+        """The stored mission, item 0 (home) first."""
+        ...
+
+    def current_nav_index(self) -> int:
+        """The NAV item being flown, or to be resumed; 0 when there is none."""
+        ...
+
+    def set_current_cmd(self, index: int) -> bool:
+        """AP_Mission::set_current_cmd (see the module docstring); False when refused."""
+        ...
+
+    def location_e7(self) -> tuple[int, int, int] | None:
+        """(lat, lon in 1e-7 degrees, altitude AMSL in cm) of the position estimate, or None."""
+        ...
+
+    def ground_velocity_ne_mps(self) -> tuple[float, float]:
+        """Horizontal velocity over the ground (north, east), m/s."""
+        ...
+
+    def set_desired_speed(self, speed_mps: float) -> bool:
+        """The commanded horizontal speed from now on; False when the mode does not take one."""
+        ...
+
+    def nav_script_time(self) -> tuple[int, int, float, float, int, int] | None:
+        """(id, command, arg1, arg2, arg3, arg4) of the NAV_SCRIPT_TIME being flown, or None."""
+        ...
+
+    def nav_script_time_done(self, script_id: int) -> None:
+        """The script is done with the NAV_SCRIPT_TIME of that id."""
+        ...
+
+    def set_target_ned(
+        self, pos_ned_m: tuple[float, float, float], vel_ned_mps: tuple[float, float, float], accel_ned_mps2: tuple[float, float, float]
+    ) -> bool:
+        """A guided position, velocity and acceleration target (north, east, down from the EKF
+        origin); False when the vehicle takes none now."""
+        ...
+
+    def origin_e7(self) -> tuple[int, int, int] | None:
+        """The EKF origin as (lat, lon 1e-7 degrees, altitude AMSL cm), or None before it is set."""
+        ...
+
+    def position_ned_m(self) -> tuple[float, float, float] | None:
+        """The position (m north, east, down) from the EKF origin, or None."""
+        ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -224,6 +331,199 @@ return function(io, state, vm_steps)
   param.set_and_save = param.set
   api.param = singleton(param)
 
+  -- Objects as ArduPilot's userdata: an empty proxy with methods only; the values live here,
+  -- out of the script's reach, so a script cannot pass a table of its own off as a Location.
+  local VALUES = setmetatable({}, {__mode = 'k'})
+  local function object(kind, methods, values, meta)
+    local mt = {__index = methods, __newindex = function() error(kind .. ' has no fields to set', 2) end, __metatable = false}
+    for k, v in pairs(meta or {}) do mt[k] = v end
+    local obj = setmetatable({}, mt)
+    values.kind = kind
+    VALUES[obj] = values
+    return obj
+  end
+  local function values_of(obj, kind, what)
+    local v = VALUES[obj]
+    if v == nil or v.kind ~= kind then error((what or kind) .. ': ' .. kind .. ' expected, got ' .. type(obj), 3) end
+    return v
+  end
+  local INT32 = {-2147483648, 2147483647}
+  -- A field accessor as the generated bindings make them: no argument reads, one sets.
+  local function accessor(kind, field, check)
+    return function(self, ...)
+      local v = values_of(self, kind)
+      if select('#', ...) == 0 then return v[field] end
+      v[field] = check((...), field)
+    end
+  end
+  local function as_float(x, what) return check_number(x, what) + 0.0 end
+
+  local Vector2f_methods = {}
+  local Vector2f_meta = {}
+  local function vector2f(x, y) return object('Vector2f', Vector2f_methods, {x = x + 0.0, y = y + 0.0}, Vector2f_meta) end
+  Vector2f_methods.x = accessor('Vector2f', 'x', as_float)
+  Vector2f_methods.y = accessor('Vector2f', 'y', as_float)
+  function Vector2f_methods:length() local v = values_of(self, 'Vector2f') return math.sqrt(v.x * v.x + v.y * v.y) end
+  function Vector2f_methods:copy() local v = values_of(self, 'Vector2f') return vector2f(v.x, v.y) end
+  Vector2f_meta.__add = function(a, b) local p, q = values_of(a, 'Vector2f', '+'), values_of(b, 'Vector2f', '+') return vector2f(p.x + q.x, p.y + q.y) end
+  Vector2f_meta.__sub = function(a, b) local p, q = values_of(a, 'Vector2f', '-'), values_of(b, 'Vector2f', '-') return vector2f(p.x - q.x, p.y - q.y) end
+  Vector2f_meta.__tostring = function(a) local v = values_of(a, 'Vector2f') return string.format('Vector2f(%g, %g)', v.x, v.y) end
+  function api.Vector2f() return vector2f(0.0, 0.0) end
+
+  -- AP_Common/Location.cpp: metres per 1e-7 degree, on ArduPilot's sphere (6378100 m).
+  local LOCATION_SCALING_FACTOR = 0.011131884502145034
+  local function trunc_half(s) if s >= 0 then return s // 2 end return -((-s) // 2) end  -- C's int32 / 2
+  local function longitude_scale(lat) return math.max(math.cos(lat * 1.0e-7 * math.pi / 180.0), 0.01) end
+  local function diff_longitude(lon1, lon2)
+    local d = lon1 - lon2
+    if d > 1800000000 then d = d - 3600000000 elseif d < -1800000000 then d = d + 3600000000 end
+    return d
+  end
+  local function wrap_longitude(lon)
+    if lon > 1800000000 then return lon - 3600000000 elseif lon < -1800000000 then return lon + 3600000000 end
+    return lon
+  end
+  local Location_methods = {}
+  local function location(lat, lng, alt, relative)
+    return object('Location', Location_methods, {lat = lat, lng = lng, alt = alt, relative = relative})
+  end
+  local function int32(x, what) return check_int(x, INT32[1], INT32[2], what) end
+  Location_methods.lat = accessor('Location', 'lat', int32)
+  Location_methods.lng = accessor('Location', 'lng', int32)
+  Location_methods.alt = accessor('Location', 'alt', int32)
+  Location_methods.relative_alt = accessor('Location', 'relative', function(x) return x and true or false end)
+  function Location_methods:copy() local v = values_of(self, 'Location') return location(v.lat, v.lng, v.alt, v.relative) end
+  local function distance_ne(a, b)
+    local scale = longitude_scale(trunc_half(a.lat + b.lat))
+    return (b.lat - a.lat) * LOCATION_SCALING_FACTOR, diff_longitude(b.lng, a.lng) * LOCATION_SCALING_FACTOR * scale
+  end
+  function Location_methods:get_distance(loc)
+    local n, e = distance_ne(values_of(self, 'Location'), values_of(loc, 'Location', 'get_distance'))
+    return math.sqrt(n * n + e * e)
+  end
+  function Location_methods:get_distance_NE(loc)
+    return vector2f(distance_ne(values_of(self, 'Location'), values_of(loc, 'Location', 'get_distance_NE')))
+  end
+  function Location_methods:offset(ofs_north, ofs_east)
+    local v = values_of(self, 'Location')
+    local dlat = math.tointeger(math.modf(check_number(ofs_north, 'ofs_north') / LOCATION_SCALING_FACTOR))
+    local dlng = math.modf(check_number(ofs_east, 'ofs_east') / LOCATION_SCALING_FACTOR / longitude_scale(v.lat + trunc_half(dlat)))
+    v.lat = math.max(-900000000, math.min(900000000, v.lat + dlat))
+    v.lng = wrap_longitude(v.lng + math.tointeger(dlng))
+  end
+  function api.Location() return location(0, 0, 0, false) end
+
+  local Vector3f_methods = {}
+  local Vector3f_meta = {}
+  local function vector3f(x, y, z) return object('Vector3f', Vector3f_methods, {x = x + 0.0, y = y + 0.0, z = z + 0.0}, Vector3f_meta) end
+  Vector3f_methods.x = accessor('Vector3f', 'x', as_float)
+  Vector3f_methods.y = accessor('Vector3f', 'y', as_float)
+  Vector3f_methods.z = accessor('Vector3f', 'z', as_float)
+  function Vector3f_methods:length() local v = values_of(self, 'Vector3f') return math.sqrt(v.x * v.x + v.y * v.y + v.z * v.z) end
+  function Vector3f_methods:copy() local v = values_of(self, 'Vector3f') return vector3f(v.x, v.y, v.z) end
+  function Vector3f_methods:xy() local v = values_of(self, 'Vector3f') return vector2f(v.x, v.y) end
+  function Vector3f_methods:is_zero() local v = values_of(self, 'Vector3f') return v.x == 0 and v.y == 0 and v.z == 0 end
+  function Vector3f_methods:dot(o)
+    local v, w = values_of(self, 'Vector3f'), values_of(o, 'Vector3f', 'dot')
+    return v.x * w.x + v.y * w.y + v.z * w.z
+  end
+  function Vector3f_methods:scale(k)
+    local v = values_of(self, 'Vector3f')
+    k = check_number(k, 'scale_factor')
+    return vector3f(v.x * k, v.y * k, v.z * k)
+  end
+  Vector3f_meta.__add = function(a, b) local p, q = values_of(a, 'Vector3f', '+'), values_of(b, 'Vector3f', '+') return vector3f(p.x + q.x, p.y + q.y, p.z + q.z) end
+  Vector3f_meta.__sub = function(a, b) local p, q = values_of(a, 'Vector3f', '-'), values_of(b, 'Vector3f', '-') return vector3f(p.x - q.x, p.y - q.y, p.z - q.z) end
+  Vector3f_meta.__tostring = function(a) local v = values_of(a, 'Vector3f') return string.format('Vector3f(%g, %g, %g)', v.x, v.y, v.z) end
+  function api.Vector3f() return vector3f(0.0, 0.0, 0.0) end
+
+  local vehicle = {}
+  function vehicle:get_mode() check_fail('get_mode') return io.vehicle_mode() end
+  function vehicle:set_desired_speed(speed)
+    check_fail('set_desired_speed')
+    return io.set_desired_speed(check_number(speed, 'speed') + 0.0)
+  end
+  function vehicle:nav_script_time()
+    check_fail('nav_script_time')
+    return io.nav_script_time()
+  end
+  function vehicle:nav_script_time_done(id)
+    check_fail('nav_script_time_done')
+    io.nav_script_time_done(check_int(id, 0, 65535, 'id'))
+  end
+  function vehicle:set_target_posvel_NED(pos, vel)
+    check_fail('set_target_posvel_NED')
+    local p, v = values_of(pos, 'Vector3f', 'target_pos'), values_of(vel, 'Vector3f', 'target_vel')
+    return io.set_target(p.x, p.y, p.z, v.x, v.y, v.z, 0.0, 0.0, 0.0)
+  end
+  function vehicle:set_target_posvelaccel_NED(pos, vel, accel, use_yaw, yaw_deg, use_yaw_rate, yaw_rate_degs, yaw_relative)
+    check_fail('set_target_posvelaccel_NED')
+    local p, v = values_of(pos, 'Vector3f', 'target_pos'), values_of(vel, 'Vector3f', 'target_vel')
+    local a = values_of(accel, 'Vector3f', 'target_accel')
+    check_number(yaw_deg, 'yaw_deg')
+    check_number(yaw_rate_degs, 'yaw_rate_degs')
+    return io.set_target(p.x, p.y, p.z, v.x, v.y, v.z, a.x, a.y, a.z)
+  end
+  api.vehicle = singleton(vehicle)
+
+  local arming = {}
+  function arming:is_armed() check_fail('is_armed') return io.is_armed() end
+  api.arming = singleton(arming)
+
+  local ITEM_FIELDS = {
+    {'command', 'int', 0, 65535}, {'param1', 'float'}, {'param2', 'float'}, {'param3', 'float'}, {'param4', 'float'},
+    {'x', 'int', INT32[1], INT32[2]}, {'y', 'int', INT32[1], INT32[2]}, {'z', 'float'}, {'frame', 'int', 0, 255},
+    {'seq', 'int', 0, 65535}, {'current', 'int', 0, 255}, {'autocontinue', 'int', 0, 255},
+  }
+  local Item_methods = {}
+  for _, f in ipairs(ITEM_FIELDS) do
+    local name, kind, lo, hi = f[1], f[2], f[3], f[4]
+    local check = kind == 'int' and function(x, what) return check_int(x, lo, hi, what) end or as_float
+    Item_methods[name] = accessor('mavlink_mission_item_int_t', name, check)
+  end
+  local mission = {MISSION_STOPPED = state.mission_stopped, MISSION_RUNNING = state.mission_running, MISSION_COMPLETE = state.mission_complete}
+  function mission:state() check_fail('mission_state') return io.mission_state() end
+  function mission:num_commands() check_fail('num_commands') return io.mission_count() end
+  function mission:get_current_nav_index() check_fail('get_current_nav_index') return io.nav_index() end
+  function mission:get_item(index)
+    check_fail('get_item')
+    local i = check_int(index, 0, 65535, 'index')
+    local command, p1, p2, p3, p4, x, y, z, frame, seq, current, autocontinue = io.mission_item(i)
+    if command == nil then return nil end
+    return object('mavlink_mission_item_int_t', Item_methods, {command = command, param1 = p1, param2 = p2, param3 = p3, param4 = p4,
+                  x = x, y = y, z = z, frame = frame, seq = seq, current = current, autocontinue = autocontinue})
+  end
+  function mission:set_current_cmd(index)
+    check_fail('set_current_cmd')
+    return io.set_current_cmd(check_int(index, 0, 65535, 'index'))
+  end
+  api.mission = singleton(mission)
+
+  local ahrs = {}
+  function ahrs:get_location()
+    check_fail('get_location')
+    local lat, lng, alt = io.location()
+    if lat == nil then return nil end
+    return location(lat, lng, alt, false)
+  end
+  function ahrs:groundspeed_vector()
+    check_fail('groundspeed_vector')
+    return vector2f(io.ground_velocity())
+  end
+  function ahrs:get_origin()
+    check_fail('get_origin')
+    local lat, lng, alt = io.origin()
+    if lat == nil then return nil end
+    return location(lat, lng, alt, false)
+  end
+  function ahrs:get_relative_position_NED_origin()
+    check_fail('get_relative_position_NED_origin')
+    local n, e, d = io.position_ned()
+    if n == nil then return nil end
+    return vector3f(n, e, d)
+  end
+  api.ahrs = singleton(ahrs)
+
   local FORMATS = {b = {-128, 127}, B = {0, 255}, h = {-32768, 32767}, H = {0, 65535}, i = {-2147483648, 2147483647},
                    I = {0, 4294967295}, M = {0, 255}, q = {}, Q = {0}, f = false, d = false, n = 4, N = 16, Z = 64}
   local logger = {}
@@ -351,9 +651,11 @@ class ScriptHost:
         enabled_relays: Iterable[int] | None = None,
         servo_functions: Mapping[int, int] | None = None,
         vm_steps: int = VM_STEPS,
+        vehicle: ScriptVehicleState | None = None,
     ) -> None:
         self.lua = lua_runtime()
         self.params = params
+        self.vehicle = vehicle
         self.now_ms = int(now_ms)
         self.enabled_relays = frozenset(range(RELAYS) if enabled_relays is None else enabled_relays)
         self.servo_functions = dict(servo_functions or {})
@@ -367,7 +669,18 @@ class ScriptHost:
         self._error_said_ms = 0
         self._calls: list[ScriptCall] = []
         self._order = 0
-        self._state = self.lua.table_from({"now": self.now_ms, "queue": self.lua.table(), "fail": self.lua.table(), "overtime": False, "queue_size": MISSION_QUEUE})
+        self._state = self.lua.table_from(
+            {
+                "now": self.now_ms,
+                "queue": self.lua.table(),
+                "fail": self.lua.table(),
+                "overtime": False,
+                "queue_size": MISSION_QUEUE,
+                "mission_stopped": MISSION_STOPPED,
+                "mission_running": MISSION_RUNNING,
+                "mission_complete": MISSION_COMPLETE,
+            }
+        )
         io = self.lua.table_from(
             {
                 "send_text": self._send_text,
@@ -384,6 +697,21 @@ class ScriptHost:
                 "param_get": params.get,
                 "param_set": lambda name, value: params.get(name) is not None and params.set(name, value) is None,
                 "log_write": lambda *args: self._call(LOG_WRITE, args),
+                "vehicle_mode": self._vehicle_mode,
+                "is_armed": self._is_armed,
+                "set_desired_speed": self._set_desired_speed,
+                "mission_state": self._mission_state,
+                "mission_count": self._mission_count,
+                "mission_item": self._mission_item,
+                "nav_index": self._nav_index,
+                "set_current_cmd": self._set_current_cmd,
+                "location": self._location,
+                "ground_velocity": self._ground_velocity,
+                "nav_script_time": self._nav_script_time,
+                "nav_script_time_done": self._nav_script_time_done,
+                "set_target": self._set_target,
+                "origin": self._origin,
+                "position_ned": self._position_ned,
             }
         )
         self._host = self.lua.execute(BINDINGS_LUA)(io, self._state, int(vm_steps))
@@ -531,6 +859,73 @@ class ScriptHost:
         self.overrides[chan] = (pwm, self.now_ms + timeout_ms)
         self._call(SERVO_CHANNEL, (chan, pwm, timeout_ms), changed)
 
+    # The vehicle's side of the bindings; without a vehicle, one with nothing to do.
+
+    def _is_armed(self) -> bool:
+        return self.vehicle is not None and bool(self.vehicle.is_armed())
+
+    def _vehicle_mode(self) -> int:
+        return MODE_STABILIZE if self.vehicle is None else int(self.vehicle.mode_number())
+
+    def _set_desired_speed(self, speed_mps: float) -> bool:
+        return self.vehicle is not None and math.isfinite(speed_mps) and bool(self.vehicle.set_desired_speed(float(speed_mps)))
+
+    def _mission_state(self) -> int:
+        return MISSION_STOPPED if self.vehicle is None else int(self.vehicle.mission_state())
+
+    def _mission_count(self) -> int:
+        return 0 if self.vehicle is None else len(self.vehicle.mission_items())
+
+    def _mission_item(self, index: int) -> tuple[int | float, ...] | None:
+        items = () if self.vehicle is None else self.vehicle.mission_items()
+        if not 0 <= index < len(items):
+            return None
+        it = items[index]
+        # As AP_Mission hands it back: floats as stored (float32), the rest as the wire's integers.
+        return (
+            int(it.command), _float32(float(it.param1)), _float32(float(it.param2)), _float32(float(it.param3)), _float32(float(it.param4)),
+            int(it.x), int(it.y), _float32(float(it.z)), int(it.frame), int(index), int(it.current), int(it.autocontinue),
+        )
+
+    def _nav_index(self) -> int:
+        return 0 if self.vehicle is None else int(self.vehicle.current_nav_index())
+
+    def _set_current_cmd(self, index: int) -> bool:
+        return self.vehicle is not None and bool(self.vehicle.set_current_cmd(int(index)))
+
+    def _location(self) -> tuple[int, int, int] | None:
+        return None if self.vehicle is None else self.vehicle.location_e7()
+
+    def _ground_velocity(self) -> tuple[float, float]:
+        if self.vehicle is None:
+            return (0.0, 0.0)
+        north, east = self.vehicle.ground_velocity_ne_mps()
+        return (float(north), float(east))
+
+    def _nav_script_time(self) -> tuple[int, int, float, float, int, int] | None:
+        got = None if self.vehicle is None else self.vehicle.nav_script_time()
+        if got is None:
+            return None
+        sid, cmd, arg1, arg2, arg3, arg4 = got
+        return int(sid), int(cmd), _float32(float(arg1)), _float32(float(arg2)), int(arg3), int(arg4)
+
+    def _nav_script_time_done(self, script_id: int) -> None:
+        if self.vehicle is not None:
+            self.vehicle.nav_script_time_done(int(script_id))
+
+    def _set_target(self, *values: float) -> bool:
+        if self.vehicle is None or len(values) != 9 or not all(math.isfinite(v) for v in values):
+            return False
+        v = [float(x) for x in values]
+        return bool(self.vehicle.set_target_ned((v[0], v[1], v[2]), (v[3], v[4], v[5]), (v[6], v[7], v[8])))
+
+    def _origin(self) -> tuple[int, int, int] | None:
+        return None if self.vehicle is None else self.vehicle.origin_e7()
+
+    def _position_ned(self) -> tuple[float, float, float] | None:
+        got = None if self.vehicle is None else self.vehicle.position_ned_m()
+        return None if got is None else (float(got[0]), float(got[1]), float(got[2]))
+
     def _add_param(self, key: int, index: int, name: str, default: float) -> tuple[bool, str | None]:
         try:
             return self.params.add_param(key, index, name, default), None
@@ -541,7 +936,10 @@ class ScriptHost:
 __all__ = [
     "BINDINGS_LUA",
     "LOG_WRITE",
+    "MISSION_COMPLETE",
     "MISSION_QUEUE",
+    "MISSION_RUNNING",
+    "MISSION_STOPPED",
     "RELAY",
     "SCRIPT_LOADED",
     "SCRIPT_STOPPED",
@@ -553,5 +951,6 @@ __all__ = [
     "ScriptCall",
     "ScriptHost",
     "ScriptParams",
+    "ScriptVehicleState",
     "lua_runtime",
 ]

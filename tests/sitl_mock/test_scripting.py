@@ -131,7 +131,8 @@ def fly(v: Copter, clock: Clock) -> None:
 
 
 def test_the_mock_runs_the_wake_up_script_and_the_gcs_hears_it_at_the_items_time(clock: Clock, scripts: Path, tmp_path: Path) -> None:
-    v = copter(clock, tmp_path / "f.jsonl", scripts_dir=scripts, boot_params={"SCR_ENABLE": 1.0})
+    # WSN_CLOCK 0: the window opens when the mission runs the item (the script's other mode).
+    v = copter(clock, tmp_path / "f.jsonl", scripts_dir=scripts, boot_params={"SCR_ENABLE": 1.0, "WSN_CLOCK": 0.0})
     fly(v, clock)
     log = read_flight_log(tmp_path / "f.jsonl")
     [message] = log.events_of("script_message")
@@ -161,6 +162,24 @@ def test_the_mock_runs_the_wake_up_script_and_the_gcs_hears_it_at_the_items_time
     assert [r.params for r in records] == [(3.0, 2.0, 4.0, 1.0), (3.0, 2.0, 4.0, 0.0)]
     assert records[0].detail == "WSNW Sensor=3,Win=2.0,Plan=4.0,On=1" and records[0].t_s * 1000 == pytest.approx(wake_ms)
     assert not log.events_of("script_relay")  # WSN_OUT_TYPE 0: report only
+
+
+def test_by_the_mission_clock_the_window_opens_at_its_planned_start(clock: Clock, scripts: Path, tmp_path: Path) -> None:
+    # WSN_CLOCK 1 (the default): the script reads the wake-ups from the mission when AUTO starts
+    # and opens each at its planned start (param3, 4 s) on the mission clock, not when the
+    # vehicle reaches the item; the item's own message is dropped, so the window opens once.
+    v = copter(clock, tmp_path / "f.jsonl", scripts_dir=scripts, boot_params={"SCR_ENABLE": 1.0})
+    fly(v, clock)
+    log = read_flight_log(tmp_path / "f.jsonl")
+    [start] = log.events_of("mission_start")
+    [message] = log.events_of("script_message")
+    wakes = [(t, text) for t, _s, text in v.texts() if text.startswith("WSN wake sensor")]
+    assert [text for _t, text in wakes] == ["WSN wake sensor 3 for 2 s (plan 4 s)"]
+    records = [r for r in log.events_of("script_log") if r.detail.startswith("WSNW") and r.params[3] == 1.0]
+    assert len(records) == 1
+    opened_s = records[0].t_s - start.t_s
+    assert 4.0 <= opened_s <= 4.0 + (PERIOD_MS + TICK_MS) / 1000.0, opened_s
+    assert message.seq == 3  # the mission still ran its item; the script dropped that message
 
 
 def test_without_scripts_the_mock_says_nothing_of_the_script_message(clock: Clock, scripts: Path, tmp_path: Path) -> None:
