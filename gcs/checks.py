@@ -11,8 +11,10 @@ a record in that frame (`flown_from_record`).
 Arrival at a mission item: the log's own exact arrival when it has one (the mock's); otherwise
 MISSION_ITEM_REACHED (or ArduPilot's text "Reached command #N", sent for every NAV item where
 MISSION_ITEM_REACHED keeps only the last of items completed together), which comes when the item
-completes: for a hold, after it, so minus the hold. Without it, the closest approach within
-match_radius_m, searched from the previous arrival on. Three items differ: the first one (the
+completes: for a hold, after it, so minus the hold. In a tracked mission (timing marks: the
+time-keeper flies it) a hold's arrival is the track's first entry within match_radius_m, and a
+hold split at a POP ends when the mission moved on from it. Without either, the closest approach
+within match_radius_m, searched from the previous arrival on. Three items differ: the first one (the
 launch point) is arrived at at t = 0 when the UAV is there then; NAV_LAND's MISSION_ITEM_REACHED
 is the touchdown, so the landing point is reached with the waypoint over it; an item after a
 hold at the same point (a hover split at a POP) starts where the hold ends.
@@ -62,6 +64,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.records import EV_ARRIVED, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
+from mission.ardupilot import TIMING_MARK_ID
 from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from mission.models import propulsion_power_w, radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
@@ -112,6 +115,9 @@ class Check:
 @dataclass(frozen=True, kw_only=True)
 class Options:
     timing_tolerance_s: float = 1.0
+    # A vehicle that keeps time onboard: its largest distance from the planned position (m);
+    # None: the plan's own budget for it, uavs.tracking_margin_m.
+    tracking_tolerance_m: float | None = None
     wakeup_tolerance_s: float = 0.5
     crlb_margin: float = 0.10  # flown CRLB may be this fraction above the planned one
     match_radius_m: float = 1.0  # a mission item within this of a planned point sits on it
@@ -155,6 +161,8 @@ class FlownUav:
     ended_at_s: float | None = None  # a cut log: where it ends (mission time)
     #: sensor -> when the mission's wake-up item (DO_SEND_SCRIPT_MESSAGE) started, for real logs
     wake_items_started: Mapping[int, float] = field(default_factory=dict)
+    #: when the landing began: the mission's NAV_LAND started (or the mock's descent), mission time
+    land_start_s: float | None = None
 
     def position_at(self, t_s: np.ndarray | float) -> np.ndarray:
         """Interpolated positions at times t_s, shape (..., 2)."""
@@ -205,7 +213,7 @@ def flown_from_record(
         energy, from_model = np.full(t.shape, np.nan), True
     arrivals = item_arrivals(record, mission, t, xy, frame, radius_m=radius_m)
     wakes = tuple(
-        WakeCommand(sensor=e.sensor, t_s=e.t_s, uav=record.uav_id) for e in record.events if e.kind == EV_WAKE and e.sensor is not None and e.t_s >= 0.0
+        WakeCommand(sensor=e.sensor, t_s=e.t_s, uav=record.uav_id) for e in record.events if e.kind == EV_WAKE and e.sensor is not None and e.t_s >= -_START_CLOCK_S
     )
     end_s = None
     land = [it.seq for it in mission if it.command == MAV_CMD_NAV_LAND]
@@ -214,7 +222,8 @@ def flown_from_record(
     else:
         starts = [e.t_s for e in record.events if e.kind == EV_LAND_START and e.t_s >= 0.0]
         end_s = starts[0] if starts else None
-    script = {it.seq: int(round(it.param1)) for it in mission if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE}
+    land_starts = [e.t_s for e in record.events if e.t_s >= 0.0 and ((e.kind == EV_ITEM_STARTED and land and e.seq == land[0]) or e.kind == EV_LAND_START)]
+    script = {it.seq: int(round(it.param1)) for it in mission if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(round(it.param1)) != TIMING_MARK_ID}
     started: dict[int, float] = {}
     for e in record.events:
         if e.kind == EV_ITEM_STARTED and e.seq in script and script[e.seq] not in started and e.t_s >= 0.0:
@@ -229,6 +238,7 @@ def flown_from_record(
         arrivals=arrivals,
         wake_commands=wakes,
         end_s=end_s,
+        land_start_s=min(land_starts) if land_starts else None,
         total_energy_j=float(energy[-1]) if energy.size and not from_model else float("nan"),
         energy_from_model=from_model,
         battery_energy_j=record.battery_energy_j,
@@ -237,9 +247,33 @@ def flown_from_record(
     )
 
 
+#: A wake-up stamped up to this much before the mission start (s) is one of its own: a window
+#: that opens at t = 0 is reported with the start, and a tlog's times are the ground station's
+#: receive times moved to the vehicle's clock, to some tens of milliseconds.
+_START_CLOCK_S = 0.25
+
+
 def _hold_s(it: MissionItem) -> float:
     hold = float(it.param1) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
     return hold if math.isfinite(hold) and hold > 0 else 0.0
+
+
+def planned_holds_s(mission: Sequence[MissionItem]) -> dict[int, float]:
+    """seq -> how long the UAV holds at each positional item (s): the planned departure less the
+    planned arrival of the time-keeper's timing mark before it (a loiter's own time is then only a
+    bound: the hold ends at the planned departure), else the item's own hold time."""
+    out: dict[int, float] = {}
+    mark: MissionItem | None = None
+    for it in mission:
+        if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(it.param1) == TIMING_MARK_ID:
+            mark = it
+        elif it.command in _POSITIONAL:
+            hold = _hold_s(it)
+            if mark is not None and hold > 0.0:
+                hold = max(0.0, float(mark.param3) - float(mark.param2))
+            out[it.seq] = hold
+            mark = None
+    return out
 
 
 def item_arrivals(record: FlightRecord, mission: Sequence[MissionItem], t_s: np.ndarray, xy_m: np.ndarray, frame: Frame, *, radius_m: float) -> dict[int, float]:
@@ -255,7 +289,10 @@ def item_arrivals(record: FlightRecord, mission: Sequence[MissionItem], t_s: np.
     for e in record.events:
         if e.kind == EV_REACHED and e.seq is not None and e.t_s >= 0.0:
             reached.setdefault(e.seq, e.t_s)
+    started = [(e.seq, e.t_s) for e in record.events if e.kind == EV_ITEM_STARTED and e.seq is not None and e.t_s >= 0.0]
+    tracked = any(it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(it.param1) == TIMING_MARK_ID for it in mission)
     items = [it for it in mission if it.seq > 0 and it.command in _POSITIONAL and not (it.x == 0 and it.y == 0)]
+    holds = planned_holds_s(mission)
     points = [np.asarray(frame.to_local_m(it.lat_deg, it.lon_deg), float) for it in items]
     out: dict[int, float] = {}
     after = 0.0
@@ -269,13 +306,22 @@ def item_arrivals(record: FlightRecord, mission: Sequence[MissionItem], t_s: np.
             # its MISSION_ITEM_REACHED is the touchdown: the landing point is reached with the
             # waypoint over it, or else where the track comes by
             if same_as_prev and prev is not None and prev.seq in out:
-                at = out[prev.seq] + _hold_s(prev)
+                at = out[prev.seq] + holds.get(prev.seq, 0.0)
             else:
                 at = _closest_within(t_s, xy_m, points[k], radius_m, after)
+        elif same_as_prev and prev is not None and prev.seq in out:
+            # A hover split at a POP: it starts where the hold before ends (a tracked mission's
+            # hold ends when the mission moved on from it: the time-keeper's departure).
+            moved = [t for seq, t in started if prev.seq < seq <= it.seq and t >= out[prev.seq]] if tracked else []
+            at = min(moved) if moved else out[prev.seq] + holds.get(prev.seq, 0.0)
+        elif tracked and holds.get(it.seq, 0.0) > 0.0:
+            # A hold may end before its own time (the time-keeper ends it at the planned
+            # departure): its arrival is where the track first comes within reach of it.
+            at = _entry_within(t_s, xy_m, points[k], radius_m, after)
+            if at is None and it.seq in reached:
+                at = reached[it.seq] - _hold_s(it)  # sent when the item completes: after its own time
         elif it.seq in reached:
             at = reached[it.seq] - _hold_s(it)  # sent when the item completes: after its hold
-        elif same_as_prev and prev is not None and prev.seq in out:
-            at = out[prev.seq] + _hold_s(prev)  # a hover split at a POP: where the hold before ends
         else:
             at = _closest_within(t_s, xy_m, points[k], radius_m, after)
         if at is not None:
@@ -288,15 +334,21 @@ def first_within_s(f: FlownUav, point_m: np.ndarray, radius_m: float, after_s: f
     """The first time from after_s on that the UAV was within radius_m of point_m (interpolated
     between the samples around the entry), None if never: where a jerk-limited stop crawls its
     last metre, this comes a second or two before the autopilot calls the point reached."""
-    d = np.linalg.norm(f.xy_m - np.asarray(point_m, float), axis=1)
-    idx = np.flatnonzero((d <= radius_m) & (f.t_s >= after_s))
+    return _entry_within(f.t_s, f.xy_m, np.asarray(point_m, float), radius_m, after_s)
+
+
+def _entry_within(t_s: np.ndarray, xy_m: np.ndarray, point: np.ndarray, radius_m: float, after_s: float) -> float | None:
+    """The first time from after_s on that the track is within radius_m of point (interpolated
+    between the samples around the entry), None if never."""
+    d = np.linalg.norm(xy_m - point, axis=1)
+    idx = np.flatnonzero((d <= radius_m) & (t_s >= after_s))
     if not idx.size:
         return None
     k = int(idx[0])
-    if k == 0 or f.t_s[k - 1] < after_s or d[k - 1] == d[k]:
-        return float(f.t_s[k])
+    if k == 0 or t_s[k - 1] < after_s or d[k - 1] == d[k]:
+        return float(t_s[k])
     frac = (d[k - 1] - radius_m) / (d[k - 1] - d[k])
-    return float(f.t_s[k - 1] + frac * (f.t_s[k] - f.t_s[k - 1]))
+    return float(t_s[k - 1] + frac * (t_s[k] - t_s[k - 1]))
 
 
 def _closest_within(t_s: np.ndarray, xy_m: np.ndarray, point: np.ndarray, radius_m: float, after_s: float) -> float | None:
@@ -361,6 +413,7 @@ def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: 
     that hold ends."""
     pts = np.asarray(points_m, dtype=float)
     n = pts.shape[0]
+    holds = planned_holds_s(items)
     out: list[ItemMatch] = []
     pointer = 0
     prev_xy: np.ndarray | None = None
@@ -389,14 +442,47 @@ def match_waypoints(items: Sequence[MissionItem], points_m: np.ndarray, slot_s: 
             out.append(ItemMatch(seq=it.seq, boundary=None, distance_m=float(d[pointer:].min()) if pointer < n else float("inf")))
             continue
         out.append(ItemMatch(seq=it.seq, boundary=match, distance_m=float(d[match])))
-        hold = float(it.param1) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
-        hold = hold if math.isfinite(hold) and hold > 0 else 0.0
+        hold = holds.get(it.seq, 0.0)
         pointer = min(match + int(round(min(hold, n * slot_s) / slot_s)), n - 1)
         prev_xy, prev_hold = xy, hold > 0
     return out
 
 
 # --- the checks ---------------------------------------------------------------------------
+
+
+def _landing_note(f: FlownUav, land_m: np.ndarray, t_end_s: float, radius_m: float) -> list[str]:
+    notes = [] if f.ended_at_s is None else [f"the log ends at t = {f.ended_at_s:.1f} s"]
+    if f.end_s is not None:
+        late = f.end_s - t_end_s
+        near = first_within_s(f, land_m, radius_m)
+        within = "" if near is None else f" (within {radius_m:g} m from t = {near:.2f} s)"
+        notes.append(f"at its landing point at t = {f.end_s:.2f} s, {abs(late):.2f} s {'late' if late >= 0 else 'early'}{within}")
+    return notes
+
+
+def _tracking_check(uav: int, f: FlownUav, flown_m: np.ndarray, planned_m: np.ndarray, times: np.ndarray, limit_m: float) -> Check:
+    """A vehicle that keeps the plan's time onboard flies its planned position at every moment:
+    the largest distance from it at the slot boundaries, against limit_m (the plan keeps
+    uavs.tracking_margin_m inside the range and separation limits for it). (Arrival
+    times at its dense waypoints say little: where the plan creeps into a stop, a metre off is
+    seconds off.) The landing's timing is in the detail."""
+    d = np.linalg.norm(np.asarray(flown_m, float) - np.asarray(planned_m, float), axis=1)
+    finite = np.isfinite(d)
+    value = float(d[finite].max()) if finite.any() else None
+    notes = []
+    if value is not None:
+        w = int(np.nanargmax(np.where(finite, d, -np.inf)))
+        notes.append(f"at slot boundary {w} (t = {times[w]:g} s); median {float(np.median(d[finite])):.2f} m")
+    if not finite.all():
+        notes.append(f"no position at {int((~finite).sum())} slot boundaries")
+    if f.land_start_s is not None:
+        late = f.land_start_s - float(times[-1])
+        notes.append(f"landing began at t = {f.land_start_s:.2f} s, {abs(late):.2f} s {'late' if late >= 0 else 'early'}")
+    elif f.ended_at_s is not None:
+        notes.append(f"the log ends at t = {f.ended_at_s:.1f} s")
+    check = _upper("tracking", f"uav {uav}", value, limit_m, "m", "; ".join(notes))
+    return replace(check, passed=False) if not finite.all() else check
 
 
 def _upper(name: str, subject: str, value: float | None, limit: float, unit: str, detail: str = "", slack: float = 0.0) -> Check:
@@ -437,9 +523,15 @@ def validate(
     checks: list[Check] = []
     windows = list(plan.wake_windows() if windows is None else windows)
 
-    # timing: every kept waypoint; POPs on their own rows.
+    # timing: every kept waypoint (a vehicle that keeps time onboard: its distance from the plan
+    # at every slot boundary); POPs on their own rows.
     boundary_time: dict[int, dict[int, float]] = {}  # uav -> boundary -> arrival error
-    for u, f in zip(plan.uavs, uavs):
+    tracked = plan.scenario.vehicle.timekeeping
+    for n, (u, f) in enumerate(zip(plan.uavs, uavs)):
+        if tracked:
+            limit = sc.uavs.tracking_margin_m if options.tracking_tolerance_m is None else options.tracking_tolerance_m
+            checks.append(_tracking_check(u.id, f, flown_pts[n], u.positions_m, times, limit))
+            continue
         matches = match_waypoints(f.mission, u.positions_m, tau, frame, radius_m=options.match_radius_m)
         holds = {it.seq: it.command == MAV_CMD_NAV_LOITER_TIME or (it.command == MAV_CMD_NAV_WAYPOINT and it.param1 > 0) for it in f.mission}
         errs: dict[int, float] = {}
@@ -462,12 +554,7 @@ def validate(
         # The largest error measured; an item that sits on no planned point, or was never reached,
         # fails the check whatever the others measured (the mission is not the plan's).
         value: float | None = abs(worst[0]) if errs else None
-        notes = [] if f.ended_at_s is None else [f"the log ends at t = {f.ended_at_s:.1f} s"]
-        if f.end_s is not None:
-            late = f.end_s - float(times[-1])
-            near = first_within_s(f, u.positions_m[-1], options.match_radius_m)
-            within = "" if near is None else f" (within {options.match_radius_m:g} m from t = {near:.2f} s)"
-            notes.append(f"at its landing point at t = {f.end_s:.2f} s, {abs(late):.2f} s {'late' if late >= 0 else 'early'}{within}")
+        notes = _landing_note(f, u.positions_m[-1], float(times[-1]), options.match_radius_m)
         detail = "; ".join(problems[:3] + ([worst[1]] if worst[1] else []) + notes)
         if not matches:
             detail = "no positional mission items"

@@ -287,13 +287,21 @@ def record_from_flight_log(log: FlightLog, *, uav_id: int, path: str = "", start
     kinds = {mf.EV_MISSION_START: EV_MISSION_START, mf.EV_ARRIVED: EV_ARRIVED, mf.EV_ITEM_REACHED: EV_REACHED, mf.EV_LAND_START: EV_LAND_START, mf.EV_LANDED: EV_LANDED}
     switches = {mock_commands.EV_ARMED: EV_ARMED, mock_commands.EV_DISARMED: EV_DISARMED}
     events: list[RecordEvent] = []
+    # The wake-up script's own record of each window it opened (its WSNW log line) is what the
+    # payload saw; the mission's wake-up items are, when no script ran (or it opened none).
+    script_wakes = [
+        RecordEvent(t_s=e.t_s - start, kind=EV_WAKE, sensor=int(round(e.params[0])), value=float(e.params[1]), detail="WSNW")
+        for e in log.events
+        if e.kind == mock_commands.EV_SCRIPT_LOG and e.detail.startswith("WSNW ") and len(e.params) >= 4 and e.params[3] >= 0.5 and e.t_s >= own_start
+    ]
+    events += script_wakes
     for e in log.events:
         t = e.t_s - start
         if e.kind in kinds:
             if e.kind in (mf.EV_ARRIVED, mf.EV_ITEM_REACHED, mf.EV_LAND_START) and e.t_s < own_start:
                 continue  # a take-off's, not the mission's
             events.append(RecordEvent(t_s=t, kind=kinds[e.kind], seq=e.seq))
-        elif e.kind == mf.EV_SCRIPT_MESSAGE and e.params and e.t_s >= own_start:
+        elif e.kind == mf.EV_SCRIPT_MESSAGE and e.params and e.t_s >= own_start and not script_wakes:
             # DO_SEND_SCRIPT_MESSAGE: id (param1) is the sensor, param2 the window
             window = float(e.params[1]) if len(e.params) > 1 else None
             events.append(RecordEvent(t_s=t, kind=EV_WAKE, sensor=int(round(e.params[0])), value=window, seq=e.seq))

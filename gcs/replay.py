@@ -88,7 +88,7 @@ class ReplayConfig:
     accel_mps2: float | None = None
     # How the vehicles fly the along-track speed (sitl-mock --leg-model): "as-written" (the
     # mission's speeds, bounded acceleration) or "arducopter" (like ArduCopter SITL).
-    leg_model: str = "as-written"
+    leg_model: str | None = None  # None: the plan's vehicle profile's (mission.profile)
     wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
     options: Options = field(default_factory=Options)
     plot: bool = True
@@ -99,6 +99,10 @@ class ReplayConfig:
     vehicle: str = "mock"
     sitl: str | None = None
     sitl_defaults: str | None = None
+    # A steady wind on every vehicle (m/s, and the direction it blows from, degrees from north):
+    # the mock's --wind-mps/--wind-dir-deg, ArduPilot SITL's SIM_WIND_SPD/SIM_WIND_DIR.
+    wind_mps: float = 0.0
+    wind_dir_deg: float = 180.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -162,7 +166,7 @@ def _accel_mps2(cfg: ReplayConfig, plan: Plan) -> float:
     a = cfg.accel_mps2 if cfg.accel_mps2 is not None else plan.scenario.uavs.max_accel_mps2
     if not math.isfinite(a):
         # ArduCopter always has an acceleration limit: with no bound it flies its stock one.
-        return ARDUCOPTER_ACCEL_MPS2 if cfg.leg_model == "arducopter" else AS_WRITTEN_ACCEL_MPS2
+        return ARDUCOPTER_ACCEL_MPS2 if leg_model_of(cfg, plan) == "arducopter" else AS_WRITTEN_ACCEL_MPS2
     return a
 
 
@@ -188,8 +192,9 @@ def _start(v: _Vehicle, cfg: ReplayConfig, plan: Plan, work: Path, clock_origin_
         "--accel-mps2",
         repr(_accel_mps2(cfg, plan)),
         # Only when chosen: the default command line stays what every vehicle module accepts.
-        *(["--leg-model", cfg.leg_model] if cfg.leg_model != "as-written" else []),
+        *(["--leg-model", leg_model_of(cfg, plan)] if leg_model_of(cfg, plan) != "as-written" else []),
         f"--clock-origin={clock_origin_s!r}",
+        *(["--wind-mps", repr(cfg.wind_mps), "--wind-dir-deg", repr(cfg.wind_dir_deg)] if cfg.wind_mps > 0 else []),
         *_propulsion_args(plan.scenario.propulsion),
         *_script_args(v, work.parent / "scripts"),
     ]
@@ -388,7 +393,7 @@ def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: l
     where = "free ports" if config.base_port is None else f"ports {config.base_port}..{top_port}"
     progress(
         f"starting {len(vehicles)} vehicles on {config.host} {where} at speedup "
-        f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}, {config.leg_model} leg model"
+        f"{config.speedup:g}, {_accel_text(_accel_mps2(config, plan))}, {leg_model_of(config, plan)} leg model"
     )
     fleet = Fleet(
         [FleetVehicle(uav_id=v.uav_id, sysid=v.sysid, url="", mission=v.mission, launch_deg=v.home[:2]) for v in vehicles],
@@ -495,6 +500,10 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
         if not parm.is_file():
             raise PlanFileError(f"{parm}: no such parameter file (ArduCopter flies the plan with it: `gcs export {out / 'plan.json'} -o {out}` writes it)")
         parms.append([parm])
+    if config.wind_mps > 0:
+        wind = work / "wind.parm"
+        write_atomic(wind, f"SIM_WIND_SPD {config.wind_mps:g}\nSIM_WIND_DIR {config.wind_dir_deg:g}\n")
+        parms = [p + [wind] for p in parms]
     scripts = out / "scripts"
     t0 = time.monotonic()
     progress(f"starting {len(plan.uavs)} ArduCopter SITL instances at speedup {config.speedup:g}")
@@ -522,8 +531,8 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
             raise ReplayError(str(exc)) from None
         finally:
             fleet.close()
-    progress(f"flown in {flight.t_end - flight.t_start:.2f} s wall; checking the recorded tlogs")
-    records = load_records(out, plan, {u.id: work / f"uav{u.id}.tlog" for u in plan.uavs})
+    progress(f"flown in {flight.t_end - flight.t_start:.2f} s wall; checking the flight logs")
+    records = load_records(out, plan, {u.id: _flight_log(work, u.id, inst.workdir) for u, inst in zip(plan.uavs, sitl.instances)})
     frame = PlanFrame.of(plan)
     opts = config.options
     flown = [flown_from_record(r, frame=frame, propulsion=plan.scenario.propulsion, radius_m=opts.match_radius_m) for r, _ in records]
@@ -551,6 +560,24 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
         ports=tuple(int(r["port"]) for r in rows),
         files=tuple(files),
     )
+
+
+def leg_model_of(cfg: ReplayConfig, plan: Plan) -> str:
+    """The mock's leg model: the one asked for, else the plan's vehicle profile's."""
+    return cfg.leg_model if cfg.leg_model is not None else plan.scenario.vehicle.leg_model
+
+
+def _flight_log(work: Path, uav: int, sitl_dir: Path) -> Path:
+    """The log a SITL flight is judged from: the vehicle's own DataFlash log when it wrote one,
+    copied to work/uav<N>.BIN (its clock is the vehicle's: a tlog stamps events with the ground
+    station's receive time, and at a speed-up of 10 the link's 20 ms are 0.2 s of flight, a
+    couple of metres at cruise), else the tlog the ground station recorded."""
+    logs = sorted((sitl_dir / "logs").glob("*.BIN"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        return work / f"uav{uav}.tlog"
+    dest = work / f"uav{uav}.BIN"
+    shutil.copyfile(logs[-1], dest)
+    return dest
 
 
 def _start_spread_s(starts: Sequence[float | None]) -> float:

@@ -14,7 +14,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-from mission.errors import ExportError
+from mission.errors import ExportError, InfeasibleError
 from mission.export import ALL_FORMATS, WAKEUP_COMMANDS, Export, ParamWarning, parse_formats, prepare_export
 from mission.export.thinning import Tolerances
 from mission.export.predicted import predicted_flight
@@ -88,14 +88,29 @@ def add_strict_argument(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="a leg beyond what ArduCopter can be set for (WPNAV_SPEED's 20 m/s, the 80 degree lean) is an error, not a warning",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write missions that are predicted to lose the range or separation limit in flight (an error otherwise)",
+    )
 
 
-def check_warnings(export: Export, *, strict: bool) -> None:
-    """With `strict`, the export's warnings as one ExportError (before anything is written: the
-    caller writes only after this returns)."""
+def check_warnings(export: Export, *, strict: bool, plan: Plan | None = None, force: bool = False) -> None:
+    """With `strict`, the export's warnings as one ExportError; with the plan, missions that the
+    prediction (mission.export.predicted) says would lose a limit in flight are an InfeasibleError
+    unless `force`. Both before anything is written: the caller writes only after this returns."""
     warnings = export.warnings
     if warnings and strict:
         raise ExportError(f"--strict: the plan asks more than ArduCopter can be set for: {'; '.join(w.message for w in warnings)}")
+    fl = predicted_flight(plan, export.missions) if plan is not None else None
+    if fl is not None and not force:
+        u = plan.scenario.uavs  # type: ignore[union-attr]
+        lost = fl.lost(u.max_range_m, u.min_separation_m)
+        if lost:
+            raise InfeasibleError(
+                f"the missions are predicted to lose {'; '.join(lost)}; raise uavs.tracking_margin_m and plan again, "
+                "or give --force to write them anyway"
+            )
 
 
 def warning_summary(warnings: tuple[ParamWarning, ...]) -> list[str]:
@@ -144,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         raise ExportError("tolerances must be >= 0")
     tolerances = Tolerances(position_m=args.position_tolerance, time_s=args.time_tolerance, sync_m=args.sync_tolerance)
     export = prepare_export(plan, args.formats, wakeup_command=args.wakeup, tolerances=tolerances)
-    check_warnings(export, strict=args.strict)
+    check_warnings(export, strict=args.strict, plan=plan, force=args.force)
     paths = export.write(args.output)
     paths += report_warnings(export, args.output, command="export", quiet=args.quiet, verbose=args.verbose)
     for line in summary_lines(export, plan):
@@ -170,15 +185,15 @@ def summary_lines(export: Export, plan: Plan | None = None) -> list[str]:
             )
             + (f"; {p.over_tolerance} leg(s) or hold(s) over tolerance" if p.over_tolerance else "")
         )
-    fl = predicted_flight(plan, export.missions) if plan is not None and len(plan.uavs) > 1 else None
+    fl = predicted_flight(plan, export.missions) if plan is not None else None
     if fl is not None:
         assert plan is not None
         u = plan.scenario.uavs
         ranges = ", ".join(
             f"uav{n + 2} {r:.1f} m at {t:g} s{' (OVER)' if r > u.max_range_m else ''}" for n, (r, t) in enumerate(zip(fl.range_m, fl.range_t_s))
         )
-        out.append(f"predicted flight (copter law): farthest from UAV 1 {ranges} (R_max {u.max_range_m:g} m); "
+        how = "the time-keeper's target" if plan.scenario.vehicle.timekeeping else "legs at the planned times"
+        out.append(f"predicted flight ({how}): farthest from UAV 1 {ranges} (R_max {u.max_range_m:g} m); "
                    f"closest pair {fl.separation_m:.1f} m at {fl.separation_t_s:g} s (min {u.min_separation_m:g} m)"
-                   + ("" if max(fl.range_m) <= u.max_range_m and fl.separation_m >= u.min_separation_m else
-                      " -- a limit is predicted to be lost in flight"))
+                   + ("" if not fl.lost(u.max_range_m, u.min_separation_m) else " -- a limit is predicted to be lost in flight (--force)"))
     return out

@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     # Render the missions before writing anything, so a failure leaves no partial output.
     export = None if args.no_export else prepare_export(plan, args.formats)
     if export is not None:
-        check_warnings(export, strict=args.strict)  # --strict: before plan.json too
+        check_warnings(export, strict=args.strict, plan=plan, force=args.force)  # before plan.json too
     out = Path(args.output)
     paths = [plan.save(out / "plan.json")]
     if export is not None:

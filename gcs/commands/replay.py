@@ -7,11 +7,13 @@ Exit status 0 when every check passes, 1 when one fails (each failed check is na
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from gcs.checks import Options, failed
 from gcs.replay import PORT_STEP, ReplayConfig, format_table, replay
 from mission.argtypes import number_arg
+from mission.errors import ScenarioError
 
 
 _positive = number_arg(what="a positive number", gt=0.0)
@@ -42,11 +44,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--leg-model",
         choices=("as-written", "arducopter"),
-        default="as-written",
+        default=None,
         metavar="MODEL",
-        help="how the vehicles fly the along-track speed: as-written (default: the mission's speeds) or arducopter "
-        "(like ArduCopter SITL: jerk-limited, capped at 10.3 m/s, short legs slow; WPNAV_ACCEL 2.5 unless given)",
+        help="how the mock vehicles fly waypoint legs: as-written (the mission's speeds) or arducopter "
+        "(like ArduCopter SITL: jerk-limited, capped at 10.3 m/s, short legs slow; WPNAV_ACCEL 2.5 unless given); "
+        "default: the plan's vehicle profile's (uavs.profile)",
     )
+    p.add_argument("--wind-mps", type=float, default=0.0, metavar="W", help="a steady wind of W m/s on every vehicle (default 0: calm)")
+    p.add_argument("--wind-dir-deg", type=float, default=180.0, metavar="DEG", help="the direction the wind blows from, degrees from north (default 180)")
     p.add_argument(
         "--vehicle",
         choices=("mock", "ardupilot-sitl"),
@@ -65,11 +70,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.wind_mps) and args.wind_mps >= 0):
+        raise ScenarioError(f"--wind-mps: must be a finite speed >= 0 m/s, got {args.wind_mps!r}")
+    if not math.isfinite(args.wind_dir_deg):
+        raise ScenarioError(f"--wind-dir-deg: must be a finite direction in degrees, got {args.wind_dir_deg!r}")
     config = ReplayConfig(
         speedup=args.speedup,
         base_port=args.base_port,
         accel_mps2=args.accel_mps2,
         leg_model=args.leg_model,
+        wind_mps=args.wind_mps,
+        wind_dir_deg=args.wind_dir_deg,
         vehicle=args.vehicle,
         sitl=args.sitl,
         sitl_defaults=args.sitl_defaults,

@@ -183,30 +183,34 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
 
     from gcs.replay import ReplayConfig, _accel_mps2
 
-    plan = SimpleNamespace(scenario=SimpleNamespace(uavs=SimpleNamespace(max_accel_mps2=float("inf"))))
+    from mission.profile import PROFILES
+
+    plan = SimpleNamespace(scenario=SimpleNamespace(uavs=SimpleNamespace(max_accel_mps2=float("inf")), vehicle=PROFILES["paper"]))
     assert _accel_mps2(ReplayConfig(), plan) == float("inf")  # type: ignore[arg-type]
     assert _accel_mps2(ReplayConfig(leg_model="arducopter"), plan) == 2.5  # type: ignore[arg-type]
     assert _accel_mps2(ReplayConfig(leg_model="arducopter", accel_mps2=4.0), plan) == 4.0  # type: ignore[arg-type]
 
 
-def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Path) -> None:
-    # The copter pipeline: planned with holds at the POPs and a 2 s timing margin on the range, exported for
-    # ArduCopter's leg law and flown on it, the replay passes every check: each UAV at each POP
-    # (within 1 m) at the POP time, on time at every waypoint (1 s) and wake-up (0.5 s), within
-    # range of UAV 1 and apart from the others, speed, energy, data and the CRLB at the flown
-    # POPs; and the exporter predicted the range to a few metres.
+def test_the_arducopter_preset_keeps_the_plans_time_on_the_mock(tmp_path: Path) -> None:
+    # The copter pipeline on the mock: planned with holds at the POPs, exported for the onboard
+    # time-keeper (NAV_SCRIPT_TIME, timing marks, wsn_timekeeper.lua in scripts/) and flown by the
+    # mock running that script: every check passes. Each UAV is within the plan's tracking margin
+    # of its planned position at every slot boundary and within 1 m of its POP at the POP time,
+    # wakes on time (0.5 s), keeps range and separation; and the exporter's prediction (the
+    # script's target law in Python) matches the flown range to about a metre.
     assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
     plan = Plan.load(tmp_path / "plan.json")
-    assert plan.summary["pop_hold_s"] == 2.0
-    code, report = replay(tmp_path, "--leg-model", "arducopter", "--no-plot")
+    assert plan.summary["pop_hold_s"] == 2.0 and plan.scenario.vehicle.timekeeping
+    assert (tmp_path / "scripts" / "wsn_timekeeper.lua").is_file()
+    code, report = replay(tmp_path, "--no-plot")
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     pops = [c for c in report["checks"] if c["name"] == "timing" and c["subject"].startswith("POP")]
     assert len(pops) == len(plan.sensors)
     for c in pops:
         assert c["pass"] and c["value"] <= 0.5, c
     for n in range(1, len(plan.uavs) + 1):
-        assert by["speed", f"uav {n}"]["pass"] and by["energy", f"uav {n}"]["pass"]
-        assert by["timing", f"uav {n}"]["pass"], by["timing", f"uav {n}"]
+        track = by["tracking", f"uav {n}"]
+        assert track["pass"] and track["limit"] == plan.scenario.uavs.tracking_margin_m, track
     assert [c for c in report["checks"] if not c["pass"]] == []
     assert code == 0
     from mission.export.items import build_missions
@@ -215,7 +219,7 @@ def test_the_arducopter_preset_meets_at_every_pop_on_the_copter_law(tmp_path: Pa
     fl = predicted_flight(plan, build_missions(plan))
     assert fl is not None
     for n, r in enumerate(fl.range_m):
-        assert abs(r - by["range", f"uav {n + 2}"]["value"]) <= 3.0
+        assert abs(r - by["range", f"uav {n + 2}"]["value"]) <= 1.5
 
 
 def _flown_as_planned(plan: Plan) -> list:

@@ -1,10 +1,11 @@
 """`gcs replay --vehicle ardupilot-sitl`: the plan flown by ArduPilot's own SITL (three instances,
 on ports the OS chose), driven by the same code as `gcs fly`, checked from the recorded tlogs.
 
-The plan is the one a real fleet of three ArduCopter SITL vehicles flew for the test data
-(tests/data/ardupilot-sitl/fleet-arducopter), exported anew; its flight there was recorded and
-checked independently (tests/gcs/test_cli_check.py). The replay must see what that flight saw:
-the same lateness at the POPs, the same range and separation failures."""
+The missions are the ones a real fleet of three ArduCopter SITL vehicles flew for the test data
+(tests/data/ardupilot-sitl/fleet-arducopter: open-loop waypoint missions, no time-keeping), as
+they were exported then; that flight was recorded and checked independently
+(tests/gcs/test_cli_check.py). The replay must see what that flight saw: the same lateness at the
+POPs, the same range and separation failures."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import shutil
 from pathlib import Path
 
 from gcs.cli import main
+from mission.ardupilot import SCRIPT_NAME, script_text
 from sitl_support import requires_sitl
 
 FLEET = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl" / "fleet-arducopter"
@@ -20,9 +22,13 @@ FLEET = Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl" / "fleet
 
 @requires_sitl
 def test_the_fleet_plan_on_three_arducopter_sitl_fails_as_the_recorded_fleet_did(tmp_path: Path, capsys) -> None:
-    shutil.copy(FLEET / "plan.json", tmp_path / "plan.json")
-    assert main(["export", str(tmp_path / "plan.json"), "-o", str(tmp_path), "-q"]) == 0
-    assert (tmp_path / "scripts" / "wsn_wakeup.lua").is_file() and "SCR_ENABLE" in (tmp_path / "uav1.parm").read_text()
+    for name in ["plan.json", "wakeup.csv"] + [f"uav{n}.{ext}" for n in (1, 2, 3) for ext in ("waypoints", "parm")]:
+        shutil.copy(FLEET / name, tmp_path / name)
+    # The wake-up script on UAV 1, as an export of the time would have it (the recorded fleet ran none).
+    (tmp_path / "scripts").mkdir()
+    (tmp_path / "scripts" / SCRIPT_NAME).write_text(script_text())
+    with (tmp_path / "uav1.parm").open("a") as f:
+        f.write("SCR_ENABLE 1\n")
     code = main(["replay", str(tmp_path), "--vehicle", "ardupilot-sitl", "--speedup", "10", "--no-plot", "-q"])
     out = capsys.readouterr().out
     report = json.loads((tmp_path / "replay.json").read_text())
