@@ -409,6 +409,10 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
         legs = np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1)
         return float(sum(_leg_time_s(float(L), speed, accel) for L in legs if L > 0))
 
+    if flight_s(0.0) > t_total:
+        # Even the straight line does not fit at the 5% margin: fly it at the full speed
+        # (check_feasible has made sure that it fits then).
+        speed = scenario.uavs.max_speed_mps
     alpha = 1.0
     if flight_s(1.0) > t_total:
         lo, hi = 0.0, 1.0

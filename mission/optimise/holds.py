@@ -53,6 +53,8 @@ class HoldWarp:
     speed_levels_mps: np.ndarray
     max_speed_mps: float
     hold_s: float
+    #: plan time (s) at every new slot boundary (W + 1,)
+    plan_clock_s: np.ndarray | None = None
 
 
 def scurve_fraction(t_s: np.ndarray, duration_s: float, jerk_phase_s: float) -> np.ndarray:
@@ -249,78 +251,104 @@ def warp_for_holds(
     turning[1:] |= (turn > TURN_RAD).any(axis=0)
     turning[:-1] |= (turn > TURN_RAD).any(axis=0)
     rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
-    sigma = pops * slot_s
-    v_pop = _pop_speeds_mps(speed, pops)
-    bounds = np.concatenate([[0.0], sigma, [t_total]])
-    # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
-    # landing point faster than a copter starts and stops, so the ends are ramped like the holds,
-    # to the speed the paths reach within END_RAMP_S of them.
-    ends = min(w, max(1, math.ceil(END_RAMP_S / slot_s)))
-    v_launch, v_land = float(speed[:, :ends].max()), float(speed[:, -ends:].max())
-    segs = [
-        _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap)
-        for i in range(k + 1)
-    ]
-    lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
-    whole = _Total(segs, k * hold)
-    short = [sg for sg in segs if not math.isfinite(sg.duration_s(hi))]
-    if short:
-        raise InfeasibleError(
-            f"POP holds: plan time {short[0].s_a:g}-{short[0].s_b:g} s between two holds is too short for a stop and a "
-            "start at uavs.max_accel_mps2; lower positioning.pop_hold_s or add time slots"
-        )
-    if whole.duration_s(hi) > t_total:
-        need = whole.duration_s(hi)
-        raise InfeasibleError(
-            f"POP holds: {k} holds of {hold:g} s and the stops into them need {need - t_total:.1f} s more than the "
-            f"{t_total:g} s mission has at uavs.max_speed_mps {max_speed_mps:g} m/s; lower positioning.pop_hold_s, "
-            "raise optimiser.speed_share's headroom (a lower share) or add time slots"
-        )
-    level = _level_for(whole, t_total, lo, hi) if whole.duration_s(lo) > t_total else lo
-    # The holds on whole slots, then every segment's own level to fill exactly its slots.
-    ends = np.cumsum([sg.duration_s(level) for sg in segs[:-1]]) + hold * np.arange(1, k + 1)
-    theta = np.empty(k)
-    prev = 0.0
-    for i in range(k):
-        slot = max(round(ends[i] / slot_s), round(prev / slot_s) + hold_slots + 1)
-        theta[i] = slot * slot_s
-        prev = theta[i]
-    if theta[-1] > t_total - slot_s:
-        raise InfeasibleError(f"POP holds: the last hold ends at {theta[-1]:g} s of the {t_total:g} s mission; lower positioning.pop_hold_s or add time slots")
-    starts = np.concatenate([[0.0], theta])
-    stops = np.concatenate([theta - hold, [t_total]])
-    levels = np.empty(k + 1)
-    for i, sg in enumerate(segs):
-        span = stops[i] - starts[i]
-        if sg.duration_s(hi) > span + 1e-9:
+    def warp_with(rate_cap: np.ndarray) -> HoldWarp:
+        sigma = pops * slot_s
+        v_pop = _pop_speeds_mps(speed, pops)
+        bounds = np.concatenate([[0.0], sigma, [t_total]])
+        # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
+        # landing point faster than a copter starts and stops, so the ends are ramped like the holds,
+        # to the speed the paths reach within END_RAMP_S of them.
+        ends = min(w, max(1, math.ceil(END_RAMP_S / slot_s)))
+        v_launch, v_land = float(speed[:, :ends].max()), float(speed[:, -ends:].max())
+        segs = [
+            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap)
+            for i in range(k + 1)
+        ]
+        lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
+        whole = _Total(segs, k * hold)
+        short = [sg for sg in segs if not math.isfinite(sg.duration_s(hi))]
+        if short:
             raise InfeasibleError(
-                f"POP holds: plan time {sg.s_a:g}-{sg.s_b:g} s needs more than its {span:g} s at uavs.max_speed_mps; "
-                "lower positioning.pop_hold_s or add time slots"
+                f"POP holds: plan time {short[0].s_a:g}-{short[0].s_b:g} s between two holds is too short for a stop and a "
+                "start at uavs.max_accel_mps2; lower positioning.pop_hold_s or add time slots"
             )
-        levels[i] = _level_for(sg, span, lo, hi) if sg.duration_s(lo) > span else lo
-    t_new = np.arange(nb) * slot_s
-    s_new = np.empty(nb)
-    for i, sg in enumerate(segs):
-        sel = (t_new >= starts[i] - 1e-9) & (t_new <= stops[i] + 1e-9)
-        s_new[sel] = sg.clock(levels[i], starts[i], t_new[sel])
-        if i < k:
-            held = (t_new >= stops[i] - 1e-9) & (t_new <= theta[i] + 1e-9)
-            s_new[held] = sigma[i]
-    s_new = np.clip(np.maximum.accumulate(s_new), 0.0, t_total)
-    s_new[0], s_new[-1] = 0.0, t_total
-    plan_t = np.arange(nb) * slot_s
-    new_pos = np.stack([np.column_stack([np.interp(s_new, plan_t, pos[n, :, 0]), np.interp(s_new, plan_t, pos[n, :, 1])]) for n in range(n_uav)])
-    # The schedule: the plan slot at the middle of each new slot (during a hold, the slot before the POP).
-    mid = 0.5 * (s_new[1:] + s_new[:-1])
-    old_slot = np.clip(np.ceil(mid / slot_s - 1e-9).astype(int) - 1, 0, w - 1)
-    sched = np.asarray(sensor_per_slot)[old_slot]
-    top = float(np.linalg.norm(np.diff(new_pos, axis=1), axis=-1).max() / slot_s)
-    where = {int(p): int(round(th / slot_s)) for p, th in zip(pops, theta)}
-    new_pops = np.array([where.get(int(p), int(p)) for p in np.asarray(pop_slots, int)])
-    return HoldWarp(
-        positions_m=new_pos, sensor_per_slot=sched, pop_slots=new_pops, speed_levels_mps=levels,
-        max_speed_mps=top, hold_s=hold,
-    )
+        if whole.duration_s(hi) > t_total:
+            need = whole.duration_s(hi)
+            raise InfeasibleError(
+                f"POP holds: {k} holds of {hold:g} s and the stops into them need {need - t_total:.1f} s more than the "
+                f"{t_total:g} s mission has at {max_speed_mps:g} m/s (the vehicle profile's share of uavs.max_speed_mps); lower positioning.pop_hold_s, "
+                "raise optimiser.speed_share's headroom (a lower share) or add time slots"
+            )
+        level = _level_for(whole, t_total, lo, hi) if whole.duration_s(lo) > t_total else lo
+        # The holds on whole slots, then every segment's own level to fill exactly its slots.
+        ends = np.cumsum([sg.duration_s(level) for sg in segs[:-1]]) + hold * np.arange(1, k + 1)
+        theta = np.empty(k)
+        prev = 0.0
+        for i in range(k):
+            slot = max(round(ends[i] / slot_s), round(prev / slot_s) + hold_slots + 1)
+            theta[i] = slot * slot_s
+            prev = theta[i]
+        if theta[-1] > t_total - slot_s:
+            raise InfeasibleError(f"POP holds: the last hold ends at {theta[-1]:g} s of the {t_total:g} s mission; lower positioning.pop_hold_s or add time slots")
+        starts = np.concatenate([[0.0], theta])
+        stops = np.concatenate([theta - hold, [t_total]])
+        levels = np.empty(k + 1)
+        for i, sg in enumerate(segs):
+            span = stops[i] - starts[i]
+            if sg.duration_s(hi) > span + 1e-9:
+                raise InfeasibleError(
+                    f"POP holds: plan time {sg.s_a:g}-{sg.s_b:g} s needs more than its {span:g} s at {max_speed_mps:g} m/s (the vehicle profile's share of uavs.max_speed_mps); "
+                    "lower positioning.pop_hold_s or add time slots"
+                )
+            levels[i] = _level_for(sg, span, lo, hi) if sg.duration_s(lo) > span else lo
+        t_new = np.arange(nb) * slot_s
+        s_new = np.empty(nb)
+        for i, sg in enumerate(segs):
+            sel = (t_new >= starts[i] - 1e-9) & (t_new <= stops[i] + 1e-9)
+            s_new[sel] = sg.clock(levels[i], starts[i], t_new[sel])
+            if i < k:
+                held = (t_new >= stops[i] - 1e-9) & (t_new <= theta[i] + 1e-9)
+                s_new[held] = sigma[i]
+        s_new = np.clip(np.maximum.accumulate(s_new), 0.0, t_total)
+        s_new[0], s_new[-1] = 0.0, t_total
+        plan_t = np.arange(nb) * slot_s
+        new_pos = np.stack([np.column_stack([np.interp(s_new, plan_t, pos[n, :, 0]), np.interp(s_new, plan_t, pos[n, :, 1])]) for n in range(n_uav)])
+        # The schedule: the plan slot at the middle of each new slot (during a hold, the slot before the POP).
+        mid = 0.5 * (s_new[1:] + s_new[:-1])
+        old_slot = np.clip(np.ceil(mid / slot_s - 1e-9).astype(int) - 1, 0, w - 1)
+        sched = np.asarray(sensor_per_slot)[old_slot]
+        top = float(np.linalg.norm(np.diff(new_pos, axis=1), axis=-1).max() / slot_s)
+        where = {int(p): int(round(th / slot_s)) for p, th in zip(pops, theta)}
+        new_pops = np.array([where.get(int(p), int(p)) for p in np.asarray(pop_slots, int)])
+        return HoldWarp(
+            positions_m=new_pos, sensor_per_slot=sched, pop_slots=new_pops, speed_levels_mps=levels,
+            max_speed_mps=top, hold_s=hold, plan_clock_s=s_new,
+        )
+
+    # A slot sped up r times has r^2 times its acceleration, and a ramp adds its own: where the
+    # two meet (a ramp out of the launch into the paths' own start) the sum can pass the limit.
+    # Such slots get a lower rate cap and the warp is made again, a few times at most.
+    result = warp_with(rate_cap)
+    if math.isfinite(accel_mps2):
+        for _ in range(4):
+            vel_new = np.diff(result.positions_m, axis=1) / slot_s
+            acc_new = np.zeros((n_uav, w))
+            acc_new[:, 1:] = np.linalg.norm(np.diff(vel_new, axis=1), axis=-1) / slot_s
+            over = acc_new.max(axis=0) > accel_mps2 * (1.0 + 1e-6)
+            if not over.any():
+                break
+            # the plan slots those new slots fly (their plan time), with a neighbour each side
+            s_of = np.interp(np.arange(w) * slot_s, np.arange(w + 1) * slot_s, result.plan_clock_s)
+            bad = np.unique(np.clip(np.floor(s_of[over] / slot_s).astype(int) + np.array([[-1], [0], [1]]), 0, w - 1))
+            factor = np.sqrt(accel_mps2 / acc_new.max(axis=0)[over].max()) * 0.95
+            rate_cap = rate_cap.copy()
+            current = np.minimum(rate_cap[bad], RATE_MAX)
+            rate_cap[bad] = np.maximum(current * factor, RATE_MIN)
+            try:
+                result = warp_with(rate_cap)
+            except InfeasibleError:
+                break  # no room for a gentler start: keep the last warp
+    return result
 
 
 class _Total:

@@ -373,7 +373,8 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     crlb = _pop_crlb(st, slots, off).mean(axis=1)
     pen = np.zeros(slots.shape[0])
     ks, ko, _ = _keys(st, slots, off)
-    t_short = np.maximum(0.0, -_time_slack(st, ks, ko, detour)).sum(axis=(1, 2))
+    # (Slack is in slots: a float's last bits of it, such as 2e-13 of a slot, are not short.)
+    t_short = np.maximum(0.0, -_time_slack(st, ks, ko, detour) - _SLACK_EPS_SLOTS).sum(axis=(1, 2))
     same = (np.diff(ks[:, 1:-1], axis=1) == 0).sum(axis=1).astype(float)
     sep_short = np.zeros(slots.shape[0])
     for i, j in itertools.combinations(range(st.n_aux), 2):
@@ -389,12 +390,16 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     return crlb, pen
 
 
+#: Time slack between POPs (slots) this small counts as none: round-off, not a violation.
+_SLACK_EPS_SLOTS = 1e-9
+
+
 def _violations(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> list[str]:
     """Names and amounts of the penalty families one configuration violates (for messages)."""
     out = []
     ks, ko, _ = _keys(st, slots[None], off[None])
     slack = _time_slack(st, ks, ko, detour)[0]
-    if slack.min() < 0:
+    if slack.min() < -_SLACK_EPS_SLOTS:
         out.append(f"speed between POPs (an auxiliary is {-slack.min():.3g} slots short at V_max)")
     if np.any(np.diff(ks[0, 1:-1]) == 0):
         out.append("distinct POP slots")

@@ -82,20 +82,3 @@ def test_copter_for_scenario_limits():
     assert m is not None and m.accel_mps2 == 2.5 and m.jerk_mps3 == STOCK_JERK_MPS3
     assert copter_for(3.0, 2.0).jerk_mps3 == 2.0
 
-
-def test_curve_speed_is_bounded_by_the_legs_and_reaches_the_cap_on_a_straight():
-    import numpy as np
-
-    from mission.export.copter_legs import curve_speed_mps
-
-    m = CopterLegs()
-    tol = 5.0
-    radii = np.array([20.0, 50.0, 100.0, 300.0, 1000.0])
-    v = curve_speed_mps(m, radii, tolerance_m=tol, cap_mps=10.0)
-    assert np.all(np.diff(v) >= 0)  # a gentler curve is never slower
-    # No leg within the tolerance is longer than the chord of sagitta tol, sqrt(8 R tol), and
-    # no leg is flown faster than its own S-curve peak: a bound by hand on the mean speed.
-    for r, got in zip(radii, v):
-        assert got <= m.leg_speed_factor * leg_peak_mps(math.sqrt(8.0 * r * tol), m.accel_mps2, m.jerk_mps3) + 1e-9
-    assert v[0] < 5.0  # a 20 m radius is a crawl for a copter
-    assert curve_speed_mps(m, np.inf, tolerance_m=tol, cap_mps=10.0) == pytest.approx(10.0)

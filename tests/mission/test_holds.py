@@ -1,4 +1,4 @@
-"""mission.optimise.holds: the time warp that puts holds at the POPs, and the window merge."""
+"""mission.optimise.holds: the time warp that puts holds at the POPs and ramps the mission's ends."""
 
 from __future__ import annotations
 
@@ -8,11 +8,8 @@ import numpy as np
 import pytest
 
 from mission.errors import InfeasibleError
-from mission.optimise.holds import ramp_duration_s, scurve_fraction, warp_for_holds
-from mission.plan import Plan, SensorPlan, UavPlan
+from mission.optimise.holds import RAMP_SHARE, ramp_duration_s, scurve_fraction, warp_for_holds
 from mission.plan import schedule_runs
-from mission.planner import COPTER_MIN_WINDOW_SLOTS, merge_short_windows
-from mission.scenario import default_scenario
 
 W = 120
 SPEED = 5.0
@@ -78,28 +75,6 @@ def test_no_pop_or_no_hold_changes_nothing() -> None:
     assert np.array_equal(warp.positions_m, pos) and warp.hold_s == 0.0
 
 
-def test_short_windows_are_merged_into_a_neighbour() -> None:
-    sc = default_scenario().with_values(time={"slots": 30}, sensors={"positions_m": [[50.0, 0.0], [250.0, 0.0]], "min_data_bits": 1e6})
-    t = np.arange(31, dtype=float)
-    path = np.column_stack([10.0 * t, np.zeros(31)])
-    uav = UavPlan(id=1, role="collector", positions_m=path, altitude_m=100.0, energy_j=0.0, max_speed_mps=10.0)
-    sched = np.array([1] * 14 + [2] + [1] * 2 + [2] * 13)  # two single/double-slot interleaves
-    sensors = tuple(
-        SensorPlan(id=j + 1, estimate_m=np.array(c), uncertainty_radius_m=10.0, data_bits=0.0, data_bits_relaxed=0.0)
-        for j, c in enumerate(sc.sensor_positions_m().tolist())
-    )
-    plan = Plan(scenario=sc, uavs=(uav,), sensor_per_slot=sched, sensors=sensors, summary={"min_data_bits": 0.0})
-    merged = merge_short_windows(plan, COPTER_MIN_WINDOW_SLOTS)
-    windows = schedule_runs(np.asarray(merged.sensor_per_slot))
-    assert [m for m, _a, _b in windows] == [1, 2]
-    assert all(b - a + 1 >= COPTER_MIN_WINDOW_SLOTS for _m, a, b in windows)
-    # The boundary lands where the rates cross (the sensors at x = 50 and 250 m, UAV 1 at 10 m/s:
-    # nearer to sensor 2 from x = 150 m, boundary 15), give or take the slots moved.
-    assert abs(windows[0][2] + 1 - 15) <= 2
-    assert min(s.data_bits for s in merged.sensors) == pytest.approx(merged.summary["min_data_bits"])
-    assert math.isfinite(merged.summary["min_data_bits"]) and merged.summary["min_data_bits"] >= 1e6
-
-
 def curve_paths() -> np.ndarray:
     """One UAV at 6 m/s: 180 m east, a half circle of radius 40 m, 180 m back west (from and to
     rest at 1 m/s^2); the middle of the first straight is its POP."""
@@ -121,36 +96,72 @@ def curve_paths() -> np.ndarray:
     return np.array([[at(float(d)) for d in s]])
 
 
-def test_a_curve_is_flown_no_faster_than_the_curve_law_allows() -> None:
+
+def on_arc_speeds(p: np.ndarray) -> np.ndarray:
+    """Slot speeds of curve_paths' UAV (m per 1 s slot) where it is on the half circle (x beyond
+    180 m, y strictly between the circle's ends)."""
+    step = np.linalg.norm(np.diff(p[0], axis=0), axis=1)
+    a, b = p[0, :-1], p[0, 1:]
+    inside = (a[:, 0] > 185.0) & (b[:, 0] > 185.0) & (a[:, 1] > 5.0) & (b[:, 1] < 75.0)
+    return step[inside]
+
+
+def test_a_turn_keeps_the_plans_time_and_the_straights_win_it_back() -> None:
     pos = curve_paths()
     w = pos.shape[1] - 1
-    slow_mps = 4.0  # a made-up law: 4 m/s on any curve tighter than 100 m, else anything
-    law = lambda r: np.where(r < 100.0, slow_mps, 99.0)  # noqa: E731
-    plain = warp_for_holds(pos, np.ones(w, int), np.array([15]), slot_s=1.0, hold_s=2.0, max_speed_mps=20.0, accel_mps2=2.5, jerk_mps3=1.0)
-    curved = warp_for_holds(pos, np.ones(w, int), np.array([15]), slot_s=1.0, hold_s=2.0, max_speed_mps=20.0, accel_mps2=2.5, jerk_mps3=1.0,
-                            curve_speed=law)
-    for warp in (plain, curved):  # same geometry: every point still on the path, in order
-        assert np.allclose(warp.positions_m[:, 0], pos[:, 0]) and np.allclose(warp.positions_m[:, -1], pos[:, -1])
-    # Where the path is on the half circle (x beyond 180 m, y strictly between its ends) the
-    # curve-aware warp keeps the speed at the law's 4 m/s; the plain one flies it faster.
-    def on_arc_speeds(p: np.ndarray) -> np.ndarray:
-        step = np.linalg.norm(np.diff(p[0], axis=0), axis=1)
-        a, b = p[0, :-1], p[0, 1:]
-        inside = (a[:, 0] > 185.0) & (b[:, 0] > 185.0) & (a[:, 1] > 5.0) & (b[:, 1] < 75.0)
-        return step[inside]
-    assert on_arc_speeds(plain.positions_m).min() >= slow_mps + 1.0
-    arc = on_arc_speeds(curved.positions_m)
-    assert arc.size > 10 and arc.max() <= slow_mps + 1e-6
-    # ...and wins the time back on the straights: the same mission period, faster elsewhere.
-    assert curved.max_speed_mps > plain.max_speed_mps
+    warp = warp_for_holds(pos, np.ones(w, int), np.array([15]), slot_s=1.0, hold_s=2.0, max_speed_mps=20.0, accel_mps2=2.5, jerk_mps3=1.0)
+    assert np.allclose(warp.positions_m[:, 0], pos[:, 0]) and np.allclose(warp.positions_m[:, -1], pos[:, -1])
+    planned = on_arc_speeds(pos)
+    arc = on_arc_speeds(warp.positions_m)
+    # The half circle turns 6 m/s / 40 m = 8.6 degrees a slot, above TURN_RAD: flown at the
+    # plan's own speed there (rate 1: neither sped up nor slowed; new slots fall between the
+    # plan's points, so the chords are a hair shorter).
+    assert arc.size > 10 and arc.max() <= planned.max() + 1e-6 and arc.min() >= planned.min() - 0.05
+    # ...and the time the hold costs is won back on the straights, faster than the plan.
+    assert warp.max_speed_mps > planned.max() + 0.5
 
 
-def test_radii_by_hand() -> None:
-    from mission.optimise.holds import radii_m
+def abrupt_paths(speed_mps: float = SPEED) -> np.ndarray:
+    """parallel_paths' formation at speed_mps from the first slot to the last: paths that leave
+    the launch point and reach the landing point far faster than a copter starts and stops."""
+    x = speed_mps * np.arange(W + 1.0)
+    return np.stack([np.column_stack([x, np.full(W + 1, dy)]) for dy in (0.0, 20.0, -20.0)])
 
-    th = np.linspace(0.0, math.pi, 21)
-    circle = np.column_stack([25.0 * np.cos(th), 25.0 * np.sin(th)])[None]
-    r = radii_m(circle, 2)
-    assert np.allclose(r[0, 2:-2], 25.0) and np.isinf(r[0, :2]).all()
-    line = np.column_stack([np.arange(10.0), np.zeros(10)])[None]
-    assert np.isinf(radii_m(line, 2)).all()
+
+def test_the_mission_ends_are_ramped_from_and_to_rest() -> None:
+    pos = abrupt_paths()
+    accel, jerk = 2.5, 1.0
+    warp = warp_for_holds(pos, np.ones(W, int), np.array([40, 80]), slot_s=1.0, hold_s=2.0, max_speed_mps=10.0, accel_mps2=accel, jerk_mps3=jerk)
+    new = warp.positions_m
+    assert np.allclose(new[:, 0], pos[:, 0]) and np.allclose(new[:, -1], pos[:, -1])
+    step = np.linalg.norm(np.diff(new, axis=1), axis=-1)  # (N, W), m per 1 s slot
+    # By hand: from rest, a jerk-limited start at the ramps' share of the jerk limit covers at
+    # most j t^3 / 6 in its first t seconds: 0.15 m in the first slot, 1.2 m in the first two
+    # (the plan itself flies 5 m in each). The landing is the mirror image. (To 0.1 %: the warp
+    # integrates its ramps on a 10 ms grid.)
+    j = RAMP_SHARE * jerk
+    for k in (1, 2):
+        bound = j * k**3 / 6.0 * (1 + 1e-3)
+        assert step[:, :k].sum(axis=1).max() <= bound
+        assert step[:, -k:].sum(axis=1).max() <= bound
+    # Every UAV starts and ends at rest within the ramps' acceleration, not at the plan's 5 m/s.
+    assert step[:, 0].max() < 0.05 * SPEED and step[:, -1].max() < 0.05 * SPEED
+    assert np.abs(np.diff(step, axis=1)).max() <= accel + 1e-9
+
+
+def test_the_warp_never_flies_faster_than_the_cap_it_is_given() -> None:
+    pos = parallel_paths()
+    args = dict(slot_s=1.0, hold_s=5.0, accel_mps2=2.5, jerk_mps3=1.0)
+    pops = np.array([40, 80])
+    free = warp_for_holds(pos, np.ones(W, int), pops, max_speed_mps=20.0, **args)  # type: ignore[arg-type]
+    need = free.max_speed_mps  # what winning back two 5 s holds and their stops takes
+    assert need > SPEED + 1.0
+    # A cap just above that binds (the warp flies up to it, no further); a cap below it is refused.
+    cap = need + 0.01
+    capped = warp_for_holds(pos, np.ones(W, int), pops, max_speed_mps=cap, **args)  # type: ignore[arg-type]
+    slot_speeds = np.linalg.norm(np.diff(capped.positions_m, axis=1), axis=-1) / args["slot_s"]
+    assert slot_speeds.max() <= cap + 1e-9 and capped.max_speed_mps <= cap + 1e-9
+    assert slot_speeds.max() > cap - 0.1
+    assert (capped.speed_levels_mps <= cap + 1e-9).all()
+    with pytest.raises(InfeasibleError, match=r"POP holds: .*uavs.max_speed_mps"):
+        warp_for_holds(pos, np.ones(W, int), pops, max_speed_mps=need - 0.05, **args)  # type: ignore[arg-type]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mission.errors import ScenarioError
+from mission.optimise.holds import RAMP_SHARE
 from mission.planner import add_pop_holds, make_plan
 from mission.scenario import default_scenario, load_scenario
 
@@ -18,8 +19,19 @@ from mission.scenario import default_scenario, load_scenario
 def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
     s = default_scenario("arducopter")
     assert (s.uavs.max_speed_mps, s.uavs.max_accel_mps2, s.uavs.max_jerk_mps3, s.time.slots) == (10.0, 2.5, 1.0, 250)
-    assert (s.optimiser.speed_share, s.positioning.pop_hold_s) == (0.7, 2.0)
-    assert math.isinf(default_scenario().uavs.max_accel_mps2)  # the paper has no acceleration limit
+    assert (s.optimiser.speed_share, s.positioning.pop_hold_s, s.uavs.design_wind_mps) == (0.66, 2.0, 5.0)
+    # The preset names its vehicle: ArduCopter keeping the plan's time onboard, the plan leaving it
+    # a share of the speed limit to catch up with.
+    assert s.uavs.profile == "arducopter" and s.vehicle.timekeeping and s.vehicle.jerk_limited
+    assert 0.0 < s.vehicle.plan_speed_share < 1.0
+    paper = default_scenario()
+    assert paper.uavs.profile == "paper" and not paper.vehicle.timekeeping and paper.vehicle.plan_speed_share == 1.0
+    assert math.isinf(paper.uavs.max_accel_mps2)  # the paper has no acceleration limit
+    # A jerk-limited vehicle needs the limits its holds are ramped with.
+    with pytest.raises(ScenarioError, match="uavs.max_accel_mps2: the arducopter profile"):
+        paper.with_values(uavs={"profile": "arducopter"})
+    with pytest.raises(ScenarioError, match="uavs.profile"):
+        paper.with_values(uavs={"profile": "helicopter"})
     f = tmp_path / "s.toml"
     f.write_text('preset = "arducopter"\n[time]\nslots = 300\n')
     t = load_scenario(f)
@@ -27,6 +39,16 @@ def test_arducopter_preset_and_file_overrides(tmp_path: Path) -> None:
     f.write_text('preset = "ardu"\n')
     with pytest.raises(ScenarioError, match="did you mean 'arducopter'"):
         load_scenario(f)
+
+
+def test_the_collectors_path_reaches_its_landing_point() -> None:
+    # The plan below, made by the collection step alone: whatever the start it descends from,
+    # UAV 1's path ends at uavs.end_m (positioning holds the auxiliaries' landing points to it).
+    from mission.optimise.collection import solve_collection
+
+    s = default_scenario("arducopter").with_values(sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160})
+    col = solve_collection(s)
+    assert np.allclose(col.positions_m[0], s.uavs.start_m) and np.allclose(col.positions_m[-1], s.uavs.end_m, atol=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +80,17 @@ def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, he
             assert np.allclose(pos[:, w], pop.positions_m, atol=1e-9)
         assert any(np.allclose(pop.positions_m, b.positions_m) for b in before.values())
     v = np.diff(pos, axis=1) / tau
-    # Time won back above the planning speed (0.7 x 10 m/s), never above the limit.
-    assert s.planning_speed_mps < np.linalg.norm(v, axis=-1).max() <= s.uavs.max_speed_mps + 1e-9
+    # Time won back above the planning speed (0.66 x 10 m/s), never above the profile's share of
+    # the limit (0.92 x 10 m/s: the rest is the time-keeper's headroom).
+    cap = plan.summary["pop_hold_speed_cap_mps"]
+    assert cap == pytest.approx(s.vehicle.plan_speed_share * s.uavs.max_speed_mps) and cap < s.uavs.max_speed_mps
+    assert s.planning_speed_mps < np.linalg.norm(v, axis=-1).max() <= cap + 1e-9
+    # The mission's ends are ramped as the holds are: every UAV leaves and lands from rest along a
+    # jerk-limited ramp, which covers at most j t^3 / 6 in its first second (j: the ramps' share of
+    # the jerk limit; to the warp's 10 ms integration grid).
+    first_second = RAMP_SHARE * s.uavs.max_jerk_mps3 * tau**3 / 6.0 * (1 + 1e-3)
+    step = np.linalg.norm(np.diff(pos, axis=1), axis=-1)
+    assert step[:, 0].max() <= first_second and step[:, -1].max() <= first_second
     assert np.linalg.norm(np.diff(v, axis=1), axis=-1).max() / tau <= s.uavs.max_accel_mps2 + 1e-6
     for w in range(pos.shape[1]):
         for n in (1, 2):
@@ -67,7 +98,17 @@ def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, he
         for i, k in itertools.combinations(range(3), 2):
             assert math.dist(pos[i, w], pos[k, w]) >= s.uavs.min_separation_m - 1e-6
     assert plan.summary["min_data_bits"] >= s.sensors.min_data_bits
-    assert plan.summary["pop_hold_curve_speeds"] is True  # the curves at the copter's pace fitted
+    assert "pop_hold_curve_speeds" not in plan.summary
+
+
+def test_the_hold_speed_cap_is_the_profiles_share_of_the_limit(copter_plan) -> None:
+    # The same plan re-timed for a vehicle that flies as written: no headroom kept back, the cap
+    # is the whole speed limit.
+    s, plan = copter_plan
+    s2 = s.with_values(uavs={"profile": "paper"}, positioning={"pop_hold_s": 2.0})
+    held = add_pop_holds(replace(plan, scenario=s2))
+    assert held.summary["pop_hold_speed_cap_mps"] == pytest.approx(s2.uavs.max_speed_mps)
+    assert np.linalg.norm(np.diff(held.positions_m(), axis=1), axis=-1).max() / s2.time.slot_s <= s2.uavs.max_speed_mps + 1e-9
 
 
 def test_every_uav_keeps_speed_acceleration_range_and_separation(copter_plan) -> None:
@@ -98,15 +139,3 @@ def test_pops_are_on_the_trajectories(copter_plan) -> None:
         assert sensor.pop is not None and sensor.crlb_m2 is not None and np.isfinite(sensor.crlb_m2)
         assert np.allclose(sensor.pop.positions_m, pos[:, sensor.pop.slot])
 
-
-def test_holds_keep_the_plans_time_on_curves_when_the_copters_pace_does_not_fit(copter_plan, monkeypatch) -> None:
-    # A copter law that crawls on every curve leaves no room for the holds: the warp then keeps
-    # the plan's time on the curves (as without a curve law) rather than refusing the plan.
-    import mission.planner as planner
-
-    monkeypatch.setattr(planner, "curve_speed_mps", lambda _model, r, **_kw: np.full(np.shape(r), 0.05))
-    s, plan = copter_plan
-    s2 = s.with_values(positioning={"pop_hold_s": 2.0})
-    held = add_pop_holds(replace(plan, scenario=s2))
-    assert held.summary["pop_hold_curve_speeds"] is False
-    assert all(sp.pop is not None for sp in held.sensors)

@@ -30,9 +30,9 @@ def test_default_is_table_one(paper_scenario) -> None:
 
 def test_planning_speed_share_lowers_only_what_the_optimisers_see() -> None:
     ac = default_scenario("arducopter")
-    assert ac.optimiser.speed_share == 0.7 and ac.planning_speed_mps == pytest.approx(7.0)
+    assert ac.optimiser.speed_share == 0.66 and ac.planning_speed_mps == pytest.approx(6.6)
     seen = ac.for_planning()
-    assert seen.uavs.max_speed_mps == pytest.approx(7.0) and seen.optimiser.speed_share == 1.0
+    assert seen.uavs.max_speed_mps == pytest.approx(6.6) and seen.optimiser.speed_share == 1.0
     assert seen.for_planning() == seen  # idempotent: solvers may apply it again
     assert ac.uavs.max_speed_mps == 10.0  # the scenario (and the plan, and the replay) keep the limit
     paper = default_scenario()
