@@ -1,5 +1,7 @@
 """Legs beyond ArduCopter's limits, as `gcs plan` and `gcs export` report them: one short line
-per UAV on stderr, every leg with -v and in DIR/params-warnings.txt, nothing on stderr with -q."""
+per UAV on stderr, every leg with -v and in DIR/params-warnings.txt, nothing on stderr with -q;
+and the predicted flight (mission.export.predicted): its summary line, and missions predicted to
+lose the range or separation limit refused (exit 2) unless --force."""
 
 from __future__ import annotations
 
@@ -17,17 +19,20 @@ from mission.scenario import default_scenario
 
 #: Slot speeds (m/s): three legs above WPNAV_SPEED's 20 m/s per UAV, the fastest 27.
 SPEEDS = [21.0, 21.0, 10.0, 10.0, 24.0, 24.0, 10.0, 10.0, 27.0, 27.0]
+#: UAV 2 flies this far north of UAV 1: inside the default 50 m range with room for the missions'
+#: waypoints (their 1e-7 degree coordinates move them by millimetres), so the predicted flight
+#: keeps the limits and only the speed warnings are at issue.
+AUX_OFFSET_M = 40.0
 
 
-@pytest.fixture()
-def fast_plan() -> Plan:
-    """Two UAVs flying SPEEDS side by side, no optimiser: the warnings are under test."""
+def side_by_side(aux_offset_m: float = AUX_OFFSET_M) -> Plan:
+    """Two UAVs flying SPEEDS side by side, aux_offset_m apart, no optimiser."""
     x = np.concatenate([[0.0], np.cumsum(SPEEDS)])
     scenario = default_scenario().with_values(
         time={"slots": 10}, uavs={"count": 2, "end_m": [float(x[-1]), 0.0]}, sensors={"positions_m": [[30.0, 20.0]]}
     )
     uavs = tuple(
-        UavPlan(id=n, role="collector" if n == 1 else "auxiliary", positions_m=np.column_stack([x, 0 * x + 50 * (n - 1)]), altitude_m=100.0, energy_j=0.0, max_speed_mps=27.0)
+        UavPlan(id=n, role="collector" if n == 1 else "auxiliary", positions_m=np.column_stack([x, 0 * x + aux_offset_m * (n - 1)]), altitude_m=100.0, energy_j=0.0, max_speed_mps=27.0)
         for n in (1, 2)
     )
     sensors = (SensorPlan(id=1, estimate_m=np.array([30.0, 20.0]), uncertainty_radius_m=10.0, data_bits=1.0, data_bits_relaxed=1.0),)
@@ -37,6 +42,12 @@ def fast_plan() -> Plan:
         "active_constraints": [], "bcd_iterations": 0, "initial_trajectory": "straight", "rounding": "none",
     }
     return Plan(scenario=scenario, uavs=uavs, sensor_per_slot=np.array([0, 0, 1, 1, 1, 0, 0, 0, 0, 0]), sensors=sensors, summary=summary)
+
+
+@pytest.fixture()
+def fast_plan() -> Plan:
+    """side_by_side within the range: the warnings are under test."""
+    return side_by_side()
 
 
 @pytest.fixture()
@@ -108,3 +119,54 @@ def test_summary_of_several_limits_on_one_uav_stays_one_line() -> None:
         "uav1: 3 legs beyond what ArduCopter can be set for (WPNAV_SPEED 3, ANGLE_MAX 1), fastest item 9 at 33.50 m/s",
         "uav2: 0 legs beyond WPNAV_JERK's range of 1-20 m/s^3 (plan: 30 m/s^3)",
     ]
+
+
+# --- the predicted flight: a summary line, and missions that would lose a limit are refused ------
+
+
+def predicted_line(out: str) -> str:
+    [line] = [line for line in out.splitlines() if line.startswith("predicted flight (")]
+    return line
+
+
+def test_export_prints_the_predicted_flight(fast_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["export", str(fast_file), "-o", str(tmp_path / "out"), "-q"]) == 0
+    line = predicted_line(capsys.readouterr().out)
+    # A paper-profile plan has no time-keeper: its missions are flown leg by leg at the planned times.
+    assert line.startswith("predicted flight (legs at the planned times): farthest from UAV 1 uav2 40.0 m at ")
+    assert "(R_max 50 m); closest pair 40.0 m at " in line and line.endswith("(min 10 m)")
+    assert "OVER" not in line
+
+
+@pytest.mark.parametrize(
+    ("aux_offset_m", "lost"),
+    [
+        (60.0, "uavs.max_range_m 50 m: UAV 2 is predicted 60.0 m from UAV 1 at "),
+        (5.0, "uavs.min_separation_m 10 m: two UAVs are predicted 5.0 m apart at "),
+    ],
+)
+def test_export_refuses_missions_predicted_to_lose_a_limit_unless_forced(
+    aux_offset_m: float, lost: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plan = side_by_side(aux_offset_m).save(tmp_path / "p" / "plan.json")
+    out = tmp_path / "out"
+    assert main(["export", str(plan), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gcs export: error: the missions are predicted to lose ") and lost in err and "--force" in err
+    assert not out.exists()  # refused before anything is written
+    assert main(["export", str(plan), "-o", str(out), "-q", "--force"]) == 0
+    line = predicted_line(capsys.readouterr().out)
+    assert line.endswith(" -- a limit is predicted to be lost in flight (--force)")
+    assert ("uav2 60.0 m at 10 s (OVER)" in line) == (aux_offset_m > 50.0)
+    assert (out / "uav1.waypoints").is_file() and (out / "uav2.waypoints").is_file()
+
+
+def test_plan_refuses_them_before_writing_the_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    far = side_by_side(60.0)
+    monkeypatch.setattr("mission.planner.make_plan", lambda scenario, progress: far)
+    out = tmp_path / "planned"
+    assert main(["plan", "-o", str(out), "--no-plot", "-q"]) == 2
+    assert capsys.readouterr().err.startswith("gcs plan: error: the missions are predicted to lose uavs.max_range_m 50 m")
+    assert not (out / "plan.json").exists()
+    assert main(["plan", "-o", str(out), "--no-plot", "-q", "--force"]) == 0
+    assert (out / "plan.json").is_file() and (out / "uav2.waypoints").is_file()

@@ -1,23 +1,26 @@
 """mission/ardupilot/wsn_wakeup.lua under lupa, on the mock's ArduPilot scripting with no vehicle
 around it (sitl_mock.scripting through tests/mission/ardupilot_fake.py): parameters declared,
 outputs on at the message and off after the window to the loop period, reports, overlapping and
-late windows, errors that do not stop it; and the script on the real export of a plan, so that
+late windows, the time-keeper's timing marks (id 0) passed over in silence, errors that do not
+stop it; and the script on the real export of a plan (with and without timing marks), so that
 the exporter's param layout and the script's parsing of it are held to the same schedule
-(wakeup.csv)."""
+(wakeup.csv). Without vehicle bindings there is no mission clock, so WSN_CLOCK changes nothing
+here: every window opens when the mission runs its command."""
 
 from __future__ import annotations
 
 import math
 import struct
 from pathlib import Path
+from dataclasses import replace
 from typing import Any
 
 import pytest
 from ardupilot_fake import ScriptVehicle
 from export_plans import synthetic_plan
 
-from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, script_text
-from mission.export import SCRIPT_PATH, export_plan
+from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, TIMEKEEPER_NAME, TIMEKEEPER_PARAMS, TIMING_MARK_ID, script_text
+from mission.export import SCRIPT_PATH, TIMEKEEPER_PATH, export_plan
 from mission.export.params import params_for_items, parse_parm
 from mission.export.wakeup import read_wakeup_csv
 from mission.export.waypoints import read_waypoints
@@ -55,15 +58,34 @@ def test_declares_its_parameters_as_the_exporter_writes_them() -> None:
     assert v.lua.eval("_VERSION") in ("Lua 5.3", "Lua 5.4")  # ArduPilot's is 5.3
     assert v.declared() == [(73, "WSN_", [(p.name, p.default) for p in SCRIPT_PARAMS])]
     assert all(len(p.name) <= 16 for p in SCRIPT_PARAMS)
+    # WSN_CLOCK is the newest: appended, so the table indices of the others stay as they were.
+    assert (SCRIPT_PARAMS[-1].name, SCRIPT_PARAMS[-1].default) == ("WSN_CLOCK", 1.0)
     wake = MissionItem(seq=3, command=MAV_CMD_DO_SEND_SCRIPT_MESSAGE, frame=MAV_FRAME_MISSION, param1=1.0, param2=5.0, param3=0.0)
     parm = params_for_items(1, [wake], max_accel_mps2=math.inf).values()
     assert parm == {"WPNAV_SPEED": 1000.0, "SCR_ENABLE": 1.0, **{p.name: p.default for p in SCRIPT_PARAMS}}
     assert "SCR_ENABLE" not in params_for_items(2, [], max_accel_mps2=math.inf).values()
+    # A timing mark needs the time-keeper's parameters, not the wake-up script's; both with both.
+    mark = MissionItem(seq=4, command=MAV_CMD_DO_SEND_SCRIPT_MESSAGE, frame=MAV_FRAME_MISSION, param1=float(TIMING_MARK_ID), param2=1.0, param3=1.0)
+    marked = params_for_items(2, [mark], max_accel_mps2=math.inf).values()
+    assert {k: v for k, v in marked.items() if k.startswith(("WSN_", "WTK_", "SCR_"))} == {
+        "SCR_ENABLE": 1.0, **{p.name: p.default for p in TIMEKEEPER_PARAMS}
+    }
+    both = params_for_items(1, [wake, mark], max_accel_mps2=math.inf).values()
+    assert {k for k in both if k.startswith(("WSN_", "WTK_"))} == {p.name for p in SCRIPT_PARAMS + TIMEKEEPER_PARAMS}
     # a value stored on the vehicle wins over the default, as ArduPilot's add_param keeps it
     assert vehicle(OUT_TYPE=1).param("WSN_OUT_TYPE") == 1.0
     v.run_until(1000)
     assert v.runs == list(range(PERIOD_MS, 1001, PERIOD_MS))  # update returns (update, period) every time
     assert texts(v) == [(0, 6, "WSN wake-up script running, output type 0")]
+
+
+def test_the_time_keeper_declares_its_parameters_beside_the_wake_up_scripts() -> None:
+    # Its own table (key 74; the wake-up script has 73), as mission.ardupilot lists them.
+    tk = ScriptVehicle(script_text(TIMEKEEPER_NAME), taken_keys=[73])
+    tk.run_until(1000)
+    assert tk.declared() == [(74, "WTK_", [(p.name, p.default) for p in TIMEKEEPER_PARAMS])]
+    assert all(p.name.startswith("WTK_") and len(p.name) <= 16 for p in TIMEKEEPER_PARAMS)
+    assert not [t for t in tk.texts() if "error" in t["text"]]
 
 
 def test_relay_is_on_for_the_window_and_the_wake_up_is_reported() -> None:
@@ -162,13 +184,12 @@ def test_two_messages_in_one_loop_close_the_first_window_in_order() -> None:
 
 def test_bad_messages_and_disabled_are_reported_and_change_nothing() -> None:
     v = vehicle(OUT_TYPE=1)
-    v.send(1000, 0, 5.0, 0.0)
     v.send(1100, 3, 0.0, 0.0)
     v.send(1200, 3, -2.0, 0.0)
     v.send(1300, 3, math.nan, 0.0)
     v.send(1400, 3, math.inf, 0.0)
     v.run_until(3000)
-    assert [(s, text) for _, s, text in texts(v)[1:]] == [(4, "WSN: ignored a message without a sensor id")] + [(4, "WSN: sensor 3: bad window length")] * 4
+    assert [(s, text) for _, s, text in texts(v)[1:]] == [(4, "WSN: sensor 3: bad window length")] * 4
     assert [c for c in v.relay_calls() if c["t"] > 0] == []
 
     v = vehicle(OUT_TYPE=1, ENABLE=0)
@@ -183,6 +204,37 @@ def test_bad_messages_and_disabled_are_reported_and_change_nothing() -> None:
     v.run_until(2100)
     [(on, off)] = on_intervals([c for c in v.relay_calls() if c["t"] > 0])
     assert on == 1000 and off == 2050 and texts(v)[-1] == (2050, 6, "WSN sensor 3 window end")
+
+
+def test_timing_marks_are_passed_over_in_silence() -> None:
+    # id 0 is wsn_timekeeper.lua's timing mark (planned arrival, departure, speed), not a sensor:
+    # no report, no output, and a window open meanwhile neither ends nor grows.
+    v = vehicle(OUT_TYPE=1)
+    v.send(1000, TIMING_MARK_ID, 5.0, 7.0, 3.0)
+    v.send(2000, 3, 4.0, 2.0)
+    v.send(3000, TIMING_MARK_ID, 9.0, 9.0, 0.0)
+    v.send(3050, TIMING_MARK_ID, math.nan, -1.0, 0.0)
+    v.run_until(10_000)
+    assert [(s, text) for _, s, text in texts(v)[1:]] == [(6, "WSN wake sensor 3 for 4 s (plan 2 s)"), (6, "WSN sensor 3 window end")]
+    [(on, off)] = on_intervals([c for c in v.relay_calls() if c["t"] > 0])
+    assert on == 2000 and within_a_period(off, 6000)
+    assert [r["values"][0] for r in v.log()] == [3, 3] and [n["value"] for n in v.named()] == [3, 3]
+
+
+def test_without_vehicle_bindings_the_clock_changes_nothing() -> None:
+    # WSN_CLOCK 1 (the default) opens windows by the mission clock only in AUTO on a vehicle; with
+    # no vehicle the script behaves as with the clock off: each window opens when its command runs.
+    def run(clock: float) -> tuple[list[tuple[int, int, str]], list[tuple[int, int | None]]]:
+        v = vehicle(OUT_TYPE=1, CLOCK=clock)
+        v.send(1000, 3, 2.0, 30.0)  # planned for 30 s of mission time, run at 1 s
+        v.send(4000, 4, 1.0, 0.5)
+        v.run_until(40_000)
+        return texts(v), on_intervals([c for c in v.relay_calls() if c["t"] > 0])
+
+    with_clock, without = run(1.0), run(0.0)
+    assert with_clock == without
+    (on1, off1), (on2, off2) = with_clock[1]
+    assert on1 == 1000 and within_a_period(off1, 3000) and on2 == 4000 and within_a_period(off2, 5000)
 
 
 def test_errors_are_reported_and_the_script_keeps_running() -> None:
@@ -275,6 +327,55 @@ def test_script_reads_the_exported_wake_ups_as_wakeup_csv_has_them(exported: Pat
     ]
     intervals = on_intervals([c for c in v.relay_calls() if c["t"] > 0])
     assert len(intervals) == len(rows)  # the windows of this plan do not overlap
+    for (on, off), r in zip(intervals, rows):
+        fired = t0_ms + round(r.predicted_start_s * 1000)
+        assert within_a_period(on, fired) and within_a_period(off, fired + (r.end_s - r.start_s) * 1000)
+
+
+@pytest.fixture(scope="module")
+def exported_tracked(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same plan for the arducopter profile: missions with timing marks for the time-keeper."""
+    plan = synthetic_plan()
+    scenario = plan.scenario.with_values(uavs={"profile": "arducopter", "max_accel_mps2": 2.5, "max_jerk_mps3": 1.0})
+    out = tmp_path_factory.mktemp("export-tracked")
+    export_plan(replace(plan, scenario=scenario), out)
+    return out
+
+
+def test_a_tracked_export_writes_both_scripts_and_their_parameters(exported_tracked: Path) -> None:
+    assert (exported_tracked / SCRIPT_PATH).read_text(encoding="utf-8") == script_text()
+    assert (exported_tracked / TIMEKEEPER_PATH).read_text(encoding="utf-8") == script_text(TIMEKEEPER_NAME)
+    wtk = {p.name: p.default for p in TIMEKEEPER_PARAMS}
+    uav1 = parse_parm((exported_tracked / "uav1.parm").read_text())
+    assert {k: v for k, v in uav1.items() if k.startswith(("WSN_", "WTK_"))} == {**{p.name: p.default for p in SCRIPT_PARAMS}, **wtk}
+    for n in (2, 3):  # every UAV keeps time; only UAV 1 wakes sensors
+        parm = parse_parm((exported_tracked / f"uav{n}.parm").read_text())
+        assert parm["SCR_ENABLE"] == 1.0 and {k: v for k, v in parm.items() if k.startswith(("WSN_", "WTK_"))} == wtk
+
+
+def test_script_reads_a_tracked_mission_run_item_by_item_as_wakeup_csv_has_it(exported_tracked: Path) -> None:
+    # A vehicle that runs every item of the mission (the time-keeper off, WTK_ENABLE 0) sends the
+    # wake-up script the timing marks too: only the wake-ups open windows, and nothing is warned.
+    items = read_waypoints(exported_tracked / "uav1.waypoints")
+    messages = [i for i in items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
+    wakeups = [i for i in messages if int(i.param1) != TIMING_MARK_ID]
+    marks = [i for i in messages if int(i.param1) == TIMING_MARK_ID]
+    rows = read_wakeup_csv(exported_tracked / "wakeup.csv")
+    assert len(marks) > len(wakeups) == len(rows) >= 3 and [i.seq for i in wakeups] == [r.command_seq for r in rows]
+
+    v = vehicle(OUT_TYPE=1, RELAY=0)
+    t0_ms = 10_000
+    by_seq = {r.command_seq: r for r in rows}
+    for item in messages:  # each when the mission runs it: a mark at its planned arrival
+        at_s = by_seq[item.seq].predicted_start_s if item.seq in by_seq else item.param2
+        v.send(t0_ms + round(at_s * 1000), *script_message(item))
+    v.run_until(t0_ms + round(rows[-1].end_s * 1000) + 1000)
+
+    assert [text for _, _, text in texts(v) if text.startswith("WSN:") or "error" in text] == []
+    starts = [r for r in v.log() if r["values"][3] == 1]
+    assert [tuple(r["values"][:3]) for r in starts] == [(r.sensor, float32(r.end_s - r.start_s), float32(r.start_s)) for r in rows]
+    intervals = on_intervals([c for c in v.relay_calls() if c["t"] > 0])
+    assert len(intervals) == len(rows)
     for (on, off), r in zip(intervals, rows):
         fired = t0_ms + round(r.predicted_start_s * 1000)
         assert within_a_period(on, fired) and within_a_period(off, fired + (r.end_s - r.start_s) * 1000)
