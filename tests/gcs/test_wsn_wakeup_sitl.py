@@ -45,7 +45,7 @@ pytestmark = [requires_sitl, pytest.mark.timeout(120)]
 
 HOME = SITL_HOME
 ALT_M = 10.0
-HOLD_S = 4.0  # from the mission start (item 2) to the wake-up
+HOLD_S = 4.0  # the hold after the launch point; the window is planned 4 s into the mission
 WINDOW = WakeWindow(sensor=3, first_slot=5, last_slot=6, start_s=HOLD_S, end_s=HOLD_S + 2.0)
 SERVO_CH = 9  # SERVO9_FUNCTION 94 (Script 1), driven by WSN_OUT_TYPE 2
 
@@ -159,8 +159,10 @@ def test_script_wakes_the_sensor_at_the_planned_time_on_sitl(tmp_path: Path, cap
             assert monitor.ack(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT_M) == mavlink.MAV_RESULT_ACCEPTED
             monitor.wait("take-off altitude", lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt >= (ALT_M - 0.5) * 1000, 15.0)
             assert monitor.ack(mavlink.MAV_CMD_MISSION_START, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
-
-            t0, _ = monitor.wait("mission start (item 2 reached)", lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, 10.0)
+            # Mission time 0 is the switch to AUTO (the acknowledgement, on the vehicle's clock to
+            # SYSTEM_TIME's 50 ms): the script opens the window at its planned start on that clock
+            # (WSN_CLOCK 1), not when the vehicle reaches the item, 1-2 s later here.
+            t0 = monitor.boot_ms
             t_wake, wake = monitor.wait("the wake-up", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN wake sensor"), 10.0)
             t_end, _ = monitor.wait("the window's end", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN sensor 3 window end"), 10.0)
             settle = time.monotonic() + 1.5  # 15 simulated s: the output after the window, logged and flushed
