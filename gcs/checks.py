@@ -64,8 +64,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs.records import EV_ARRIVED, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
-from mission.ardupilot import TIMING_MARK_ID
-from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
+from mission.ardupilot import has_timing_marks, is_timing_mark, is_wakeup_message
+from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from mission.models import propulsion_power_w, radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
 from mission.scenario import Propulsion
@@ -223,7 +223,7 @@ def flown_from_record(
         starts = [e.t_s for e in record.events if e.kind == EV_LAND_START and e.t_s >= 0.0]
         end_s = starts[0] if starts else None
     land_starts = [e.t_s for e in record.events if e.t_s >= 0.0 and ((e.kind == EV_ITEM_STARTED and land and e.seq == land[0]) or e.kind == EV_LAND_START)]
-    script = {it.seq: int(round(it.param1)) for it in mission if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(round(it.param1)) != TIMING_MARK_ID}
+    script = {it.seq: int(round(it.param1)) for it in mission if is_wakeup_message(it)}
     started: dict[int, float] = {}
     for e in record.events:
         if e.kind == EV_ITEM_STARTED and e.seq in script and script[e.seq] not in started and e.t_s >= 0.0:
@@ -265,7 +265,7 @@ def planned_holds_s(mission: Sequence[MissionItem]) -> dict[int, float]:
     out: dict[int, float] = {}
     mark: MissionItem | None = None
     for it in mission:
-        if it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(it.param1) == TIMING_MARK_ID:
+        if is_timing_mark(it):
             mark = it
         elif it.command in _POSITIONAL:
             hold = _hold_s(it)
@@ -290,7 +290,7 @@ def item_arrivals(record: FlightRecord, mission: Sequence[MissionItem], t_s: np.
         if e.kind == EV_REACHED and e.seq is not None and e.t_s >= 0.0:
             reached.setdefault(e.seq, e.t_s)
     started = [(e.seq, e.t_s) for e in record.events if e.kind == EV_ITEM_STARTED and e.seq is not None and e.t_s >= 0.0]
-    tracked = any(it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(it.param1) == TIMING_MARK_ID for it in mission)
+    tracked = has_timing_marks(mission)
     items = [it for it in mission if it.seq > 0 and it.command in _POSITIONAL and not (it.x == 0 and it.y == 0)]
     holds = planned_holds_s(mission)
     points = [np.asarray(frame.to_local_m(it.lat_deg, it.lon_deg), float) for it in items]
@@ -523,12 +523,11 @@ def validate(
     checks: list[Check] = []
     windows = list(plan.wake_windows() if windows is None else windows)
 
-    # timing: every kept waypoint (a vehicle that keeps time onboard: its distance from the plan
+    # timing: every kept waypoint (a mission the time-keeper flies: its distance from the plan
     # at every slot boundary); POPs on their own rows.
     boundary_time: dict[int, dict[int, float]] = {}  # uav -> boundary -> arrival error
-    tracked = plan.scenario.vehicle.timekeeping
     for n, (u, f) in enumerate(zip(plan.uavs, uavs)):
-        if tracked:
+        if has_timing_marks(f.mission):
             limit = sc.uavs.tracking_margin_m if options.tracking_tolerance_m is None else options.tracking_tolerance_m
             checks.append(_tracking_check(u.id, f, flown_pts[n], u.positions_m, times, limit))
             continue

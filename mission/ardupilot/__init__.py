@@ -9,9 +9,10 @@ to `DIR/scripts/`, which goes to the vehicle's `scripts/` folder.
 
 `wsn_timekeeper.lua` keeps every UAV on the plan's clock in AUTO: it reads the planned arrival
 and departure of each navigation item from the mission's timing marks (DO_SEND_SCRIPT_MESSAGE
-id 0, written by the exporter before each timed item), commands the speed that closes the
-lateness (`vehicle:set_desired_speed`), and ends each hold at its planned departure
-(`mission:set_current_cmd`). Its parameters have the prefix `WTK_`.
+id 0, written by the exporter before each timed item) and, in the mission's NAV_SCRIPT_TIME,
+flies the timed path as moving position targets (`vehicle:set_target_posvelaccel_NED`), holds
+included, then hands over to NAV_LAND (`mission:set_current_cmd`). Its parameters have the
+prefix `WTK_`.
 
 They live in the `mission` package, beside the exporter that writes the commands it parses, so
 the two sides of the param layout ship (and are tested) together, and `pip install` puts it
@@ -24,8 +25,11 @@ only once the script has run, i.e. after a boot with SCR_ENABLE 1 and the script
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
+
+from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MissionItem
 
 #: The script's file name on the vehicle (in its `scripts/` folder).
 SCRIPT_NAME = "wsn_wakeup.lua"
@@ -62,6 +66,24 @@ SCRIPT_PARAMS: tuple[ScriptParam, ...] = (
 
 #: DO_SEND_SCRIPT_MESSAGE id of a time-keeper mark (a sensor wake-up's id is the sensor's, from 1).
 TIMING_MARK_ID = 0
+
+
+def is_timing_mark(item: MissionItem) -> bool:
+    """True for a time-keeper's timing mark (DO_SEND_SCRIPT_MESSAGE id 0), as the scripts read
+    the id: the nearest whole number."""
+    return item.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and round(item.param1) == TIMING_MARK_ID
+
+
+def is_wakeup_message(item: MissionItem) -> bool:
+    """True for a sensor wake-up for wsn_wakeup.lua (DO_SEND_SCRIPT_MESSAGE, id the sensor's)."""
+    return item.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and round(item.param1) != TIMING_MARK_ID
+
+
+def has_timing_marks(items: Iterable[MissionItem]) -> bool:
+    """True for a mission the time-keeper flies: it carries timing marks."""
+    return any(is_timing_mark(it) for it in items)
+
+
 #: NAV_SCRIPT_TIME command number (param1) the time-keeper takes the vehicle for.
 TRACK_COMMAND = 1
 
@@ -97,6 +119,9 @@ __all__ = [
     "TIMEKEEPER_PARAM_PREFIX",
     "TIMING_MARK_ID",
     "TRACK_COMMAND",
+    "has_timing_marks",
+    "is_timing_mark",
+    "is_wakeup_message",
     "ScriptParam",
     "is_script_param",
     "script_text",

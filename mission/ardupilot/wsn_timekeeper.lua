@@ -1,22 +1,22 @@
 -- wsn_timekeeper.lua: the plan's trajectory, on the plan's clock, for the wsn-mission exporter
 -- (ArduPilot Lua 5.3, Copter in AUTO).
 --
--- The mission (mission.export.items) is: take-off, NAV_SCRIPT_TIME (command WSN_TRACK_CMD,
--- timeout the mission period plus a slack), then the plan's path as ordinary waypoints, holds
--- and the landing, each timed by a mark before it: a MAV_CMD_DO_SEND_SCRIPT_MESSAGE with
--- param1 = 0 (sensor wake-ups use ids from 1), param2 = the planned arrival, param3 = the planned
--- departure (s of mission time; they differ at a hold) and param4 = the planned ground speed
--- there (m/s).
+-- The mission (mission.export.items) is: NAV_SCRIPT_TIME (command 1, timeouts adding up to the
+-- mission period plus a slack, each at most 255 s), the take-off, then the plan's path as
+-- ordinary waypoints, holds and the landing, each timed by a mark before it: a
+-- MAV_CMD_DO_SEND_SCRIPT_MESSAGE with param1 = 0 (sensor wake-ups use ids from 1), param2 = the
+-- planned arrival and param3 = the planned departure (s of mission time; they differ at a hold).
 --
--- While the mission runs the NAV_SCRIPT_TIME, the vehicle is this script's: every 50 ms it sets
--- a position and velocity target (vehicle:set_target_posvel_NED) on the planned path at mission
--- time t, and ArduCopter's position controller flies it. Between two timed points the target
--- moves along the straight leg by the cubic (Hermite) with the leg's length, duration and the
--- planned speeds at its ends (0 at a hold: a hold is a stop), so the target keeps the plan's
--- time exactly and its speed never jumps at a point. At a hold it stands still until the planned
--- departure: every UAV leaves its POP at the POP's time, and nothing carries over from one POP
--- to the next. At the end (the landing point reached after its planned time) the script moves
--- the mission on to NAV_LAND (mission:set_current_cmd), which ends the NAV_SCRIPT_TIME.
+-- While the mission runs a NAV_SCRIPT_TIME, the vehicle is this script's: every 50 ms it sets a
+-- position, velocity and acceleration target (vehicle:set_target_posvelaccel_NED) on the planned
+-- path at mission time t, and ArduCopter's position controller flies it. The path is a C1 cubic
+-- in time through every timed point at its planned time: at rest at a hold, at a repeated point
+-- and at both ends, elsewhere the slope of the chord through its two neighbours; so the target
+-- keeps the plan's time exactly and its velocity never jumps at a point. At a hold it stands
+-- still until the planned departure: every UAV leaves its POP at the POP's time, and nothing
+-- carries over from one POP to the next. At the end (the landing point reached after its planned
+-- time) the script moves the mission on to NAV_LAND (mission:set_current_cmd), which ends the
+-- NAV_SCRIPT_TIME. mission.export.predicted.target_track is the same law in Python.
 --
 -- Mission time 0 is the moment the vehicle is first seen in AUTO with the mission running (the
 -- ground station's MISSION_START after a GUIDED take-off); it runs on through any pause.
@@ -65,11 +65,11 @@ local WARN_REPEAT_MS = 10000
 local legs = {}        -- the timed nav items after the NAV_SCRIPT_TIME, in mission order
 local READ_CHUNK = 25  -- mission items read per run
 local REREAD_MS = 3000
-local reading = nil    -- the read under way: {next, count, items}
+local reading = nil    -- the read under way: {next, count, i, cmd, p2, p3, x, y}
 local snapshot = nil   -- the last whole read of the mission
 local BUILD_CHUNK = 40 -- entries of a reading turned into timed points per run
 local building = nil   -- the timed points being built from a reading
-local prepared = nil   -- {from (the reading), count, legs}: the last whole build
+local prepared = nil   -- {from (the reading), legs}: the last whole build
 local cursor = 2       -- the leg target_at found last (time only moves on)
 local t0_ms = nil      -- millis() at mission time 0
 local track_id = nil   -- the NAV_SCRIPT_TIME being flown (vehicle:nav_script_time's id)
@@ -202,7 +202,7 @@ local function build_some(origin)
   end
   b.k = last + 1
   if b.k <= #r.i then return false end
-  prepared, building = {from = r, count = r.count, legs = add_tangents(b.out)}, nil
+  prepared, building = {from = r, legs = add_tangents(b.out)}, nil
   return true
 end
 
@@ -267,10 +267,9 @@ local function track(id, ms)
     if first and not build_some(origin) then return end
     track_id = id
     if first then
-      -- The take-off item before the NAV_SCRIPT_TIME takes a moment: the target starts that
-      -- late and wins it back over CATCH_UP_S (a few percent faster than planned), so the
-      -- vehicle is not sent chasing a target already metres ahead. Every UAV starts alike, so
-      -- their relative positions keep the plan's.
+      -- Reading the mission can hold the start for a moment: the target starts that late and
+      -- wins it back over CATCH_UP_S (a few percent faster than planned), so the vehicle is not
+      -- sent chasing a target already metres ahead.
       legs = prepared.legs
       cursor = 2
       alt_d = here:z()

@@ -23,7 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mission.ardupilot import SCRIPT_NAME, TIMEKEEPER_NAME, TIMING_MARK_ID, script_text
+from mission.ardupilot import SCRIPT_NAME, TIMEKEEPER_NAME, has_timing_marks, is_wakeup_message, script_text
 from mission.errors import ExportError
 from mission.export.geojson import format_geojson
 from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
@@ -33,7 +33,6 @@ from mission.export.thinning import Tolerances, predict_times
 from mission.export.wakeup import format_wakeup_csv, wakeup_rows
 from mission.export.waypoints import format_waypoints, read_waypoints, write_waypoints
 from mission.fileio import write_atomic
-from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE
 from mission.plan import Plan
 
 ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "script")
@@ -103,10 +102,10 @@ def prepare_export(
     if "parm" in chosen:
         files += [(f"uav{p.uav_id}.parm", format_parm(p)) for p in params]
     if "script" in chosen:
-        script_items = [i for m in missions for i in m.items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
-        if any(int(i.param1) != TIMING_MARK_ID for i in script_items):
+        items = [i for m in missions for i in m.items]
+        if any(is_wakeup_message(i) for i in items):
             files.append((SCRIPT_PATH, script_text()))
-        if any(int(i.param1) == TIMING_MARK_ID for i in script_items):
+        if has_timing_marks(items):
             files.append((TIMEKEEPER_PATH, script_text(TIMEKEEPER_NAME)))
     return Export(missions=missions, files=tuple(files), params=params)
 

@@ -47,8 +47,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import PlanFileError
 from mission.export.items import UavMission
-from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, TIMEKEEPER_NAME, TIMEKEEPER_PARAMS, TIMING_MARK_ID
-from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MissionItem
+from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, TIMEKEEPER_NAME, TIMEKEEPER_PARAMS, is_timing_mark, is_wakeup_message
+from mission.items import MAV_CMD_DO_CHANGE_SPEED, MissionItem
 from mission.scenario import Scenario
 
 #: Standard gravity (m/s^2), as ArduPilot's GRAVITY_MSS.
@@ -215,13 +215,12 @@ def params_for_items(
     params: list[Parameter] = []
     warnings: list[ParamWarning] = []
 
-    script_items = [i for i in items if i.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE]
-    marks = sum(1 for i in script_items if int(i.param1) == TIMING_MARK_ID)
+    marks = sum(1 for i in items if is_timing_mark(i))
     if marks and max_speed_mps is not None and math.isfinite(max_speed_mps):
-        # The time-keeper sets every leg's speed and never goes above WPNAV_SPEED; ArduCopter
+        # The position controller chases the time-keeper's targets at up to WPNAV_SPEED; ArduCopter
         # overshoots a commanded speed by up to about 0.1 m/s.
         speed_cms = float(min(max(round((max_speed_mps - TIMEKEEPER_SPEED_MARGIN_MPS) * 100.0), WPNAV_SPEED_MIN_CMS), WPNAV_SPEED_MAX_CMS))
-        why = (f"the time-keeper's top speed ({TIMEKEEPER_NAME} commands every leg's speed up to it): uavs.max_speed_mps "
+        why = (f"the time-keeper's top speed (the position controller follows {TIMEKEEPER_NAME}'s targets at up to it): uavs.max_speed_mps "
                f"{max_speed_mps:g} m/s less {TIMEKEEPER_SPEED_MARGIN_MPS:g} m/s, as ArduCopter overshoots a commanded speed a little")
     elif fastest is None:
         speed_cms = 1000.0
@@ -283,8 +282,8 @@ def params_for_items(
                 why += "; beyond the 45 degrees flown in SITL the drag model is extrapolated"
             params.append(Parameter(name="ANGLE_MAX", value=float(angle_cdeg), param_type=PARAM_TYPES["ANGLE_MAX"], reason=why))
 
-    wakeups = len(script_items) - marks
-    if script_items:
+    wakeups = sum(1 for i in items if is_wakeup_message(i))
+    if marks or wakeups:
         acts = [f"{wakeups} DO_SEND_SCRIPT_MESSAGE wake-up(s) ({SCRIPT_NAME})"] if wakeups else []
         acts += [f"{marks} timing marks ({TIMEKEEPER_NAME})"] if marks else []
         params.append(Parameter(

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.ardupilot import TIMING_MARK_ID
+from mission.ardupilot import is_timing_mark
 from mission.export.items import UavMission
 from mission.geo import LocalFrame
-from mission.items import MAV_CMD_DO_SEND_SCRIPT_MESSAGE, MAV_CMD_NAV_SCRIPT_TIME, MissionItem
+from mission.items import MAV_CMD_NAV_SCRIPT_TIME, MissionItem
 from mission.plan import Plan
 
 #: A point within this of its neighbour (m) is the same point: a stop.
@@ -47,7 +47,7 @@ def timed_points(items: Sequence[MissionItem], frame: LocalFrame) -> list[TimedP
     for it in items:
         if it.command == MAV_CMD_NAV_SCRIPT_TIME:
             after = True
-        elif after and it.command == MAV_CMD_DO_SEND_SCRIPT_MESSAGE and int(round(it.param1)) == TIMING_MARK_ID:
+        elif after and is_timing_mark(it):
             mark = it
         elif after and it.command < _NAV_LAST:
             if mark is not None:
