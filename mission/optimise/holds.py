@@ -282,14 +282,25 @@ def warp_for_holds(
         level = _level_for(whole, t_total, lo, hi) if whole.duration_s(lo) > t_total else lo
         # The holds on whole slots, then every segment's own level to fill exactly its slots.
         ends = np.cumsum([sg.duration_s(level) for sg in segs[:-1]]) + hold * np.arange(1, k + 1)
+        # Each hold ends on a whole slot. Rounding the ends to the nearest slot can take half a
+        # slot from a segment that already flies at the cap (a short one between two close POPs),
+        # so every segment keeps at least the slots it needs at the cap, counted from both ends.
+        need = np.array([math.ceil(sg.duration_s(hi) / slot_s - 1e-9) for sg in segs])
+        # latest end slot of hold i: every later segment at its need, every later hold
+        latest = w + hold_slots - np.cumsum((need + hold_slots)[::-1][:-1])[::-1]
         theta = np.empty(k)
-        prev = 0.0
+        prev = 0
         for i in range(k):
-            slot = max(round(ends[i] / slot_s), round(prev / slot_s) + hold_slots + 1)
+            earliest = prev + need[i] + hold_slots
+            slot = min(max(round(ends[i] / slot_s), earliest), latest[i])
+            if slot < earliest:
+                raise InfeasibleError(
+                    f"POP holds: {k} holds of {hold:g} s on whole slots of {slot_s:g} s and the stops into them do not fit "
+                    f"the {t_total:g} s mission at {max_speed_mps:g} m/s (the vehicle profile's share of uavs.max_speed_mps); "
+                    "lower positioning.pop_hold_s or add time slots"
+                )
             theta[i] = slot * slot_s
-            prev = theta[i]
-        if theta[-1] > t_total - slot_s:
-            raise InfeasibleError(f"POP holds: the last hold ends at {theta[-1]:g} s of the {t_total:g} s mission; lower positioning.pop_hold_s or add time slots")
+            prev = slot
         starts = np.concatenate([[0.0], theta])
         stops = np.concatenate([theta - hold, [t_total]])
         levels = np.empty(k + 1)

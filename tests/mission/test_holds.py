@@ -165,3 +165,27 @@ def test_the_warp_never_flies_faster_than_the_cap_it_is_given() -> None:
     assert (capped.speed_levels_mps <= cap + 1e-9).all()
     with pytest.raises(InfeasibleError, match=r"POP holds: .*uavs.max_speed_mps"):
         warp_for_holds(pos, np.ones(W, int), pops, max_speed_mps=need - 0.05, **args)  # type: ignore[arg-type]
+
+
+def test_two_close_pops_across_a_turn_keep_the_time_they_need() -> None:
+    """Three UAVs east at 6.6 m/s that turn 8 degrees a slot over plan slots 200-231 (above
+    TURN_RAD: that stretch keeps the plan's time), with two POPs 18 s apart inside the turn. The
+    18 s between them cannot be sped up, and the stops into the holds and the starts out of them
+    add to it; the straights before win the time back. Each hold's end lies on a whole slot, and
+    the segment between the two POPs must get every slot it needs at the cap."""
+    w = 250
+    turn = np.where((np.arange(w) >= 200) & (np.arange(w) < 232), math.radians(8.0), 0.0)
+    head = np.cumsum(turn)
+    line = np.vstack([[0.0, 0.0], np.cumsum(6.6 * np.column_stack([np.cos(head), np.sin(head)]), axis=0)])
+    pos = np.stack([line + [0.0, 30.0 * n] for n in range(3)])
+    pops = np.array([43, 96, 138, 207, 225])
+    warp = warp_for_holds(pos, np.ones(w, int), pops, slot_s=1.0, hold_s=2.0, max_speed_mps=9.2, accel_mps2=2.5, jerk_mps3=1.0)
+    assert warp.max_speed_mps <= 9.2 + 1e-9
+    new = warp.positions_m
+    for old, now in zip(pops, warp.pop_slots):
+        for k in range(int(now) - 2, int(now) + 1):
+            assert np.allclose(new[:, k], pos[:, old], atol=1e-9)
+    # The 18 plan seconds between the last two POPs, with a stop and a start, take longer than 18 s.
+    gap = int(warp.pop_slots[4] - warp.pop_slots[3])
+    assert gap - 2 > 18
+    assert np.allclose(new[:, -1], pos[:, -1]) and np.all(np.diff(warp.plan_clock_s) >= -1e-12)
