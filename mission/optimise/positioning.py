@@ -24,11 +24,12 @@ Pipeline (`solve_positioning`):
    configuration is polished again. (A single PSO run was up to 12% off; this makes it dependable.)
 3. Auxiliary labels re-assigned per POP (the CRLB does not depend on which auxiliary is where)
    to shorten the flights between POPs.
-4. Trajectories: a convex programme (cvxpy, Clarabel) over each auxiliary's *offset* from UAV 1,
+4. Trajectories: a convex programme (Clarabel, mission.optimise.aux_paths) over each auxiliary's *offset* from UAV 1,
    minimum acceleration (a discrete cubic spline when no limit is active) through the POPs,
    with range, speed and (linearised, conservative) separation at every slot. Verified by
-   `check_trajectories`; a failure is repaired (larger detour allowance, POPs re-optimised) or
-   raised as InfeasibleError naming the constraint. A violating plan is never returned.
+   `check_trajectories`; a failure is repaired (a larger detour allowance, POPs re-optimised;
+   a speed shortfall left after those by part of the vehicle profile's headroom above the
+   planning speed) or raised as InfeasibleError naming the constraint. A violating plan is never returned.
 
 Why offsets: with o_n[w] = u_n[w] - u1[w] in the world frame, range (||o|| <= R_max) and
 separation (||o_n|| >= d_min, ||o_n - o_k|| >= d_min) do not depend on UAV 1's motion at all,
@@ -47,7 +48,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -63,6 +63,7 @@ from mission.models import (
     trajectory_energy_j,
     worst_case_crlb_m2,
 )
+from mission.optimise.aux_paths import AuxPathProblem, solve_aux_paths
 from mission.plan import Pop
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
@@ -877,129 +878,53 @@ def _solve_trajectories(
     st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback = no_progress, label: str = ""
 ) -> tuple[np.ndarray, int]:
     """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
-    offsets from UAV 1, re-linearising the separation constraints. Raises _TrajectoryFailure
-    naming the constraint that still needs slack. Reports stage "trajectory", one step per
-    convex solve (`label` prefixes the messages).
-
-    min  sum_n ||second difference of u_n||^2 + c sum(slacks)
-    s.t. o_n = POP / launch / landing offsets at the key slots
-         ||o_n[w]|| <= R_max - margin                                  (every slot)
-         ||o_n[w] + u1[w] - u1(t_w + d)|| <= R_max - margin + soft slack  (|d| <= timing margin)
-         ||u1[w] - u1[w-1] + o_n[w] - o_n[w-1]|| <= V_max tau + slack    (every slot)
-         e . o_n[w] >= d_min + margin - slack,  e . (o_n - o_k)[w] >= ...  (linearised, conservative)
-
-    Built once with Parameters (DPP) and re-solved for each linearisation."""
-    import cvxpy as cp  # deferred: importing cvxpy costs a second, and only this step needs it
-
+    offsets from UAV 1 (mission.optimise.aux_paths), re-linearising the separation constraints.
+    Raises _TrajectoryFailure naming the constraint that still needs slack. Reports stage
+    "trajectory", one step per convex solve (`label` prefixes the messages)."""
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
     total = max(1, iterations)
-    # Building and compiling the programme is most of this step's time (tens of seconds on the
-    # paper scenario): say so before it starts.
     progress(Progress(stage="trajectory", step=0, total=total, message=f"{label}building the convex programme for {a} auxiliary UAV(s) over {w_count} slots"))
     # The tracking margin in full, and half the POP margin beyond it: POPs stay strictly feasible.
     track = sc.uavs.tracking_margin_m
     margin = track + 0.5 * (st.d_lo - sc.uavs.min_separation_m - track)
-    r_lim = sc.uavs.max_range_m - margin
-    sep = sc.uavs.min_separation_m + margin
-    # A copter may fly exactly V_max (UAV 1 often does); aim a hair below so solver tolerance
-    # never tips a slot over.
-    v_lim = st.step * (1 - 1e-6)
     ks, ko, _ = _keys(st, slots[None], off[None])
     ks, ko = ks[0], ko[0]
-    mask = np.zeros((w_count + 1, 2))
-    mask[ks] = 1.0
-    targets = np.zeros((a, w_count + 1, 2))
-    for j, k in enumerate(ks):
-        targets[:, k] = ko[j]
-
-    o = [cp.Variable((w_count + 1, 2)) for _ in range(a)]
-    s_speed = [cp.Variable(w_count, nonneg=True) for _ in range(a)]
-    s_sep1 = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)]
-    pairs = list(itertools.combinations(range(a), 2))
-    s_pair = [cp.Variable(w_count + 1, nonneg=True) for _ in pairs]
-    accel = sc.uavs.max_accel_mps2
-    limit_accel = not math.isinf(accel) and w_count >= 2
-    s_acc = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)] if limit_accel else []
-    p_step = cp.Parameter((w_count, 2))
-    p_acc = cp.Parameter((max(w_count - 1, 1), 2))
-    p_mask = cp.Parameter((w_count + 1, 2))
-    p_target = [cp.Parameter((w_count + 1, 2)) for _ in range(a)]
-    p_e1 = [cp.Parameter((w_count + 1, 2)) for _ in range(a)]
-    p_ep = [cp.Parameter((w_count + 1, 2)) for _ in pairs]
-    cons = []
-    obj = 0
-    slack_weight = 1e4  # per metre: exact penalty, far above the acceleration term's gradients
-    # Copters run up to a second or two ahead of or behind their plan mid-leg (one speed per
-    # waypoint leg, their own ramps), so UAV 1's plan displaced in time is kept in range too.
+    # Copters run up to a second or two ahead of or behind their plan mid-leg, so UAV 1's plan
+    # displaced in time is kept in range too (soft, and far below the hard limits' weight: it
+    # shapes the paths between the POPs but does not make the programme infeasible).
     shifts = timing_shifts_m(st.u1, ks, sc.uavs.timing_margin_s, sc.time.slot_s)
-    s_time = [cp.Variable(w_count + 1, nonneg=True) for _ in range(a)] if shifts else []
-    for n in range(a):
-        cons += [
-            cp.multiply(p_mask, o[n]) == p_target[n],
-            cp.norm(o[n], 2, axis=1) <= r_lim,
-            cp.norm(o[n][1:] - o[n][:-1] + p_step, 2, axis=1) <= v_lim + s_speed[n],
-            cp.sum(cp.multiply(p_e1[n], o[n]), axis=1) >= sep - s_sep1[n],
-        ]
-        if w_count >= 2:
-            obj = obj + cp.sum_squares(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc)
-        obj = obj + slack_weight * (cp.sum(s_speed[n]) + cp.sum(s_sep1[n]))
-        for sh in shifts:
-            cons.append(cp.norm(o[n] + sh, 2, axis=1) <= r_lim + s_time[n])
-        if shifts:
-            # Soft, and far below the hard limits' weight: it shapes the paths between the POPs
-            # but does not make the programme infeasible where the hard limits alone are not.
-            obj = obj + TIMING_WEIGHT * cp.sum(s_time[n])
-        if limit_accel:
-            # Same slot model as UAV 1's: slot speeds change by at most a tau, and the UAV starts
-            # and ends at rest (first and last slot average at most a tau / 2). In metres per slot.
-            dv = accel * sc.time.slot_s**2 * (1 - 1e-6)
-            step = o[n][1:] - o[n][:-1] + p_step
-            cons += [
-                cp.norm(o[n][2:] - 2 * o[n][1:-1] + o[n][:-2] + p_acc, 2, axis=1) <= dv + s_acc[n][1:-1],
-                cp.norm(step[0]) <= dv / 2 + s_acc[n][0],
-                cp.norm(step[w_count - 1]) <= dv / 2 + s_acc[n][w_count],
-            ]
-            obj = obj + slack_weight * cp.sum(s_acc[n])
-    for q, (i, j) in enumerate(pairs):
-        cons.append(cp.sum(cp.multiply(p_ep[q], o[i] - o[j]), axis=1) >= sep - s_pair[q])
-        obj = obj + slack_weight * cp.sum(s_pair[q])
-    prob = cp.Problem(cp.Minimize(obj), cons)
-    assert prob.is_dcp(dpp=True)
-
-    u1 = st.u1
-    p_step.value = np.diff(u1, axis=0)
-    p_acc.value = (u1[2:] - 2 * u1[1:-1] + u1[:-2]) if w_count >= 2 else np.zeros((1, 2))
-    p_mask.value = mask
-    for n in range(a):
-        p_target[n].value = targets[n] * mask
+    accel = sc.uavs.max_accel_mps2
+    prob = AuxPathProblem(
+        u1_m=st.u1,
+        key_slots=ks,
+        key_offsets_m=np.moveaxis(ko, 1, 0),
+        range_m=sc.uavs.max_range_m - margin,
+        # A copter may fly exactly V_max (UAV 1 often does); aim a hair below so solver
+        # tolerance never tips a slot over.
+        speed_m=st.step * (1 - 1e-6),
+        sep_m=sc.uavs.min_separation_m + margin,
+        # Same slot model as UAV 1's: slot speeds change by at most a tau, in metres per slot.
+        accel_step_m=accel * sc.time.slot_s**2 * (1 - 1e-6) if math.isfinite(accel) else math.inf,
+        shifts_m=tuple(shifts),
+        timing_weight=TIMING_WEIGHT,
+    )
+    pairs = list(itertools.combinations(range(a), 2))
     ref = _reference_offsets(st, ks, ko)
     solves = 0
     last = None
     for _ in range(total):
-        for n in range(a):
-            p_e1[n].value = _unit(ref[:, n])
-        for q, (i, j) in enumerate(pairs):
-            p_ep[q].value = _unit(ref[:, i] - ref[:, j])
-        try:
-            with warnings.catch_warnings():
-                # An inaccurate answer is fine here: every limit of the result is checked exactly
-                # afterwards (check_trajectories), and cvxpy's warning would reach the user's terminal.
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                prob.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError as exc:
-            raise SolverError(f"positioning: auxiliary trajectory solve failed: {exc}") from None
+        sep_dirs = _unit(ref)
+        pair_dirs = np.stack([_unit(ref[:, i] - ref[:, j]) for i, j in pairs], axis=1) if pairs else np.zeros((w_count + 1, 0, 2))
+        got = solve_aux_paths(prob, sep_dirs, pair_dirs, pairs)
         solves += 1
-        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or o[0].value is None:
-            raise SolverError(f"positioning: auxiliary trajectory solve ended with status {prob.status}")
-        ref = np.stack([o[n].value for n in range(a)], axis=1)
-        worst = {
-            "speed": max(float(np.max(s.value)) for s in s_speed),
-            "separation from UAV 1": max(float(np.max(s.value)) for s in s_sep1),
-            "separation between auxiliaries": max((float(np.max(s.value)) for s in s_pair), default=0.0),
-            "acceleration": max((float(np.max(s.value)) for s in s_acc), default=0.0),
-        }
+        # An inaccurate answer is fine here: every limit of the result is checked exactly
+        # afterwards (check_trajectories).
+        if got.status not in ("Solved", "AlmostSolved") or not np.all(np.isfinite(got.offsets_m)):
+            raise SolverError(f"positioning: auxiliary trajectory solve ended with status {got.status}")
+        ref = got.offsets_m
+        worst = got.worst_slack_m
         last = worst
         feasible = max(worst.values()) <= 1e-7
         progress(
@@ -1018,10 +943,10 @@ def _solve_trajectories(
     if max(last.values()) > 1e-7:
         name = max(last, key=lambda k: last[k])
         raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves")
-    pos = np.concatenate([u1[None], u1[None] + np.moveaxis(ref, 1, 0)])
+    pos = np.concatenate([st.u1[None], st.u1[None] + np.moveaxis(ref, 1, 0)])
     # The key slots are equalities; pin them exactly so POPs are exactly where planned.
-    for n in range(a):
-        pos[n + 1, ks] = u1[ks] + targets[n, ks]
+    for j, k in enumerate(ks):
+        pos[1:, k] = st.u1[k] + ko[j]
     return pos, solves
 
 
@@ -1242,6 +1167,10 @@ def solve_positioning(
     uav1_positions_m (W + 1, 2). Raises InfeasibleError naming the constraint when no plan
     within every limit is found. The speed limit is the scenario's planning speed
     (Scenario.for_planning)."""
+    # The auxiliaries' last resort when no POP set lets them keep to the planning speed: part of
+    # the headroom above it (the hold warp's cap, the vehicle profile's share of uavs.max_speed_mps)
+    # is theirs. UAV 1 never gets it: its plan is fixed by now.
+    aux_speed_mps = 0.5 * (scenario.planning_speed_mps + scenario.vehicle.plan_speed_share * scenario.uavs.max_speed_mps)
     scenario = scenario.for_planning()
     u1 = np.asarray(uav1_positions_m, dtype=float)
     w = scenario.time.slots
@@ -1278,7 +1207,11 @@ def solve_positioning(
 
     solves = 0
     positions = None
-    for attempt in range(options.max_repairs + 1):
+    checked = scenario
+    last_attempt = options.max_repairs
+    for attempt in range(options.max_repairs + 2):
+        if attempt > last_attempt:
+            break
         _, pen = _cost_parts(st, slots[None], off[None], detour)
         if pen[0] > 0:
             # No feasible POP set under this detour allowance yet: search again, penalties in charge.
@@ -1301,17 +1234,25 @@ def solve_positioning(
             solves += k
         except _TrajectoryFailure as exc:
             solves += options.trajectory_iterations
-            if attempt == options.max_repairs:
+            # Last: an auxiliary faster than the planning speed leaves the hold warp less to win
+            # the holds back with (it cost the arducopter preset its holds as a first resort).
+            if attempt == last_attempt and exc.constraint == "speed" and aux_speed_mps * scenario.time.slot_s > st.step * (1 + 1e-9):
+                last_attempt += 1
+                repairs.append(f"trajectory needed slack ({exc}); auxiliaries allowed {aux_speed_mps:.3g} m/s")
+                st = replace(st, step=aux_speed_mps * scenario.time.slot_s)
+                checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
+                continue
+            if attempt == last_attempt:
                 raise InfeasibleError(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})") from None
             detour = 2 * detour + 0.25
             repairs.append(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
             st = replace(st, detour=detour)
             slots, off, _ = _configure(st, slots, off, options, detour, table)
             continue
-        bad = check_trajectories(scenario, positions)
+        bad = check_trajectories(checked, positions)
         if not bad:
             break
-        if any(b.startswith("energy") for b in bad) or attempt == options.max_repairs:
+        if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
             raise InfeasibleError("positioning: " + "; ".join(bad[:4]))
         detour = 2 * detour + 0.25
         repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")

@@ -1,0 +1,237 @@
+"""The auxiliaries' path programme of sub-problem 2, assembled straight into Clarabel's conic form.
+
+One convex programme per linearisation of the separation constraints, over the auxiliaries'
+offsets o_n[w] from UAV 1 (A auxiliaries, slots w = 0..W):
+
+    min  sum_n ||o_n[w+1] - 2 o_n[w] + o_n[w-1] + a1[w]||^2 + c (sum of the hard limits' slacks)
+         + c_t (sum of the timing margin's slacks)
+    s.t. o_n[k] = target at the key slots (launch, POPs, landing)
+         ||o_n[w]|| <= r                                          range to UAV 1 (hard)
+         ||o_n[w] + shift[w]|| <= r + t_n[w]                       range to UAV 1 displaced in time (soft)
+         ||o_n[w] - o_n[w-1] + s1[w]|| <= v + s_n[w]               speed
+         ||o_n[w+1] - 2 o_n[w] + o_n[w-1] + a1[w]|| <= dv + g_n[w]  acceleration (and from and to rest)
+         e_n[w] . o_n[w] >= sep - p_n[w]                          separation from UAV 1 (linearised)
+         e_ij[w] . (o_i - o_j)[w] >= sep - q_ij[w]                 between auxiliaries (linearised)
+
+where s1 and a1 are UAV 1's own steps and second differences, so o + u1 is the auxiliary's path.
+
+Why not cvxpy: the same programme through cvxpy's parametrised (DPP) compilation took 10-25 s
+to build for 2 auxiliaries over 250 slots, against milliseconds here; the solves are Clarabel's
+either way. Every row is a block of a few numpy index arrays, so the assembly is linear in W.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+#: Penalty per metre of a hard limit's slack: exact (far above the objective's gradients).
+SLACK_WEIGHT = 1e4
+
+
+@dataclass(frozen=True, kw_only=True)
+class AuxPathProblem:
+    """The fixed data of the programme; `separation` directions vary per linearisation.
+
+    u1_m: UAV 1's path (W + 1, 2); key_slots (K,) with key_offsets_m (A, K, 2); range_m, speed_m
+    (per slot), sep_m: the limits in metres; accel_step_m: dv in metres per slot^2 (inf: no
+    acceleration limit); shifts_m: UAV 1's displacements in time, each (W + 1, 2); timing_weight:
+    penalty per metre of the timing margin not kept."""
+
+    u1_m: np.ndarray
+    key_slots: np.ndarray
+    key_offsets_m: np.ndarray
+    range_m: float
+    speed_m: float
+    sep_m: float
+    accel_step_m: float
+    shifts_m: tuple[np.ndarray, ...]
+    timing_weight: float
+
+    @property
+    def n_aux(self) -> int:
+        return int(self.key_offsets_m.shape[0])
+
+    @property
+    def slots(self) -> int:
+        return int(self.u1_m.shape[0]) - 1
+
+
+@dataclass(frozen=True)
+class AuxPathSolution:
+    """Offsets (W + 1, A, 2) and the largest slack of each hard limit (m)."""
+
+    offsets_m: np.ndarray
+    worst_slack_m: dict[str, float]
+    status: str
+
+
+class _Rows:
+    """A growing conic constraint system A x + s = b, s in the cones, in the order added."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+        self.b: list[np.ndarray] = []
+        self.cones: list[object] = []
+        self.n = 0
+
+    def add(self, r: np.ndarray, c: np.ndarray, v: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Entries at local rows r (0-based within this block) of A; returns the block's first row."""
+        self.rows.append(np.asarray(r) + self.n)
+        self.cols.append(np.asarray(c))
+        self.vals.append(np.asarray(v, float))
+        self.b.append(np.asarray(b, float))
+        self.n += len(b)
+        return self.n
+
+    def soc(self, count: int, t_terms: list[tuple[np.ndarray, float]], x_terms: list[tuple[np.ndarray, np.ndarray, float]],
+            t_const: float | np.ndarray, x_const: np.ndarray) -> None:
+        """`count` 3-dimensional cones, one per i: (t_const[i] + sum c t_var[i], x_const[i] + sum
+        c x_var[i, :]) in SOC. t_terms: (variable index (count,), coefficient); x_terms: (index of
+        the x column (count,), of the y column (count,), coefficient)."""
+        import clarabel
+
+        base = 3 * np.arange(count)
+        r, c, v = [], [], []
+        for idx, coef in t_terms:
+            r.append(base), c.append(idx), v.append(np.full(count, -coef))
+        for ix, iy, coef in x_terms:
+            r += [base + 1, base + 2]
+            c += [ix, iy]
+            v += [np.full(count, -coef), np.full(count, -coef)]
+        b = np.empty((count, 3))
+        b[:, 0] = t_const
+        b[:, 1:] = x_const
+        self.add(np.concatenate(r), np.concatenate(c), np.concatenate(v), b.ravel())
+        self.cones += [clarabel.SecondOrderConeT(3)] * count
+
+
+def solve_aux_paths(prob: AuxPathProblem, sep_dirs: np.ndarray, pair_dirs: np.ndarray, pairs: list[tuple[int, int]]) -> AuxPathSolution:
+    """One solve. sep_dirs (W + 1, A, 2): unit directions of the separation from UAV 1;
+    pair_dirs (W + 1, P, 2) for the auxiliary pairs `pairs`."""
+    import clarabel
+
+    w, a = prob.slots, prob.n_aux
+    nb = w + 1
+    u1 = np.asarray(prob.u1_m, float)
+    step1 = np.diff(u1, axis=0)  # (W, 2)
+    acc1 = u1[2:] - 2 * u1[1:-1] + u1[:-2] if w >= 2 else np.zeros((0, 2))
+    limit_accel = math.isfinite(prob.accel_step_m) and w >= 2
+    # Variable layout: every auxiliary's offsets (x, y per slot), then the slacks.
+    def ox(n: int, slots: np.ndarray) -> np.ndarray:
+        return n * 2 * nb + 2 * np.asarray(slots)
+
+    n_var = a * 2 * nb
+    def block(size: int) -> np.ndarray:
+        nonlocal n_var
+        idx = np.arange(n_var, n_var + size)
+        n_var += size
+        return idx
+
+    s_speed = [block(w) for _ in range(a)]
+    s_sep = [block(nb) for _ in range(a)]
+    s_pair = [block(nb) for _ in pairs]
+    s_acc = [block(nb) for _ in range(a)] if limit_accel else []
+    s_time = [block(nb) for _ in range(a)] if prob.shifts_m else []
+    hard = [*s_speed, *s_sep, *s_pair, *s_acc]
+
+    rows = _Rows()
+    # Key slots: equalities.
+    ks = np.asarray(prob.key_slots, int)
+    for n in range(a):
+        cols = np.concatenate([ox(n, ks), ox(n, ks) + 1])
+        tgt = np.concatenate([prob.key_offsets_m[n, :, 0], prob.key_offsets_m[n, :, 1]])
+        rows.add(np.arange(cols.size), cols, np.ones(cols.size), tgt)
+    rows.cones.append(clarabel.ZeroConeT(2 * ks.size * a))
+    # Separation (linearised): e . o + slack - sep >= 0, and between pairs.
+    all_w = np.arange(nb)
+    lin_start = rows.n
+    for n in range(a):
+        e = sep_dirs[:, n]
+        r = np.concatenate([all_w, all_w, all_w])
+        c = np.concatenate([ox(n, all_w), ox(n, all_w) + 1, s_sep[n]])
+        v = -np.concatenate([e[:, 0], e[:, 1], np.ones(nb)])
+        rows.add(r, c, v, np.full(nb, -prob.sep_m))
+    for q, (i, j) in enumerate(pairs):
+        e = pair_dirs[:, q]
+        r = np.concatenate([all_w] * 5)
+        c = np.concatenate([ox(i, all_w), ox(i, all_w) + 1, ox(j, all_w), ox(j, all_w) + 1, s_pair[q]])
+        v = -np.concatenate([e[:, 0], e[:, 1], -e[:, 0], -e[:, 1], np.ones(nb)])
+        rows.add(r, c, v, np.full(nb, -prob.sep_m))
+    # Every slack is non-negative.
+    slacks = np.concatenate([*hard, *s_time]) if hard or s_time else np.zeros(0, int)
+    rows.add(np.arange(slacks.size), slacks, -np.ones(slacks.size), np.zeros(slacks.size))
+    rows.cones.append(clarabel.NonnegativeConeT(rows.n - lin_start))
+    for n in range(a):
+        # Range (hard), and to UAV 1 displaced in time (soft).
+        rows.soc(nb, [], [(ox(n, all_w), ox(n, all_w) + 1, 1.0)], prob.range_m, np.zeros((nb, 2)))
+        for sh in prob.shifts_m:
+            rows.soc(nb, [(s_time[n], 1.0)], [(ox(n, all_w), ox(n, all_w) + 1, 1.0)], prob.range_m, np.asarray(sh, float))
+        # Speed: the auxiliary's step o[w] - o[w-1] + u1 step.
+        k = np.arange(1, nb)
+        rows.soc(w, [(s_speed[n], 1.0)], [(ox(n, k), ox(n, k) + 1, 1.0), (ox(n, k - 1), ox(n, k - 1) + 1, -1.0)], prob.speed_m, step1)
+        if limit_accel:
+            k = np.arange(1, w)
+            rows.soc(
+                w - 1,
+                [(s_acc[n][1:-1], 1.0)],
+                [(ox(n, k + 1), ox(n, k + 1) + 1, 1.0), (ox(n, k), ox(n, k) + 1, -2.0), (ox(n, k - 1), ox(n, k - 1) + 1, 1.0)],
+                prob.accel_step_m,
+                acc1,
+            )
+            # From and to rest: the first and last slots average at most dv / 2.
+            for s_idx, lo, hi, st in ((s_acc[n][:1], 0, 1, step1[:1]), (s_acc[n][-1:], w - 1, w, step1[-1:])):
+                rows.soc(1, [(s_idx, 1.0)], [(ox(n, [hi]), ox(n, [hi]) + 1, 1.0), (ox(n, [lo]), ox(n, [lo]) + 1, -1.0)], prob.accel_step_m / 2, st)
+
+    a_mat = sp.csc_matrix(
+        (np.concatenate(rows.vals), (np.concatenate(rows.rows), np.concatenate(rows.cols))), shape=(rows.n, n_var)
+    )
+    b = np.concatenate(rows.b)
+    # Objective: sum_n ||D2 o_n + a1||^2 per coordinate = x' D2'D2 x + 2 a1' D2 x + const;
+    # Clarabel minimises x' P x / 2 + q' x, P upper triangular.
+    q = np.zeros(n_var)
+    if w >= 2:
+        d2 = sp.diags([np.ones(w - 1), -2 * np.ones(w - 1), np.ones(w - 1)], [0, 1, 2], shape=(w - 1, nb))
+        h = (d2.T @ d2).tocoo()
+        pr, pc, pv = [], [], []
+        for n in range(a):
+            for coord in (0, 1):
+                pr.append(ox(n, h.row) + coord)
+                pc.append(ox(n, h.col) + coord)
+                pv.append(2.0 * h.data)
+                q[ox(n, np.arange(nb)) + coord] += 2.0 * (d2.T @ acc1[:, coord])
+        p_mat = sp.csc_matrix((np.concatenate(pv), (np.concatenate(pr), np.concatenate(pc))), shape=(n_var, n_var))
+        p_mat = sp.triu(p_mat, format="csc")
+    else:
+        p_mat = sp.csc_matrix((n_var, n_var))
+    for idx in hard:
+        q[idx] += SLACK_WEIGHT
+    for idx in s_time:
+        q[idx] += prob.timing_weight
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(p_mat, q, a_mat, b, rows.cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    x = np.asarray(sol.x, float)
+    offsets = np.stack([x[n * 2 * nb : (n + 1) * 2 * nb].reshape(nb, 2) for n in range(a)], axis=1)
+    worst = lambda blocks: max((float(x[i].max()) for i in blocks), default=0.0)  # noqa: E731
+    return AuxPathSolution(
+        offsets_m=offsets,
+        worst_slack_m={
+            "speed": worst(s_speed),
+            "separation from UAV 1": worst(s_sep),
+            "separation between auxiliaries": worst(s_pair),
+            "acceleration": worst(s_acc),
+        },
+        status=status,
+    )
+
+
+__all__ = ["SLACK_WEIGHT", "AuxPathProblem", "AuxPathSolution", "solve_aux_paths"]
