@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
 from mission.fileio import write_atomic  # noqa: E402
+from mission.optimise.positioning import PositioningOptions  # noqa: E402
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -137,16 +138,38 @@ def plot_sweep_summary(rows: Sequence[Mapping[str, str]], fields: Sequence[str],
 
 from dataclasses import dataclass, field  # noqa: E402
 
-from mission.studies import (  # noqa: E402
+from mission.claims import (  # noqa: E402
+
     Claim,
+
+    window_starts,
+
+)
+
+from mission.studies import (  # noqa: E402
+
+    BcdTrace,
+
     CollectionStudy,
+
     Convergence,
+
     DistanceStudy,
+
+    FarSensorStudy,
+
     NoiseStudy,
+
     PositioningStudy,
+
     PowerCurve,
+
+    PsoStudy,
+
     ReproductionSettings,
+
     SimpleCase,
+
 )
 
 
@@ -156,7 +179,8 @@ class Reproduction:
 
     settings: ReproductionSettings
     power: PowerCurve
-    distance: DistanceStudy
+    distance: DistanceStudy  # Fig. 3, auxiliaries re-placed at each distance
+    distance_fixed: DistanceStudy  # Fig. 3, auxiliaries placed for the nearest distance and kept
     simple: SimpleCase
     deployments: tuple[CollectionStudy, ...]
     horizons: tuple[CollectionStudy, ...]
@@ -165,7 +189,12 @@ class Reproduction:
     positioning: PositioningStudy
     convergence: Convergence
     noise: NoiseStudy
+    pso_simple: PsoStudy  # Fig. 5's PSO from several seeds against the large-budget optimum
+    pso_paper: PsoStudy | None  # the same on the paper scenario (Fig. 13); None when left out
+    bcd: tuple[BcdTrace, ...]
+    far: FarSensorStudy | None  # Fig. 14's far-sensor layout; None when it did not solve
     claims: tuple[Claim, ...]
+    left_out: tuple[str, ...]  # the checks this run left out
     e_min_j: float
     rows: tuple[Mapping[str, str], ...]  # results rows of the sweep runs
     wall_s: float
@@ -234,19 +263,25 @@ def fig_power(p: PowerCurve, path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_distance(d: DistanceStudy, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(d.distance_m, d.rmse_m, "o-", label=f"RMSE, Monte Carlo ({d.trials} trials)")
-    ax.plot(d.distance_m, d.sqrt_crlb_m, "s--", label="sqrt(CRLB)")
-    x = np.linspace(d.distance_m.min(), d.distance_m.max(), 100)
-    ax.plot(x, np.polyval(d.linear_coef, x), ":", label=f"linear fit, R$^2$ = {d.linear_r2:.3f}")
-    ax.plot(x, np.polyval(d.quadratic_coef, x), "-.", label=f"quadratic fit, R$^2$ = {d.quadratic_r2:.3f}")
+def distance_figure(studies: Sequence[DistanceStudy]) -> Any:
+    """Fig. 3 for each setup: RMSE (markers and line), sqrt(CRLB) (dashed) and the linear fit
+    (dotted), one colour per setup."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for d, marker in zip(studies, "o^s"):
+        line, = ax.plot(d.distance_m, d.rmse_m, marker + "-", label=f"RMSE, auxiliaries {d.setup} ({d.trials} trials)")
+        ax.plot(d.distance_m, d.sqrt_crlb_m, "--", color=line.get_color(), label=f"sqrt(CRLB), {d.setup}")
+        x = np.linspace(d.distance_m.min(), d.distance_m.max(), 100)
+        ax.plot(x, np.polyval(d.linear_coef, x), ":", color=line.get_color(), label=f"linear fit, {d.setup}: R$^2$ = {d.linear_r2:.3f} (quadratic {d.quadratic_r2:.3f})")
     ax.set_xlabel("horizontal distance UAV 1 - sensor (m)")
     ax.set_ylabel("positioning error (m)")
-    ax.set_title(f"Fig. 3: RMSE vs distance (sigma = {d.range_noise_std_m:g} m)")
-    ax.legend(fontsize=8)
+    ax.set_title(f"Fig. 3: RMSE vs distance (sigma = {studies[0].range_noise_std_m:g} m)")
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+def fig_distance(studies: Sequence[DistanceStudy], path: Path) -> Path:
+    return _save(distance_figure(studies), path)
 
 
 def fig_simple(s: SimpleCase, r_u: float, path: Path) -> Path:
@@ -461,7 +496,7 @@ def draw_figures(r: Reproduction, out: Path, r_u: float) -> list[Path]:
     names = [n for n, _ in FIGURES]
     return [
         fig_power(r.power, out / names[0]),
-        fig_distance(r.distance, out / names[1]),
+        fig_distance([r.distance, r.distance_fixed], out / names[1]),
         fig_simple(r.simple, r_u, out / names[2]),
         fig_deployment(r.deployments[0], r_u, 6, out / names[3]),
         fig_deployment(r.deployments[1], r_u, 7, out / names[4]),
@@ -483,7 +518,63 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]
 
 
 def _holds(c: Claim) -> str:
-    return {True: "yes", False: "no", None: "conditional"}[c.holds]
+    return c.status
+
+
+def _f(x: float, fmt: str = ".3f") -> str:
+    return "-" if not np.isfinite(x) else format(x, fmt)
+
+
+def _departures(r: Reproduction) -> list[str]:
+    """Where the setup itself departs from the paper (the per-claim readings follow)."""
+    top = max(r.energies, key=lambda c: c.energy_budget_j) if r.energies else None
+    pos = r.positioning
+    out = [
+        "- Propulsion constants: the paper gives none; we use Zeng et al. (2019). With them UAV 1 needs at least "
+        f"{r.e_min_j / 1e3:.2f} kJ for T = {r.deployments[0].duration_s:g} s"
+        + (f" and uses {top.energy_j / 1e3:.2f} kJ at E_max = {top.energy_budget_j / 1e3:g} kJ ({'binds' if top.energy_active else 'does not bind'})" if top else "")
+        + ", so the paper's 500-700 kJ budgets do not shape our trajectories; the E_max sweep starts just above the least feasible energy.",
+        f"- TDoA noise: the paper gives no sigma; the plans use sigma = {pos.range_noise_std_m:g} m of range-difference noise, and every "
+        "error level (Figs. 3, 14, \"meter-level\") scales with it.",
+        "- Uncertain sensor positions: the CRLB of a plan is the worst case over sample points of the uncertainty circle "
+        f"(centre and {PositioningOptions().rings} rings), "
+        "the rate the worst case at the circle's far side; Figs. 3 and 14's Monte Carlo put the true sensor at its rough position.",
+        "- UAV 1's POP: the paper takes the trajectory point nearest the sensor; our planner searches the points within "
+        f"{PositioningOptions().pop_search_m:g} m of it (see the pop_rule row).",
+        f"- Range: the auxiliaries may go to {pos.usable_range_m:g} m of R_max = {pos.max_range_m:g} m (a tracking margin for flown paths).",
+        "- Sub-problem 2: the paper's single swarm is followed by restarts, a local polish and a slot search; the auxiliaries' paths come from "
+        "convex programmes between their POPs (least acceleration within every limit) rather than the paper's splines. Sub-problem 1: both a sensor-visiting and a straight initial path, the best kept; the binary schedule "
+        "by an exact MILP; a BCD step that does not gain ends the descent.",
+        "- UAVs launch and land at distinct points, and keep a minimum separation; Figs. 8-11 plan UAV 1 alone (its path does not depend on the "
+        "auxiliaries).",
+    ]
+    return out
+
+
+def distance_table(studies: Sequence[DistanceStudy]) -> list[str]:
+    head = ["d (m)"] + [f"{k} ({d.setup})" for d in studies for k in ("RMSE (m)", "sqrt(CRLB) (m)")]
+    rows = []
+    for i, x in enumerate(studies[0].distance_m):
+        rows.append([f"{x:g}"] + [f"{v:.3f}" for d in studies for v in (d.rmse_m[i], d.sqrt_crlb_m[i])])
+    return _md_table(head, rows)
+
+
+def _pso_lines(p: PsoStudy) -> list[str]:
+    ref = p.reference_mean_crlb_m2
+    L = [
+        f"{p.label}: the paper's Algorithm 2 (one swarm of {p.particles} particles, {p.iterations} iterations) from {p.seeds.size} seeds, against the "
+        + (f"large-budget optimum {ref:.4f} m^2" + ("" if p.reference_certified else " (not certified)") if np.isfinite(ref) else "no large-budget optimum (not computed in this run)")
+        + ".",
+        "",
+    ]
+    L += _md_table(
+        ["seed", "first best cost (m^2)", "final best cost (m^2)", "/ optimum", "planner after polish (m^2)"],
+        [
+            (int(s), f"{h[0]:.4g}", f"{h[-1]:.4f}", _f(h[-1] / ref, ".4f") if np.isfinite(ref) else "-", f"{f:.4f}")
+            for s, h, f in zip(p.seeds, p.history_cost, p.planner_mean_crlb_m2)
+        ],
+    )
+    return L
 
 
 def report_markdown(r: Reproduction) -> str:
@@ -499,13 +590,24 @@ def report_markdown(r: Reproduction) -> str:
         "",
         "## Claims",
         "",
+        "Each verdict comes from a criterion computed from this run's figures, stated beside it: **yes** / **no**; **conditional** (holds "
+        "only in part, e.g. on the figures' layouts but not on every random one); **ambiguous** (the paper's words admit two readings and "
+        "they disagree); **not checked** (this run lacks what the criterion needs). Rows marked (implied) follow from the paper's text, "
+        "(sanity check) test our own numbers, (coverage) says what the run left out.",
+        "",
     ]
     L += _md_table(
         ["fig.", "paper claim", "what we measured", "holds?"],
-        [(c.figure, c.claim, c.measured, f"**{_holds(c)}** {c.verdict}") for c in r.claims],
+        [(c.figure, c.claim, c.measured, f"**{c.status}** (criterion: {c.criterion})") for c in r.claims],
     )
+    L += ["", "## Where our reading departs from the paper", "", "The setup:", ""]
+    L += _departures(r)
+    L += ["", "How each claim is read:", ""]
+    L += [f"- {c.where}, *{c.claim}* (`{c.key}`): {c.reading}" for c in r.claims]
+    L += ["", "## Checks this run left out", ""]
+    L += [f"- {x}" for x in r.left_out] if r.left_out else ["None."]
     p = r.power
-    d = r.distance
+    d, df = r.distance, r.distance_fixed
     L += [
         "",
         "## Fig. 2: propulsion power",
@@ -519,18 +621,21 @@ def report_markdown(r: Reproduction) -> str:
         "",
         "![Fig. 3](fig03_rmse_distance.png)",
         "",
-        f"UAV 1 at the origin, the sensor at (d, 0), the two auxiliaries at R_max at the angles (a {s.angle_step_deg:g} degree grid) "
-        f"that minimise the CRLB for each d; sigma = {d.range_noise_std_m:g} m, {d.trials} trials, Chan + Gauss-Newton ML estimator.",
-        f"Linear fit R^2 = {d.linear_r2:.4f}, quadratic R^2 = {d.quadratic_r2:.4f}: "
-        + (
-            "the growth is almost linear, as the paper says."
-            if d.almost_linear
-            else "the growth is **not** almost linear: it is flat near UAV 1 (the 100 m altitude dominates the ranges) and "
-            "steepens with distance, a convex curve that a quadratic fits far better."
-        ),
+        f"UAV 1 at the origin, the sensor at (d, 0), the two auxiliaries at R_max; sigma = {d.range_noise_std_m:g} m, {d.trials} trials per point, "
+        "Chan + Gauss-Newton ML estimator. The paper does not say where the auxiliaries are, so two setups: **re-placed** at the angles "
+        f"(a {s.angle_step_deg:g} degree grid) that minimise the CRLB for each d, and **fixed** at the angles best for the nearest d, kept as "
+        "the sensor moves out.",
         "",
     ]
-    L += _md_table(["d (m)", "RMSE (m)", "sqrt(CRLB) (m)"], [(f"{a:g}", f"{b:.3f}", f"{c:.3f}") for a, b, c in zip(d.distance_m, d.rmse_m, d.sqrt_crlb_m)])
+    L += _md_table(
+        ["setup", "linear R^2", "quadratic R^2", "lowest sqrt(CRLB) at", "nearest d's sqrt(CRLB)"],
+        [
+            (x.setup, f"{x.linear_r2:.4f}", f"{x.quadratic_r2:.4f}", f"{x.distance_m[int(np.argmin(x.sqrt_crlb_m))]:g} m ({x.sqrt_crlb_m.min():.3f} m)", f"{x.sqrt_crlb_m[0]:.3f} m")
+            for x in (d, df)
+        ],
+    )
+    L += [""]
+    L += distance_table([d, df])
     sc = r.simple
     L += [
         "",
@@ -543,7 +648,13 @@ def report_markdown(r: Reproduction) -> str:
         f"from UAV 1. PSO best cost {sc.first_cost:.3g} -> {sc.history_cost[-1]:.3g} m^2; worst-case CRLB after polish {sc.crlb_m2:.3f} m^2.",
         "",
     ]
+    L += _pso_lines(r.pso_simple)
+    L += [""]
     for k, (c, num) in enumerate(zip(r.deployments, (6, 7))):
+        dist = c.distances_m()
+        wakes: dict[int, list[str]] = {}
+        for j, w in window_starts(c.sensor_per_slot):
+            wakes.setdefault(j, []).append(f"{w}: {dist[j, w]:.0f} m")
         L += [
             f"## Fig. {num}: deployment {k + 1}",
             "",
@@ -551,9 +662,12 @@ def report_markdown(r: Reproduction) -> str:
             "",
         ]
         L += _md_table(
-            ["sensor", "position (m)", "closest approach (m)", "from straight line (m)", "slots", "data (Mbit)"],
+            ["sensor", "position (m)", "closest approach (m)", "from straight line (m)", "slots", "wake-ups (slot: distance)", "data (Mbit)"],
             [
-                (f"S{j + 1}", f"({c.sensors_m[j, 0]:.0f}, {c.sensors_m[j, 1]:.0f})", f"{c.closest_m[j]:.1f}", f"{c.straight_m[j]:.1f}", int(c.slots_per_sensor[j]), f"{c.data_bits[j] / 1e6:.1f}")
+                (
+                    f"S{j + 1}", f"({c.sensors_m[j, 0]:.0f}, {c.sensors_m[j, 1]:.0f})", f"{c.closest_m[j]:.1f}", f"{c.straight_m[j]:.1f}",
+                    int(c.slots_per_sensor[j]), ", ".join(wakes.get(j, [])) or "-", f"{c.data_bits[j] / 1e6:.1f}",
+                )
                 for j in range(c.sensors_m.shape[0])
             ],
         )
@@ -566,14 +680,15 @@ def report_markdown(r: Reproduction) -> str:
         "![Fig. 9](fig09_data_T.png)",
         "",
         "These runs (and those of Figs. 10-11) plan UAV 1 only (`uavs.count = 1`: sub-problem 1); its path does not depend on "
-        "the auxiliaries. UAV 1 overflies every sensor from T = 100 s on, so the closest approach cannot show \"closer\"; "
-        "the mean distance while serving each sensor does.",
+        "the auxiliaries.",
         "",
     ]
     L += _md_table(
         ["T (s)", "mean distance while serving (m)", "mean closest approach (m)", "min data (Mbit)", "mean data (Mbit)", "energy (kJ)"],
         [(f"{c.duration_s:g}", f"{np.nanmean(c.service_m):.1f}", f"{c.closest_m.mean():.1f}", f"{c.data_bits.min() / 1e6:.1f}", f"{c.data_bits.mean() / 1e6:.1f}", f"{c.energy_j / 1e3:.2f}") for c in r.horizons],
     )
+    binding = [c for c in r.energies if c.energy_active]
+    free = [c for c in r.energies if not c.energy_active]
     L += [
         "",
         "## Figs. 10-11: energy budget E_max",
@@ -583,9 +698,10 @@ def report_markdown(r: Reproduction) -> str:
         "![Fig. 11](fig11_speed_Emax.png)",
         "",
         f"With Zeng et al.'s constants UAV 1 needs at least {r.e_min_j / 1e3:.2f} kJ to fly start to end in "
-        f"{r.energies[0].duration_s:g} s (min_energy_j), and the unconstrained plan "
-        f"uses {max(r.energies, key=lambda c: c.energy_budget_j).energy_j / 1e3:.2f} kJ: **E_max = 700 kJ never binds**. "
-        "The sweep therefore runs E_max from just above the least feasible energy upward, where it binds, plus 700 kJ.",
+        f"{r.energies[0].duration_s:g} s (min_energy_j). In this run E_max binds in {len(binding)} of {len(r.energies)} runs"
+        + (f", up to {max(c.energy_budget_j for c in binding) / 1e3:.1f} kJ" if binding else "")
+        + (f"; from {min(c.energy_budget_j for c in free) / 1e3:.1f} kJ on it does not (UAV 1 uses at most {max(c.energy_j for c in free) / 1e3:.2f} kJ)" if free else "")
+        + ".",
         "",
     ]
     L += _md_table(
@@ -607,15 +723,48 @@ def report_markdown(r: Reproduction) -> str:
         "",
         f"Mean worst-case CRLB {pos.mean_crlb_m2:.3f} m^2 at sigma = {pos.range_noise_std_m:g} m. Auxiliary-UAV 1 distances at the POPs "
         f"{pos.aux_distance_m.min():.2f}-{pos.aux_distance_m.max():.2f} m (R_max {pos.max_range_m:g} m; the planner keeps "
-        f"uavs.tracking_margin_m inside it, so {pos.usable_range_m:g} m is as far as it goes). "
+        f"uavs.tracking_margin_m inside it, so {pos.usable_range_m:g} m is as far as it goes). UAV 1's POPs are "
+        + ", ".join(f"{x:.1f}" for x in np.linalg.norm(pos.pops_m[:, 0] - pos.sensors_m, axis=1))
+        + " m from their sensors. "
         f"Fig. 14 puts the true sensor at its rough position and draws {n.trials} noise realisations per sigma at the plan's POPs; "
         f"RMSE = {n.rmse_per_sigma:.3f} sigma, so 1 m needs sigma <= {n.sigma_for_1m:.2f} m.",
         "",
     ]
+    if r.pso_paper is not None:
+        L += _pso_lines(r.pso_paper) + [""]
     L += _md_table(
         ["sigma (m)", *[f"S{j + 1} RMSE (m)" for j in range(n.rmse_m.shape[1])], "mean (m)"],
         [(f"{s_:g}", *[f"{x:.3f}" for x in n.rmse_m[k]], f"{n.mean_rmse_m[k]:.3f}") for k, s_ in enumerate(n.noise_std_m)],
     )
+    f = r.far
+    if f is not None:
+        j = f.far_index
+        L += [
+            "",
+            f"Far-sensor layout: the paper's, with S{j + 1} moved from ({f.moved_from_m[0]:.0f}, {f.moved_from_m[1]:.0f}) to "
+            f"({f.sensors_m[j, 0]:.0f}, {f.sensors_m[j, 1]:.0f}), {f.path_distance_m[j]:.0f} m from the paper plan's UAV 1 path; sub-problem 2 "
+            "placed every POP again on that path. UAV 1's POPs are "
+            + ", ".join(f"{x:.1f}" for x in f.pop_distance_m)
+            + " m from their sensors.",
+            "",
+        ]
+        L += _md_table(
+            ["sigma (m)", *[f"S{k + 1} RMSE (m)" for k in range(f.rmse_m.shape[1])]],
+            [(f"{s_:g}", *[f"{x:.3f}" for x in f.rmse_m[k]]) for k, s_ in enumerate(f.noise_std_m)],
+        )
+    L += ["", "## BCD (Algorithm 1), traced", ""]
+    if r.bcd:
+        L += [
+            "Max-min data (relaxed schedule) after each iteration, from each of the planner's initial paths, without the planner's stop at a "
+            "step that does not gain:",
+            "",
+        ]
+        L += _md_table(
+            ["deployment, start", "Mbit per iteration", "ended early"],
+            [(f"{t.label}, {k}", ", ".join(f"{x / 1e6:.4f}" for x in h), t.stopped[k] or "-") for t in r.bcd for k, h in t.history_bits.items()],
+        )
+    else:
+        L.append("No BCD trace ran.")
     L += ["", "## Runs", "", "The sweep runs behind Figs. 6-13 (also in runs.csv; plans in plans/<label>/plan.json):", ""]
     L += _md_table(
         ["label", "run id", "status", "min data (Mbit)", "mean CRLB (m^2)", "UAV 1 energy (kJ)", "solve (s)"],

@@ -6,20 +6,21 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from mission.claims import BCD_DROP_REL, LINEAR_R2, fit_r2, judge_bcd
 from mission.models import tdoa_crlb_m2
 from mission.optimise.collection import min_energy_j
 from mission.plan import Plan, SensorPlan, UavPlan
 from mission.scenario import Scenario, default_scenario
 from mission.studies import (
-    LINEAR_R2,
     best_aux_angles,
+    bcd_trace,
     collection_study,
     distance_study,
-    fit_r2,
     power_curve,
     reproduction_runs,
     reproduction_settings,
     simple_case,
+    simple_pso_study,
 )
 
 
@@ -66,6 +67,21 @@ def test_distance_study_fit_and_estimator_efficiency() -> None:
     assert d.sqrt_crlb_m[-1] > d.sqrt_crlb_m[0]
 
 
+def test_distance_study_fixed_setup_keeps_the_nearest_distances_auxiliaries() -> None:
+    sc = default_scenario()
+    kw = dict(trials=50, seed=1, angle_step_deg=15.0)
+    moved = distance_study(sc, [10.0, 60.0, 100.0], setup="re-placed", **kw)
+    fixed = distance_study(sc, [10.0, 60.0, 100.0], setup="fixed", **kw)
+    assert fixed.setup == "fixed" and moved.setup == "re-placed"
+    assert_allclose(fixed.aux_angles_deg, np.broadcast_to(fixed.aux_angles_deg[0], fixed.aux_angles_deg.shape))
+    assert_allclose(fixed.aux_angles_deg[0], moved.aux_angles_deg[0])  # the same at the nearest distance
+    assert fixed.sqrt_crlb_m[0] == pytest.approx(moved.sqrt_crlb_m[0])
+    # re-placing can only help: at every distance its bound is no worse than the kept formation's
+    assert np.all(moved.sqrt_crlb_m <= fixed.sqrt_crlb_m + 1e-9)
+    with pytest.raises(ValueError):
+        distance_study(sc, [10.0], setup="moving", **kw)
+
+
 def _line_plan() -> Plan:
     """UAV 1 along y = 0 at 10 m/s over 100 slots; one sensor at (500, 30) served in slots 41-60."""
     sc = default_scenario().with_values(uavs={"count": 1}, sensors={"positions_m": [[500.0, 30.0]]})
@@ -108,6 +124,7 @@ def test_reproduction_runs() -> None:
         assert [r.scenario.time.slots for r in runs if r.label.startswith("T-")] == [50, 100, 200]
         e = [r.scenario.uavs.energy_budget_j for r in runs if r.label.startswith("E-")]
         assert min(e) > min_energy_j(base) and max(e) == 700e3 and e == sorted(e)
+        assert 500e3 in e  # the paper compares 500 and 700 kJ (Figs. 10-11)
         assert all(r.scenario.uavs.count == 1 for r in runs if r.label[:2] in ("T-", "E-"))
         assert runs[0].scenario == base
         # T = 100 s and E_max = 700 kJ are the same scenario: one id, planned once
@@ -133,11 +150,33 @@ def test_a_claim_that_fails_on_a_further_layout_becomes_conditional() -> None:
     c = collection_study(_line_plan(), "line")  # closest approach == distance from the line: does not approach
     closer = dataclasses.replace(c, closest_m=np.array([5.0]))
     pos = None  # not used by the "approach" check
-    claim = Claim(key="approach", figure="6-7", claim="approaches", measured="m", holds=True, verdict="(criterion)", numbers={})
+    claim = Claim(key="approach", figure="6-7", claim="approaches", kind="claim", reading="r", status="yes", measured="m", criterion="(criterion)", numbers={})
     both = _with_layouts(claim, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=()),  # type: ignore[arg-type]
                                  LayoutStudy(label="b", collection=c, positioning=pos, horizons=())])  # type: ignore[arg-type]
-    assert both.holds is None and "holds on 1 of 2 further random layouts (not b)" in both.measured
+    assert both.status == "conditional" and both.holds is None and "holds on 1 of 2 further random layouts (not b)" in both.measured
     one = _with_layouts(claim, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=())])  # type: ignore[arg-type]
     assert one.holds is True and "holds on 1 of 1" in one.measured
-    no = dataclasses.replace(claim, holds=False)
+    no = dataclasses.replace(claim, status="no")
     assert _with_layouts(no, [LayoutStudy(label="a", collection=closer, positioning=pos, horizons=())]).holds is False  # type: ignore[arg-type]
+    assert "not checked on further random layouts" in _with_layouts(claim, []).measured
+
+
+def test_bcd_trace_on_a_small_scenario_does_not_go_down() -> None:
+    sc = default_scenario().with_values(uavs={"count": 1}, sensors={"positions_m": [[300.0, 150.0], [700.0, -150.0]]}, time={"slots": 40})
+    t = bcd_trace(sc, iterations=3, label="small")
+    assert set(t.history_bits) == {"visit", "straight"} and t.stopped == {"visit": "", "straight": ""}
+    for h in t.history_bits.values():
+        assert h.shape == (4,)  # the initial path and three iterations
+        assert h[-1] > h[0]  # the first steps gain
+    # Algorithm 1's monotonicity, without the planner's stop at a step that loses data
+    assert judge_bcd(t.history_bits).status == "yes", judge_bcd(t.history_bits).measured
+    assert judge_bcd(t.history_bits).numbers["worst_drop_rel"] <= BCD_DROP_REL
+
+
+def test_simple_pso_study_against_its_reference() -> None:
+    p = simple_pso_study(default_scenario(), [1, 2])
+    assert p.history_cost.shape == (2, p.iterations + 1) and p.reference_certified
+    # the reference is the optimum: no swarm and no polish ends below it
+    assert np.all(p.history_cost[:, -1] >= p.reference_mean_crlb_m2 * (1 - 1e-9))
+    assert np.all(p.planner_mean_crlb_m2 >= p.reference_mean_crlb_m2 * (1 - 1e-9))
+    assert np.all(np.diff(p.history_cost, axis=1) <= 0)  # a swarm's best never rises
