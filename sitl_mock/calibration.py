@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mission.export.waypoints import read_waypoints
-from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_WAYPOINT, MissionItem
+from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from sitl_mock.flight import FlightModel, FlightParams, LegModel, _turn_rad
 from sitl_mock.frame import local_frame
 
@@ -195,6 +195,135 @@ def corner_speeds(
         va, ia = _speed_at(ardu, b[0], b[1], ia)
         vm, im = _speed_at(mock, b[0], b[1], im)
         out.append(Corner(seq=seq, turn_deg=turn, ardu_mps=va, mock_mps=vm))
+    return out
+
+
+# --- the fleet flight: our own missions, three copters at once ---------------------------------
+
+#: The fleet's folder (in the SITL data folder) and its UAVs: the arducopter preset's open-loop
+#: waypoint missions (DO_CHANGE_SPEED per leg, NAV_LOITER_TIME holds at the POPs), each with its
+#: own uav<N>.parm, flown by three copters; traces in the plan's frame (x east, y north of area.home).
+FLEET = "fleet-arducopter"
+FLEET_UAVS = (1, 2, 3)
+
+
+def read_parm(path: Path) -> dict[str, float]:
+    """A `NAME VALUE` parameter file (`#` comments) as a dict."""
+    out: dict[str, float] = {}
+    for line in path.read_text().splitlines():
+        fields = line.split("#", 1)[0].split()
+        if len(fields) >= 2:
+            out[fields[0]] = float(fields[1])
+    return out
+
+
+def fleet_params(folder: Path, uav: int) -> dict[str, float]:
+    """The parameters UAV `uav` flew with: stock copter values under its uav<N>.parm."""
+    params = {"ANGLE_MAX": 3000.0, "WPNAV_ACCEL": 250.0, "WPNAV_JERK": 1.0}
+    params.update(read_parm(folder / FLEET / f"uav{uav}.parm"))
+    return params
+
+
+def fleet_home(folder: Path) -> tuple[float, float]:
+    """area.home of the fleet's plan: the origin of its traces."""
+    import json
+
+    home = json.loads((folder / FLEET / "plan.json").read_text())["scenario"]["area"]["home"]
+    return float(home["lat_deg"]), float(home["lon_deg"])
+
+
+def read_fleet_trace(path: Path) -> list[Sample]:
+    with path.open(newline="") as f:
+        return [Sample(t_s=float(r["t_s"]), x_m=float(r["x_m"]), y_m=float(r["y_m"]), speed_mps=float(r["ground_speed_mps"])) for r in csv.DictReader(f)]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetUav:
+    """One fleet UAV's mission and ArduCopter's trace of it, beside the mock's flight of it."""
+
+    uav: int
+    items: tuple[MissionItem, ...]
+    ardu: tuple[Sample, ...]
+    mock: tuple[Sample, ...]
+    home: tuple[float, float]
+
+
+def fly_fleet(folder: Path, make_model: Callable[[dict[str, float]], tuple[LegModel, FlightParams]]) -> list[FleetUav]:
+    home = fleet_home(folder)
+    out: list[FleetUav] = []
+    for n in FLEET_UAVS:
+        items = read_waypoints(folder / FLEET / f"uav{n}.waypoints")
+        leg_model, flight_params = make_model(fleet_params(folder, n))
+        mock = fly(items, leg_model, flight_params, home)
+        out.append(FleetUav(uav=n, items=tuple(items), ardu=tuple(read_fleet_trace(folder / FLEET / f"uav{n}.trace.csv")), mock=tuple(mock), home=home))
+    return out
+
+
+def fleet_rows(fleet: Sequence[FleetUav]) -> list[Row]:
+    """The calibration table's rows of the fleet: flown time and top speed, measured as for FLIGHTS."""
+    return [
+        Row(mission=f"{FLEET} uav{f.uav}", params=f"uav{f.uav}.parm", ardu=measure(f.ardu, f.items, f.home), mock=measure(f.mock, f.items, f.home))
+        for f in fleet
+    ]
+
+
+def _near(samples: Sequence[Sample], x: float, y: float, r_m: float, start: int = 0) -> tuple[int, int]:
+    """First sample from `start` within r_m of (x, y), and the first after it outside again."""
+    i = next(k for k in range(start, len(samples)) if math.hypot(samples[k].x_m - x, samples[k].y_m - y) <= r_m)
+    o = next((k for k in range(i, len(samples)) if math.hypot(samples[k].x_m - x, samples[k].y_m - y) > r_m), len(samples) - 1)
+    return i, o
+
+
+def hold_spans(f: FleetUav) -> list[tuple[float, float, float]]:
+    """Every POP hold (NAV_LOITER_TIME, and the zero-length one after it at the same point):
+    (seconds the mission holds, ArduCopter's and the mock's time within ARRIVE_M of the point).
+    The span includes the last metres in and the first out, the same for both."""
+    frame = local_frame(*f.home)
+    loiters = [i for i in f.items if i.command == MAV_CMD_NAV_LOITER_TIME]
+    out: list[tuple[float, float, float]] = []
+    k = 0
+    ka = km = 0
+    while k < len(loiters):
+        first = loiters[k]
+        hold = float(first.param1)
+        k += 1
+        while k < len(loiters) and (loiters[k].lat_deg, loiters[k].lon_deg) == (first.lat_deg, first.lon_deg):
+            hold += float(loiters[k].param1)
+            k += 1
+        x, y = frame.to_local_m(first.lat_deg, first.lon_deg)
+        ia, ka = _near(f.ardu, x, y, ARRIVE_M, ka)
+        im, km = _near(f.mock, x, y, ARRIVE_M, km)
+        out.append((hold, f.ardu[ka].t_s - f.ardu[ia].t_s, f.mock[km].t_s - f.mock[im].t_s))
+    return out
+
+
+def raise_delays(f: FleetUav, min_raise_mps: float = 1.0) -> list[tuple[int, float, float]]:
+    """Every pass-through waypoint after which the next leg is commanded faster (by more than
+    min_raise_mps than the speed flown through it): (its seq, the time from the closest approach
+    to it until the speed is halfway to the new one, ArduCopter's and the mock's)."""
+    frame = local_frame(*f.home)
+    items = f.items
+    out: list[tuple[int, float, float]] = []
+    ka = km = 0
+    for i, it in enumerate(items):
+        if it.command != MAV_CMD_NAV_WAYPOINT or i < 3:
+            continue
+        speed = next((j for j in items[i + 1 :] if j.command == MAV_CMD_DO_CHANGE_SPEED), None)
+        nav = next((j for j in items[i + 1 :] if j.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND)), None)
+        if speed is None or nav is None or nav.command != MAV_CMD_NAV_WAYPOINT or speed.seq > nav.seq:
+            continue
+        x, y = frame.to_local_m(it.lat_deg, it.lon_deg)
+        got = []
+        for samples, start in ((f.ardu, ka), (f.mock, km)):
+            k = min(range(start, len(samples)), key=lambda m: math.hypot(samples[m].x_m - x, samples[m].y_m - y))
+            v0, target = samples[k].speed_mps, float(speed.param2)
+            if target - v0 <= min_raise_mps:
+                break
+            mid = next((m for m in range(k, len(samples)) if samples[m].speed_mps >= 0.5 * (v0 + target)), len(samples) - 1)
+            got.append((samples[mid].t_s - samples[k].t_s, k))
+        if len(got) == 2:
+            (da, ka), (dm, km) = got
+            out.append((it.seq, da, dm))
     return out
 
 

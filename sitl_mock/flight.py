@@ -319,6 +319,10 @@ class LegModel(Protocol):
     jerk-limited model does); `reset` is called whenever the vehicle starts from rest or the
     path ahead is replaced."""
 
+    #: Seconds a NAV item reached at rest waits before its hold starts (or it completes): the
+    #: autopilot settling on the point (0: at once).
+    stop_settle_s: float
+
     def reset(self) -> None: ...
 
     def advance(self, state: AlongTrack, path: Sequence[LegAhead], dt_s: float) -> AlongTrack: ...
@@ -343,6 +347,7 @@ class AsWrittenLegModel:
     runs (the waypoint), the exporter's own timing model (mission.export.thinning)."""
 
     accel_mps2: float = 2.5
+    stop_settle_s: float = 0.0  # as written: a hold is exactly its seconds
 
     def reset(self) -> None:
         """Stateless."""
@@ -917,8 +922,7 @@ class FlightModel:
         if item.command == MAV_CMD_NAV_TAKEOFF:
             alt = float(item.z)
             if self._alt >= alt - 0.05:
-                self._emit(EV_ARRIVED, seq=index)
-                self._complete_nav(index)
+                self._arrive(index)  # already there: at rest, so it settles like any stop
             else:
                 self._nav = "climb"
                 self._target_alt = alt
@@ -963,6 +967,8 @@ class FlightModel:
             self._emit(EV_LAND_START, seq=index, at=at)
             return
         hold = float(item.param1) if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
+        if self._v <= 0.0:
+            hold += self.leg_model.stop_settle_s
         if hold > 0:
             self._nav = "hold"
             self._v = 0.0

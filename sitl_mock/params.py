@@ -325,6 +325,10 @@ class ParamLegModel:
         self.inner = inner
         self.store = store
 
+    @property
+    def stop_settle_s(self) -> float:
+        return self.inner.stop_settle_s
+
     def reset(self) -> None:
         self.inner.reset()
 

@@ -140,10 +140,29 @@ class CopterLegs:
     # 0.58 m/s RMS over its 18 corners (2 m, fitted on the total time alone: 1.64, up to 3.8 m/s
     # slow), the one miss a 93 degree turn SITL takes at 1.6 m/s and this law at 3.7.
     corner_radius_m: float = 5.0
+    # Fitted on the fleet flights (three copters on the arducopter preset's waypoint missions, 14
+    # speed raises at pass-through waypoints): SITL reaches the middle of a raise 4.4-5.3 s after
+    # the waypoint, this law without a lag 1.1-2.9 s after. ArduCopter plans the next leg's
+    # S-curve while it flies this one, at the speed then in force; the DO_CHANGE_SPEED that runs
+    # at the waypoint reaches the leg only once that S-curve is re-planned. Kept as the speed
+    # through the waypoint held for raise_lag_s into the leg; a slower leg is not delayed (its
+    # braking curve starts before the waypoint). 0 is no lag.
+    raise_lag_s: float = 2.5
+    # Fitted on the same flights' 15 POP holds: SITL stands 1.5-2 s longer than NAV_LOITER_TIME
+    # says (a hold is a NAV_LOITER_TIME and a zero-length one after it), and begins AUTO about
+    # 2 s after MISSION_START at the take-off altitude (a take-off and a waypoint where it already
+    # is). ArduCopter completes a leg that ends at rest only when its S-curve has run out and the
+    # copter has settled, so every NAV item ending at rest starts its hold (or completes) this
+    # long after the copter arrives. The flight model applies it (FlightModel reads it).
+    stop_settle_s: float = 0.85
     piece_s: float = 0.05  # longest answer while the acceleration changes (s)
     _accel: float = field(default=0.0, init=False, repr=False)
     _leg_length_m: float = field(default=0.0, init=False, repr=False)
     _last_remaining_m: float = field(default=-math.inf, init=False, repr=False)
+    # The raise lag's state: time flown on the current leg, the speed it was entered at (inf from rest).
+    _leg_t_s: float = field(default=0.0, init=False, repr=False)
+    _entry_mps: float = field(default=math.inf, init=False, repr=False)
+    _last_v_mps: float = field(default=0.0, init=False, repr=False)
     # (length, commanded speed) -> leg limit and turn -> corner speed: asked every piece, fixed per leg.
     _limits: dict[tuple[float, float], float] = field(default_factory=dict, init=False, repr=False, compare=False)
     _corners: dict[float, float] = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -152,6 +171,9 @@ class CopterLegs:
         self._accel = 0.0
         self._leg_length_m = 0.0
         self._last_remaining_m = -math.inf
+        self._leg_t_s = 0.0
+        self._entry_mps = math.inf
+        self._last_v_mps = 0.0
 
     def _leg_limit(self, leg: LegLike, length_m: float) -> float:
         """A leg's speed: the commanded one, the airframe cap and what its S-curve reaches."""
@@ -175,6 +197,9 @@ class CopterLegs:
         about from its start, so a remaining length that grows is a new leg)."""
         if remaining_m > self._last_remaining_m + 1e-6:
             self._leg_length_m = remaining_m
+            self._leg_t_s = 0.0
+            # From rest (the first leg after a reset) nothing is held.
+            self._entry_mps = self._last_v_mps if self._last_remaining_m > -math.inf and self._last_v_mps > 0.0 else math.inf
         self._last_remaining_m = remaining_m
         return max(self._leg_length_m, remaining_m)
 
@@ -187,6 +212,8 @@ class CopterLegs:
         a, j, cap = self.accel_mps2, self.jerk_mps3, self.speed_cap_mps
         here = path[0]
         allowed = self._leg_limit(here, self._current_length_m(here.length_m))
+        if self._lagging():
+            allowed = min(allowed, max(self._entry_mps, 0.0))
         if here.stop_at_end or len(path) == 1:
             return min(allowed, braking_speed_mps(here.length_m, 0.0, a, j, cap))
         nxt = path[1]
@@ -195,7 +222,23 @@ class CopterLegs:
         # The horizon: only the next destination is known, so the copter could stop at its end.
         return min(allowed, braking_speed_mps(here.length_m + nxt.length_m, 0.0, a, j, cap))
 
+    def _lagging(self) -> bool:
+        return self._leg_t_s < self.raise_lag_s and math.isfinite(self._entry_mps)
+
+    def lag_left_s(self) -> float:
+        """How long the speed through the last waypoint is still held (0: none)."""
+        return self.raise_lag_s - self._leg_t_s if self._lagging() else 0.0
+
     def step(self, v_mps: float, path: Sequence[LegLike], dt_s: float) -> tuple[float, float, float]:
+        """One answer of the tracker (see `_step`), never across the end of a raise lag (the
+        speed allowed changes there)."""
+        lag = self.lag_left_s() if path else 0.0
+        v, a, h = self._step(v_mps, path, min(dt_s, lag) if lag > 0.0 else dt_s)
+        self._leg_t_s += h
+        self._last_v_mps = v
+        return v, a, h
+
+    def _step(self, v_mps: float, path: Sequence[LegLike], dt_s: float) -> tuple[float, float, float]:
         """One answer of the tracker from speed v_mps: (speed at its end, mean acceleration,
         duration <= dt_s); the speed is linear in time over it."""
         a_max, j = self.accel_mps2, self.jerk_mps3
@@ -274,6 +317,9 @@ def fly_leg(
         if a == 0.0 and model._accel == 0.0 and abs(v1 - v) <= _ON_SPEED_MPS and v1 > 0.0 and ds < remaining:
             # Cruise: jump ahead while the speed allowed further on is still this one.
             jump = remaining - ds
+            lag = model.lag_left_s()
+            if lag > 0.0:
+                jump = min(jump, lag * v1)  # the held speed lifts there
             while jump > 4.0 * ds:
                 probe = copy.copy(model)
                 if probe.allowed_mps((_Rest(remaining - ds - jump, leg), *ahead)) >= v1 - _ON_SPEED_MPS:
@@ -283,6 +329,7 @@ def fly_leg(
                 jump = 0.0
             if jump > 0.0:
                 model._last_remaining_m = remaining - ds - jump
+                model._leg_t_s += jump / v1
                 ds += jump
                 h += jump / v1
         if ds < remaining:

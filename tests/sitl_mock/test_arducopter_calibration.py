@@ -22,7 +22,8 @@ SPEED_TOLERANCE = 0.10
 def arducopter(params: dict[str, float]) -> tuple[LegModel, FlightParams]:
     """The model with a parameter set, in ArduCopter's units (centidegrees, cm/s^2)."""
     accel = params["WPNAV_ACCEL"] / 100.0
-    model = ArduCopterLegModel(accel_mps2=accel, speed_cap_mps=top_speed_mps(params["ANGLE_MAX"] / 100.0))
+    jerk = params.get("WPNAV_JERK", 1.0)
+    model = ArduCopterLegModel(accel_mps2=accel, jerk_mps3=jerk, speed_cap_mps=top_speed_mps(params["ANGLE_MAX"] / 100.0))
     return model, FlightParams(accel_mps2=accel)
 
 
@@ -58,6 +59,91 @@ def test_arducopter_table_matches_the_readme(rows) -> None:  # type: ignore[no-u
         t, v = readme[(r.mission, r.params)]
         assert r.ardu.time_s == pytest.approx(t, abs=0.15)
         assert r.ardu.top_speed_mps == pytest.approx(v, abs=0.015)
+
+
+# --- the fleet: our own missions on three copters --------------------------------------------
+
+FLEET_TIME_TOLERANCE = 0.03
+
+
+@pytest.fixture(scope="module")
+def fleet():  # type: ignore[no-untyped-def]
+    from sitl_mock.calibration import fly_fleet
+
+    return fly_fleet(SITL_DIR, arducopter)
+
+
+def test_fleet_flown_time_matches_arducopter(fleet) -> None:  # type: ignore[no-untyped-def]
+    """The preset's waypoint missions, each UAV on its own parameters: within 3% (the law without
+    the settle and the raise lag flew them 6-7.5% fast)."""
+    from sitl_mock.calibration import fleet_rows
+
+    rows = fleet_rows(fleet)
+    assert len(rows) == 3
+    for r in rows:
+        assert r.ardu.time_s > 250.0  # the whole mission was measured, not a stretch of it
+        assert abs(r.time_ratio - 1.0) <= FLEET_TIME_TOLERANCE, format_rows([r])
+        assert abs(r.speed_ratio - 1.0) <= SPEED_TOLERANCE, format_rows([r])
+
+
+def test_fleet_pop_holds_last_as_long_as_on_arducopter(fleet) -> None:  # type: ignore[no-untyped-def]
+    """Time within 2 m of each POP, hold included: ArduCopter stands 1.5-2 s longer than the
+    NAV_LOITER_TIME seconds; the mock within 0.5 s of it on average, 1.5 s at worst."""
+    from sitl_mock.calibration import hold_spans
+
+    spans = [h for f in fleet for h in hold_spans(f)]
+    assert len(spans) == 15
+    diffs = [m - a for _hold, a, m in spans]
+    assert all(a > hold + 3.0 for hold, a, _m in spans)  # ArduCopter: longer than its seconds
+    assert abs(sum(diffs) / len(diffs)) <= 0.5, spans
+    assert max(abs(d) for d in diffs) <= 1.5, spans
+
+
+def test_fleet_speed_raises_take_effect_as_late_as_on_arducopter(fleet) -> None:  # type: ignore[no-untyped-def]
+    """A faster leg after a pass-through waypoint: halfway to its speed 4.4-5.3 s after the
+    waypoint on ArduCopter; the mock within 0.6 s of it on average."""
+    from sitl_mock.calibration import raise_delays
+
+    delays = [d for f in fleet for d in raise_delays(f)]
+    assert len(delays) >= 10
+    diffs = [m - a for _seq, a, m in delays]
+    assert abs(sum(diffs) / len(diffs)) <= 0.6, delays
+
+
+def test_a_raised_speed_waits_for_the_lag_and_a_stop_settles() -> None:
+    """By hand: 200 m at 5 m/s, then 400 m at 9 m/s. The copter passes the waypoint at 5 m/s
+    and holds it for raise_lag_s; a 5 s NAV_LOITER_TIME at the end lasts 5 s + stop_settle_s."""
+    from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
+    from sitl_mock.flight import EV_ARRIVED, EV_ITEM_REACHED, FlightModel
+    from sitl_mock.frame import local_frame
+
+    frame = local_frame(-35.0, 149.0)
+    seq = iter(range(100))
+
+    def at(x: float, cmd: int = MAV_CMD_NAV_WAYPOINT, p1: float = 0.0) -> MissionItem:
+        lat, lon = frame.to_global_deg(x, 0.0)
+        return MissionItem(seq=next(seq), frame=3, command=cmd, param1=p1, x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=100.0)
+
+    def speed(v: float) -> MissionItem:
+        return MissionItem(seq=next(seq), frame=2, command=MAV_CMD_DO_CHANGE_SPEED, param1=1.0, param2=v)
+
+    items = [at(0.0), speed(5.0), at(0.0), at(200.0), speed(9.0), at(600.0, MAV_CMD_NAV_LOITER_TIME, 5.0), at(700.0)]
+    model = ArduCopterLegModel()
+    flight = FlightModel(frame=frame, params=FlightParams(), leg_model=model, start_alt_m=100.0)
+    flight.load_mission(items)
+    flight.start_mission()
+    speeds: list[tuple[float, float]] = []
+    events = []
+    while flight.state.t_s < 150.0 and flight.state.mission_running:
+        events += flight.step(0.1)
+        speeds.append((flight.state.t_s, flight.state.speed_mps))
+    t_wp = next(e.t_s for e in events if e.kind == EV_ARRIVED and e.seq == 3)
+    held = [v for t, v in speeds if t_wp + 0.2 <= t <= t_wp + model.raise_lag_s - 0.1]
+    assert held and all(v == pytest.approx(5.0, abs=0.05) for v in held)
+    assert max(v for t, v in speeds if t_wp + model.raise_lag_s + 6.0 <= t <= t_wp + 30.0) == pytest.approx(9.0, abs=0.05)
+    t_in = next(e.t_s for e in events if e.kind == EV_ARRIVED and e.seq == 5)
+    t_out = next(e.t_s for e in events if e.kind == EV_ITEM_REACHED and e.seq == 5)
+    assert t_out - t_in == pytest.approx(5.0 + model.stop_settle_s, abs=1e-6)
 
 
 # --- the kinematics, by hand ----------------------------------------------------------------

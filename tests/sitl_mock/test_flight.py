@@ -286,6 +286,7 @@ def test_the_leg_model_is_replaceable() -> None:
         """Ignores the mission: 2 m/s everywhere (stands in for the ArduCopter leg model)."""
 
         calls = 0
+        stop_settle_s = 0.0
 
         def reset(self) -> None:
             pass
@@ -305,6 +306,8 @@ def test_lookahead_sees_the_speeds_and_the_stop() -> None:
     seen: list[tuple[LegAhead, ...]] = []
 
     class Spy:
+        stop_settle_s = 0.0
+
         def reset(self) -> None:
             pass
 
