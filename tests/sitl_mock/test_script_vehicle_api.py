@@ -96,7 +96,9 @@ class Flight:
             clock=self.clock,
             speedup=SPEEDUP,
             log_path=self.log_path,
-            leg_model=ArduCopterLegModel(),
+            # No settle at stops: these tests time the bindings and the mission logic by hand;
+            # ArduCopter's settle is the calibration tests' (test_arducopter_calibration.py).
+            leg_model=ArduCopterLegModel(stop_settle_s=0.0),
             scripts_dir=folder,
             boot_params={"SCR_ENABLE": 1.0, **(stored or {})},
         )
