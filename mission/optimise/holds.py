@@ -107,6 +107,10 @@ TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
 #: The mission's ends are ramped to the fastest speed of the paths within this long of them (s).
 END_RAMP_S = 12.0
+#: A ramp at a mission end flies the plan's own last (first) slots, which the optimiser slows
+#: into the landing (out of the launch) at its acceleration limit, as fast as the S-curve needs:
+#: up to this many times their planned speed.
+END_RATE_MAX = 10.0
 
 
 class _Segment:
@@ -115,9 +119,11 @@ class _Segment:
     the rate clip(level / v[w], RATE_MIN, RATE_MAX), so no UAV is faster than `level`."""
 
     def __init__(self, s_a: float, s_b: float, v_slot: np.ndarray, slot_s: float, v_in: float, v_out: float,
-                 accel: float, jerk: float, rate_cap: np.ndarray) -> None:
+                 accel: float, jerk: float, rate_cap: np.ndarray, *, launch: bool = False, landing: bool = False) -> None:
         self.s_a, self.s_b, self.v, self.slot_s, self.cap = s_a, s_b, v_slot, slot_s, rate_cap
         self.v_in, self.v_out, self.accel, self.jerk = v_in, v_out, accel, jerk
+        self.launch, self.landing = launch, landing
+        self._profiles: dict[float, tuple[float, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None] = {}
 
     def rate(self, level: float, s: np.ndarray | float) -> np.ndarray:
         w = np.clip(np.floor(np.asarray(s) / self.slot_s - 1e-12).astype(int), 0, self.v.size - 1)
@@ -148,6 +154,66 @@ class _Segment:
         s = np.interp(phi, g, pts)
         return t, s
 
+    def _end_ramp(self, level: float, s0: float, direction: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ramp at a mission end (s0: the launch, direction +1, or the landing, -1): a
+        jerk-limited S-curve in the fastest UAV's own speed, from rest to the speed the middle
+        flies where the ramp meets it. The optimiser's paths start and end with their own speed
+        changes (at its acceleration limit, with no jerk limit); a ramp in rate (as at a hold)
+        multiplies them into steps the copter cannot follow (the preset's last five slots fell
+        from 8.2 to 0.3 m/s at 2.4 m/s^2 with no jerk phase), so here the ramp flies the plan's
+        own slowing part at the S-curve's speed: ds/dt = shape(t) dv / v(s), v(s) the fastest
+        UAV's planned speed (at most END_RATE_MAX times it).
+
+        dv is where the ramp meets the middle: the middle's speed there, rate(s) v(s), is low
+        near the end (the plan's own slowing) and the level further in, and a longer ramp (a
+        larger dv) reaches further in. The largest dv the middle meets (rate(s) v(s) >= dv where
+        the ramp ends) is taken: down from the level in steps, then bisection."""
+        w = self.v.size
+        if direction > 0:
+            edges = np.arange(math.floor(s0 / self.slot_s), math.ceil(self.s_b / self.slot_s) + 1) * self.slot_s
+            pts = np.clip(edges, s0, self.s_b)
+        else:
+            edges = np.arange(math.ceil(s0 / self.slot_s), math.floor(self.s_a / self.slot_s) - 1, -1) * self.slot_s
+            pts = np.clip(edges, self.s_a, s0)
+        pts = pts[np.concatenate([[True], np.abs(np.diff(pts)) > 1e-12])]
+        mids = 0.5 * (pts[1:] + pts[:-1])
+        v_mid = self.v[np.clip(np.floor(mids / self.slot_s - 1e-12).astype(int), 0, w - 1)]
+        far = self.s_b if direction > 0 else self.s_a
+
+        def ramp(dv: float) -> tuple[np.ndarray, np.ndarray, bool]:
+            """(times, plan times, whether the middle meets dv where it ends)."""
+            dur, jp = ramp_duration_s(dv, self.accel, self.jerk)
+            t = np.linspace(0.0, dur, max(2, int(math.ceil(dur / _DT_S)) + 1))
+            shape = scurve_fraction(t, dur, jp)
+            phi = np.concatenate([[0.0], np.cumsum(0.5 * (shape[1:] + shape[:-1]) * np.diff(t))])
+            g = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(pts)) * np.maximum(v_mid, dv / END_RATE_MAX) / dv)])
+            s = np.interp(phi, g, pts)
+            if phi[-1] > g[-1] + 1e-9:
+                s[-1] = far  # longer than the segment: the profile overlaps
+                return t, s, False
+            s_in = float(s[-1]) + direction * 1e-9  # just inside the middle
+            meet = float(self.rate(level, s_in)) * float(self.v[min(max(int(math.floor(s_in / self.slot_s - 1e-12)), 0), w - 1)])
+            return t, s, meet >= dv * (1.0 - 1e-3)
+
+        t, s, met = ramp(float(level))
+        if met:
+            return t, s
+        bad = float(level)
+        for f in np.linspace(1.0, 0.05, 20)[1:]:
+            t, s, met = ramp(float(f * level))
+            if met:
+                good = float(f * level)
+                for _ in range(12):
+                    mid = 0.5 * (good + bad)
+                    tm, sm, ok = ramp(mid)
+                    if ok:
+                        good, t, s = mid, tm, sm
+                    else:
+                        bad = mid
+                return t, s
+            bad = float(f * level)
+        return t, s
+
     def _middle_s(self, level: float, s_lo: float, s_hi: float) -> float:
         """Time to fly plan time s_lo..s_hi at the level's rates (piecewise constant per slot)."""
         if s_hi <= s_lo:
@@ -160,25 +226,49 @@ class _Segment:
 
     def profile(self, level: float) -> tuple[float, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None:
         """(duration, ramp up, ramp down) at `level`; None when the ramps overlap (too short)."""
-        up = self._ramp(level, self.s_a, self.v_in, +1)
-        down = self._ramp(level, self.s_b, self.v_out, -1)
-        if up[1][-1] > down[1][-1] + 1e-9:
+        if level in self._profiles:
+            return self._profiles[level]
+        up = self._end_ramp(level, self.s_a, +1) if self.launch else self._ramp(level, self.s_a, self.v_in, +1)
+        down = self._end_ramp(level, self.s_b, -1) if self.landing else self._ramp(level, self.s_b, self.v_out, -1)
+        got = None
+        if up[1][-1] <= down[1][-1] + 1e-9:
+            got = float(up[0][-1] + down[0][-1] + self._middle_s(level, up[1][-1], down[1][-1])), up, down
+        self._profiles[level] = got
+        return got
+
+    def fitting(self, level: float) -> float | None:
+        """The level actually flown: `level`, or when its ramps overlap (a segment too short to
+        reach it: the ramps grow with the speed they meet) the highest lower level whose ramps
+        fit, as a copter between two close stops peaks below its cruise; None when none does."""
+        if self.profile(level) is not None:
+            return level
+        lo = level * RATE_MIN * 0.05
+        if self.profile(lo) is None:
             return None
-        return float(up[0][-1] + down[0][-1] + self._middle_s(level, up[1][-1], down[1][-1])), up, down
+        hi = level
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if self.profile(mid) is None:
+                hi = mid
+            else:
+                lo = mid
+        return lo
 
     def duration_s(self, level: float) -> float:
-        got = self.profile(level)
+        fit = self.fitting(level)
+        got = None if fit is None else self.profile(fit)
         return math.inf if got is None else got[0]
 
     def clock(self, level: float, t0: float, t_fine: np.ndarray) -> np.ndarray:
         """Plan time at the new times t_fine (from t0, the end of the hold before)."""
-        got = self.profile(level)
+        fit = self.fitting(level)
+        got = None if fit is None else self.profile(fit)
         assert got is not None
         _, (tu, su), (td, sd) = got
         # Middle: t(s) piecewise linear through the slot edges.
         s_lo, s_hi = su[-1], sd[-1]
         edges = np.unique(np.clip(np.arange(math.floor(s_lo / self.slot_s), math.ceil(s_hi / self.slot_s) + 1) * self.slot_s, s_lo, s_hi))
-        tm = np.concatenate([[0.0], np.cumsum(np.diff(edges) / self.rate(level, 0.5 * (edges[1:] + edges[:-1])))]) if edges.size > 1 else np.zeros(1)
+        tm = np.concatenate([[0.0], np.cumsum(np.diff(edges) / self.rate(fit, 0.5 * (edges[1:] + edges[:-1])))]) if edges.size > 1 else np.zeros(1)
         t_all = np.concatenate([t0 + tu, t0 + tu[-1] + tm[1:], t0 + tu[-1] + tm[-1] + (td[-1] - td[::-1])[1:]])
         s_all = np.concatenate([su, edges[1:] if edges.size > 1 else [], sd[::-1][1:]])
         return np.interp(t_fine, t_all, s_all)
@@ -261,7 +351,8 @@ def warp_for_holds(
         ends = min(w, max(1, math.ceil(END_RAMP_S / slot_s)))
         v_launch, v_land = float(speed[:, :ends].max()), float(speed[:, -ends:].max())
         segs = [
-            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap)
+            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap,
+                     launch=i == 0, landing=i == k)
             for i in range(k + 1)
         ]
         lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps

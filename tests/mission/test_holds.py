@@ -189,3 +189,31 @@ def test_two_close_pops_across_a_turn_keep_the_time_they_need() -> None:
     gap = int(warp.pop_slots[4] - warp.pop_slots[3])
     assert gap - 2 > 18
     assert np.allclose(new[:, -1], pos[:, -1]) and np.all(np.diff(warp.plan_clock_s) >= -1e-12)
+
+
+def slowing_paths(cruise_mps: float = 8.0, decel_mps2: float = 2.0) -> np.ndarray:
+    """One UAV as the optimiser leaves it: from rest and to rest at decel_mps2 with no jerk
+    limit (the speed changes at once at the ramps' ends), cruise_mps between, 200 slots."""
+    w = 200
+    t = np.arange(w) + 0.5
+    ramp = cruise_mps / decel_mps2
+    v = np.minimum(cruise_mps, decel_mps2 * np.minimum(t, w - t))
+    v[(t > ramp) & (t < w - ramp)] = cruise_mps
+    x = np.concatenate([[0.0], np.cumsum(v)])
+    return np.stack([np.column_stack([x, np.zeros(w + 1)])])
+
+
+def test_the_optimisers_own_stop_at_the_landing_becomes_a_jerk_limited_one() -> None:
+    """The plan's last 4 s slow from 8 m/s at 2 m/s^2 starting at once (an infinite jerk). The
+    warp's end ramp flies that part at its own S-curve: the acceleration moves between slots by
+    no more than the ramps' jerk allows (0.9 m/s^3 over a 1 s slot, plus the slot averaging),
+    where a ramp in rate kept the plan's jump (2 m/s^2 within one slot)."""
+    pos = slowing_paths()
+    w = pos.shape[1] - 1
+    warp = warp_for_holds(pos, np.ones(w, int), np.array([100]), slot_s=1.0, hold_s=2.0, max_speed_mps=10.0, accel_mps2=2.5, jerk_mps3=1.0)
+    speed = np.linalg.norm(np.diff(warp.positions_m[0], axis=0), axis=-1)
+    accel = np.diff(speed)
+    for part in (accel[:20], accel[-20:]):  # the launch and the landing
+        assert np.abs(np.diff(part)).max() <= RAMP_SHARE * 1.0 * 1.25
+        assert np.abs(part).max() <= RAMP_SHARE * 2.5 + 1e-6
+    assert speed[-1] < 0.2 and speed[0] < 0.2
