@@ -16,7 +16,7 @@
 -- still until the planned departure: every UAV leaves its POP at the POP's time, and nothing
 -- carries over from one POP to the next. At the end (the landing point reached after its planned
 -- time) the script moves the mission on to NAV_LAND (mission:set_current_cmd), which ends the
--- NAV_SCRIPT_TIME. mission.export.predicted.target_track is the same law in Python.
+-- NAV_SCRIPT_TIME. mission.export.target.target_track is the same law in Python.
 --
 -- Mission time 0 is the moment the vehicle is first seen in AUTO with the mission running (the
 -- ground station's MISSION_START after a GUIDED take-off); it runs on through any pause.
@@ -118,9 +118,11 @@ local function add_tangents(out)
   -- vehicle is at rest there), else the slope of the chord through its neighbours. With them
   -- the path is a C1 cubic in time through every point at its time: no velocity steps for the
   -- position controller to lag behind, and an acceleration to feed it forward.
+  -- Apart: more than 5 cm (a repeated point comes back within millimetres of 1e-7 degrees;
+  -- a slow creep of the plan, tenths of a metre a slot, is motion and keeps its chord).
   local function apart(a, b)
     local dn, de = b.n - a.n, b.e - a.e
-    return dn * dn + de * de > 0.25
+    return dn * dn + de * de > 0.0025
   end
   for k, p in ipairs(out) do
     p.vn, p.ve = 0.0, 0.0

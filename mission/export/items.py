@@ -48,6 +48,7 @@ import numpy as np
 
 from mission.ardupilot import TIMING_MARK_ID, TRACK_COMMAND
 from mission.errors import ExportError
+from mission.export.target import off_tangent_knots, timed_points
 from mission.export.thinning import ThinnedPath, Tolerances, thin_path
 from mission.geo import LocalFrame, deg_to_e7_array
 from mission.items import (
@@ -68,6 +69,9 @@ from mission.plan import Plan, WakeWindow
 
 WAKEUP_COMMANDS = ("script", "relay")
 MAX_RELAYS = 16  # ArduPilot RELAY1..RELAY16
+#: Rounds of keeping more points for the time-keeper's tangents: each halves the legs beside the
+#: knots still off, so a leg of 2^k slots is split down in k rounds.
+_TANGENT_ROUNDS = 10
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,9 +152,20 @@ def build_missions(
                     due[w.last_slot].append((_wakeup_item(w, wakeup_command, on=False), None))
         forced = set(pops) | set(due)
         points = uav.positions_m
-        path = thin_path(points, wire_positions_m(frame, points), times, forced, speed_cap_mps=cap, tolerances=tolerances, thin=thin)
-        out.append(_assemble(plan, frame, uav.id, uav.role, uav.altitude_m, path, due, times,
-                             timing_marks=marks, track_slack_s=profile.track_slack_s))
+        wire = wire_positions_m(frame, points)
+        for _ in range(_TANGENT_ROUNDS):
+            path = thin_path(points, wire, times, forced, speed_cap_mps=cap, tolerances=tolerances, thin=thin)
+            mission = _assemble(plan, frame, uav.id, uav.role, uav.altitude_m, path, due, times,
+                                timing_marks=marks, track_slack_s=profile.track_slack_s)
+            if not marks or not thin or math.isinf(tolerances.tangent_mps):
+                break
+            # The time-keeper flies a cubic through the kept points with chord tangents: where a
+            # tangent is far off the plan's velocity, keep more of the plan's points there.
+            more = off_tangent_knots(timed_points(mission.items, frame), wire, plan.slot_s, tolerances.tangent_mps) - forced
+            if not more:
+                break
+            forced |= more
+        out.append(mission)
     return tuple(out)
 
 

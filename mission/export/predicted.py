@@ -3,10 +3,8 @@ separation the flight checks judge, so a plan whose missions would lose a limit 
 export rather than in the air.
 
 A mission with timing marks (a vehicle that keeps time onboard) is flown along the time-keeper's
-target: `target_track` is `mission/ardupilot/wsn_timekeeper.lua`'s law in Python, a C1 cubic in
-time through every timed point at its planned time, at rest at holds and at both ends (a point
-repeated is a stop), elsewhere the slope of the chord through its two neighbours (the timed
-points are the thinning's: within a metre of the plan at every slot, the target too). Any other
+target (`mission.export.target`: `mission/ardupilot/wsn_timekeeper.lua`'s law in Python; the
+timed points are the thinning's, within a metre of the plan at every slot, the target too). Any other
 mission is flown leg by leg at the planned times (the thinning's own model), straight and at one
 speed per leg.
 """
@@ -18,77 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.ardupilot import is_timing_mark
 from mission.export.items import UavMission
+from mission.export.target import TimedPoint, target_track, timed_points
 from mission.geo import LocalFrame
-from mission.items import MAV_CMD_NAV_SCRIPT_TIME, MissionItem
 from mission.plan import Plan
-
-#: A point within this of its neighbour (m) is the same point: a stop.
-_SAME_POINT_M = 0.5
-#: Commands below this id are navigation commands (MAV_CMD_NAV_LAST).
-_NAV_LAST = 95
-
-
-@dataclass(frozen=True, kw_only=True)
-class TimedPoint:
-    """One timed point of a tracked mission: local position (m), planned arrival and departure (s)."""
-
-    xy_m: np.ndarray
-    arrive_s: float
-    depart_s: float
-
-
-def timed_points(items: Sequence[MissionItem], frame: LocalFrame) -> list[TimedPoint]:
-    """The timed navigation items after the first NAV_SCRIPT_TIME, as the time-keeper reads them."""
-    out: list[TimedPoint] = []
-    mark: MissionItem | None = None
-    after = False
-    for it in items:
-        if it.command == MAV_CMD_NAV_SCRIPT_TIME:
-            after = True
-        elif after and is_timing_mark(it):
-            mark = it
-        elif after and it.command < _NAV_LAST:
-            if mark is not None:
-                xy = np.asarray(frame.to_local(np.array([it.x, it.y], float) / 1e7), float).reshape(2)
-                out.append(TimedPoint(xy_m=xy, arrive_s=float(mark.param2), depart_s=max(float(mark.param2), float(mark.param3))))
-            mark = None
-    return out
-
-
-def _tangents(points: Sequence[TimedPoint]) -> np.ndarray:
-    v = np.zeros((len(points), 2))
-    for k in range(1, len(points) - 1):
-        a, p, b = points[k - 1], points[k], points[k + 1]
-        held = p.depart_s > p.arrive_s + 0.05
-        apart = np.linalg.norm(p.xy_m - a.xy_m) > _SAME_POINT_M and np.linalg.norm(b.xy_m - p.xy_m) > _SAME_POINT_M
-        dt = b.arrive_s - a.depart_s
-        if not held and apart and dt > 0.05:
-            v[k] = (b.xy_m - a.xy_m) / dt
-    return v
-
-
-def target_track(points: Sequence[TimedPoint], t_s: np.ndarray) -> np.ndarray:
-    """The time-keeper's target positions (..., 2) at mission times t_s (held at either end)."""
-    t = np.asarray(t_s, float)
-    out = np.empty(t.shape + (2,))
-    if not points:
-        out[...] = np.nan
-        return out
-    v = _tangents(points)
-    out[...] = points[0].xy_m
-    flat_t, flat = t.reshape(-1), out.reshape(-1, 2)
-    for k in range(1, len(points)):
-        a, b = points[k - 1], points[k]
-        T = max(0.05, b.arrive_s - a.depart_s)
-        on = (flat_t >= a.depart_s) & (flat_t < b.arrive_s)
-        u = np.clip((flat_t[on] - a.depart_s) / T, 0.0, 1.0)[:, None]
-        u2, u3 = u * u, u * u * u
-        flat[on] = (2 * u3 - 3 * u2 + 1) * a.xy_m + (u3 - 2 * u2 + u) * T * v[k - 1] + (-2 * u3 + 3 * u2) * b.xy_m + (u3 - u2) * T * v[k]
-        flat[(flat_t >= b.arrive_s)] = b.xy_m
-    return out
-
 
 def flown_track(mission: UavMission, frame: LocalFrame, t_s: np.ndarray, *, slot_s: float) -> np.ndarray:
     """Where the mission flies its UAV at mission times t_s (..., 2): the time-keeper's target

@@ -67,9 +67,13 @@ class Tolerances:
     time_s: float = 0.25  # |predicted - planned| time at every planned point
     # distance of every planned point from the flown position at its planned time (m); inf: none
     sync_m: float = 1.0
+    # a tracked mission only (the time-keeper's): its target's velocity at every kept point, the
+    # chord through the point's neighbours, off the plan's own velocity there by at most this
+    # (m/s; mission.export.target.off_tangent_knots); inf: none
+    tangent_mps: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (self.position_m >= 0 and self.time_s >= 0 and self.sync_m >= 0):
+        if not (self.position_m >= 0 and self.time_s >= 0 and self.sync_m >= 0 and self.tangent_mps > 0):
             raise ValueError("tolerances must be >= 0")
 
 
