@@ -6,7 +6,7 @@ skipped, as ArduPilot's loader does), each in its own sandbox (the base function
 script as ArduPilot's scheduler does, on the vehicle's simulated clock: the chunk first, at once,
 then whatever function it returns after the delay (ms) it returns with it, and so on. Returning
 nothing ends a script quietly. An error, a result that is not (function, delay), or more than
-`VM_STEPS` Lua instructions in one run stops the script with ArduPilot's STATUSTEXT (severity 2):
+`VM_STEPS` x `VM_STEPS_SHARE` Lua instructions in one run stops the script with ArduPilot's STATUSTEXT (severity 2):
 `Lua: ./scripts/NAME.lua:LINE: MESSAGE`, `Lua: Error: ...` for a script that does not compile,
 `Lua: ./scripts/NAME.lua exceeded time limit`; the last error is said again at severity 7 every
 10 s, 10 times, as ArduPilot repeats it.
@@ -93,6 +93,11 @@ from mission.items import MissionItem
 
 #: ArduPilot's SCR_VM_I_COUNT default: Lua instructions one run of a script may take.
 VM_STEPS = 10_000
+#: The share of it the mock gives a run. The same script counts fewer instructions here than on
+#: ArduCopter: SITL stopped the time-keeper for overtime on a run this host counted at about
+#: 9,000 (its tangents over 110 timed points at once), so a script near the limit must fail here
+#: first.
+VM_STEPS_SHARE = 0.75
 #: AP_Scripting's queue of mission commands for the scripts.
 MISSION_QUEUE = 5
 #: The folder ArduPilot SITL loads scripts from, as its messages name them.
@@ -714,7 +719,7 @@ class ScriptHost:
                 "position_ned": self._position_ned,
             }
         )
-        self._host = self.lua.execute(BINDINGS_LUA)(io, self._state, int(vm_steps))
+        self._host = self.lua.execute(BINDINGS_LUA)(io, self._state, int(vm_steps * VM_STEPS_SHARE))
 
     # --- loading --------------------------------------------------------------------------
 

@@ -62,7 +62,13 @@ local REPORT_MS = 1000
 local LOG_MS = 500
 local WARN_REPEAT_MS = 10000
 
-local legs = {}        -- the timed nav items after the NAV_SCRIPT_TIME, in mission order
+-- The timed nav items after the NAV_SCRIPT_TIME, in mission order, as flat arrays (a table per
+-- point took four times the heap: with both scripts, a few hundred points passed SCR_HEAP_SIZE):
+-- idx, cmd, n, e (m from the EKF origin), arr, dep (s), vn, ve (m/s); count.
+local function new_points()
+  return {count = 0, idx = {}, cmd = {}, n = {}, e = {}, arr = {}, dep = {}, vn = {}, ve = {}}
+end
+local legs = new_points()
 local READ_CHUNK = 25  -- mission items read per run
 local REREAD_MS = 3000
 local reading = nil    -- the read under way: {next, count, i, cmd, p2, p3, x, y}
@@ -113,29 +119,27 @@ local function declare_params()
   return true
 end
 
-local function add_tangents(out)
-  -- The velocity the target has at each timed point: zero at a hold and at both ends (the
-  -- vehicle is at rest there), else the slope of the chord through its neighbours. With them
-  -- the path is a C1 cubic in time through every point at its time: no velocity steps for the
-  -- position controller to lag behind, and an acceleration to feed it forward.
-  -- Apart: more than 5 cm (a repeated point comes back within millimetres of 1e-7 degrees;
-  -- a slow creep of the plan, tenths of a metre a slot, is motion and keeps its chord).
+local function set_tangent(L, k)
+  -- The velocity the target has at timed point k (its neighbours read): zero at a hold and at
+  -- both ends (the vehicle is at rest there), else the slope of the chord through its
+  -- neighbours. With them the path is a C1 cubic in time through every point at its time: no
+  -- velocity steps for the position controller to lag behind, and an acceleration to feed it
+  -- forward. Set point by point as the build goes (one pass over a few hundred points at the
+  -- end passed the instruction budget of a run).
   local function apart(a, b)
-    local dn, de = b.n - a.n, b.e - a.e
+    -- more than 5 cm (a repeated point comes back within millimetres of 1e-7 degrees; a slow
+    -- creep of the plan, tenths of a metre a slot, is motion and keeps its chord)
+    local dn, de = L.n[b] - L.n[a], L.e[b] - L.e[a]
     return dn * dn + de * de > 0.0025
   end
-  for k, p in ipairs(out) do
-    p.vn, p.ve = 0.0, 0.0
-    local a, b = out[k - 1], out[k + 1]
-    -- (A point repeated, such as the last waypoint and the landing over it, is a stop too.)
-    if a ~= nil and b ~= nil and p.dep <= p.arr + 0.05 and apart(a, p) and apart(p, b) then
-      local dt = b.arr - a.dep
-      if dt > 0.05 then
-        p.vn, p.ve = (b.n - a.n) / dt, (b.e - a.e) / dt
-      end
+  L.vn[k], L.ve[k] = 0.0, 0.0
+  -- (A point repeated, such as the last waypoint and the landing over it, is a stop too.)
+  if k > 1 and k < L.count and L.dep[k] <= L.arr[k] + 0.05 and apart(k - 1, k) and apart(k, k + 1) then
+    local dt = L.arr[k + 1] - L.dep[k - 1]
+    if dt > 0.05 then
+      L.vn[k], L.ve[k] = (L.n[k + 1] - L.n[k - 1]) / dt, (L.e[k + 1] - L.e[k - 1]) / dt
     end
   end
-  return out
 end
 
 local function read_some(ms)
@@ -148,7 +152,7 @@ local function read_some(ms)
   local n = mission:num_commands()
   if reading == nil then
     if snapshot ~= nil and snapshot.count == n and ms - snapshot.done_ms < REREAD_MS then return end
-    reading = {next = 1, count = n, i = {}, cmd = {}, p2 = {}, p3 = {}, x = {}, y = {}}
+    reading = {next = 1, count = n, i = {}, cmd = {}, p2 = {}, p3 = {}, x = {}, y = {}, sum = 0.0, wsum = 0.0}
   elseif reading.count ~= n then
     reading = nil
     return
@@ -162,13 +166,22 @@ local function read_some(ms)
       if cmd == CMD_SCRIPT_TIME or cmd < NAV_LAST or (cmd == CMD_SCRIPT_MESSAGE and math.floor(item:param1() + 0.5) == MARK_ID) then
         local k = #r.i + 1
         r.i[k], r.cmd[k], r.p2[k], r.p3[k], r.x[k], r.y[k] = i, cmd, item:param2(), item:param3(), item:x(), item:y()
+        local v = cmd + r.p2[k] * 3.0 + r.p3[k] * 7.0 + r.x[k] * 1e-5 + r.y[k] * 3e-5
+        r.sum, r.wsum = r.sum + v, r.wsum + v * k
       end
     end
   end
   r.next = last + 1
   if r.next > n - 1 then
-    r.done_ms = ms
-    snapshot, reading = r, nil
+    local s = snapshot
+    if s ~= nil and s.count == r.count and #s.i == #r.i and s.sum == r.sum and s.wsum == r.wsum then
+      -- The same mission again: keep the snapshot (and the timed points built from it), so
+      -- an idle vehicle does not rebuild them every REREAD_MS and the heap stays small.
+      s.done_ms, reading = ms, nil
+    else
+      r.done_ms = ms
+      snapshot, reading = r, nil
+    end
   end
 end
 
@@ -183,7 +196,7 @@ local function build_some(origin)
   if b == nil or b.from ~= snapshot then
     local lat0 = origin:lat()
     local scale_n = 0.011131884502145034          -- m per 1e-7 degree of latitude
-    b = {from = snapshot, k = 1, out = {}, after = false, lat0 = lat0, lng0 = origin:lng(),
+    b = {from = snapshot, k = 1, out = new_points(), after = false, lat0 = lat0, lng0 = origin:lng(),
          scale_n = scale_n, scale_e = scale_n * math.cos(math.rad(lat0 * 1e-7))}
     building = b
   end
@@ -197,14 +210,20 @@ local function build_some(origin)
       b.arr, b.dep = r.p2[k], math.max(r.p2[k], r.p3[k])
     elseif b.after and cmd < NAV_LAST then
       if b.arr ~= nil then
-        b.out[#b.out + 1] = {idx = r.i[k], cmd = cmd, n = (r.x[k] - b.lat0) * b.scale_n, e = (r.y[k] - b.lng0) * b.scale_e, arr = b.arr, dep = b.dep}
+        local L = b.out
+        local j = L.count + 1
+        L.count = j
+        L.idx[j], L.cmd[j], L.arr[j], L.dep[j] = r.i[k], cmd, b.arr, b.dep
+        L.n[j], L.e[j] = (r.x[k] - b.lat0) * b.scale_n, (r.y[k] - b.lng0) * b.scale_e
+        if j > 1 then set_tangent(L, j - 1) end
       end
       b.arr, b.dep = nil, nil
     end
   end
   b.k = last + 1
   if b.k <= #r.i then return false end
-  prepared, building = {from = r, legs = add_tangents(b.out)}, nil
+  if b.out.count > 0 then set_tangent(b.out, b.out.count) end
+  prepared, building = {from = r, legs = b.out}, nil
   return true
 end
 
@@ -220,25 +239,25 @@ end
 local function target_at(t)
   -- The planned position (n, e m), velocity (m/s) and acceleration (m/s^2) at mission time t,
   -- and the index of the leg's end.
-  local first = legs[1]
-  if t < first.dep then return first.n, first.e, 0.0, 0.0, 0.0, 0.0, 1 end
-  for k = cursor, #legs do
-    local a, b = legs[k - 1], legs[k]
-    if t < b.arr then
+  local L = legs
+  if t < L.dep[1] then return L.n[1], L.e[1], 0.0, 0.0, 0.0, 0.0, 1 end
+  for k = cursor, L.count do
+    local a = k - 1
+    if t < L.arr[k] then
       cursor = k
-      local T = math.max(0.05, b.arr - a.dep)
-      local u = math.max(0.0, math.min(1.0, (t - a.dep) / T))
-      local n, vn, an = cubic(a.n, a.vn, b.n, b.vn, T, u)
-      local e, ve, ae = cubic(a.e, a.ve, b.e, b.ve, T, u)
+      local T = math.max(0.05, L.arr[k] - L.dep[a])
+      local u = math.max(0.0, math.min(1.0, (t - L.dep[a]) / T))
+      local n, vn, an = cubic(L.n[a], L.vn[a], L.n[k], L.vn[k], T, u)
+      local e, ve, ae = cubic(L.e[a], L.ve[a], L.e[k], L.ve[k], T, u)
       return n, e, vn, ve, an, ae, k
     end
-    if t < b.dep then
+    if t < L.dep[k] then
       cursor = k
-      return b.n, b.e, 0.0, 0.0, 0.0, 0.0, k
+      return L.n[k], L.e[k], 0.0, 0.0, 0.0, 0.0, k
     end
   end
-  local last = legs[#legs]
-  return last.n, last.e, 0.0, 0.0, 0.0, 0.0, #legs
+  local last = L.count
+  return L.n[last], L.e[last], 0.0, 0.0, 0.0, 0.0, last
 end
 
 local function report(t, ms, lag, k)
@@ -247,7 +266,7 @@ local function report(t, ms, lag, k)
     last_report_ms = ms
   end
   if last_log_ms == nil or ms - last_log_ms >= LOG_MS then
-    logger:write('WTK', 'T,Lag,Idx', 'ffH', t, lag, legs[k].idx)
+    logger:write('WTK', 'T,Lag,Idx', 'ffH', t, lag, legs.idx[k])
     last_log_ms = ms
   end
   if lag > get('WARN_M') and (last_warn_ms == nil or ms - last_warn_ms >= WARN_REPEAT_MS) then
@@ -278,12 +297,12 @@ local function track(id, ms)
       landing = false
       start_delay_s = (ms - t0_ms) / 1000.0
     end
-    if #legs < 2 then
+    if legs.count < 2 then
       gcs:send_text(SEV_WARNING, 'WTK: no timed path after NAV_SCRIPT_TIME')
       vehicle:nav_script_time_done(id)
       return
     end
-    gcs:send_text(SEV_INFO, string.format('WTK: tracking %d timed points from %.1f s', #legs, (ms - t0_ms) / 1000.0))
+    gcs:send_text(SEV_INFO, string.format('WTK: tracking %d timed points from %.1f s', legs.count, (ms - t0_ms) / 1000.0))
   end
   if get('ENABLE') < 0.5 then
     vehicle:nav_script_time_done(id)
@@ -312,15 +331,15 @@ local function track(id, ms)
   local dn, de = n - here:x(), e - here:y()
   local lag = math.sqrt(dn * dn + de * de)
   report(t, ms, lag, k)
-  local last = legs[#legs]
-  if not landing and k == #legs and t_plan >= last.arr and lag <= get('ARRIVE_M') then
+  local last = legs.count
+  if not landing and k == last and t_plan >= legs.arr[last] and lag <= get('ARRIVE_M') then
     landing = true
     -- The landing point (or the last point) on time: the mission takes over from here.
-    local to = last.cmd == CMD_LAND and last.idx or last.idx + 1
+    local to = legs.cmd[last] == CMD_LAND and legs.idx[last] or legs.idx[last] + 1
     if not mission:set_current_cmd(to) then
       vehicle:nav_script_time_done(id)
     end
-    gcs:send_text(SEV_INFO, string.format('WTK: path done at %.1f s (plan %.1f s)', t, last.arr))
+    gcs:send_text(SEV_INFO, string.format('WTK: path done at %.1f s (plan %.1f s)', t, legs.arr[last]))
   end
 end
 

@@ -628,3 +628,24 @@ def test_a_vehicle_that_starts_off_its_first_point_catches_up_with_the_target(tm
     assert f.lags and f.lags[0][1] > 25.0 and f.lags[-1][1] < 2.0
     assert any("behind the plan" in t for t in f.texts), f.texts
     assert f.log.speed_mps.max() <= top_speed_mps(30.0) + 1e-6  # chasing at the airframe's limit, not beyond
+
+
+def test_the_time_keeper_reads_a_full_exported_mission_within_the_instruction_budget(tmp_path: Path) -> None:
+    """UAV 1's tracked mission of the arducopter preset's plan (tests/data: a few hundred items,
+    over a hundred timed points) is read and built within every run's budget, and tracked whole.
+    Its tangents in one run at the end of the build passed ArduCopter's budget (SITL refused to
+    arm: 'wsn_timekeeper.lua exceeded time limit')."""
+    from mission.export.items import build_missions
+    from mission.plan import Plan
+
+    plan = Plan.load(Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl" / "fleet-arducopter" / "plan.json")
+    mission = build_missions(plan, timekeeping=True)[0]
+    points = timed_points(mission.items, LocalFrame.at(plan.scenario.area.home))
+    assert len(mission.items) > 300 and len(points) > 100
+    f = Flight(tmp_path, list(mission.items), {"wsn_timekeeper.lua": script_text(TIMEKEEPER_NAME)})
+    f.start()
+    f.run(20.0)
+    f.finish()
+    texts = f.v.texts()
+    assert not [t for t in texts if t.startswith(("Lua", "WTK error"))], texts
+    assert f"WTK: tracking {len(points)} timed points from 0.0 s" in texts, texts
