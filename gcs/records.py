@@ -284,7 +284,8 @@ def record_from_flight_log(log: FlightLog, *, uav_id: int, path: str = "", start
         raise PlanFileError(f"{path or f'uav {uav_id}'}: the flight log has no mission start")
     own_start = float(log.mission_start_s)
     start = own_start if start_s is None else float(start_s)
-    kinds = {mf.EV_MISSION_START: EV_MISSION_START, mf.EV_ARRIVED: EV_ARRIVED, mf.EV_ITEM_REACHED: EV_REACHED, mf.EV_LAND_START: EV_LAND_START, mf.EV_LANDED: EV_LANDED}
+    kinds = {mf.EV_MISSION_START: EV_MISSION_START, mf.EV_ITEM_STARTED: EV_ITEM_STARTED, mf.EV_ARRIVED: EV_ARRIVED, mf.EV_ITEM_REACHED: EV_REACHED,
+             mf.EV_LAND_START: EV_LAND_START, mf.EV_LANDED: EV_LANDED}
     switches = {mock_commands.EV_ARMED: EV_ARMED, mock_commands.EV_DISARMED: EV_DISARMED}
     events: list[RecordEvent] = []
     # The wake-up script's own record of each window it opened (its WSNW log line) is what the
@@ -298,7 +299,7 @@ def record_from_flight_log(log: FlightLog, *, uav_id: int, path: str = "", start
     for e in log.events:
         t = e.t_s - start
         if e.kind in kinds:
-            if e.kind in (mf.EV_ARRIVED, mf.EV_ITEM_REACHED, mf.EV_LAND_START) and e.t_s < own_start:
+            if e.kind in (mf.EV_ITEM_STARTED, mf.EV_ARRIVED, mf.EV_ITEM_REACHED, mf.EV_LAND_START) and e.t_s < own_start:
                 continue  # a take-off's, not the mission's
             events.append(RecordEvent(t_s=t, kind=kinds[e.kind], seq=e.seq))
         elif e.kind == mf.EV_SCRIPT_MESSAGE and e.params and e.t_s >= own_start and not script_wakes:

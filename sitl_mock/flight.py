@@ -119,6 +119,7 @@ _STOCK_ACCEL_MPS2 = 2.5
 EV_TAKEOFF_DONE = "takeoff_done"  # GUIDED take-off reached its altitude
 EV_MISSION_START = "mission_start"
 EV_ARRIVED = "arrived"  # horizontal arrival at a NAV item's point (exact time)
+EV_ITEM_STARTED = "item_started"  # a NAV item became the current one (ArduPilot logs its CMD then)
 EV_ITEM_REACHED = "item_reached"  # the NAV item completed (MISSION_ITEM_REACHED)
 EV_SPEED = "speed_change"  # DO_CHANGE_SPEED executed: params (speed type, speed)
 EV_SCRIPT_MESSAGE = "script_message"  # DO_SEND_SCRIPT_MESSAGE: params (id, p1, p2, p3)
@@ -916,6 +917,7 @@ class FlightModel:
     def _start_nav(self, index: int) -> None:
         item = self._items[index]
         self._current = self._nav_index = index
+        self._emit(EV_ITEM_STARTED, seq=index)
         if item.command == MAV_CMD_NAV_SCRIPT_TIME:
             self._start_script(item)
             return

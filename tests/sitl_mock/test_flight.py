@@ -423,3 +423,18 @@ def test_an_unbounded_acceleration_is_accepted_and_nan_is_not() -> None:
         FlightParams(accel_mps2=math.nan)
     with pytest.raises(ValueError, match="tick_s"):
         FlightParams(tick_s=math.inf)
+
+
+def test_every_nav_item_is_logged_as_it_starts() -> None:
+    """As ArduPilot logs a command's CMD when it begins: the take-off at the mission start, each
+    waypoint as the one before it is passed, and the landing when the last waypoint is reached
+    (the flight checks time the landing's start from it, on the mock as on SITL)."""
+    from sitl_mock.flight import EV_ITEM_STARTED
+
+    items = mission(speed(10.0), at(100, 0), at(200, 0), at(200, 0, MAV_CMD_NAV_LAND))
+    _, ev = fly(items, 60.0)
+    started = [(e.seq, e.t_s) for e in ev if e.kind == EV_ITEM_STARTED]
+    assert [s for s, _ in started] == [1, 3, 4, 5]  # the take-off, the waypoints, the landing
+    arrived = times(ev, EV_ARRIVED)
+    assert started[0][1] == pytest.approx(0.0, abs=1e-9)
+    assert started[2][1] == pytest.approx(arrived[3], abs=1e-9) and started[3][1] == pytest.approx(arrived[4], abs=1e-9)
