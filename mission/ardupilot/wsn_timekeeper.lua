@@ -69,11 +69,11 @@ local function new_points()
   return {count = 0, idx = {}, cmd = {}, n = {}, e = {}, arr = {}, dep = {}, vn = {}, ve = {}}
 end
 local legs = new_points()
-local READ_CHUNK = 25  -- mission items read per run
+local READ_CHUNK = 12  -- mission items read per run
 local REREAD_MS = 3000
 local reading = nil    -- the read under way: {next, count, i, cmd, p2, p3, x, y}
 local snapshot = nil   -- the last whole read of the mission
-local BUILD_CHUNK = 40 -- entries of a reading turned into timed points per run
+local BUILD_CHUNK = 20 -- entries of a reading turned into timed points per run
 local building = nil   -- the timed points being built from a reading
 local prepared = nil   -- {from (the reading), legs}: the last whole build
 local cursor = 2       -- the leg target_at found last (time only moves on)

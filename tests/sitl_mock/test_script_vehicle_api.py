@@ -630,13 +630,17 @@ def test_a_vehicle_that_starts_off_its_first_point_catches_up_with_the_target(tm
     assert f.log.speed_mps.max() <= top_speed_mps(30.0) + 1e-6  # chasing at the airframe's limit, not beyond
 
 
-def test_the_time_keeper_reads_a_full_exported_mission_within_the_instruction_budget(tmp_path: Path) -> None:
+def test_the_time_keeper_reads_a_full_exported_mission_within_the_instruction_budget(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """UAV 1's tracked mission of the arducopter preset's plan (tests/data: a few hundred items,
-    over a hundred timed points) is read and built within every run's budget, and tracked whole.
-    Its tangents in one run at the end of the build passed ArduCopter's budget (SITL refused to
-    arm: 'wsn_timekeeper.lua exceeded time limit')."""
+    over a hundred timed points) is read and built with every run inside half of ArduPilot's
+    budget, and tracked whole. Its tangents in one run at the end of the build passed
+    ArduCopter's budget (SITL refused to arm: 'wsn_timekeeper.lua exceeded time limit'), and
+    reading 25 items and building 40 a run took up to 90% of it on a random layout's mission."""
+    import sitl_mock.scripting
     from mission.export.items import build_missions
     from mission.plan import Plan
+
+    monkeypatch.setattr(sitl_mock.scripting, "VM_STEPS_SHARE", 0.5)
 
     plan = Plan.load(Path(__file__).resolve().parents[1] / "data" / "ardupilot-sitl" / "fleet-arducopter" / "plan.json")
     mission = build_missions(plan, timekeeping=True)[0]
