@@ -13,7 +13,7 @@ figures TDoA and the schedule need, from replay.json:
   at a slot boundary (m); speed: the top ground speed (m/s); data: the plan's min data over the
   min data before its POP holds (the flyability step).
 
-Run: python benchmarks/bench_timekeeping.py [--seeds 0,1,2,3] [--wind 5] [--vehicles ardupilot-sitl,mock]
+Run: python benchmarks/bench_timekeeping.py [--seeds 0,2,3,6] [--wind 5] [--vehicles ardupilot-sitl,mock]
      [--speedup 10] [--keep DIR]     (about 1 min per SITL flight, 30 s per plan)
 """
 
@@ -87,7 +87,7 @@ def figures(plan: Plan, report: dict) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default="0,1,2,3", help="layouts: 0 = the preset's sensors, k = sensors.seed k")
+    ap.add_argument("--seeds", default="0,2,3,6", help="layouts: 0 = the preset's sensors, k = sensors.seed k (default: the preset and the three layouts of the closing note)")
     ap.add_argument("--wind", type=float, default=5.0, help="the windy flights' wind, m/s (from the south)")
     ap.add_argument("--vehicles", default="ardupilot-sitl,mock")
     ap.add_argument("--speedup", type=float, default=10.0, help="SITL speed-up")
