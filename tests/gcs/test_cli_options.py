@@ -61,7 +61,8 @@ def test_every_value_has_an_uppercase_metavar(command: str) -> None:
 def test_reproduce_quick_help_gives_one_measured_figure(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["reproduce", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help text
-    assert "--quick fewer Monte Carlo trials and grid points (about 40 s on 2 cores)" in text
+    assert "--quick fewer Monte Carlo trials and grid points, and no check that needs minutes (the report lists them; about 30 s on 2 cores)" in text
+    assert text.count(" s on 2 cores") == 1  # one figure, not one per place it was measured
 
 
 @pytest.fixture()
