@@ -19,6 +19,7 @@ from mission.export.waypoints import read_waypoints, write_waypoints
 from mission.geo import LocalFrame
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, deg_to_e7
 from mission.plan import Plan
+from shared_plans import arducopter_preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mission"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -191,14 +192,14 @@ def test_arducopter_leg_model_always_has_an_acceleration_bound() -> None:
     assert _accel_mps2(ReplayConfig(leg_model="arducopter", accel_mps2=4.0), plan) == 4.0  # type: ignore[arg-type]
 
 
-def test_the_arducopter_preset_keeps_the_plans_time_on_the_mock(tmp_path: Path) -> None:
+def test_the_arducopter_preset_keeps_the_plans_time_on_the_mock(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     # The copter pipeline on the mock: planned with holds at the POPs, exported for the onboard
     # time-keeper (NAV_SCRIPT_TIME, timing marks, wsn_timekeeper.lua in scripts/) and flown by the
     # mock running that script: every check passes. Each UAV is within the plan's tracking margin
     # of its planned position at every slot boundary and within 1 m of its POP at the POP time,
     # wakes on time (0.5 s), keeps range and separation; and the exporter's prediction (the
     # script's target law in Python) matches the flown range to about a metre.
-    assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
+    arducopter_preset(tmp_path_factory, tmp_path)
     plan = Plan.load(tmp_path / "plan.json")
     assert plan.summary["pop_hold_s"] == 2.0 and plan.scenario.vehicle.timekeeping
     assert (tmp_path / "scripts" / "wsn_timekeeper.lua").is_file()

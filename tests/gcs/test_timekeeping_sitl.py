@@ -11,14 +11,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from gcs.cli import main
 from mission.plan import Plan
+from shared_plans import arducopter_preset
 from sitl_support import requires_sitl
 
 
 @requires_sitl
-def test_the_arducopter_preset_keeps_the_plans_time_on_three_arducopter_sitl(tmp_path: Path) -> None:
-    assert main(["plan", "--preset", "arducopter", "-o", str(tmp_path), "-q", "--no-plot"]) == 0
+def test_the_arducopter_preset_keeps_the_plans_time_on_three_arducopter_sitl(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    arducopter_preset(tmp_path_factory, tmp_path)
     plan = Plan.load(tmp_path / "plan.json")
     assert (tmp_path / "scripts" / "wsn_timekeeper.lua").is_file()
     main(["replay", str(tmp_path), "--vehicle", "ardupilot-sitl", "--speedup", "10", "--no-plot", "-q"])
