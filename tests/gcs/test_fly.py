@@ -160,7 +160,13 @@ def flying(plan_dir: Path, urls: list[str], *extra: str) -> Iterator[subprocess.
     for line in proc.stderr:
         if "missions started" in line or time.monotonic() > end:
             break
-    time.sleep(1.5)  # 15 s of mission time
+    # In flight, by the fleet's own status line (every 10 s of mission time): a fixed sleep on a
+    # loaded machine could outlast the whole 75 s mission.
+    for line in proc.stderr:
+        fields = line.split()
+        if (len(fields) > 2 and fields[0] == "t" and fields[2] == "s" and float(fields[1]) >= 10.0) or time.monotonic() > end:
+            break
+    assert proc.poll() is None, "the flight ended before the test could act on it"
     try:
         yield proc
     finally:
