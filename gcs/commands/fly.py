@@ -18,6 +18,7 @@ failed, or the flight was not confirmed; 2 bad input (no plan, wrong number of U
 from __future__ import annotations
 
 import argparse
+import signal
 from collections.abc import Sequence
 from dataclasses import replace
 import sys
@@ -126,6 +127,10 @@ def _confirm(args: argparse.Namespace, n: int) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    # SIGINT is the operator's abort (the fleet goes to --abort). A process started in the
+    # background of a shell script inherits SIGINT ignored, and Python then leaves it so: a
+    # `kill -INT` from a supervisor would be lost in flight.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     out = Path(args.dir)
     plan = Plan.load(out / "plan.json")
     vehicles = fleet_for(out, plan, args.connect)
