@@ -17,6 +17,7 @@ from pathlib import Path
 
 from mission.export.waypoints import read_waypoints
 from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
+from mission.plan import Plan
 from sitl_mock.flight import FlightModel, FlightParams, LegModel, _turn_rad
 from sitl_mock.frame import local_frame
 
@@ -226,10 +227,8 @@ def fleet_params(folder: Path, uav: int) -> dict[str, float]:
 
 def fleet_home(folder: Path) -> tuple[float, float]:
     """area.home of the fleet's plan: the origin of its traces."""
-    import json
-
-    home = json.loads((folder / FLEET / "plan.json").read_text())["scenario"]["area"]["home"]
-    return float(home["lat_deg"]), float(home["lon_deg"])
+    home = Plan.load(folder / FLEET / "plan.json").scenario.area.home
+    return float(home.lat_deg), float(home.lon_deg)
 
 
 def read_fleet_trace(path: Path) -> list[Sample]:
@@ -315,8 +314,8 @@ def raise_delays(f: FleetUav, min_raise_mps: float = 1.0) -> list[tuple[int, flo
         x, y = frame.to_local_m(it.lat_deg, it.lon_deg)
         got = []
         for samples, start in ((f.ardu, ka), (f.mock, km)):
-            k = min(range(start, len(samples)), key=lambda m: math.hypot(samples[m].x_m - x, samples[m].y_m - y))
-            v0, target = samples[k].speed_mps, float(speed.param2)
+            v0, k = _speed_at(samples, x, y, start)
+            target = float(speed.param2)
             if target - v0 <= min_raise_mps:
                 break
             mid = next((m for m in range(k, len(samples)) if samples[m].speed_mps >= 0.5 * (v0 + target)), len(samples) - 1)

@@ -198,8 +198,8 @@ class CopterLegs:
         if remaining_m > self._last_remaining_m + 1e-6:
             self._leg_length_m = remaining_m
             self._leg_t_s = 0.0
-            # From rest (the first leg after a reset) nothing is held.
-            self._entry_mps = self._last_v_mps if self._last_remaining_m > -math.inf and self._last_v_mps > 0.0 else math.inf
+            # From rest (the first leg after a reset, or after a stop) nothing is held.
+            self._entry_mps = self._last_v_mps if self._last_v_mps > 0.0 else math.inf
         self._last_remaining_m = remaining_m
         return max(self._leg_length_m, remaining_m)
 
@@ -213,7 +213,7 @@ class CopterLegs:
         here = path[0]
         allowed = self._leg_limit(here, self._current_length_m(here.length_m))
         if self._lagging():
-            allowed = min(allowed, max(self._entry_mps, 0.0))
+            allowed = min(allowed, self._entry_mps)
         if here.stop_at_end or len(path) == 1:
             return min(allowed, braking_speed_mps(here.length_m, 0.0, a, j, cap))
         nxt = path[1]

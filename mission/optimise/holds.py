@@ -105,8 +105,6 @@ RATE_MAX = 2.0
 #: A heading change per slot above this (rad) is a turn, which the warp does not speed up.
 TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
-#: The mission's ends are ramped to the fastest speed of the paths within this long of them (s).
-END_RAMP_S = 12.0
 #: A ramp at a mission end flies the plan's own last (first) slots, which the optimiser slows
 #: into the landing (out of the launch) at its acceleration limit, as fast as the S-curve needs:
 #: up to this many times their planned speed.
@@ -116,17 +114,21 @@ END_RATE_MAX = 10.0
 class _Segment:
     """Plan time [s_a, s_b] flown between two holds (or a mission end): a ramp up out of the hold
     before it, a ramp down into the hold after it, and between them every plan slot w flown at
-    the rate clip(level / v[w], RATE_MIN, RATE_MAX), so no UAV is faster than `level`."""
+    the rate clip(level / v[w], RATE_MIN, RATE_MAX), so no UAV is faster than `level`. v_in, v_out:
+    the fastest UAV's speed at the hold before and after; None at a mission end (`_end_ramp`)."""
 
-    def __init__(self, s_a: float, s_b: float, v_slot: np.ndarray, slot_s: float, v_in: float, v_out: float,
-                 accel: float, jerk: float, rate_cap: np.ndarray, *, launch: bool = False, landing: bool = False) -> None:
+    def __init__(self, s_a: float, s_b: float, v_slot: np.ndarray, slot_s: float, v_in: float | None, v_out: float | None,
+                 accel: float, jerk: float, rate_cap: np.ndarray) -> None:
         self.s_a, self.s_b, self.v, self.slot_s, self.cap = s_a, s_b, v_slot, slot_s, rate_cap
         self.v_in, self.v_out, self.accel, self.jerk = v_in, v_out, accel, jerk
-        self.launch, self.landing = launch, landing
         self._profiles: dict[float, tuple[float, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None] = {}
 
+    def _slot(self, s: np.ndarray | float) -> np.ndarray:
+        """The plan slot plan time s falls in."""
+        return np.clip(np.floor(np.asarray(s) / self.slot_s - 1e-12).astype(int), 0, self.v.size - 1)
+
     def rate(self, level: float, s: np.ndarray | float) -> np.ndarray:
-        w = np.clip(np.floor(np.asarray(s) / self.slot_s - 1e-12).astype(int), 0, self.v.size - 1)
+        w = self._slot(s)
         return np.clip(np.minimum(level / np.maximum(self.v[w], 1e-9), self.cap[w]), RATE_MIN, RATE_MAX)
 
     def _ramp(self, level: float, s0: float, v_pop: float, direction: int) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +170,6 @@ class _Segment:
         near the end (the plan's own slowing) and the level further in, and a longer ramp (a
         larger dv) reaches further in. The largest dv the middle meets (rate(s) v(s) >= dv where
         the ramp ends) is taken: down from the level in steps, then bisection."""
-        w = self.v.size
         if direction > 0:
             edges = np.arange(math.floor(s0 / self.slot_s), math.ceil(self.s_b / self.slot_s) + 1) * self.slot_s
             pts = np.clip(edges, s0, self.s_b)
@@ -177,7 +178,7 @@ class _Segment:
             pts = np.clip(edges, self.s_a, s0)
         pts = pts[np.concatenate([[True], np.abs(np.diff(pts)) > 1e-12])]
         mids = 0.5 * (pts[1:] + pts[:-1])
-        v_mid = self.v[np.clip(np.floor(mids / self.slot_s - 1e-12).astype(int), 0, w - 1)]
+        v_mid = self.v[self._slot(mids)]
         far = self.s_b if direction > 0 else self.s_a
 
         def ramp(dv: float) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -192,7 +193,7 @@ class _Segment:
                 s[-1] = far  # longer than the segment: the profile overlaps
                 return t, s, False
             s_in = float(s[-1]) + direction * 1e-9  # just inside the middle
-            meet = float(self.rate(level, s_in)) * float(self.v[min(max(int(math.floor(s_in / self.slot_s - 1e-12)), 0), w - 1)])
+            meet = float(self.rate(level, s_in)) * float(self.v[self._slot(s_in)])
             return t, s, meet >= dv * (1.0 - 1e-3)
 
         t, s, met = ramp(float(level))
@@ -228,8 +229,8 @@ class _Segment:
         """(duration, ramp up, ramp down) at `level`; None when the ramps overlap (too short)."""
         if level in self._profiles:
             return self._profiles[level]
-        up = self._end_ramp(level, self.s_a, +1) if self.launch else self._ramp(level, self.s_a, self.v_in, +1)
-        down = self._end_ramp(level, self.s_b, -1) if self.landing else self._ramp(level, self.s_b, self.v_out, -1)
+        up = self._end_ramp(level, self.s_a, +1) if self.v_in is None else self._ramp(level, self.s_a, self.v_in, +1)
+        down = self._end_ramp(level, self.s_b, -1) if self.v_out is None else self._ramp(level, self.s_b, self.v_out, -1)
         got = None
         if up[1][-1] <= down[1][-1] + 1e-9:
             got = float(up[0][-1] + down[0][-1] + self._middle_s(level, up[1][-1], down[1][-1])), up, down
@@ -263,7 +264,7 @@ class _Segment:
         """Plan time at the new times t_fine (from t0, the end of the hold before)."""
         fit = self.fitting(level)
         got = None if fit is None else self.profile(fit)
-        assert got is not None
+        assert fit is not None and got is not None
         _, (tu, su), (td, sd) = got
         # Middle: t(s) piecewise linear through the slot edges.
         s_lo, s_hi = su[-1], sd[-1]
@@ -346,13 +347,9 @@ def warp_for_holds(
         v_pop = _pop_speeds_mps(speed, pops)
         bounds = np.concatenate([[0.0], sigma, [t_total]])
         # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
-        # landing point faster than a copter starts and stops, so the ends are ramped like the holds,
-        # to the speed the paths reach within END_RAMP_S of them.
-        ends = min(w, max(1, math.ceil(END_RAMP_S / slot_s)))
-        v_launch, v_land = float(speed[:, :ends].max()), float(speed[:, -ends:].max())
+        # landing point faster than a copter starts and stops, so the ends are ramped (None: `_end_ramp`).
         segs = [
-            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else v_launch, v_pop[i] if i < k else v_land, a_r, j_r, rate_cap,
-                     launch=i == 0, landing=i == k)
+            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else None, v_pop[i] if i < k else None, a_r, j_r, rate_cap)
             for i in range(k + 1)
         ]
         lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
