@@ -18,7 +18,7 @@ LOG2_E = 1.0 / np.log(2.0)
 def rate_bps(
     horizontal_m: np.ndarray | float,
     *,
-    height_diff_m: float,
+    height_diff_m: float | np.ndarray,
     snr_ref: float,
     bandwidth_hz: float,
     path_loss_exponent: float = 2.0,
@@ -30,7 +30,7 @@ def rate_bps(
     return bandwidth_hz * np.log2(1.0 + snr_ref / d2 ** (path_loss_exponent / 2.0))
 
 
-def worst_case_distance_m(uav_m: np.ndarray, centre_m: np.ndarray, radius_m: float) -> np.ndarray:
+def worst_case_distance_m(uav_m: np.ndarray, centre_m: np.ndarray, radius_m: float | np.ndarray) -> np.ndarray:
     """Horizontal distance from a UAV to the farthest point of a sensor's uncertainty circle.
 
     uav_m (..., 2), centre_m (..., 2) broadcast; returns (...)."""
@@ -41,10 +41,10 @@ def worst_case_rates_bps(scenario: Scenario, uav1_m: np.ndarray) -> np.ndarray:
     """Worst-case rate of every sensor in every slot, shape (M, W) for uav1_m of shape (W, 2)
     (positions in slots 1..W, i.e. positions_m[1:])."""
     s = scenario.sensor_positions_m()
-    d = worst_case_distance_m(uav1_m[None, :, :], s[:, None, :], scenario.sensors.uncertainty_radius_m)
+    d = worst_case_distance_m(uav1_m[None, :, :], s[:, None, :], scenario.sensor_radii_m()[:, None])
     return rate_bps(
         d,
-        height_diff_m=scenario.uavs.altitude_m - scenario.sensors.height_m,
+        height_diff_m=(scenario.uavs.altitude_m - scenario.sensor_heights_m())[:, None],
         snr_ref=scenario.radio.snr_ref,
         bandwidth_hz=scenario.radio.bandwidth_hz,
         path_loss_exponent=scenario.radio.path_loss_exponent,
@@ -102,7 +102,7 @@ def trajectory_energy_j(positions_m: np.ndarray, slot_s: float, p: Propulsion) -
 # --- TDoA positioning (eqs. 4-6) -------------------------------------------------------------
 
 
-def tdoa_jacobian(uavs_m: np.ndarray, sensor_m: np.ndarray, height_diff_m: float) -> np.ndarray:
+def tdoa_jacobian(uavs_m: np.ndarray, sensor_m: np.ndarray, height_diff_m: float | np.ndarray) -> np.ndarray:
     """Jacobian H of the range differences r_n - r_1 (n = 2..N) with respect to the sensor's
     horizontal position (eqs. 5-6). uavs_m (..., N, 2), sensor_m (..., 2); returns (..., 2, N - 1).
 
@@ -115,7 +115,7 @@ def tdoa_jacobian(uavs_m: np.ndarray, sensor_m: np.ndarray, height_diff_m: float
     return np.swapaxes(h, -1, -2)
 
 
-def tdoa_crlb_m2(uavs_m: np.ndarray, sensor_m: np.ndarray, *, height_diff_m: float, range_noise_std_m: float) -> np.ndarray:
+def tdoa_crlb_m2(uavs_m: np.ndarray, sensor_m: np.ndarray, *, height_diff_m: float | np.ndarray, range_noise_std_m: float) -> np.ndarray:
     """Trace of the CRLB of the sensor's horizontal position, m^2 (eq. 4, Q per docs/design.md).
 
     Each range difference has variance sigma^2 and UAV 1 is the common reference, so
@@ -134,27 +134,28 @@ def tdoa_crlb_m2(uavs_m: np.ndarray, sensor_m: np.ndarray, *, height_diff_m: flo
     return out
 
 
-def circle_samples_m(centre_m: np.ndarray, radius_m: float, rings: int = 2, per_ring: int = 8) -> np.ndarray:
+def circle_samples_m(centre_m: np.ndarray, radius_m: float | np.ndarray, rings: int = 2, per_ring: int = 8) -> np.ndarray:
     """Sample points of uncertainty circles: the centre and `rings` rings of `per_ring` points.
 
-    centre_m (..., 2); returns (..., 1 + rings * per_ring, 2)."""
+    centre_m (..., 2), radius_m a number or one per circle (...); returns (..., 1 + rings *
+    per_ring, 2) (only the centre when every radius is 0)."""
     c = np.asarray(centre_m, dtype=float)
+    r = np.asarray(radius_m, dtype=float)
     pts = [np.zeros((1, 2))]
-    if radius_m > 0:
+    if np.any(r > 0):
         for ring in range(1, rings + 1):
             ang = 2 * np.pi * (np.arange(per_ring) + 0.5 * (ring % 2)) / per_ring
-            rr = radius_m * ring / rings
-            pts.append(np.column_stack([rr * np.cos(ang), rr * np.sin(ang)]))
-    offsets = np.concatenate(pts)
-    return c[..., None, :] + offsets
+            pts.append(np.column_stack([np.cos(ang), np.sin(ang)]) * ring / rings)
+    unit = np.concatenate(pts)  # on the unit circle's rings
+    return c[..., None, :] + r[..., None, None] * unit
 
 
 def worst_case_crlb_m2(
     uavs_m: np.ndarray,
     centre_m: np.ndarray,
     *,
-    radius_m: float,
-    height_diff_m: float,
+    radius_m: float | np.ndarray,
+    height_diff_m: float | np.ndarray,
     range_noise_std_m: float,
     rings: int = 2,
     per_ring: int = 8,

@@ -79,11 +79,12 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
     else:
         uavs = (uav1,)
     est = scenario.sensor_positions_m()
+    radii = scenario.sensor_radii_m()
     sensors = tuple(
         SensorPlan(
             id=j + 1,
             estimate_m=np.asarray(est[j]),
-            uncertainty_radius_m=scenario.sensors.uncertainty_radius_m,
+            uncertainty_radius_m=float(radii[j]),
             data_bits=float(col.data_bits[j]),
             data_bits_relaxed=float(col.data_bits_relaxed[j]),
             pop=pos.pops[j] if pos is not None else None,
@@ -96,11 +97,23 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         uavs=uavs,
         sensor_per_slot=col.sensor_per_slot,
         sensors=sensors,
-        summary={**collection_summary(col), **(positioning_summary(pos) if pos is not None else {})},
+        summary={
+            **collection_summary(col),
+            "min_requirement_share": requirement_share(scenario, col.data_bits),
+            **(positioning_summary(pos) if pos is not None else {}),
+        },
     )
     if scenario.positioning.pop_hold_s > 0 and pos is not None:
         plan = add_pop_holds(plan, progress=progress)
     return plan
+
+
+def requirement_share(scenario: Scenario, data_bits: np.ndarray) -> float | None:
+    """The least share of its own requirement any sensor uploads (None when none requires
+    anything): what the plan maximises, read as a margin (>= 1 meets every requirement)."""
+    need = scenario.sensor_min_data_bits()
+    pos = need > 0
+    return float((np.asarray(data_bits)[pos] / need[pos]).min()) if pos.any() else None
 
 
 def _sensor_data_bits(scenario: Scenario, rates_bps: np.ndarray, schedule: np.ndarray) -> np.ndarray:
@@ -138,11 +151,12 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     tau = plan.slot_s
     sched = np.asarray(warp.sensor_per_slot)
     data = _sensor_data_bits(sc, worst_case_rates_bps(sc, warp.positions_m[0, 1:]), sched)
-    if data.min() < sc.sensors.min_data_bits:
-        j = int(np.argmin(data))
+    need = sc.sensor_min_data_bits()
+    if np.any(data < need):
+        j = int(np.argmax(need - data))
         raise InfeasibleError(
-            f"POP holds: after re-timing for the holds sensor {j + 1} uploads {data[j] / 1e6:.3f} Mbit < "
-            f"sensors.min_data_bits {sc.sensors.min_data_bits / 1e6:g} Mbit; lower positioning.pop_hold_s"
+            f"POP holds: after re-timing for the holds sensor '{sc.sensor_ids()[j]}' uploads {data[j] / 1e6:.3f} Mbit < "
+            f"its required {need[j] / 1e6:g} Mbit; lower positioning.pop_hold_s"
         )
     energy = trajectory_energy_j(warp.positions_m, tau, sc.propulsion)
     speed = slot_speeds_mps(warp.positions_m, tau).max(axis=1)
@@ -169,6 +183,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
         {
             "min_data_bits_before_holds": summary.get("min_data_bits"),
             "min_data_bits": float(data.min()),
+            "min_requirement_share": requirement_share(sc, data),
             "uav1_energy_j": float(energy[0]),
             "uav1_energy_slack_j": float(sc.uavs.energy_budget_j - energy[0]),
             "uav1_max_speed_mps": float(speed[0]),

@@ -52,11 +52,35 @@ class _F:
 
 SPEC: dict[str, dict[str, _F]] = {
     "area": {
-        "side_m": _F("float", 1000.0, "side L of the square area (x in [0, L], y in [-L/2, L/2])", gt=0),
+        "side_m": _F(
+            "float", 1000.0, "side L of the square a random sensor layout is drawn in (x in [0, L], y in [-L/2, L/2])", gt=0
+        ),
         "home": _F(
             "home",
             {"lat_deg": -35.363261, "lon_deg": 149.165230, "alt_m": 584.0},
-            "origin of the local frame (default: ArduPilot SITL's home), altitude AMSL",
+            "origin of the local frame, altitude AMSL (default: UAV 1's launch point when that is given in lat/lon, "
+            "else ArduPilot SITL's home)",
+        ),
+        "boundary_m": _F(
+            "points?",
+            None,
+            "the site every UAV keeps inside: a polygon [[x, y], ...] (or boundary_deg [[lat, lon], ...], or "
+            "boundary_file, a GeoJSON Polygon); default: the box around the sensors, launch and landing points "
+            "widened by site_margin_m",
+        ),
+        "site_margin_m": _F("float", 100.0, "margin of the inferred site around the sensors, launch and landing points", gt=0),
+        "nofly": _F(
+            "zones",
+            [],
+            "no-fly zones: [[area.nofly]] tables {name, vertices_m = [[x, y], ...] or vertices_deg = [[lat, lon], ...], "
+            "margin_m}, and nofly_file, a GeoJSON FeatureCollection of Polygons",
+        ),
+        "fence_margin_m": _F(
+            "float",
+            5.0,
+            "planned paths keep this far from the site boundary and from a no-fly zone without its own margin_m "
+            "(on top of uavs.tracking_margin_m)",
+            lo=0,
         ),
     },
     "time": {
@@ -139,6 +163,15 @@ SPEC: dict[str, dict[str, _F]] = {
         "height_m": _F("float", 0.0, "sensor height h_m above home", lo=0),
         "uncertainty_radius_m": _F("float", 10.0, "radius r_u of the circle the sensor lies in", lo=0),
         "min_data_bits": _F("float", 20e6, "data I_min every sensor must upload", lo=0),
+        "ids": _F("strings?", None, "each sensor's name (default 1, 2, ...)"),
+        "heights_m": _F("floats?", None, "each sensor's own height (default height_m)"),
+        "uncertainty_radii_m": _F("floats?", None, "each sensor's own uncertainty radius (default uncertainty_radius_m)"),
+        "min_data_bits_each": _F(
+            "floats?",
+            None,
+            "each sensor's own data requirement (default min_data_bits); the plan maximises the least share of "
+            "its requirement any sensor uploads",
+        ),
     },
     "positioning": {
         "range_noise_std_m": _F("float", 1.0, "std sigma of each range difference r_n - r_1", gt=0),
@@ -213,9 +246,23 @@ class Home:
 
 
 @dataclass(frozen=True, kw_only=True)
+class NoFlyZone:
+    """A polygon no UAV may enter, in local metres (open ring), with the clearance planned paths
+    keep from it (None: area.fence_margin_m)."""
+
+    name: str
+    vertices_m: tuple[tuple[float, float], ...]
+    margin_m: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
 class Area:
     side_m: float
     home: Home
+    boundary_m: tuple[tuple[float, float], ...] | None
+    site_margin_m: float
+    nofly: tuple[NoFlyZone, ...]
+    fence_margin_m: float
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -275,6 +322,10 @@ class Sensors:
     height_m: float
     uncertainty_radius_m: float
     min_data_bits: float
+    ids: tuple[str, ...] | None
+    heights_m: tuple[float, ...] | None
+    uncertainty_radii_m: tuple[float, ...] | None
+    min_data_bits_each: tuple[float, ...] | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -339,6 +390,63 @@ class Scenario:
     def sensor_count(self) -> int:
         return self.sensor_positions_m().shape[0]
 
+    def _per_sensor(self, values: tuple[float, ...] | None, default: float) -> np.ndarray:
+        if values is not None:
+            return np.asarray(values, dtype=float)
+        return np.full(self.sensor_count, float(default))
+
+    def sensor_ids(self) -> tuple[str, ...]:
+        """Each sensor's name (M,): sensors.ids, or 1, 2, ..."""
+        return self.sensors.ids if self.sensors.ids is not None else tuple(str(j + 1) for j in range(self.sensor_count))
+
+    def sensor_heights_m(self) -> np.ndarray:
+        """Each sensor's height h_m above home (M,)."""
+        return self._per_sensor(self.sensors.heights_m, self.sensors.height_m)
+
+    def sensor_radii_m(self) -> np.ndarray:
+        """Each sensor's uncertainty radius r_u (M,)."""
+        return self._per_sensor(self.sensors.uncertainty_radii_m, self.sensors.uncertainty_radius_m)
+
+    def sensor_min_data_bits(self) -> np.ndarray:
+        """Each sensor's data requirement I_min (M,), bits."""
+        return self._per_sensor(self.sensors.min_data_bits_each, self.sensors.min_data_bits)
+
+    def sensor_weights(self) -> np.ndarray:
+        """What the max-min objective divides each sensor's data by (M,): its requirement over the
+        largest one, so the plan maximises the least share of its own requirement any sensor gets
+        (equal requirements: the paper's max-min data, unchanged). A sensor that requires nothing
+        has weight 0 and no say; when none requires anything, all weigh 1."""
+        need = self.sensor_min_data_bits()
+        top = float(need.max(initial=0.0))
+        return need / top if top > 0 else np.ones_like(need)
+
+    def site_polygon_m(self) -> np.ndarray:
+        """The site every UAV keeps inside, counter-clockwise (K, 2): area.boundary_m, or the box
+        around the sensors' circles, launch and landing points widened by area.site_margin_m."""
+        from mission.geometry import as_ccw
+
+        if self.area.boundary_m is not None:
+            return as_ccw(np.asarray(self.area.boundary_m, dtype=float))
+        r = self.sensor_radii_m()[:, None]
+        s = self.sensor_positions_m()
+        pts = np.vstack([s - r, s + r, self.launch_points_m(), self.landing_points_m()])
+        lo = pts.min(axis=0) - self.area.site_margin_m
+        hi = pts.max(axis=0) + self.area.site_margin_m
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+    def nofly_zones(self) -> tuple[NoFlyZone, ...]:
+        """The no-fly zones, counter-clockwise, each with its margin resolved."""
+        from mission.geometry import as_ccw
+
+        return tuple(
+            NoFlyZone(
+                name=z.name,
+                vertices_m=tuple(map(tuple, as_ccw(np.asarray(z.vertices_m, float)).tolist())),
+                margin_m=self.area.fence_margin_m if z.margin_m is None else z.margin_m,
+            )
+            for z in self.area.nofly
+        )
+
     def launch_points_m(self) -> np.ndarray:
         """Launch point of every UAV, UAV 1 first, shape (N, 2)."""
         if self.uavs.launch_m is not None:
@@ -362,6 +470,11 @@ class Scenario:
                 value = getattr(obj, key)
                 if isinstance(value, Home):
                     value = {"lat_deg": value.lat_deg, "lon_deg": value.lon_deg, "alt_m": value.alt_m}
+                elif key == "nofly":
+                    value = [
+                        {"name": z.name, "vertices_m": [list(v) for v in z.vertices_m], **({} if z.margin_m is None else {"margin_m": z.margin_m})}
+                        for z in value
+                    ]
                 elif isinstance(value, tuple):
                     value = [list(v) if isinstance(v, tuple) else v for v in value]
                 if value is not None:
@@ -466,6 +579,39 @@ def _check_field(path: str, value: Any, spec: _F) -> Any:
         if not isinstance(value, (list, tuple)) or len(value) == 0:
             raise ScenarioError(f"{path}: expected a non-empty list of points [[x, y], ...], got {value!r}")
         return tuple(_check_point(f"{path}[{i}]", p) for i, p in enumerate(value))
+    if spec.kind == "floats?":
+        if not isinstance(value, (list, tuple)) or len(value) == 0:
+            raise ScenarioError(f"{path}: expected a non-empty list of numbers, one per sensor, got {value!r}")
+        return tuple(float(_check_number(f"{path}[{i}]", v, _F("float", None, "", lo=0))) for i, v in enumerate(value))
+    if spec.kind == "strings?":
+        if not isinstance(value, (list, tuple)) or len(value) == 0 or not all(isinstance(v, (str, int)) for v in value):
+            raise ScenarioError(f"{path}: expected a non-empty list of names, one per sensor, got {value!r}")
+        names = tuple(str(v) for v in value)
+        for i, v in enumerate(names):
+            if not v.strip():
+                raise ScenarioError(f"{path}[{i}]: empty name; give every sensor a name")
+            if v in names[:i]:
+                raise ScenarioError(f"{path}[{i}]: duplicate name {v!r}; give every sensor its own")
+        return names
+    if spec.kind == "zones":
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{path}: expected a list of tables {{name, vertices_m, margin_m}}, got {value!r}")
+        zones = []
+        for i, z in enumerate(value):
+            where = f"{path}[{i}]"
+            if not isinstance(z, Mapping):
+                raise ScenarioError(f"{where}: expected a table {{name, vertices_m, margin_m}}, got {z!r}")
+            keys = {"name": None, "vertices_m": None, "margin_m": None}
+            for key in z:
+                if key not in keys:
+                    raise ScenarioError(f"{where}: {_unknown('key', key, keys)}")
+            if "vertices_m" not in z:
+                raise ScenarioError(f"{where}.vertices_m: missing; give the zone's corners [[x, y], ...] (or vertices_deg)")
+            verts = _check_field(f"{where}.vertices_m", z["vertices_m"], _F("points?", None, ""))
+            name = str(z.get("name", f"zone {i + 1}"))
+            margin = None if z.get("margin_m") is None else float(_check_number(f"{where}.margin_m", z["margin_m"], _F("float", None, "", lo=0)))
+            zones.append(NoFlyZone(name=name, vertices_m=verts, margin_m=margin))
+        return tuple(zones)
     if spec.kind == "home":
         if not isinstance(value, Mapping):
             raise ScenarioError(f"{path}: expected a table {{lat_deg, lon_deg, alt_m}}, got {value!r}")
@@ -494,9 +640,10 @@ _SECTION_TYPES = {
 }
 
 
-def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario") -> Scenario:
+def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Validate TOML-shaped data; missing fields take the paper default. Raises ScenarioError
-    naming the field and what is wrong."""
+    naming the field and what is wrong. Geographic keys (mission.scenario_geo) are converted to
+    metres first, their files read relative to base_dir (default: the working folder)."""
     if not isinstance(data, Mapping):
         raise ScenarioError("scenario: expected a table of sections")
     if "preset" in data:
@@ -512,6 +659,9 @@ def parse_scenario(data: Mapping[str, Any], *, name: str = "scenario") -> Scenar
             else:
                 merged[section] = values
         data = merged
+    from mission.scenario_geo import resolve_geographic
+
+    data = resolve_geographic(data, base_dir, SPEC["area"]["home"].default)
     for section in data:
         if section not in SPEC:
             raise ScenarioError(_unknown("section", section, SPEC))
@@ -554,14 +704,12 @@ def _check_consistency(s: Scenario) -> None:
         pts = getattr(s.uavs, key)
         if pts is not None and len(pts) != n:
             raise ScenarioError(f"uavs.{key}: {len(pts)} points for uavs.count = {n}; give one per UAV")
-    side = s.area.side_m
-    inside = lambda p: -1e-9 <= p[0] <= side + 1e-9 and abs(p[1]) <= side / 2 + 1e-9  # noqa: E731
-    for j, p in enumerate(s.sensor_positions_m()):
-        if not inside(p):
-            raise ScenarioError(
-                f"sensors.positions_m[{j}]: ({p[0]:g}, {p[1]:g}) is outside the area "
-                f"x in [0, {side:g}], y in [{-side / 2:g}, {side / 2:g}]; move it or enlarge area.side_m"
-            )
+    m = s.sensor_count
+    for key in ("ids", "heights_m", "uncertainty_radii_m", "min_data_bits_each"):
+        values = getattr(s.sensors, key)
+        if values is not None and len(values) != m:
+            raise ScenarioError(f"sensors.{key}: {len(values)} values for {m} sensors; give one per sensor")
+    _check_site(s)
     for name, pts in (("launch", s.launch_points_m()), ("landing", s.landing_points_m())):
         if n > 1:
             d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
@@ -581,12 +729,73 @@ def _check_consistency(s: Scenario) -> None:
                 )
 
 
+def _check_polygon(path: str, poly: np.ndarray) -> None:
+    from mission.geometry import self_intersection, signed_area_m2
+
+    if len(poly) < 3:
+        raise ScenarioError(f"{path}: {len(poly)} vertices; a polygon needs at least 3")
+    hit = self_intersection(poly)
+    if hit is not None:
+        i, j = hit
+        k = len(poly)
+        raise ScenarioError(
+            f"{path}: edge {i + 1}-{(i + 1) % k + 1} meets edge {j + 1}-{(j + 1) % k + 1} (vertices numbered from 1): "
+            "the polygon crosses itself; reorder its vertices around the boundary"
+        )
+    if abs(signed_area_m2(poly)) < 1.0:
+        raise ScenarioError(f"{path}: the polygon encloses less than 1 m^2; give its corners")
+
+
+def _check_site(s: Scenario) -> None:
+    """The site and the no-fly zones are simple polygons; every sensor, launch and landing point
+    lies in the site and outside every zone (a launch or landing point also outside its margin)."""
+    from mission.geometry import distance_to_polygon_m, points_in_polygon
+
+    if s.area.boundary_m is not None:
+        _check_polygon("area.boundary_m", np.asarray(s.area.boundary_m, float))
+    zones = s.nofly_zones()
+    for i, z in enumerate(zones):
+        _check_polygon(f"area.nofly[{i}] ('{z.name}')", np.asarray(z.vertices_m, float))
+    site = s.site_polygon_m()
+    ids = s.sensor_ids()
+    for j, p in enumerate(s.sensor_positions_m()):
+        if not points_in_polygon(p, site):
+            raise ScenarioError(
+                f"sensors: sensor '{ids[j]}' at ({p[0]:.1f}, {p[1]:.1f}) m is outside the site (area.boundary_m); "
+                "move it or enlarge the site"
+            )
+        for z in zones:
+            if points_in_polygon(p, np.asarray(z.vertices_m)):
+                raise ScenarioError(
+                    f"sensors: sensor '{ids[j]}' at ({p[0]:.1f}, {p[1]:.1f}) m is inside no-fly zone '{z.name}'; "
+                    "UAV 1 could not collect from it: correct its position or the zone"
+                )
+    margin = s.area.fence_margin_m
+    for name, pts in (("launch", s.launch_points_m()), ("landing", s.landing_points_m())):
+        for n, p in enumerate(pts):
+            inside = -float(distance_to_polygon_m(p, site))
+            if inside < margin:
+                raise ScenarioError(
+                    f"uavs: the {name} point of UAV {n + 1} at ({p[0]:.1f}, {p[1]:.1f}) m is "
+                    + ("outside the site" if inside < 0 else f"{inside:.1f} m inside the site's edge")
+                    + f", closer than area.fence_margin_m = {margin:g}; move it into the site"
+                )
+            for z in zones:
+                d = float(distance_to_polygon_m(p, np.asarray(z.vertices_m)))
+                if d < z.margin_m:
+                    raise ScenarioError(
+                        f"uavs: the {name} point of UAV {n + 1} at ({p[0]:.1f}, {p[1]:.1f}) m is "
+                        + ("inside" if d < 0 else f"{d:.1f} m from")
+                        + f" no-fly zone '{z.name}' (margin {z.margin_m:g} m); move it clear of the zone"
+                    )
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a TOML scenario file."""
     p = Path(path)
     data = read_toml(p, "scenario")
     try:
-        return parse_scenario(data, name=p.stem)
+        return parse_scenario(data, name=p.stem, base_dir=p.parent)
     except ScenarioError as exc:
         raise ScenarioError(f"{p}: {exc}") from None
 

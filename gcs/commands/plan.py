@@ -13,15 +13,22 @@ from gcs.commands.export import add_strict_argument, add_verbosity_arguments, ch
 from gcs.commands.export import summary_lines as export_summary_lines
 from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
-from mission.fileio import check_output_dir
 from mission.plan import Plan
-from mission.scenario import PRESETS, default_scenario, load_scenario
+from mission.errors import ScenarioError
+from mission.fileio import check_output_dir, read_toml
+from mission.scenario import PRESETS, Scenario, default_scenario, load_scenario, parse_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="optimise a scenario (default: the paper's) and write DIR/plan.json")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO", help="scenario TOML file (default: the built-in paper scenario)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--sensors",
+        metavar="FILE",
+        help="the sensors from a CSV (id, lat_deg, lon_deg[, height_m, uncertainty_radius_m, min_data_bits]) or a "
+        "GeoJSON FeatureCollection of Points, in place of the scenario's (sensors.file)",
+    )
     p.add_argument(
         "--preset", default="paper", choices=sorted(PRESETS), metavar="NAME", help=f"built-in scenario when no file is given: {', '.join(sorted(PRESETS))} (default: paper)"
     )
@@ -44,7 +51,13 @@ def summary_lines(plan: Plan) -> list[str]:
         f"scenario        {plan.scenario.name}: {len(plan.uavs)} UAV(s), {len(plan.sensors)} sensors, "
         f"{plan.slots} slots of {plan.slot_s:g} s",
         f"min data        {s['min_data_bits'] / 1e6:.3f} Mbit (relaxed {s['min_data_bits_relaxed'] / 1e6:.3f}, "
-        f"required {plan.scenario.sensors.min_data_bits / 1e6:.3f})",
+        + (
+            f"required {plan.scenario.sensors.min_data_bits / 1e6:.3f})"
+            if plan.scenario.sensors.min_data_bits_each is None
+            else f"requirements met {s['min_requirement_share']:.2f} x at the least)"
+            if s.get("min_requirement_share") is not None
+            else "nothing required)"
+        ),
         f"UAV 1 energy    {s['uav1_energy_j'] / 1e3:.2f} kJ of {s['energy_budget_j'] / 1e3:.2f} kJ; "
         f"top speed {s['uav1_max_speed_mps']:.2f} m/s; active: {', '.join(s['active_constraints']) or 'none'}",
         f"BCD             {s['bcd_iterations']} iteration(s) from the '{s['initial_trajectory']}' start; "
@@ -85,12 +98,29 @@ def plot_plan(plan: Plan, path: Path) -> Path:
     return _save(plan_figure(plan), path)
 
 
+def _scenario(args: argparse.Namespace) -> Scenario:
+    if args.sensors is None:
+        return load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
+    # The file replaces whatever sensors the scenario has; the sensors' own defaults stay.
+    if args.scenario:
+        path = Path(args.scenario)
+        data, name, base = dict(read_toml(path, "scenario")), path.stem, path.parent
+    else:
+        data, name, base = {"preset": args.preset}, args.preset, None
+    sensors = {k: v for k, v in dict(data.get("sensors", {})).items() if k not in ("positions_m", "positions_deg", "count", "file", "ids")}
+    data["sensors"] = {**sensors, "file": str(Path(args.sensors).resolve())}
+    try:
+        return parse_scenario(data, name=name, base_dir=base)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{args.scenario}: {exc}" if args.scenario else str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     # Every option is checked before the optimiser runs (tens of seconds): a typo must fail at once.
     if not args.no_export:
         checked_formats(args.formats)
     check_output_dir(args.output, option="-o")
-    scenario = load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
+    scenario = _scenario(args)
 
     from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
 

@@ -50,6 +50,8 @@ class AuxPathProblem:
     accel_step_m: float
     shifts_m: tuple[np.ndarray, ...]
     timing_weight: float
+    hull_n: np.ndarray | None = None  # (H, 2): the site's hull, n . x <= c (mission.optimise.keepout)
+    hull_c: np.ndarray | None = None
 
     @property
     def n_aux(self) -> int:
@@ -111,9 +113,18 @@ class _Rows:
         self.cones += [clarabel.SecondOrderConeT(3)] * count
 
 
-def solve_aux_paths(prob: AuxPathProblem, sep_dirs: np.ndarray, pair_dirs: np.ndarray, pairs: list[tuple[int, int]]) -> AuxPathSolution:
+def solve_aux_paths(
+    prob: AuxPathProblem,
+    sep_dirs: np.ndarray,
+    pair_dirs: np.ndarray,
+    pairs: list[tuple[int, int]],
+    zone_n: np.ndarray | None = None,
+    zone_c: np.ndarray | None = None,
+) -> AuxPathSolution:
     """One solve. sep_dirs (W + 1, A, 2): unit directions of the separation from UAV 1;
-    pair_dirs (W + 1, P, 2) for the auxiliary pairs `pairs`."""
+    pair_dirs (W + 1, P, 2) for the auxiliary pairs `pairs`; zone_n (A, K, W, 2), zone_c (A, K, W):
+    each auxiliary's separating lines from the keep-out pieces, per segment: both ends of
+    segment w keep n . x >= c (x the auxiliary's position, o + u1)."""
     import clarabel
 
     w, a = prob.slots, prob.n_aux
@@ -138,7 +149,10 @@ def solve_aux_paths(prob: AuxPathProblem, sep_dirs: np.ndarray, pair_dirs: np.nd
     s_pair = [block(nb) for _ in pairs]
     s_acc = [block(nb) for _ in range(a)] if limit_accel else []
     s_time = [block(nb) for _ in range(a)] if prob.shifts_m else []
-    hard = [*s_speed, *s_sep, *s_pair, *s_acc]
+    has_zones = zone_n is not None and zone_n.shape[1] > 0
+    s_zone = [block(w) for _ in range(a)] if has_zones else []
+    s_hull = [block(nb) for _ in range(a)] if prob.hull_n is not None else []
+    hard = [*s_speed, *s_sep, *s_pair, *s_acc, *s_zone, *s_hull]
 
     rows = _Rows()
     # Key slots: equalities.
@@ -163,6 +177,26 @@ def solve_aux_paths(prob: AuxPathProblem, sep_dirs: np.ndarray, pair_dirs: np.nd
         c = np.concatenate([ox(i, all_w), ox(i, all_w) + 1, ox(j, all_w), ox(j, all_w) + 1, s_pair[q]])
         v = -np.concatenate([e[:, 0], e[:, 1], -e[:, 0], -e[:, 1], np.ones(nb)])
         rows.add(r, c, v, np.full(nb, -prob.sep_m))
+    # The site's hull: n . (o + u1) <= c at every slot (the launch and landing are inside it).
+    if prob.hull_n is not None:
+        for n in range(a):
+            for h in range(len(prob.hull_n)):
+                e = prob.hull_n[h]
+                r = np.concatenate([all_w, all_w, all_w])
+                c = np.concatenate([ox(n, all_w), ox(n, all_w) + 1, s_hull[n]])
+                v = np.concatenate([np.full(nb, e[0]), np.full(nb, e[1]), -np.ones(nb)])
+                rows.add(r, c, v, prob.hull_c[h] - u1 @ e)
+    # No-fly zones (linearised): n . (o + u1) >= c at both ends of every segment.
+    if has_zones:
+        seg = np.arange(w)
+        for n in range(a):
+            for k in range(zone_n.shape[1]):
+                e, cc = zone_n[n, k], zone_c[n, k]
+                for end in (seg, seg + 1):
+                    r = np.concatenate([seg, seg, seg])
+                    c = np.concatenate([ox(n, end), ox(n, end) + 1, s_zone[n]])
+                    v = -np.concatenate([e[:, 0], e[:, 1], np.ones(w)])
+                    rows.add(r, c, v, (e * u1[end]).sum(axis=1) - cc)
     # Every slack is non-negative.
     slacks = np.concatenate([*hard, *s_time]) if hard or s_time else np.zeros(0, int)
     rows.add(np.arange(slacks.size), slacks, -np.ones(slacks.size), np.zeros(slacks.size))
@@ -229,6 +263,8 @@ def solve_aux_paths(prob: AuxPathProblem, sep_dirs: np.ndarray, pair_dirs: np.nd
             "separation from UAV 1": worst(s_sep),
             "separation between auxiliaries": worst(s_pair),
             "acceleration": worst(s_acc),
+            "no-fly zones": worst(s_zone),
+            "site boundary": worst(s_hull),
         },
         status=status,
     )

@@ -21,7 +21,7 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import cvxpy as cp
@@ -31,6 +31,7 @@ from scipy.sparse import csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
+from mission.optimise.keepout import keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
@@ -87,8 +88,8 @@ def collector_accel_mps2(scenario: Scenario) -> float:
 
 def _rate_and_slope(scenario: Scenario, q_m2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """f(q) = log2(1 + c0 / D^(alpha/2)), D = (sqrt(q) + r)^2 + dH^2, in bit/s/Hz, and df/dq (per m^2)."""
-    r = scenario.sensors.uncertainty_radius_m
-    dh = scenario.uavs.altitude_m - scenario.sensors.height_m
+    r = scenario.sensor_radii_m()[:, None]
+    dh = (scenario.uavs.altitude_m - scenario.sensor_heights_m())[:, None]
     c0 = scenario.radio.snr_ref
     a = scenario.radio.path_loss_exponent
     q = np.maximum(q_m2, Q_FLOOR_M2)
@@ -118,17 +119,19 @@ def _slot_matrices(m: int, w: int) -> tuple[csr_array, csr_array]:
     return per_sensor, per_slot
 
 
-def schedule_lp(rates: np.ndarray) -> tuple[np.ndarray, float]:
-    """max lambda s.t. sum_w R[m,w] x[m,w] >= lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
+def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """max lambda s.t. sum_w R[m,w] x[m,w] >= weights[m] lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
 
-    rates (M, W) in any unit; returns x (M, W) and lambda in the same unit (per slot)."""
+    rates (M, W) in any unit, weights (M,) >= 0 with a positive one (default all 1: max-min data);
+    returns x (M, W) and lambda in the rates' unit (per slot)."""
     m, w = rates.shape
+    wt = np.ones(m) if weights is None else np.asarray(weights, float)
     n = m * w
     per_sensor, per_slot = _slot_matrices(m, w)
     scale = max(float(rates.max()), 1e-300)
     c = np.concatenate([-TOTAL_DATA_WEIGHT * rates.ravel() / scale / w, [-1.0 / scale]])
     # -sum_w R x + lambda <= 0 for every sensor; sum_m x <= 1 for every slot.
-    a_data = hstack([-(per_sensor.multiply(rates.ravel()[None, :])), csr_array(np.ones((m, 1)))])
+    a_data = hstack([-(per_sensor.multiply(rates.ravel()[None, :])), csr_array(wt[:, None])])
     a_slot = hstack([per_slot, csr_array((w, 1))])
     res = linprog(
         c,
@@ -140,7 +143,13 @@ def schedule_lp(rates: np.ndarray) -> tuple[np.ndarray, float]:
     if res.status != 0:
         raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
     x = np.clip(res.x[:n].reshape(m, w), 0.0, 1.0)
-    return x, float((rates * x).sum(axis=1).min())
+    return x, weighted_min((rates * x).sum(axis=1), wt)
+
+
+def weighted_min(data: np.ndarray, weights: np.ndarray) -> float:
+    """min over sensors with a positive weight of data / weight: the max-min objective's value."""
+    pos = weights > 0
+    return float((data[pos] / weights[pos]).min())
 
 
 @contextlib.contextmanager
@@ -164,7 +173,9 @@ def _native_stdout_silenced() -> Iterator[None]:
         os.close(null)
 
 
-def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 3.0) -> tuple[np.ndarray, str]:
+def schedule_binary(
+    rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 3.0, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, str]:
     """One sensor per slot maximising the minimum data: a MILP (HiGHS) on the given rates.
 
     The full MILP is slow to prove (the max-min objective has many symmetric optima), and the LP
@@ -201,7 +212,7 @@ def schedule_binary(rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: flo
     c[-1] = -1.0
     a_data = np.zeros((m, n + 1))
     a_data[pj, np.arange(n)] = rates[pj, ps]
-    a_data[:, -1] = -1.0
+    a_data[:, -1] = -(np.ones(m) if weights is None else np.asarray(weights, float))
     a_slot = np.zeros((free.size, n + 1))
     a_slot[[slot_index[int(s_)] for s_ in ps], np.arange(n)] = 1.0
     with _native_stdout_silenced():
@@ -255,22 +266,84 @@ def _speed_profile_min_energy(scenario: Scenario, distance_m: float) -> np.ndarr
     return np.minimum(v, vmax)
 
 
-def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None) -> np.ndarray:
-    """Start to end on the straight line in exactly T, (W + 1, 2). With slot speeds given, at
-    those; else at rest at both ends, a trapezoid at the acceleration limit (constant speed when
-    there is none)."""
+def _along(route_m: np.ndarray, frac: np.ndarray) -> np.ndarray:
+    """Points at fractions `frac` of a polyline's length."""
+    seg = np.linalg.norm(np.diff(route_m, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    target = np.asarray(frac) * s[-1]
+    return np.column_stack([np.interp(target, s, route_m[:, 0]), np.interp(target, s, route_m[:, 1])])
+
+
+def _route_time_s(route_m: np.ndarray, speed_mps: float, accel_mps2: float) -> float:
+    legs = np.linalg.norm(np.diff(route_m, axis=0), axis=1)
+    return float(sum(_leg_time_s(float(L), speed_mps, accel_mps2) for L in legs if L > 0))
+
+
+def straight_route(scenario: Scenario, extra_m: float = 0.0) -> np.ndarray:
+    """UAV 1's shortest way from start to end around the keep-out set (K, 2): the straight line
+    when nothing is in the way. Raises InfeasibleError when there is none."""
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
+    return routed(keepout(scenario), np.vstack([start, end]), what="UAV 1's launch-to-landing", extra_m=extra_m)
+
+
+def _clear_of_keepout(scenario: Scenario, build: Callable[[float], np.ndarray]) -> np.ndarray:
+    """build(extra_m) with the routes' clearance raised until the sampled path's chords (which
+    cut the routes' corners) keep the clearance too."""
+    ko = keepout(scenario)
+    extra = 0.0
+    for _ in range(8):
+        traj = build(extra)
+        short = ko.shortfall_m(traj)
+        if short <= 1e-9:
+            return traj
+        extra = 2 * extra + 2 * short + 0.5
+    return traj
+
+
+def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None) -> np.ndarray:
+    """Start to end on the straight line (around the no-fly zones: the shortest route) in exactly
+    T, (W + 1, 2). With slot speeds given, at those; else at rest at both ends, a trapezoid at the
+    acceleration limit (constant speed when there is none); a route's corners are flown rest to
+    rest under an acceleration limit (a slot model corner is a speed change)."""
+    if keepout(scenario).count:
+        return _clear_of_keepout(scenario, lambda extra: _straight_on(scenario, straight_route(scenario, extra), speeds_mps))
+    start = np.asarray(scenario.uavs.start_m, float)
+    end = np.asarray(scenario.uavs.end_m, float)
+    return _straight_on(scenario, np.vstack([start, end]), speeds_mps)
+
+
+def _straight_on(scenario: Scenario, route_m: np.ndarray, speeds_mps: np.ndarray | None) -> np.ndarray:
+    start, end = route_m[0], route_m[-1]
     w, tau = scenario.time.slots, scenario.time.slot_s
-    d = float(np.linalg.norm(end - start))
+    d = float(np.linalg.norm(np.diff(route_m, axis=0), axis=1).sum())
     if d == 0:
         return np.tile(start, (w + 1, 1))
+    a = collector_accel_mps2(scenario)
+    if len(route_m) > 2:
+        if speeds_mps is not None or math.isinf(a):
+            if speeds_mps is None:
+                frac = np.linspace(0.0, 1.0, w + 1)
+            else:
+                s = np.concatenate([[0.0], np.cumsum(speeds_mps)])
+                frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
+            return _along(route_m, frac)
+        t_total = w * tau
+        vmax = scenario.uavs.max_speed_mps
+        lo, hi = 1e-9, vmax
+        if _route_time_s(route_m, hi, a) > t_total:
+            v = hi  # check_feasible has said whether it fits at all; the last slots then hold the end
+        else:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if _route_time_s(route_m, mid, a) <= t_total else (mid, hi)
+            v = hi
+        return _sample_timeline(route_m, np.zeros(len(route_m)), v, a, np.arange(w + 1) * tau)
     if speeds_mps is not None:
         s = np.concatenate([[0.0], np.cumsum(speeds_mps)])
         frac = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, w + 1)
         return start + frac[:, None] * (end - start)
     t_total = w * tau
-    a = collector_accel_mps2(scenario)
     if math.isinf(a):
         v = d / t_total
     else:
@@ -400,13 +473,31 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
     span = float(np.dot(axis, axis))
     proj = start + (np.clip((pts - start) @ axis / span, 0, 1)[:, None] * axis if span > 0 else 0 * pts)
 
+    ko = keepout(scenario)
+    extra = 0.0
+
     def knots(alpha: float) -> np.ndarray:
-        return np.vstack([start, proj + alpha * (pts - proj), end])
+        kn = np.vstack([start, proj + alpha * (pts - proj), end])
+        if ko.count:
+            kn[1:-1] = [ko.push_out(p, extra) for p in kn[1:-1]]
+        return kn
+
+    def route(alpha: float) -> tuple[np.ndarray, np.ndarray]:
+        """The knots joined around the keep-out set, and which route points are knots."""
+        kn = knots(alpha)
+        if not ko.count:
+            return kn, np.ones(len(kn), bool)
+        pieces, is_knot = [kn[:1]], [True]
+        for k in range(1, len(kn)):
+            leg = routed(ko, kn[k - 1 : k + 1], what="UAV 1's visit", extra_m=extra)
+            pieces.append(leg[1:])
+            is_knot += [False] * (len(leg) - 2) + [True]
+        return np.vstack(pieces), np.asarray(is_knot)
 
     accel = collector_accel_mps2(scenario)
 
     def flight_s(alpha: float) -> float:
-        legs = np.linalg.norm(np.diff(knots(alpha), axis=0), axis=1)
+        legs = np.linalg.norm(np.diff(route(alpha)[0], axis=0), axis=1)
         return float(sum(_leg_time_s(float(L), speed, accel) for L in legs if L > 0))
 
     if flight_s(0.0) > t_total:
@@ -420,13 +511,21 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if flight_s(mid) <= t_total else (lo, mid)
         alpha = lo
-    kn = knots(alpha)
-    spare = max(t_total - flight_s(alpha), 0.0)
-    hold = np.zeros(len(kn))
-    hold[1:-1] = spare / max(len(pts), 1)
-    if len(pts) == 0:
-        hold[0] = spare
-    return _sample_timeline(kn, hold, speed, accel, np.arange(w + 1) * tau)
+    for _ in range(8):
+        kn, is_knot = route(alpha)
+        spare = max(t_total - flight_s(alpha), 0.0)
+        hold = np.zeros(len(kn))
+        sensor_knots = np.flatnonzero(is_knot)[1:-1]
+        hold[sensor_knots] = spare / max(len(pts), 1)
+        if len(pts) == 0:
+            hold[0] = spare
+        traj = _sample_timeline(kn, hold, speed, accel, np.arange(w + 1) * tau)
+        short = ko.shortfall_m(traj) if ko.count else 0.0
+        if short <= 1e-9:
+            break
+        # The slot points' chords cut the route's corners: go round them wider.
+        extra = 2 * extra + 2 * short + 0.5
+    return traj
 
 
 def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -438,12 +537,15 @@ def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> n
     e_max = scenario.uavs.energy_budget_j - ENERGY_MARGIN * (scenario.uavs.energy_budget_j - min_energy_j(scenario))
     if trajectory_energy_j(traj, tau, p) <= e_max:
         return traj
+    ko = keepout(scenario)
     lo, hi = 0.0, 1.0
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         cand = mid * traj + (1 - mid) * fallback
         lo, hi = (mid, hi) if trajectory_energy_j(cand, tau, p) <= e_max else (lo, mid)
-    return lo * traj + (1 - lo) * fallback
+    out = lo * traj + (1 - lo) * fallback
+    # A blend of two paths around a zone can cut through it: then the fallback alone.
+    return out if not ko.count or ko.shortfall_m(out) <= 1e-9 else fallback
 
 
 # --- feasibility before solving ------------------------------------------------------------------
@@ -451,9 +553,8 @@ def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> n
 
 def min_energy_j(scenario: Scenario) -> float:
     """Least propulsion energy of any trajectory from start to end in T (slot model)."""
-    start = np.asarray(scenario.uavs.start_m, float)
-    end = np.asarray(scenario.uavs.end_m, float)
-    v = _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start)))
+    route = straight_route(scenario)
+    v = _speed_profile_min_energy(scenario, float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum()))
     return float(scenario.time.slot_s * propulsion_power_w(v, scenario.propulsion).sum())
 
 
@@ -465,13 +566,13 @@ def check_feasible(scenario: Scenario) -> None:
         else ""
     )
     scenario = scenario.for_planning()
-    start = np.asarray(scenario.uavs.start_m, float)
-    end = np.asarray(scenario.uavs.end_m, float)
-    d = float(np.linalg.norm(end - start))
+    route = straight_route(scenario)  # raises when the zones leave no way through
+    d = float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+    around = " (around the no-fly zones)" if len(route) > 2 else ""
     reach = scenario.uavs.max_speed_mps * scenario.time.duration_s
     if d > reach * (1 + 1e-12):
         raise InfeasibleError(
-            f"speed: start-to-end distance {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s{share_note} x "
+            f"speed: start-to-end distance{around} {d:.1f} m exceeds V_max T = {scenario.uavs.max_speed_mps:g} m/s{share_note} x "
             f"{scenario.time.duration_s:g} s = {reach:.1f} m; raise uavs.max_speed_mps or the time slots"
         )
     a = collector_accel_mps2(scenario)
@@ -482,7 +583,7 @@ def check_feasible(scenario: Scenario) -> None:
             raise InfeasibleError(
                 f"acceleration: from rest to rest within {t_total:g} s at {a:g} m/s^2 (UAV 1's share of "
                 f"uavs.max_accel_mps2) and "
-                f"V_max = {vmax:g} m/s{share_note} a UAV covers {reach_a:.1f} m, less than the start-to-end {d:.1f} m; "
+                f"V_max = {vmax:g} m/s{share_note} a UAV covers {reach_a:.1f} m, less than the start-to-end{around} {d:.1f} m; "
                 f"raise the acceleration, the speed or the time slots"
             )
     e_min = min_energy_j(scenario)
@@ -521,6 +622,11 @@ class TrajectoryStep:
         self.Sl = cp.Parameter(w, nonneg=True, name="sigma_l")
         self.Vl = cp.Parameter((w, 2), name="v_l")
         self.Kv = cp.Parameter(w, name="k_v")
+        self.weights = scenario.sensor_weights()
+        self.keepout = keepout(scenario)
+        # One separating line per segment and convex piece of the keep-out set (mission.optimise.keepout).
+        self.Zn = [cp.Parameter((w, 2), name=f"zone_n{k}") for k in range(self.keepout.count)]
+        self.Zc = [cp.Parameter(w, name=f"zone_c{k}") for k in range(self.keepout.count)]
         self._problem = self._build(self.C, self.K, self.Sl, self.Vl, self.Kv)
         if not self._problem.is_dcp(dpp=True):
             raise AssertionError("trajectory SCA problem is not DPP")
@@ -551,8 +657,13 @@ class TrajectoryStep:
             energy <= s.uavs.energy_budget_j / self.e_scale,
             # (P6a) with the affine lower bound of ||v||^2 at v^l (docs/design.md: eq. 25 as printed is not convex).
             Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
-            K - quad >= lam,
+            K - quad >= self.weights * lam,
         ]
+        ko = self.keepout
+        if self.w > 1:
+            cons.append(U[1 : self.w] @ ko.hull_n.T <= (ko.hull_c / LENGTH_UNIT_M)[None, :])
+        for zn, zc in zip(self.Zn, self.Zc):
+            cons += [cp.sum(cp.multiply(zn, U[:-1]), axis=1) >= zc, cp.sum(cp.multiply(zn, U[1:]), axis=1) >= zc]
         a = collector_accel_mps2(s)
         if not math.isinf(a):
             # Slot speeds change by at most a tau; the vehicle starts and ends at rest, so the first
@@ -580,6 +691,10 @@ class TrajectoryStep:
         c = schedule * slope
         k = (schedule * (f - df * np.maximum(q_m2, Q_FLOOR_M2))).sum(axis=1) - (self.sensors_u**2).sum(axis=1) * c.sum(axis=1)
         kv = -(sig_l**2) - self.a_ind * x2
+        if self.keepout.count:
+            zn, zc = self.keepout.linearise(positions_m)
+            for k_ in range(self.keepout.count):
+                self.Zn[k_].value, self.Zc[k_].value = zn[k_], zc[k_] / LENGTH_UNIT_M
         if self.rebuild:
             problem = self._build(*(cp.Constant(val) for val in (c, k, sig_l, v, kv)))
             self.builds += 1
@@ -655,7 +770,8 @@ def _run_bcd(
     opt = scenario.optimiser
     total = opt.bcd_iterations
     u = init_m
-    x, lam = schedule_lp(_data_units(scenario, u))
+    wts = scenario.sensor_weights()
+    x, lam = schedule_lp(_data_units(scenario, u), wts)
     history = [lam]
 
     def report(it: int, stopped: str = "") -> None:
@@ -674,7 +790,7 @@ def _run_bcd(
         if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
             report(it, "stopped at the energy budget")  # solver round-off beyond it: keep the last exact point
             break
-        x_new, lam_new = schedule_lp(_data_units(scenario, u_new))
+        x_new, lam_new = schedule_lp(_data_units(scenario, u_new), wts)
         if lam_new < lam:  # the bound is tight, so only solver inaccuracy can get here
             report(it, "no further gain")
             break
@@ -697,10 +813,9 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     scenario = scenario.for_planning()
     tau, pr = scenario.time.slot_s, scenario.propulsion
     unit_bits = scenario.radio.bandwidth_hz * tau
-    start = np.asarray(scenario.uavs.start_m, float)
-    end = np.asarray(scenario.uavs.end_m, float)
     if math.isinf(collector_accel_mps2(scenario)):
-        fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, float(np.linalg.norm(end - start))))
+        length_m = float(np.linalg.norm(np.diff(straight_route(scenario), axis=0), axis=1).sum())
+        fallback = straight_trajectory(scenario, _speed_profile_min_energy(scenario, length_m))
     else:  # mixing two speeds jumps between them; the trapezoid is near the least energy anyway
         fallback = straight_trajectory(scenario)
     inits = {
@@ -717,7 +832,8 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     data_relaxed = (rates * x_rel).sum(axis=1) * unit_bits
 
     progress(Progress(stage="schedule", step=0, total=1, message=f"rounding the best start's ({best}) schedule to one sensor per slot"))
-    x_bin, how = schedule_binary(rates, x_rel)
+    wts = scenario.sensor_weights()
+    x_bin, how = schedule_binary(rates, x_rel, weights=wts)
     data_rounded = (rates * x_bin).sum(axis=1) * unit_bits
     # A few trajectory steps with the binary schedule fixed recover what rounding lost.
     for _ in range(5):
@@ -727,10 +843,10 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
             break
         if trajectory_energy_j(u_new, tau, pr) > scenario.uavs.energy_budget_j:
             break
-        new = (_data_units(scenario, u_new) * x_bin).sum(axis=1)
-        old = (_data_units(scenario, u) * x_bin).sum(axis=1)
-        if new.min() <= old.min() * (1 + 1e-6):
-            if new.min() > old.min():
+        new = weighted_min((_data_units(scenario, u_new) * x_bin).sum(axis=1), wts)
+        old = weighted_min((_data_units(scenario, u) * x_bin).sum(axis=1), wts)
+        if new <= old * (1 + 1e-6):
+            if new > old:
                 u = u_new
             break
         u = u_new
@@ -738,13 +854,14 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     data_bits = (rates * x_bin).sum(axis=1) * unit_bits
     progress(Progress(stage="schedule", step=1, total=1, message=f"binary schedule ({how}): min data {data_bits.min() / 1e6:.3f} Mbit"))
 
-    i_min = scenario.sensors.min_data_bits
-    if data_bits.min() < i_min:
-        j = int(np.argmin(data_bits))
+    need = scenario.sensor_min_data_bits()
+    if np.any(data_bits < need):
+        j = int(np.argmax(need - data_bits))
+        field_ = "sensors.min_data_bits_each" if scenario.sensors.min_data_bits_each is not None else "sensors.min_data_bits"
         raise InfeasibleError(
-            f"data: the best plan uploads {data_bits.min() / 1e6:.3f} Mbit from sensor {j + 1}, below "
-            f"sensors.min_data_bits = {i_min / 1e6:.3f} Mbit (short by {(i_min - data_bits.min()) / 1e6:.3f} Mbit, "
-            f"{100 * (1 - data_bits.min() / i_min):.1f}%); lower it, or give more time or energy"
+            f"data: the best plan uploads {data_bits[j] / 1e6:.3f} Mbit from sensor '{scenario.sensor_ids()[j]}', below "
+            f"its {field_} = {need[j] / 1e6:.3f} Mbit (short by {(need[j] - data_bits[j]) / 1e6:.3f} Mbit, "
+            f"{100 * (1 - data_bits[j] / need[j]):.1f}%); lower it, or give more time or energy"
         )
 
     energy = float(trajectory_energy_j(u, tau, pr))
@@ -785,7 +902,9 @@ __all__ = [
     "schedule_binary",
     "schedule_lp",
     "solve_collection",
+    "straight_route",
     "straight_trajectory",
     "visit_order",
+    "weighted_min",
     "visit_trajectory",
 ]

@@ -63,7 +63,9 @@ from mission.models import (
     trajectory_energy_j,
     worst_case_crlb_m2,
 )
+from mission.geometry import distance_to_polygon_m
 from mission.optimise.aux_paths import AuxPathProblem, solve_aux_paths
+from mission.optimise.keepout import Keepout, keepout
 from mission.plan import Pop
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
@@ -150,7 +152,7 @@ class _Setup:
     n_cand: np.ndarray  # (M,)
     sx: np.ndarray  # (M, S) sample points of the uncertainty circles
     sy: np.ndarray
-    h2: float  # (H - h)^2
+    h2: np.ndarray  # (M, 1): (H - h_m)^2 of each sensor
     sigma: float
     d_lo: float  # auxiliary distance bounds at a POP
     d_hi: float
@@ -165,6 +167,7 @@ class _Setup:
     penalty: float
     energy_check: bool  # E_max can bind at all
     scenario: Scenario
+    keepout: Keepout
 
     @property
     def dim(self) -> int:
@@ -221,7 +224,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
     cand = pop_candidates(u1, sensors, search_m=opts.pop_search_m, max_candidates=opts.max_candidates)
     kmax = max(c.size for c in cand)
     cand_pad = np.stack([np.concatenate([c, np.full(kmax - c.size, c[-1])]) for c in cand])
-    samples = circle_samples_m(sensors, scenario.sensors.uncertainty_radius_m, opts.rings, opts.per_ring)
+    samples = circle_samples_m(sensors, scenario.sensor_radii_m(), opts.rings, opts.per_ring)
     r_max = scenario.uavs.max_range_m
     d_min = scenario.uavs.min_separation_m
     track = scenario.uavs.tracking_margin_m
@@ -248,7 +251,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         n_cand=np.array([c.size for c in cand]),
         sx=samples[..., 0],
         sy=samples[..., 1],
-        h2=(scenario.uavs.altitude_m - scenario.sensors.height_m) ** 2,
+        h2=((scenario.uavs.altitude_m - scenario.sensor_heights_m()) ** 2)[:, None],
         sigma=scenario.positioning.range_noise_std_m,
         d_lo=d_lo,
         d_hi=d_hi,
@@ -264,13 +267,35 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
         energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
         scenario=scenario,
+        keepout=keepout(scenario),
     )
+
+
+def _zone_gaps_m(ko: Keepout, points_m: np.ndarray) -> np.ndarray:
+    """Distance of points (..., 2) beyond each keep-out piece's clearance (P, ...): negative
+    where a point is too near the piece (or in it)."""
+    if not ko.pieces:
+        return np.zeros((0,) + np.shape(points_m)[:-1])
+    return np.stack([distance_to_polygon_m(points_m, q) - c for q, c in zip(ko.pieces, ko.clearance_m)])
+
+
+def _pop_zone_short(st: _Setup, slots: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Sum over the auxiliaries' POPs of how far inside a piece's clearance they are, in units
+    of the clearance (P,); (slots (P, M), offsets (P, M, A, 2))."""
+    pos = st.u1[slots][..., None, :] + off  # (P, M, A, 2)
+    gaps = _zone_gaps_m(st.keepout, pos)  # (K, P, M, A)
+    scale = np.maximum(st.keepout.clearance_m, 1.0)[:, None, None, None]
+    short = np.maximum(0.0, -gaps) / scale
+    out = short.sum(axis=(0, 2, 3))
+    # Outside the site's hull (its convex part) counts too.
+    over = np.maximum(0.0, pos @ st.keepout.hull_n.T - st.keepout.hull_c).sum(axis=(1, 2, 3))
+    return out + over / max(float(st.keepout.clearance_m.max(initial=1.0)), 1.0)
 
 
 # --- evaluation of many configurations at once ----------------------------------------------------
 
 
-def _crlb_samples(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float, sigma: float) -> np.ndarray:
+def _crlb_samples(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
     """CRLB (m^2) at every sample for UAV positions ux, uy (N, ..., M) and samples sx, sy (M, S);
     returns (..., M, S), capped at a large finite value where the geometry is degenerate.
 
@@ -304,7 +329,7 @@ def _crlb_samples(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray
     return np.minimum(crlb, _CRLB_CAP_M2)
 
 
-def _worst_crlb(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float, sigma: float) -> np.ndarray:
+def _worst_crlb(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
     """Worst case over the samples of `_crlb_samples`: (..., M)."""
     return _crlb_samples(ux, uy, sx, sy, h2, sigma).max(axis=-1)
 
@@ -382,6 +407,7 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
         dist = np.linalg.norm(off[:, :, i] - off[:, :, j], axis=-1)
         sep_short += np.maximum(0.0, st.sep - dist).sum(axis=1) / st.sep
     fams = [t_short, same, sep_short]
+    fams.append(_pop_zone_short(st, slots, off))
     if st.energy_check:
         e = _blend_energy_j(st, ks, ko).max(axis=1)
         e_max = st.scenario.uavs.energy_budget_j
@@ -409,6 +435,11 @@ def _violations(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
         if dist.min() < st.sep:
             out.append(f"separation at a POP ({dist.min():.3g} m < {st.sep:g} m)")
             break
+    if _pop_zone_short(st, slots[None], off[None])[0] > 0:
+        pos = st.u1[slots][:, None, :] + off
+        bad = [(st.keepout.owner[k], float(g.min())) for k, g in enumerate(_zone_gaps_m(st.keepout, pos)) if g.min() < 0]
+        where = f"{bad[0][0]}, {-bad[0][1]:.3g} m inside its margin" if bad else "outside the site"
+        out.append(f"no-fly zones (an auxiliary's POP is too near {where})")
     if st.energy_check:
         e = _blend_energy_j(st, ks, ko)[0].max()
         if e > st.scenario.uavs.energy_budget_j:
@@ -560,9 +591,12 @@ def _candidate_table(st: _Setup, opts: PositioningOptions, seed: int, particles:
         # Treat each (batch, particle) as its own "sensor" axis: positions (N, P, B), samples (B, S).
         ux = np.concatenate([bx.T[None], np.moveaxis(bx[..., None] + ox, -1, 0).swapaxes(1, 2)])
         uy = np.concatenate([by.T[None], np.moveaxis(by[..., None] + oy, -1, 0).swapaxes(1, 2)])
-        c = _worst_crlb(ux, uy, sx, sy, st.h2, st.sigma).T  # (B, P)
+        c = _worst_crlb(ux, uy, sx, sy, st.h2[mi], st.sigma).T  # (B, P)
         for i, j in itertools.combinations(range(a), 2):
             c = c + st.penalty * np.maximum(0.0, st.sep - np.hypot(ox[..., i] - ox[..., j], oy[..., i] - oy[..., j]))
+        if st.keepout.count:
+            pos = np.stack([bx[..., None] + ox, by[..., None] + oy], axis=-1)  # (B, P, A, 2)
+            c = c + st.penalty * np.maximum(0.0, -_zone_gaps_m(st.keepout, pos)).sum(axis=(0, 3))
         return c
 
     gbest, gcost, _ = _pso_core(evaluate, lo, hi, per, n_b, particles, iters, opts, [np.random.default_rng(seed)])
@@ -620,13 +654,17 @@ def _polish_offsets(
         bb = np.broadcast_to(base, om.shape[:2] + (2,))
         ux = np.concatenate([bb[None, ..., 0], np.moveaxis(bb[..., None, 0] + om[..., 0], -1, 0)])
         uy = np.concatenate([bb[None, ..., 1], np.moveaxis(bb[..., None, 1] + om[..., 1], -1, 0)])
-        crlb = _crlb_samples(ux, uy, st.sx[move], st.sy[move], st.h2, st.sigma)  # (B, M_move, S)
+        crlb = _crlb_samples(ux, uy, st.sx[move], st.sy[move], st.h2[move], st.sigma)  # (B, M_move, S)
         parts = [((t[..., None] - crlb) / t_scale).reshape(y.shape[0], -1)]
         for i, j in itertools.combinations(range(a), 2):
             parts.append((((om[:, :, i] - om[:, :, j]) ** 2).sum(axis=-1) - st.sep**2) / r_scale**2)
         if coupled:
             ks, ko, _ = _keys(st, np.repeat(slots[None], y.shape[0], axis=0), o)
             parts.append(_time_slack(st, ks, ko, detour).reshape(y.shape[0], -1))
+        pos = bb[..., None, :] + om  # (B, M_move, A, 2)
+        parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
+        if st.keepout.count:
+            parts.append(np.moveaxis(_zone_gaps_m(st.keepout, pos), 0, -1).reshape(y.shape[0], -1) / r_scale)
         return np.concatenate(parts, axis=1)
 
     def cons(y: np.ndarray) -> np.ndarray:
@@ -909,6 +947,8 @@ def _solve_trajectories(
         accel_step_m=accel * sc.time.slot_s**2 * (1 - 1e-6) if math.isfinite(accel) else math.inf,
         shifts_m=tuple(shifts),
         timing_weight=TIMING_WEIGHT,
+        hull_n=st.keepout.hull_n,
+        hull_c=st.keepout.hull_c,
     )
     pairs = list(itertools.combinations(range(a), 2))
     ref = _reference_offsets(st, ks, ko)
@@ -917,7 +957,12 @@ def _solve_trajectories(
     for _ in range(total):
         sep_dirs = _unit(ref)
         pair_dirs = np.stack([_unit(ref[:, i] - ref[:, j]) for i, j in pairs], axis=1) if pairs else np.zeros((w_count + 1, 0, 2))
-        got = solve_aux_paths(prob, sep_dirs, pair_dirs, pairs)
+        zone_n = zone_c = None
+        if st.keepout.count:
+            lines = [st.keepout.linearise(st.u1 + ref[:, n]) for n in range(a)]
+            zone_n = np.stack([ln[0] for ln in lines])
+            zone_c = np.stack([ln[1] for ln in lines])
+        got = solve_aux_paths(prob, sep_dirs, pair_dirs, pairs, zone_n, zone_c)
         solves += 1
         # An inaccurate answer is fine here: every limit of the result is checked exactly
         # afterwards (check_trajectories).
@@ -984,6 +1029,10 @@ def check_trajectories(scenario: Scenario, positions_m: np.ndarray, *, tol: floa
     energy = trajectory_energy_j(pos, scenario.time.slot_s, scenario.propulsion)
     for n in np.flatnonzero(energy > u.energy_budget_j + tol):
         out.append(f"energy: UAV {n + 1} needs {energy[n]:.6g} J > E_max {u.energy_budget_j:g} J")
+    ko = keepout(scenario)
+    for n in range(u.count):
+        for owner, clear, k in ko.violations(pos[n], tol_m=max(tol, 1e-4)):
+            out.append(f"no-fly zones: UAV {n + 1}'s segment {k + 1} comes {clear:.3g} m from {owner if owner.startswith('the ') else repr(owner)}")
     return out
 
 
@@ -1047,7 +1096,7 @@ def reference_positioning(
                 oy = zz[..., 0] * np.sin(zz[..., 1])
                 ux = np.concatenate([np.full((1, zz.shape[0], 1), base[0]), (base[0] + ox).T[..., None]])
                 uy = np.concatenate([np.full((1, zz.shape[0], 1), base[1]), (base[1] + oy).T[..., None]])
-                c = _worst_crlb(ux, uy, sx, sy, st.h2, st.sigma)[:, 0]
+                c = _worst_crlb(ux, uy, sx, sy, st.h2[m : m + 1], st.sigma)[:, 0]
                 for i, j in itertools.combinations(range(a), 2):
                     c = c + st.penalty * np.maximum(0.0, st.sep - np.hypot(ox[:, i] - ox[:, j], oy[:, i] - oy[:, j]))
                 return c
@@ -1263,16 +1312,15 @@ def solve_positioning(
 
     pop_pos = positions[:, slots]  # (N, M, 2)
     sensors = scenario.sensor_positions_m()
-    common = dict(
-        height_diff_m=scenario.uavs.altitude_m - scenario.sensors.height_m,
-        range_noise_std_m=scenario.positioning.range_noise_std_m,
-    )
-    samples = circle_samples_m(sensors, scenario.sensors.uncertainty_radius_m, options.rings, options.per_ring)
+    h_diff = scenario.uavs.altitude_m - scenario.sensor_heights_m()
+    common = dict(range_noise_std_m=scenario.positioning.range_noise_std_m)
+    samples = circle_samples_m(sensors, scenario.sensor_radii_m(), options.rings, options.per_ring)
     from mission.models import tdoa_crlb_m2
 
-    per_sample = tdoa_crlb_m2(np.moveaxis(pop_pos, 0, 1)[:, None], samples, **common)  # (M, S)
+    per_sample = tdoa_crlb_m2(np.moveaxis(pop_pos, 0, 1)[:, None], samples, height_diff_m=h_diff[:, None, None], **common)  # (M, S)
     crlb = worst_case_crlb_m2(
-        np.moveaxis(pop_pos, 0, 1), sensors, radius_m=scenario.sensors.uncertainty_radius_m, rings=options.rings, per_ring=options.per_ring, **common
+        np.moveaxis(pop_pos, 0, 1), sensors, radius_m=scenario.sensor_radii_m(), rings=options.rings, per_ring=options.per_ring,
+        height_diff_m=h_diff[:, None, None], **common
     )
     worst_pt = samples[np.arange(sensors.shape[0]), np.argmax(per_sample, axis=1)]
     energy = trajectory_energy_j(positions, scenario.time.slot_s, scenario.propulsion)

@@ -76,7 +76,10 @@ def test_random_sensors_inside_area_and_seeded() -> None:
         ("[time]\nslots = 0\n", "time.slots: must be at least 1"),
         ("[time]\nslots = 2.5\n", "time.slots: expected a whole number"),
         ("[uavs]\naltitude_m = nan\n", "uavs.altitude_m: must be a finite number"),
-        ("[sensors]\npositions_m = [[100.0, 900.0]]\n", "sensors.positions_m[0]: (100, 900) is outside the area"),
+        (
+            "[area]\nboundary_m = [[-50, -200], [1050, -200], [1050, 200], [-50, 200]]\n[sensors]\npositions_m = [[100.0, 900.0]]\n",
+            "sensor '1' at (100.0, 900.0) m is outside the site",
+        ),
         ("[sensors]\npositions_m = [[100.0]]\n", "sensors.positions_m[0]: expected a point"),
         ("[area]\nhome = { lat_deg = 95.0, lon_deg = 0.0, alt_m = 0.0 }\n", "area.home.lat_deg: must be at most 90"),
         ("[area]\nhome = { lat_deg = 1.0, lon_deg = 0.0 }\n", "area.home.alt_m: missing"),
