@@ -5,10 +5,12 @@
     build_missions(plan) -> tuple[UavMission, ...]  the items alone
 
 Files (ALL_FORMATS): "waypoints" -> uav<N>.waypoints (QGC WPL 110), "plan" -> uav<N>.plan
-(QGroundControl JSON), "geojson" -> plan.geojson, "csv" -> wakeup.csv, "parm" -> uav<N>.parm
-(ArduCopter parameters, mission.export.params), "script" -> scripts/wsn_wakeup.lua (the onboard
-Lua script of mission.ardupilot, when UAV 1's mission has DO_SEND_SCRIPT_MESSAGE wake-ups: the
-folder goes to the vehicle's scripts/). Everything is rendered
+(QGroundControl JSON, with the fence as its geoFence), "geojson" -> plan.geojson, "csv" ->
+wakeup.csv, "parm" -> uav<N>.parm (ArduCopter parameters, mission.export.params, the fence's
+included), "script" -> scripts/wsn_wakeup.lua (the onboard Lua script of mission.ardupilot, when
+UAV 1's mission has DO_SEND_SCRIPT_MESSAGE wake-ups: the folder goes to the vehicle's scripts/),
+"fence" -> fence.waypoints (the site and no-fly polygons as FENCE items, every UAV's; written
+even without a zone, as the site alone is a fence; mission.export.fence). Everything is rendered
 before the first file is written, and each file is written atomically, so a failure leaves no
 half-written file.
 
@@ -25,6 +27,7 @@ from pathlib import Path
 
 from mission.ardupilot import SCRIPT_NAME, TIMEKEEPER_NAME, has_timing_marks, is_wakeup_message, script_text
 from mission.errors import ExportError
+from mission.export.fence import FENCE_FILE, fence_items, polygons_of_items
 from mission.export.geojson import format_geojson
 from mission.export.items import WAKEUP_COMMANDS, UavMission, build_missions
 from mission.export.params import ParamSet, ParamWarning, format_parm, mission_params
@@ -35,7 +38,7 @@ from mission.export.waypoints import format_waypoints, read_waypoints, write_way
 from mission.fileio import write_atomic
 from mission.plan import Plan
 
-ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "script")
+ALL_FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "script", "fence")
 
 #: Where the "script" format puts the onboard script, relative to the output folder.
 SCRIPT_PATH = f"scripts/{SCRIPT_NAME}"
@@ -90,11 +93,14 @@ def prepare_export(
     chosen = parse_formats(formats)
     missions = build_missions(plan, wakeup_command=wakeup_command, tolerances=tolerances)
     params = tuple(mission_params(m, plan.scenario) for m in missions)
+    fence = fence_items(plan.scenario)
     files: list[tuple[str, str]] = []
     if "waypoints" in chosen:
         files += [(f"uav{m.uav_id}.waypoints", format_waypoints(m.items)) for m in missions]
     if "plan" in chosen:
-        files += [(f"uav{m.uav_id}.plan", format_qgc_plan(m.items)) for m in missions]
+        # the geoFence from the items, so the .plan carries the very 1e-7 degrees fence.waypoints does
+        polygons = polygons_of_items(fence)
+        files += [(f"uav{m.uav_id}.plan", format_qgc_plan(m.items, fence=polygons)) for m in missions]
     if "geojson" in chosen:
         files.append(("plan.geojson", format_geojson(plan, missions)))
     if "csv" in chosen:
@@ -107,6 +113,8 @@ def prepare_export(
             files.append((SCRIPT_PATH, script_text()))
         if has_timing_marks(items):
             files.append((TIMEKEEPER_PATH, script_text(TIMEKEEPER_NAME)))
+    if "fence" in chosen:
+        files.append((FENCE_FILE, format_waypoints(fence)))
     return Export(missions=missions, files=tuple(files), params=params)
 
 
@@ -127,6 +135,7 @@ def export_plan(
 
 __all__ = [
     "ALL_FORMATS",
+    "FENCE_FILE",
     "SCRIPT_PATH",
     "TIMEKEEPER_PATH",
     "WAKEUP_COMMANDS",

@@ -5,7 +5,13 @@ Features, each with a `kind` property:
 - "mission_path": the path its mission flies, the NAV items after take-off (LineString);
 - "sensor": each sensor's rough position with `uncertainty_radius_m` (Point; a Point has no
   radius in GeoJSON, so maps draw the circle from the property);
-- "pop": each positioning observation point, one Point per UAV, with sensor, uav, slot, t_s.
+- "pop": each positioning observation point, one Point per UAV, with sensor, uav, slot, t_s;
+- "site": the site every UAV keeps inside (Polygon), with `name` and `margin_m` (the clearance
+  planned paths keep from its edge, area.fence_margin_m);
+- "nofly": each no-fly zone (Polygon), with `name` and `margin_m` (its resolved clearance).
+
+The polygons are the fence the vehicles get (`mission.export.fence`), at its 1e-7 degrees: one
+closed ring each, counter-clockwise in lon/lat (RFC 7946's right-hand rule for an exterior ring).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mission.export.fence import fence_items, fence_polygons
 from mission.export.items import UavMission
 from mission.geo import LocalFrame
 from mission.items import MAV_CMD_NAV_TAKEOFF
@@ -31,6 +38,44 @@ def _lonlat(latlon: np.ndarray) -> list[list[float]]:
 
 def _feature(geometry: dict[str, Any], **properties: Any) -> dict[str, Any]:
     return {"type": "Feature", "geometry": geometry, "properties": properties}
+
+
+def signed_area_lonlat(ring: Sequence[Sequence[float]]) -> float:
+    """Shoelace area of a ring of [lon, lat] (closed or open), in square degrees: > 0 when it
+    runs counter-clockwise. Degrees are not metres, but the sign is the orientation."""
+    pts = np.asarray(ring, dtype=float)
+    x, y = pts[:, 0], pts[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def exterior_ring(lonlat: Sequence[Sequence[float]]) -> list[list[float]]:
+    """An open ring of [lon, lat] as an RFC 7946 exterior ring: counter-clockwise, closed."""
+    ring = [list(map(float, p)) for p in lonlat]
+    if ring[0] == ring[-1]:
+        ring = ring[:-1]
+    if signed_area_lonlat(ring) < 0:
+        ring.reverse()
+    return ring + [ring[0]]
+
+
+def fence_features(plan: Plan) -> list[dict[str, Any]]:
+    """The site and the no-fly zones as Polygon features, at the fence items' coordinates."""
+    scenario = plan.scenario
+    items = fence_items(scenario)
+    margins = [scenario.area.fence_margin_m] + [z.margin_m for z in scenario.nofly_zones()]  # zones' margins come resolved
+    features = []
+    for poly, margin_m in zip(fence_polygons(scenario), margins):
+        vertices = items[poly.first_item : poly.first_item + len(poly.vertices_m)]
+        ring = exterior_ring([[it.lon_deg, it.lat_deg] for it in vertices])
+        features.append(
+            _feature(
+                {"type": "Polygon", "coordinates": [ring]},
+                kind="site" if poly.inclusion else "nofly",
+                name=poly.name,
+                margin_m=margin_m,
+            )
+        )
+    return features
 
 
 def plan_geojson(plan: Plan, missions: Sequence[UavMission]) -> dict[str, Any]:
@@ -74,6 +119,7 @@ def plan_geojson(plan: Plan, missions: Sequence[UavMission]) -> dict[str, Any]:
                         t_s=s.pop.t_s,
                     )
                 )
+    features += fence_features(plan)
     return {"type": "FeatureCollection", "features": features}
 
 

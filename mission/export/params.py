@@ -32,6 +32,15 @@ arrival is measured within 2 m, the stock radius).
   wake-up): without the script those commands do nothing. SCR_ENABLE takes effect at the next
   boot, and the WSN_* parameters exist only once the script runs (`gcs upload --params --reboot`).
 
+- The geofence, every UAV's (`fence_params`; the polygons themselves are the FENCE mission items
+  of `fence.waypoints` and the .plan's geoFence, `mission.export.fence`, which the vehicle must be
+  sent): FENCE_ENABLE 1, FENCE_TYPE 5 (polygons + maximum altitude, not the stock circle round
+  home), FENCE_ACTION 4 (Brake or Land: RTL flies a straight line home, through a zone if one is in
+  the way), FENCE_ALT_MAX above the mission's highest altitude, FENCE_MARGIN the least clearance
+  the plan keeps from the fence. FENCE_TOTAL is not written: it still exists in 4.7 but counts the
+  stored fence for the legacy FENCE_POINT protocol, and the vehicle sets it itself on an upload
+  ("do not update manually"). Values and ranges from AC_Fence.cpp / AC_Fence.h.
+
 Firmware from 2026 on renamed ANGLE_MAX to ATC_ANGLE_MAX in degrees (ArduPilot PR 31978, with a
 parameter conversion); the file says so in a comment, and such a vehicle rejects ANGLE_MAX as
 unknown (no PARAM_VALUE), which `gcs upload --params` reports by name.
@@ -41,14 +50,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.errors import PlanFileError
 from mission.export.items import UavMission
 from mission.ardupilot import SCRIPT_NAME, SCRIPT_PARAMS, TIMEKEEPER_NAME, TIMEKEEPER_PARAMS, is_timing_mark, is_wakeup_message
-from mission.items import MAV_CMD_DO_CHANGE_SPEED, MissionItem
+from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_GLOBAL_RELATIVE_ALT, MissionItem
 from mission.scenario import Scenario
 
 #: Standard gravity (m/s^2), as ArduPilot's GRAVITY_MSS.
@@ -66,6 +75,19 @@ ANGLE_MAX_STOCK_CDEG = 3000  # AC_ATTITUDE_CONTROL_ANGLE_MAX_DEFAULT, 30 degrees
 ANGLE_MAX_MIN_CDEG = 1000
 ANGLE_MAX_MAX_CDEG = 8000  # AC_ATTITUDE_CONTROL_ANGLE_LIMIT_MAX, 80 degrees
 
+# --- the geofence (AC_Fence.h, AC_Fence.cpp @Values / @Range) ---------------------------------
+
+FENCE_TYPE_ALT_MAX = 1  # AC_FENCE_TYPE_ALT_MAX
+FENCE_TYPE_CIRCLE = 2  # AC_FENCE_TYPE_CIRCLE: FENCE_RADIUS round home, stock 300 m
+FENCE_TYPE_POLYGON = 4  # AC_FENCE_TYPE_POLYGON: the inclusion/exclusion polygons of the FENCE items
+FENCE_ACTION_BRAKE_OR_LAND = 4  # AC_Fence::Action::BRAKE ("Brake or Land" in Copter's @Values)
+FENCE_MARGIN_MIN_M = 1.0
+FENCE_MARGIN_MAX_M = 10.0
+FENCE_ALT_MAX_MIN_M = 10.0
+FENCE_ALT_MAX_MAX_M = 1000.0
+#: FENCE_ALT_MAX is this far above the mission's highest altitude, plus FENCE_MARGIN (m).
+FENCE_ALT_HEADROOM_M = 10.0
+
 #: MAV_PARAM_TYPE of each parameter as ArduCopter declares it (AP_Float, AP_Int16); a GCS checks
 #: the PARAM_VALUE echo against the type the vehicle reports, these are what the mock declares.
 PARAM_TYPES: dict[str, int] = {
@@ -74,6 +96,11 @@ PARAM_TYPES: dict[str, int] = {
     "WPNAV_JERK": mavlink.MAV_PARAM_TYPE_REAL32,
     "ANGLE_MAX": mavlink.MAV_PARAM_TYPE_INT16,
     "SCR_ENABLE": mavlink.MAV_PARAM_TYPE_INT8,
+    "FENCE_ENABLE": mavlink.MAV_PARAM_TYPE_INT8,
+    "FENCE_TYPE": mavlink.MAV_PARAM_TYPE_INT8,
+    "FENCE_ACTION": mavlink.MAV_PARAM_TYPE_INT8,
+    "FENCE_ALT_MAX": mavlink.MAV_PARAM_TYPE_REAL32,
+    "FENCE_MARGIN": mavlink.MAV_PARAM_TYPE_REAL32,
     # a script's parameters are all floats (AP_Float)
     **{p.name: mavlink.MAV_PARAM_TYPE_REAL32 for p in SCRIPT_PARAMS + TIMEKEEPER_PARAMS},
 }
@@ -197,11 +224,71 @@ def _ceil(value: float) -> int:
 
 
 def mission_params(mission: UavMission, scenario: Scenario) -> ParamSet:
-    """The parameters `mission` needs on its copter, and warnings for what cannot be set."""
-    return params_for_items(
+    """The parameters `mission` needs on its copter (the geofence's included), and warnings for
+    what cannot be set."""
+    flight = params_for_items(
         mission.uav_id, mission.items, max_accel_mps2=scenario.uavs.max_accel_mps2, max_jerk_mps3=scenario.uavs.max_jerk_mps3,
         max_speed_mps=scenario.uavs.max_speed_mps, design_wind_mps=scenario.uavs.design_wind_mps,
     )
+    return replace(flight, params=flight.params + fence_params(scenario, mission.items))
+
+
+def fence_clearance_m(scenario: Scenario) -> float:
+    """The least clearance the plan keeps from the fence: area.fence_margin_m from the site's edge,
+    each zone's resolved margin_m from the zone (planned paths keep uavs.tracking_margin_m more)."""
+    return min([scenario.area.fence_margin_m] + [float(z.margin_m or 0.0) for z in scenario.nofly_zones()])
+
+
+def highest_altitude_m(items: Sequence[MissionItem], default_m: float) -> float:
+    """The highest altitude above home the mission flies at (its relative-altitude NAV items)."""
+    return max((it.z for it in items if it.is_nav and it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT), default=default_m)
+
+
+def fence_params(scenario: Scenario, items: Sequence[MissionItem]) -> tuple[Parameter, ...]:
+    """What ArduCopter needs to enforce the export's fence (site and no-fly polygons) on `items`."""
+    clearance = fence_clearance_m(scenario)
+    margin = min(max(clearance, FENCE_MARGIN_MIN_M), FENCE_MARGIN_MAX_M)
+    top = highest_altitude_m(items, scenario.uavs.altitude_m)
+    alt_max = float(_ceil(top + FENCE_ALT_HEADROOM_M + margin))
+    fence_type = FENCE_TYPE_POLYGON
+    if alt_max <= FENCE_ALT_MAX_MAX_M:
+        fence_type |= FENCE_TYPE_ALT_MAX
+
+    def param(name: str, value: float, reason: str) -> Parameter:
+        return Parameter(name=name, value=float(value), param_type=PARAM_TYPES[name], reason=reason)
+
+    if fence_type & FENCE_TYPE_ALT_MAX:
+        type_why = (f"the site and no-fly polygons (4) and a ceiling (1) at FENCE_ALT_MAX; not the circle round home (2, in the "
+                    f"stock 7), whose 300 m FENCE_RADIUS does not fit the site")
+    else:
+        type_why = (f"the site and no-fly polygons (4) only: a ceiling above {top:g} m would be past FENCE_ALT_MAX's "
+                    f"{FENCE_ALT_MAX_MAX_M:g} m maximum; not the circle round home (2, in the stock 7)")
+    params = [
+        param("FENCE_ENABLE", 1, "enforce the fence from boot; its polygons are fence.waypoints (MAVProxy `fence load`) or the "
+                                 "geoFence of uav<N>.plan, which must be uploaded too, or the polygons enforce nothing; "
+                                 "a copter outside it cannot arm"),
+        param("FENCE_TYPE", fence_type, type_why),
+        param("FENCE_ACTION", FENCE_ACTION_BRAKE_OR_LAND,
+              "Brake or Land: stop where the breach is seen and hold for the operator (Land only where Brake cannot be "
+              "entered, and past 100 m outside the fence); RTL (the stock 1) and SmartRTL's fallback fly a straight line "
+              "home, through a no-fly zone if one is in the way"),
+    ]
+    if fence_type & FENCE_TYPE_ALT_MAX:
+        params.append(param(
+            "FENCE_ALT_MAX", alt_max,
+            f"the mission's highest altitude {top:g} m plus {FENCE_ALT_HEADROOM_M:g} m for climbs and overshoot plus "
+            f"FENCE_MARGIN, ArduPilot's own margin below the ceiling (the stock 100 m is breached by a flight at 100 m)",
+        ))
+    margin_why = (f"the least clearance the plan keeps from the fence, {clearance:g} m (area.fence_margin_m from the site's "
+                  f"edge, each zone's margin_m; planned paths keep uavs.tracking_margin_m more): ArduPilot's avoidance stops "
+                  f"a copter this far from the fence and reports margin breaches from here, so a copter on its plan never meets it")
+    if margin > clearance:
+        margin_why += (f"; raised to the documented minimum of {FENCE_MARGIN_MIN_M:g} m, more than the plan keeps: a copter "
+                       f"in a mode with avoidance (Loiter, Guided) may stop short of a point planned closer")
+    elif margin < clearance:
+        margin_why += f"; capped at the documented maximum of {FENCE_MARGIN_MAX_M:g} m"
+    params.append(param("FENCE_MARGIN", margin, margin_why))
+    return tuple(params)
 
 
 def params_for_items(
@@ -363,6 +450,9 @@ def parse_parm(text: str, *, source: str = "<parm>") -> dict[str, float]:
 __all__ = [
     "ANGLE_MAX_MAX_CDEG",
     "ANGLE_MAX_STOCK_CDEG",
+    "FENCE_ACTION_BRAKE_OR_LAND",
+    "FENCE_TYPE_ALT_MAX",
+    "FENCE_TYPE_POLYGON",
     "PARAM_TYPES",
     "SITL_TOP_SPEEDS",
     "WPNAV_SPEED_MAX_CMS",
@@ -370,6 +460,8 @@ __all__ = [
     "ParamSet",
     "ParamWarning",
     "Parameter",
+    "fence_clearance_m",
+    "fence_params",
     "format_parm",
     "lean_for_speed_deg",
     "mission_params",

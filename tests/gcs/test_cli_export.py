@@ -32,7 +32,7 @@ def plan_file(tmp_path: Path) -> Path:
 def test_export_writes_every_format(plan_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
     assert main(["export", str(plan_file), "-o", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["plan.geojson", "scripts", "uav1.parm", "uav1.plan", "uav1.waypoints", "wakeup.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["fence.waypoints", "plan.geojson", "scripts", "uav1.parm", "uav1.plan", "uav1.waypoints", "wakeup.csv"]
     stdout = capsys.readouterr().out
     assert f"wrote           {out / 'scripts' / 'wsn_wakeup.lua'}" in stdout  # the script the wake-up (217) needs
     assert "uav1" in stdout and "8 items" in stdout and f"wrote           {out / 'uav1.waypoints'}" in stdout

@@ -122,7 +122,7 @@ def test_export_warns_naming_the_legs_and_strict_refuses_with_no_output(fast_pla
     speed_seqs = [i.seq for i in read_waypoints(out / "uav1.waypoints") if i.command == MAV_CMD_DO_CHANGE_SPEED]
     assert len(err) == 1 and err[0].startswith("gcs export: warning: uav1: 1 leg beyond WPNAV_SPEED's maximum of 20 m/s, ")
     assert f"fastest item {speed_seqs[0]} at 25.00 m/s" in err[0]
-    flight = {k: v for k, v in parse_parm((out / "uav1.parm").read_text()).items() if k != "SCR_ENABLE" and not is_script_param(k)}
+    flight = {k: v for k, v in parse_parm((out / "uav1.parm").read_text()).items() if k != "SCR_ENABLE" and not is_script_param(k) and not k.startswith("FENCE_")}
     assert flight == {"WPNAV_SPEED": 2000.0, "ANGLE_MAX": 6500.0}  # 25 m/s: tan = (8.630 + 12.234) / 9.807 = 2.1275, 64.8 degrees
 
     strict = tmp_path / "strict"

@@ -34,7 +34,7 @@ def out_dir(plan: Plan, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_files_written(out_dir: Path) -> None:
     names = sorted(p.name for p in out_dir.iterdir())
-    assert names == sorted([f"uav{n}.{ext}" for n in (1, 2, 3) for ext in ("waypoints", "plan", "parm")] + ["plan.geojson", "wakeup.csv", "scripts"])
+    assert names == sorted([f"uav{n}.{ext}" for n in (1, 2, 3) for ext in ("waypoints", "plan", "parm")] + ["plan.geojson", "wakeup.csv", "scripts", "fence.waypoints"])
     assert sorted(p.name for p in (out_dir / "scripts").iterdir()) == ["wsn_wakeup.lua"]  # for the vehicle's scripts/ folder
 
 
