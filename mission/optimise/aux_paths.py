@@ -23,7 +23,7 @@ either way. Every row is a block of a few numpy index arrays, so the assembly is
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -69,6 +69,7 @@ class AuxPathSolution:
     offsets_m: np.ndarray
     worst_slack_m: dict[str, float]
     status: str
+    worst_at: dict[str, tuple[int, int] | None] = field(default_factory=dict)  # (auxiliary, slot) of each family's largest
 
 
 class _Rows:
@@ -256,6 +257,14 @@ def solve_aux_paths(
     x = np.asarray(sol.x, float)
     offsets = np.stack([x[n * 2 * nb : (n + 1) * 2 * nb].reshape(nb, 2) for n in range(a)], axis=1)
     worst = lambda blocks: max((float(x[i].max()) for i in blocks), default=0.0)  # noqa: E731
+
+    def where(blocks: list[np.ndarray]) -> tuple[int, int] | None:
+        """(auxiliary, slot) of a family's largest slack."""
+        if not blocks:
+            return None
+        n = int(np.argmax([x[i].max() for i in blocks]))
+        return n, int(np.argmax(x[blocks[n]]))
+
     return AuxPathSolution(
         offsets_m=offsets,
         worst_slack_m={
@@ -267,6 +276,13 @@ def solve_aux_paths(
             "site boundary": worst(s_hull),
         },
         status=status,
+        worst_at={
+            "speed": where(s_speed),
+            "separation from UAV 1": where(s_sep),
+            "acceleration": where(s_acc),
+            "no-fly zones": where(s_zone),
+            "site boundary": where(s_hull),
+        },
     )
 
 

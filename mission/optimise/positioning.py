@@ -871,6 +871,33 @@ def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray
     return out
 
 
+def _clear_reference(st: _Setup, ref: np.ndarray, key_slots: np.ndarray) -> np.ndarray:
+    """The reference offsets turned about UAV 1, at their distance, the least angle that takes
+    each auxiliary clear of the keep-out set. The separating lines are drawn from the reference:
+    one deep inside a zone pushes out through the nearest edge, which can point across UAV 1
+    and lock against the separation's own linearisation; UAV 1 itself keeps clear, so some
+    angle is free at every distance the range allows."""
+    ko = st.keepout
+    if not ko.count:
+        return ref
+    out = ref.copy()
+    turns = np.concatenate([[0.0], np.repeat(np.arange(1, 37) * (np.pi / 36), 2) * np.tile([1.0, -1.0], 36)])
+    keys = set(int(k) for k in key_slots)
+    for n in range(st.n_aux):
+        pos = st.u1 + ref[:, n]
+        bad = np.flatnonzero(_zone_gaps_m(ko, pos).min(axis=0) < 0)
+        for w in bad:
+            if int(w) in keys:
+                continue
+            d = float(np.linalg.norm(ref[w, n]))
+            th = math.atan2(ref[w, n, 1], ref[w, n, 0])
+            cand = st.u1[w] + d * np.stack([np.cos(th + turns), np.sin(th + turns)], axis=-1)
+            ok = np.flatnonzero(_zone_gaps_m(ko, cand).min(axis=0) >= 0)
+            if ok.size:
+                out[w, n] = cand[ok[0]] - st.u1[w]
+    return out
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     fallback = np.zeros_like(v)
@@ -951,7 +978,7 @@ def _solve_trajectories(
         hull_c=st.keepout.hull_c,
     )
     pairs = list(itertools.combinations(range(a), 2))
-    ref = _reference_offsets(st, ks, ko)
+    ref = _clear_reference(st, _reference_offsets(st, ks, ko), ks)
     solves = 0
     last = None
     for _ in range(total):
