@@ -207,11 +207,30 @@ def _circle(ax: Any, c: np.ndarray, r: float, **kw: Any) -> None:
     ax.plot(c[0] + r * np.cos(t), c[1] + r * np.sin(t), **kw)
 
 
-def _sensors(ax: Any, sensors: np.ndarray, r: float) -> None:
+def _sensors(ax: Any, sensors: np.ndarray, r: float | np.ndarray, names: Sequence[str] | None = None) -> None:
     ax.scatter(sensors[:, 0], sensors[:, 1], marker="^", color="k", zorder=5, label="sensors")
+    radii = np.broadcast_to(np.asarray(r, float), (len(sensors),))
+    same = bool(np.all(radii == radii[0])) if len(radii) else True
     for j, s in enumerate(sensors):
-        _circle(ax, s, r, color="k", lw=0.6, alpha=0.5, label=f"uncertainty circles (r = {r:g} m)" if j == 0 else None)
-        ax.annotate(f"S{j + 1}", s, textcoords="offset points", xytext=(4, 4), fontsize=8)
+        label = (f"uncertainty circles (r = {radii[0]:g} m)" if same else "uncertainty circles") if j == 0 else None
+        _circle(ax, s, float(radii[j]), color="k", lw=0.6, alpha=0.5, label=label)
+        ax.annotate(names[j] if names is not None else f"S{j + 1}", s, textcoords="offset points", xytext=(4, 4), fontsize=8)
+
+
+def draw_site(ax: Any, site_m: np.ndarray, zones: Sequence[tuple[str, np.ndarray, float]]) -> None:
+    """The site's boundary (dashed) and each no-fly zone (hatched) with its margin's outline."""
+    from mission.geometry import convex_pieces, mitre_offset
+
+    ring = np.vstack([site_m, site_m[:1]])
+    ax.plot(ring[:, 0], ring[:, 1], "k--", lw=0.8, label="site boundary (inclusion fence)")
+    for k, (name, poly, margin) in enumerate(zones):
+        ax.fill(poly[:, 0], poly[:, 1], facecolor="0.75", edgecolor="k", hatch="//", lw=0.8, zorder=1, label="no-fly zones" if k == 0 else None)
+        for i, piece in enumerate(convex_pieces(poly)):
+            out = mitre_offset(piece, margin)
+            out = np.vstack([out, out[:1]])
+            ax.plot(out[:, 0], out[:, 1], color="0.4", lw=0.5, ls=":", label="zone margins" if k == 0 and i == 0 else None)
+        c = poly.mean(axis=0)
+        ax.annotate(name, c, ha="center", va="center", fontsize=8, zorder=2)
 
 
 def _arrows(ax: Any, xy: np.ndarray, colour: Any, count: int = 3) -> None:
@@ -410,7 +429,14 @@ def fig_speeds(energies: Sequence[CollectionStudy], path: Path) -> Path:
     return _save(fig, path)
 
 
-def all_uavs_figure(p: PositioningStudy, r_u: float, *, title: str) -> Any:
+def all_uavs_figure(
+    p: PositioningStudy,
+    r_u: float | np.ndarray,
+    *,
+    title: str,
+    names: Sequence[str] | None = None,
+    site: tuple[np.ndarray, Sequence[tuple[str, np.ndarray, float]]] | None = None,
+) -> Any:
     fig, ax = plt.subplots(figsize=(9, 5.5))
     colours = []
     for n in range(p.positions_m.shape[0]):
@@ -422,7 +448,9 @@ def all_uavs_figure(p: PositioningStudy, r_u: float, *, title: str) -> Any:
         pts = p.pops_m[m]
         ax.plot(np.append(pts[:, 0], pts[0, 0]), np.append(pts[:, 1], pts[0, 1]), "k-", lw=0.6)
         ax.scatter(pts[:, 0], pts[:, 1], s=25, color="red", zorder=6, label="POPs (one triangle per sensor)" if m == 0 else None)
-    _sensors(ax, p.sensors_m, r_u)
+    _sensors(ax, p.sensors_m, r_u, names)
+    if site is not None:
+        draw_site(ax, *site)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -289,15 +289,17 @@ def shortest_route(
     a: np.ndarray,
     b: np.ndarray,
     obstacles: list[np.ndarray],
-    clearance_m: float,
+    clearance_m: float | np.ndarray,
     hull_halfplanes: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray | None:
-    """Shortest polyline from a to b keeping clearance_m from every convex obstacle (and inside
-    the half-planes A x <= b, if given): a visibility graph over the obstacles' mitred corners,
-    Dijkstra on it. Returns (K, 2) from a to b, or None when no route exists."""
+    """Shortest polyline from a to b keeping clearance_m (one, or one per obstacle) from every
+    convex obstacle (and inside the half-planes A x <= b, if given): a visibility graph over the
+    obstacles' mitred corners, Dijkstra on it. Returns (K, 2) from a to b, or None when no route
+    exists."""
     a = np.asarray(a, float)
     b = np.asarray(b, float)
-    corners = [mitre_offset(o, clearance_m * 1.001 + 1e-3) for o in obstacles]
+    clearance_m = np.broadcast_to(np.asarray(clearance_m, float), (len(obstacles),))
+    corners = [mitre_offset(o, c * 1.001 + 1e-3) for o, c in zip(obstacles, clearance_m)]
     nodes = [a, b] + [v for c in corners for v in c]
     pts = np.asarray(nodes, float)
     keep = np.ones(len(pts), bool)
@@ -333,10 +335,10 @@ def shortest_route(
     return pts[route[::-1]]
 
 
-def _clear(a: np.ndarray, b: np.ndarray, obstacles: list[np.ndarray], clearance_m: float) -> np.ndarray:
+def _clear(a: np.ndarray, b: np.ndarray, obstacles: list[np.ndarray], clearance_m: np.ndarray) -> np.ndarray:
     ok = np.ones(len(a), bool)
-    for o in obstacles:
-        ok &= segment_clearance_m(a, b, o) >= clearance_m * (1 - 1e-9)
+    for o, c in zip(obstacles, clearance_m):
+        ok &= segment_clearance_m(a, b, o) >= c * (1 - 1e-9)
     return ok
 
 

@@ -78,16 +78,22 @@ def summary_lines(plan: Plan) -> list[str]:
 def plan_figure(plan: Plan) -> Any:
     """plan.png's figure: every UAV's path, the sensors and the POPs (or UAV 1's path, schedule
     and rate when there is no positioning), the plan's two results in the title."""
+    import numpy as np
+
     from gcs.report import all_uavs_figure, deployment_figure  # matplotlib, only when drawing
     from mission.studies import collection_study, positioning_study
 
-    r_u = plan.scenario.sensors.uncertainty_radius_m
+    sc = plan.scenario
+    r_u = sc.sensor_radii_m()
     s = plan.summary
     crlb = f"mean CRLB {s['mean_crlb_m2']:.2f} m$^2$" if "mean_crlb_m2" in s else "no positioning"
-    title = f"plan '{plan.scenario.name}': min data {s['min_data_bits'] / 1e6:.1f} Mbit, {crlb}"
+    title = f"plan '{sc.name}': min data {s['min_data_bits'] / 1e6:.1f} Mbit, {crlb}"
+    site = None
+    if sc.area.boundary_m is not None or sc.area.nofly:
+        site = (sc.site_polygon_m(), [(z.name, np.asarray(z.vertices_m), float(z.margin_m or 0.0)) for z in sc.nofly_zones()])
     if all(sp.pop is not None for sp in plan.sensors) and len(plan.uavs) >= 3:
-        return all_uavs_figure(positioning_study(plan), r_u, title=title)
-    fig = deployment_figure(collection_study(plan, plan.scenario.name), r_u, 1)
+        return all_uavs_figure(positioning_study(plan), r_u, title=title, names=sc.sensor_ids(), site=site)
+    fig = deployment_figure(collection_study(plan, sc.name), r_u, 1)
     fig.suptitle(title, y=1.03)  # clear of the panels' own titles
     return fig
 

@@ -107,9 +107,7 @@ class Keepout:
         the hull; None when there is none."""
         if not self.pieces:
             return np.vstack([a, b]).astype(float)
-        # One clearance for the graph: the largest, so every piece is cleared by at least its own.
-        clear = float(self.clearance_m.max()) + extra_m
-        return shortest_route(np.asarray(a, float), np.asarray(b, float), list(self.pieces), clear, (self.hull_n, self.hull_c))
+        return shortest_route(np.asarray(a, float), np.asarray(b, float), list(self.pieces), self.clearance_m + extra_m, (self.hull_n, self.hull_c))
 
     def push_out(self, point_m: np.ndarray, extra_m: float = 0.0) -> np.ndarray:
         """A point moved the least way to clear every piece (by its clearance plus extra_m)."""

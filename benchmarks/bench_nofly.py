@@ -1,0 +1,83 @@
+"""What no-fly zones cost: planning time with 0, 1 and 5 zones, and the max-min data and mean
+CRLB with the zones against without (the price of the detours).
+
+Each case plans the scenario (default: the paper's) with a zone set laid over it and reports the
+wall time of sub-problem 1 and of the whole plan, the min data, the mean CRLB, and the least
+distance of any planned segment of any UAV to each zone against the zone's margin (the plan keeps
+margin + uavs.tracking_margin_m). The zones are fixed rectangles (and one L) between the
+sensors, the first across UAV 1's straight start-to-end line and on its path from S2 to S3.
+
+Run: python benchmarks/bench_nofly.py [--preset paper|arducopter] [--zones 0,1,5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from mission.geometry import path_clearance_m
+from mission.optimise.collection import solve_collection
+from mission.optimise.positioning import solve_positioning
+from mission.scenario import default_scenario
+
+ZONES = [
+    {"name": "farm", "vertices_m": [[420, -80], [580, -80], [580, 80], [420, 80]], "margin_m": 10.0},
+    {"name": "barn", "vertices_m": [[200, -60], [260, -60], [260, 0], [200, 0]], "margin_m": 5.0},
+    {"name": "mast", "vertices_m": [[640, 20], [680, 20], [680, 60], [640, 60]], "margin_m": 15.0},
+    {"name": "pond", "vertices_m": [[760, -40], [820, -40], [820, 20], [760, 20]], "margin_m": 5.0},
+    {"name": "yard", "vertices_m": [[900, -230], [1000, -230], [1000, -180], [950, -180], [950, -130], [900, -130]], "margin_m": 5.0},
+]
+
+
+def run(preset: str, count: int) -> dict[str, float]:
+    sc = default_scenario(preset)
+    if count:
+        sc = sc.with_values(area={"nofly": ZONES[:count]})
+    t0 = time.perf_counter()
+    col = solve_collection(sc)
+    t1 = time.perf_counter()
+    pos = solve_positioning(sc, col.positions_m) if sc.uavs.count >= 3 else None
+    t2 = time.perf_counter()
+    paths = [col.positions_m] + ([pos.positions_m[n] for n in range(1, sc.uavs.count)] if pos is not None else [])
+    worst = np.inf
+    for z in sc.nofly_zones():
+        clear = min(path_clearance_m(p, np.asarray(z.vertices_m))[0] for p in paths)
+        worst = min(worst, clear - z.margin_m)
+    return {
+        "collection_s": t1 - t0,
+        "plan_s": t2 - t0,
+        "min_data_mbit": col.min_data_bits / 1e6,
+        "mean_crlb_m2": pos.mean_crlb_m2 if pos is not None else float("nan"),
+        "clear_beyond_margin_m": worst,
+        "repairs": len(pos.diagnostics.repair_actions) if pos is not None else 0,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--zones", default="0,1,5", help="zone counts, comma-separated (at most 5)")
+    args = ap.parse_args()
+    counts = [int(c) for c in args.zones.split(",")]
+    rows = {}
+    for c in counts:
+        print(f"planning the {args.preset} scenario with {c} zone(s)", file=sys.stderr)
+        rows[c] = run(args.preset, c)
+    base = rows.get(0)
+    print(f"| zones | sub-problem 1 (s) | plan (s) | min data (Mbit) | vs none | mean CRLB (m^2) | vs none | least clearance beyond margin (m) | repairs |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for c, r in rows.items():
+        vs_d = f"{r['min_data_mbit'] / base['min_data_mbit']:.3f}" if base else "-"
+        vs_c = f"{r['mean_crlb_m2'] / base['mean_crlb_m2']:.2f}" if base else "-"
+        clear = "-" if not c else f"{r['clear_beyond_margin_m']:.2f}"
+        print(
+            f"| {c} | {r['collection_s']:.1f} | {r['plan_s']:.1f} | {r['min_data_mbit']:.2f} | {vs_d} | {r['mean_crlb_m2']:.2f} | {vs_c} | {clear} | {r['repairs']} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
