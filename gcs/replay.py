@@ -4,8 +4,9 @@ The vehicles: one `python -m sitl_mock` process per UAV on loopback (the default
 UDP port the OS gives it, or UAV i on base_port + 10 (i - 1) when the port is pinned), or, with
 `vehicle="ardupilot-sitl"`, one ArduCopter SITL per UAV (`gcs.sitl`: no fixed ports either).
 Each is booted at its UAV's launch point with sysid i, and then flown by the same driver as
-`gcs fly` (`gcs.flight`): missions uploaded and read back (for SITL, the uav<N>.parm first),
-pre-flight, GUIDED, arm, take-off, MISSION_START to all in one pass (t = 0 of the plan), the
+`gcs fly` (`gcs.flight`): missions uploaded and read back (for SITL, the uav<N>.parm first,
+as boot defaults; DIR/fence.waypoints, when there is one, goes up and is read back before each
+vehicle's mission), pre-flight, GUIDED, arm, take-off, MISSION_START to all in one pass (t = 0 of the plan), the
 status and fault watch, every link recorded as a .tlog. When every UAV has reached its landing
 point (or has landed and disarmed, with `wait_landing`) the vehicles are stopped and the flight
 is checked (`gcs.checks`): the mock's own truth logs for the mock, the recorded tlogs for SITL
@@ -50,7 +51,8 @@ from gcs.checks import Check, FlownUav, Options, failed, flown_from_log, validat
 
 from gcs.flight import Fleet, FleetVehicle, FlightError, FlightOutcome, FlyOptions, PreflightLimits, fly
 from gcs.params import ParamJob, run_param_jobs
-from gcs.transfer import Job, run_jobs
+from gcs.transfer import Job, fence_summary, read_fence, run_job_chains
+from mission.export.fence import FENCE_FILE, MISSION_TYPE_FENCE
 
 REPLAY_FORMAT = "wsn-mission-replay"
 REPLAY_VERSION = 1
@@ -266,8 +268,9 @@ class _Flown:
     outcome: FlightOutcome
 
 
-def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progress, *, params: Sequence[ParamJob] = ()) -> _Flown:
-    """Heartbeats, parameters (when given), missions with readback, then `gcs.flight.fly`."""
+def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progress, *, params: Sequence[ParamJob] = (), fence: Sequence[MissionItem] = ()) -> _Flown:
+    """Heartbeats, parameters (when given), the fence (when given) and missions with readback,
+    each vehicle's fence before its mission, then `gcs.flight.fly`."""
     fleet.open()
     fleet.wait_heartbeats(30.0)
     t_ready = time.monotonic()
@@ -278,8 +281,17 @@ def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progres
                 raise ReplayError(f"uav {v.uav_id}: parameters not set: {o.error}")
             progress(f"uav {v.uav_id}: {len(o.results)} parameters set and verified")
     t_up = time.monotonic()
-    jobs = [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(v.mission), target_system=v.sysid) for v in fleet.vehicles]
-    for v, o in zip(fleet.vehicles, run_jobs(jobs, links=links)):  # type: ignore[arg-type]
+    chains = []
+    for v in fleet.vehicles:
+        fenced = [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(fence), mission_type=MISSION_TYPE_FENCE, target_system=v.sysid)] if fence else []
+        chains.append(fenced + [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(v.mission), target_system=v.sysid)])
+    for v, done in zip(fleet.vehicles, run_job_chains(chains, links=links)):  # type: ignore[arg-type]
+        if fence:
+            f = done[0]
+            if f.error is not None:
+                raise ReplayError(f"uav {v.uav_id}: fence upload failed: {f.error}")
+            progress(f"uav {v.uav_id}: fence: {fence_summary(fence)} uploaded and read back in {f.transfer_s:.2f} s ({f.retries} re-sends)")
+        o = done[-1]
         if o.error is not None:
             raise ReplayError(f"uav {v.uav_id}: upload failed: {o.error}")
         progress(f"uav {v.uav_id}: {len(v.mission)} items uploaded and read back in {o.duration_s:.2f} s ({o.retries} re-sends)")
@@ -329,20 +341,23 @@ def replay(out_dir: str | os.PathLike[str], config: ReplayConfig = ReplayConfig(
         if not (0 < config.base_port and top < 65536):
             raise PlanFileError(f"--base-port {config.base_port}: ports {config.base_port}..{top} are not all valid UDP ports (1-65535)")
     missions = _read_missions(out, plan)
+    # The geofence goes up before each mission: read and checked before any vehicle starts.
+    fence = read_fence(out / FENCE_FILE) if (out / FENCE_FILE).is_file() else ()
     windows = wake_windows_in(out, plan)
     if not (config.speedup > 0 and math.isfinite(config.speedup)):
         raise PlanFileError(f"speedup must be a positive number, got {config.speedup}")
     try:
         if config.vehicle == "ardupilot-sitl":
-            return _replay_sitl(out, plan, missions, windows, config, progress)
-        return _replay(out, plan, missions, windows, config, progress)
+            return _replay_sitl(out, plan, missions, windows, config, progress, fence=fence)
+        return _replay(out, plan, missions, windows, config, progress, fence=fence)
     except (ReplayError, LinkError) as exc:
         write_atomic(out / "replay.json", _not_flown_json(plan, config, str(exc)))
         raise
 
 
-#: The checks a flown replay reports (gcs.checks): a flight that did not happen fails each.
-CHECK_NAMES = ("timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning")
+#: The checks a flown replay reports (gcs.checks, which reports the fence's rows whether or not
+#: the plan has no-fly zones): a flight that did not happen fails each.
+CHECK_NAMES = ("timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning", "fence")
 
 
 def not_flown_checks(reason: str) -> list[Check]:
@@ -364,7 +379,9 @@ def _not_flown_json(plan: Plan, config: ReplayConfig, reason: str) -> str:
     return json.dumps(data, indent=1, allow_nan=False) + "\n"
 
 
-def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress) -> ReplayResult:
+def _replay(
+    out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress, *, fence: Sequence[MissionItem] = ()
+) -> ReplayResult:
     top_port = None if config.base_port is None else config.base_port + PORT_STEP * (len(plan.uavs) - 1)
     stale = out / "replay.json"
     if stale.exists():
@@ -408,7 +425,7 @@ def _replay(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: l
         for v, fv in zip(vehicles, fleet.vehicles):
             fv.url = f"udpout:{config.host}:{v.port}"
         try:
-            flight = _fly_fleet(fleet, plan, config, progress)
+            flight = _fly_fleet(fleet, plan, config, progress, fence=fence)
         except FlightError as exc:
             raise ReplayError(str(exc)) from None
     finally:
@@ -479,7 +496,9 @@ def sitl_paths(config: ReplayConfig) -> tuple[str, str]:
     return binary, defaults
 
 
-def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress) -> ReplayResult:
+def _replay_sitl(
+    out: Path, plan: Plan, missions: list[list[MissionItem]], windows: list[WakeWindow], config: ReplayConfig, progress: Progress, *, fence: Sequence[MissionItem] = ()
+) -> ReplayResult:
     """The replay on ArduPilot's own SITL, checked from the recorded tlogs as a real fleet's."""
     from gcs.checks import PlanFrame, flown_from_record
     from gcs.commands.check import load_records
@@ -526,7 +545,7 @@ def _replay_sitl(out: Path, plan: Plan, missions: list[list[MissionItem]], windo
             progress=progress,
         )
         try:
-            flight = _fly_fleet(fleet, plan, config, progress)
+            flight = _fly_fleet(fleet, plan, config, progress, fence=fence)
         except FlightError as exc:
             raise ReplayError(str(exc)) from None
         finally:

@@ -8,26 +8,37 @@ download and a comparison of what the mission means (readback, `mission.readback
 stores items its own way); it counts as done only after MISSION_ACK ACCEPTED and a readback
 that means the mission sent.
 
+A vehicle may have several jobs in a row on its one link (`run_job_chains`): the geofence
+(MAV_MISSION_TYPE_FENCE) before the mission. The heartbeat is waited for once; the next job
+starts when the previous one has succeeded (readback included), and a failure ends the chain,
+so a mission never goes up to a vehicle whose fence did not. A fence reads back by what its
+items mean (`fence_differences`: command, vertex count or radius, latitude and longitude):
+ArduCopter answers with autocontinue 0, frame GLOBAL and no altitude whatever was sent.
+
 Nothing here prints: progress goes to a callback, results and errors come back per vehicle, so
 one vehicle failing does not stop the others.
 """
 
 from __future__ import annotations
 
+import math
 import select
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import GCS_HEARTBEAT_PERIOD_S, Link
-from mission.errors import LinkError, PlannerError, ValidationFailed
+from mission.errors import LinkError, PlanFileError, PlannerError, ValidationFailed
+from mission.export.fence import MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MISSION_TYPE_FENCE, polygons_of_items
+from mission.export.waypoints import read_waypoints
 from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.progress import Progress
-from mission.protocol import GCS_COMPONENT, MissionClient, TransferConfig, TransferResult
-from mission.readback import differences
+from mission.protocol import GCS_COMPONENT, UNSUPPORTED, MissionClient, TransferConfig, TransferResult, result_name, to_wire
+from mission.readback import command_name, differences
 
 #: How long to wait for a vehicle's first heartbeat (ArduPilot sends 1 Hz).
 DEFAULT_HEARTBEAT_TIMEOUT_S = 5.0
@@ -82,6 +93,99 @@ class TransferOptions:
     signing_key: bytes | None = None
     source_system: int = 255
     source_component: int = GCS_COMPONENT
+
+
+# --- the geofence --------------------------------------------------------------------------
+
+MAV_CMD_NAV_FENCE_RETURN_POINT = mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT  # 5000
+MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION  # 5003
+MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION  # 5004
+_POLYGON_VERTEX = frozenset({MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
+_CIRCLE = frozenset({MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
+#: The commands a FENCE mission type holds (common.xml, MAV_CMD 5000-5004).
+FENCE_COMMANDS = _POLYGON_VERTEX | _CIRCLE | {MAV_CMD_NAV_FENCE_RETURN_POINT}
+
+
+def is_fence(items: Sequence[MissionItem]) -> bool:
+    """Whether a .waypoints file's items are a fence: there are some, and all are fence commands."""
+    return bool(items) and all(it.command in FENCE_COMMANDS for it in items)
+
+
+def check_fence(items: Sequence[MissionItem], source: str) -> tuple[MissionItem, ...]:
+    """The fence items of `source` (a file name, for the message), or PlanFileError naming the
+    file and the item: none at all, an item that is no fence command, a polygon whose vertex
+    count (param1) does not match its vertices."""
+    if not items:
+        raise PlanFileError(f"{source}: no fence items (a fence has at least the site polygon; gcs export writes it)")
+    for it in items:
+        if it.command not in FENCE_COMMANDS:
+            raise PlanFileError(
+                f"{source}: fence item {it.seq} is {command_name(it.command)} ({it.command}), not a fence command "
+                f"(5000-5004): a fence file holds fence items only"
+            )
+    try:
+        polygons_of_items(list(items))
+    except ValueError as exc:
+        raise PlanFileError(f"{source}: {exc}; give each vertex of a polygon param1 = its number of vertices") from None
+    return tuple(items)
+
+
+def read_fence(path: str | Path) -> tuple[MissionItem, ...]:
+    """A fence file (QGC WPL 110 with fence items, `mission.export.fence.FENCE_FILE`), checked
+    as `check_fence` does, before anything is sent."""
+    return check_fence(read_waypoints(path), str(path))
+
+
+def fence_summary(items: Sequence[MissionItem]) -> str:
+    """`12 vertices in 2 polygons` (and the circles and return point when there are any)."""
+
+    def count(n: int | None, one: str, many: str) -> str:
+        return f"{'?' if n is None else n} {one if n == 1 else many}"
+
+    vertices = sum(1 for it in items if it.command in _POLYGON_VERTEX)
+    try:
+        polygons: int | None = len(polygons_of_items(list(items)))
+    except ValueError:
+        polygons = None  # a vehicle's fence that does not add up: said as it is
+    text = f"{count(vertices, 'vertex', 'vertices')} in {count(polygons, 'polygon', 'polygons')}"
+    circles = sum(1 for it in items if it.command in _CIRCLE)
+    if circles:
+        text += f", {count(circles, 'circle', 'circles')}"
+    if any(it.command == MAV_CMD_NAV_FENCE_RETURN_POINT for it in items):
+        text += ", a return point"
+    return text
+
+
+def fence_differences(sent: Sequence[MissionItem], read_back: Sequence[MissionItem]) -> list[str]:
+    """What `read_back` changes in the meaning of the fence `sent`, one sentence per field: each
+    item's command, its vertex count (polygons) or radius (circles) as param1, its latitude and
+    longitude to the wire's 1e-7 degree. Frame, altitude, autocontinue and the other params
+    mean nothing to a fence vertex: ArduCopter (SITL, measured on polygons) reads back
+    autocontinue 0, frame GLOBAL and altitude 0 whatever was sent, and keeps latitude, longitude
+    and the vertex count exactly. (Circles and return points were not measured: a radius is
+    compared as the float32 sent.)"""
+    if len(sent) != len(read_back):
+        return [f"fence item count differs: {len(sent)} sent, {len(read_back)} read back"]
+    out: list[str] = []
+    for a, b in zip(sent, read_back):
+        where = f"fence item {a.seq} ({command_name(a.command)})"
+        if a.command != b.command:
+            out.append(f"fence item {a.seq}: command {command_name(a.command)} ({a.command}) sent, {command_name(b.command)} ({b.command}) read back")
+            continue
+        if a.command in _POLYGON_VERTEX | _CIRCLE:
+            name = "vertex count" if a.command in _POLYGON_VERTEX else "radius"
+            p1 = to_wire(a).param1
+            if not (p1 == b.param1 or (math.isnan(p1) and math.isnan(b.param1))):
+                out.append(f"{where}: {name} (param1) {p1:.7g} sent, {b.param1:.7g} read back")
+        if a.x != b.x:
+            out.append(f"{where}: latitude {a.x / 1e7:.7f} sent, {b.x / 1e7:.7f} read back")
+        if a.y != b.y:
+            out.append(f"{where}: longitude {a.y / 1e7:.7f} sent, {b.y / 1e7:.7f} read back")
+    return out
+
+
+def is_fence_job(job: Job) -> bool:
+    return job.mission_type == MISSION_TYPE_FENCE
 
 
 class _VehicleJob(Protocol):
@@ -156,18 +260,31 @@ class VehicleTask:
 
 
 class _Task(VehicleTask):
-    """One vehicle's mission transfer in the loop (mutable; private)."""
+    """One vehicle's mission transfers in the loop, its chain of jobs one after the other on its
+    link (mutable; private)."""
 
-    def __init__(self, job: Job, link: Link, options: TransferOptions, report: ProgressReport, now_s: float) -> None:
-        super().__init__(job, link, options, now_s)
-        self.job = job
+    def __init__(self, jobs: Sequence[Job], link: Link, options: TransferOptions, report: ProgressReport, now_s: float) -> None:
+        if not jobs:
+            raise ValueError("a vehicle's chain needs at least one job")
+        super().__init__(jobs[0], link, options, now_s)
+        self.jobs = tuple(jobs)
+        self.index = 0  # the job under way
+        self.outcomes: list[Outcome] = []
         self.report = report
         self.client: MissionClient | None = None
-        self.phase = "heartbeat"  # heartbeat -> operation -> readback -> done
+        self.phase = "heartbeat"  # heartbeat -> operation -> readback -> (the next job's operation ...) -> done
         self.saw_boot = False
         self.first: TransferResult | None = None
         self.operation_started_s: float | None = None
-        self.outcome: Outcome | None = None
+        self.outcome: Outcome | None = None  # the last job's, once the chain has ended
+
+    @property
+    def job(self) -> Job:
+        return self.jobs[self.index]
+
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
 
     def finish(self, error: PlannerError | None, now_s: float, items: tuple[MissionItem, ...] = (), verified: bool = False) -> None:
         client = self.client
@@ -186,6 +303,12 @@ class _Task(VehicleTask):
             system=client.target.system if client else None,
             transfer_s=now_s - self.operation_started_s if self.operation_started_s is not None else 0.0,
         )
+        self.outcomes.append(self.outcome)
+        if error is None and self.index + 1 < len(self.jobs) and client is not None:
+            self.index += 1  # the next job, on the same client: its RTT estimate carries over
+            self.started_s = now_s
+            self._start_operation(now_s)
+            return
         self.phase = "done"
 
     def on_message(self, msg: Any, now_s: float) -> None:
@@ -194,6 +317,11 @@ class _Task(VehicleTask):
         elif self.client is not None and self.phase in ("operation", "readback"):
             self._send_all(self.client.receive(msg, now_s))
             self._check(now_s)
+
+    def _progress(self, progress: Progress) -> None:
+        if is_fence_job(self.job):
+            progress = replace(progress, stage=f"fence {progress.stage}", message=f"fence {progress.message}")
+        self.report(self.job.label, progress)
 
     def _on_heartbeat(self, msg: Any, now_s: float) -> None:
         if not self._is_vehicle_heartbeat(msg):
@@ -208,10 +336,15 @@ class _Task(VehicleTask):
             own_system=self.options.source_system,
             own_component=self.options.source_component,
             config=self.options.config,
-            progress=lambda p: self.report(self.job.label, p),
+            progress=self._progress,
         )
+        self._start_operation(now_s)
+
+    def _start_operation(self, now_s: float) -> None:
+        assert self.client is not None
         self.phase = "operation"
         self.operation_started_s = now_s
+        self.first = None
         job = self.job
         if job.operation == "upload":
             self._send_all(self.client.upload(job.items, now_s, mission_type=job.mission_type))
@@ -232,12 +365,14 @@ class _Task(VehicleTask):
 
     def _check(self, now_s: float) -> None:
         client = self.client
-        if client is None or not client.done:
+        if client is None or not client.done or self.done:
             return
         if client.error is not None:
             error = client.error
             if not isinstance(error, PlannerError):  # pragma: no cover - the machine only raises ours
                 raise error
+            if is_fence_job(self.job) and result_name(UNSUPPORTED) in str(error):
+                error = type(error)(f"{error} (the vehicle keeps no geofence)")
             if self.link.signed_frames_seen and not self.link.signed:
                 error = type(error)(f"{error} (the vehicle signs its messages: it may need --signing-key)")
             self.finish(error, now_s)
@@ -252,7 +387,10 @@ class _Task(VehicleTask):
             self.finish(None, now_s, items=result.items)
             return
         # readback: the vehicle must hold what the mission means (it may store it its own way)
-        found = differences(self.job.items, result.items, compare_home=self.job.compare_home)
+        if is_fence_job(self.job):
+            found = fence_differences(self.job.items, result.items)
+        else:
+            found = differences(self.job.items, result.items, compare_home=self.job.compare_home)
         if found:
             more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
             self.finish(ValidationFailed(f"readback from {self.job.url} differs: {found[0]}{more}"), now_s)
@@ -264,32 +402,48 @@ class _Task(VehicleTask):
             self._send_all(self.client.cancel(time.monotonic()))
 
 
-def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), *, report: ProgressReport = _no_report, links: Sequence[Link] | None = None) -> list[Outcome]:
-    """Run every job concurrently; one Outcome per job, in order. Opening a link can raise
-    LinkError (a bad connection string is bad input for the whole command). `links`: run on
-    these open links (one per job, left open) instead of opening one per job's URL: a link
-    that only one socket can hold (a vehicle that sends to our port) is shared so."""
+def run_job_chains(
+    chains: Sequence[Sequence[Job]], options: TransferOptions = TransferOptions(), *, report: ProgressReport = _no_report, links: Sequence[Link] | None = None
+) -> list[list[Outcome]]:
+    """Run every vehicle's chain of jobs, all vehicles concurrently, each chain's jobs in order on
+    one link (its first job's URL: every job of a chain must name the same vehicle). A chain
+    ends at its first failure, so its list of outcomes holds the jobs done and the one that
+    failed, and the jobs after it are not run (a mission does not go up after its fence
+    failed). Opening a link can raise LinkError; `links`: as for `run_jobs`."""
+    for chain in chains:
+        if not chain:
+            raise ValueError("every vehicle's chain needs at least one job")
+        if any(j.url != chain[0].url or j.target_system != chain[0].target_system for j in chain):
+            raise ValueError(f"a chain's jobs must all go to one vehicle: {chain[0].url}")
     if links is not None:
         now = time.monotonic()
-        shared = [_Task(job, link, options, report, now) for job, link in zip(jobs, links, strict=True)]
+        shared = [_Task(chain, link, options, report, now) for chain, link in zip(chains, links, strict=True)]
         drive(shared)
-        return [t.outcome for t in shared if t.outcome is not None]
-    links = []
+        return [t.outcomes for t in shared]
+    opened: list[Link] = []
     try:
-        for job in jobs:
-            links.append(Link(job.url, source_system=options.source_system, source_component=options.source_component, signing_key=options.signing_key))
+        for chain in chains:
+            opened.append(Link(chain[0].url, source_system=options.source_system, source_component=options.source_component, signing_key=options.signing_key))
         now = time.monotonic()
-        tasks = [_Task(job, link, options, report, now) for job, link in zip(jobs, links)]
+        tasks = [_Task(chain, link, options, report, now) for chain, link in zip(chains, opened)]
         try:
             drive(tasks)
         except KeyboardInterrupt:
             for task in tasks:
                 task.cancel()  # tell the vehicles (OPERATION_CANCELLED) rather than leave them waiting
             raise
-        return [t.outcome for t in tasks if t.outcome is not None]
+        return [t.outcomes for t in tasks]
     finally:
-        for link in links:
+        for link in opened:
             link.close()
+
+
+def run_jobs(jobs: Sequence[Job], options: TransferOptions = TransferOptions(), *, report: ProgressReport = _no_report, links: Sequence[Link] | None = None) -> list[Outcome]:
+    """Run every job concurrently; one Outcome per job, in order. Opening a link can raise
+    LinkError (a bad connection string is bad input for the whole command). `links`: run on
+    these open links (one per job, left open) instead of opening one per job's URL: a link
+    that only one socket can hold (a vehicle that sends to our port) is shared so."""
+    return [chain[0] for chain in run_job_chains([[job] for job in jobs], options, report=report, links=links)]
 
 
 def drive(tasks: Sequence[VehicleTask]) -> None:
@@ -320,17 +474,19 @@ def drive(tasks: Sequence[VehicleTask]) -> None:
                 task.poll(now)
 
 
-def upload(url: str, items: Sequence[MissionItem], options: TransferOptions = TransferOptions(), *, verify: bool = True) -> Outcome:
-    """Upload one mission to one vehicle; raises the failure's PlannerError."""
-    [outcome] = run_jobs([Job(label=url, url=url, operation="upload", items=tuple(items), verify=verify)], options)
+def upload(url: str, items: Sequence[MissionItem], options: TransferOptions = TransferOptions(), *, verify: bool = True, mission_type: int = MISSION_TYPE_MISSION) -> Outcome:
+    """Upload one mission (or with `mission_type` MISSION_TYPE_FENCE, a fence) to one vehicle;
+    raises the failure's PlannerError."""
+    [outcome] = run_jobs([Job(label=url, url=url, operation="upload", items=tuple(items), verify=verify, mission_type=mission_type)], options)
     if outcome.error is not None:
         raise outcome.error
     return outcome
 
 
-def download(url: str, options: TransferOptions = TransferOptions()) -> Outcome:
-    """Download the mission of one vehicle; raises the failure's PlannerError."""
-    [outcome] = run_jobs([Job(label=url, url=url, operation="download")], options)
+def download(url: str, options: TransferOptions = TransferOptions(), *, mission_type: int = MISSION_TYPE_MISSION) -> Outcome:
+    """Download the mission (or with `mission_type` MISSION_TYPE_FENCE, the fence) of one
+    vehicle; raises the failure's PlannerError."""
+    [outcome] = run_jobs([Job(label=url, url=url, operation="download", mission_type=mission_type)], options)
     if outcome.error is not None:
         raise outcome.error
     return outcome

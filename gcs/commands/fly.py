@@ -3,7 +3,8 @@ per UAV in id order.
 
 Pre-flight per vehicle, each check named (heartbeat, GPS, the autopilot's pre-arm state, battery,
 home at the launch point, the mission on the vehicle equal to DIR/uav<N>.waypoints: uploaded
-with readback by `--upload`, else read back only; the parameters equal to DIR/uav<N>.parm: set
+with readback by `--upload` (after DIR/fence.waypoints, the geofence, when there is one: each
+vehicle's fence uploaded and read back before its mission), else read back only; the parameters equal to DIR/uav<N>.parm: set
 and confirmed by `--params`, else read back only). Then,
 after `--yes` or a typed confirmation: GUIDED, arm, take off, and MISSION_START to all at once.
 While flying, a status line per second on stderr; every vehicle's telemetry goes to
@@ -26,9 +27,11 @@ from pathlib import Path
 
 from gcs import params as gcs_params
 from gcs.flight import ABORT_MODES, Fleet, FleetVehicle, FlyOptions, PreflightCheck, PreflightLimits, fly, format_preflight
-from gcs.transfer import Job, TransferOptions, run_jobs
+from gcs.transfer import Job, TransferOptions, fence_summary, read_fence, run_job_chains
 from mission.argtypes import number_arg
 from mission.errors import PlanFileError
+from mission.export.fence import FENCE_FILE, MISSION_TYPE_FENCE
+from mission.items import MissionItem
 from mission.export.waypoints import read_waypoints
 from mission.geo import LocalFrame
 from mission.readback import differences
@@ -45,7 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a plan on real vehicles: pre-flight, synchronised start, live status, records, checks")
     p.add_argument("dir", metavar="DIR", help="folder with plan.json and uav<N>.waypoints (gcs plan / gcs export)")
     p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection, one per UAV in id order (e.g. udpout:10.0.0.11:14550, tcp:127.0.0.1:5760)")
-    p.add_argument("--upload", action="store_true", help="upload the missions (with readback) before the pre-flight; default: read back and compare only")
+    p.add_argument(
+        "--upload",
+        action="store_true",
+        help=f"upload the missions (with readback) before the pre-flight, each after DIR/{FENCE_FILE} when there is one; default: read back and compare only",
+    )
     p.add_argument("--params", action="store_true", help="set and verify DIR/uav<N>.parm on each vehicle first")
     p.add_argument("--yes", action="store_true", help="arm and fly without asking (needed when there is no terminal to ask on)")
     p.add_argument("--dry-run", action="store_true", help="the pre-flight only: nothing is armed")
@@ -77,8 +84,10 @@ def fleet_for(out: Path, plan: Plan, urls: list[str]) -> list[FleetVehicle]:
     return vehicles
 
 
-def mission_checks(fleet: Fleet, args: argparse.Namespace) -> list[PreflightCheck]:
-    """Parameters (with --params) and missions onto the vehicles, or the missions read back."""
+def mission_checks(fleet: Fleet, args: argparse.Namespace, *, fence: Sequence[MissionItem] = ()) -> list[PreflightCheck]:
+    """Parameters (with --params) and missions onto the vehicles, or the missions read back.
+    With --upload and a `fence`, each vehicle's fence goes up (and is read back) before its
+    mission: a `fence` check, and no mission for a vehicle whose fence failed."""
     key = signing_key(args.signing_key) if args.signing_key is not None else None
     options = TransferOptions(heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key)
     links = [v.link for v in fleet.vehicles]
@@ -99,9 +108,21 @@ def mission_checks(fleet: Fleet, args: argparse.Namespace) -> list[PreflightChec
             if not ok:
                 failed.add(v.uav_id)
     op = "upload" if args.upload else "download"
-    jobs = [Job(label=f"uav {v.uav_id}", url=v.url, operation=op, items=tuple(v.mission), target_system=v.sysid) for v in fleet.vehicles if v.uav_id not in failed]
     todo = [v for v in fleet.vehicles if v.uav_id not in failed]
-    for v, o in zip(todo, run_jobs(jobs, options, links=[v.link for v in todo])):  # type: ignore[misc]
+    chains = []
+    for v in todo:
+        mission = Job(label=f"uav {v.uav_id}", url=v.url, operation=op, items=tuple(v.mission), target_system=v.sysid)
+        fenced = [Job(label=mission.label, url=v.url, operation="upload", items=tuple(fence), mission_type=MISSION_TYPE_FENCE, target_system=v.sysid)] if args.upload and fence else []
+        chains.append(fenced + [mission])
+    for v, chain, done in zip(todo, chains, run_job_chains(chains, options, links=[v.link for v in todo])):  # type: ignore[misc]
+        if len(chain) == 2:
+            f = done[0]
+            ok = f.error is None
+            checks.append(PreflightCheck(uav_id=v.uav_id, name="fence", passed=ok, detail=f"{fence_summary(fence)} uploaded and read back" if ok else str(f.error)))
+            if not ok:
+                checks.append(PreflightCheck(uav_id=v.uav_id, name="mission", passed=False, detail=f"not uploaded: the fence did not go up ({FENCE_FILE})"))
+                continue
+        o = done[-1]
         if o.error is not None:
             checks.append(PreflightCheck(uav_id=v.uav_id, name="mission", passed=False, detail=str(o.error)))
             continue
@@ -134,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.dir)
     plan = Plan.load(out / "plan.json")
     vehicles = fleet_for(out, plan, args.connect)
+    # The geofence goes up with the missions (before each): read and checked before anything is sent.
+    fence = read_fence(out / FENCE_FILE) if args.upload and (out / FENCE_FILE).is_file() else ()
     if args.params:
         for v in vehicles:
             if not (out / f"uav{v.uav_id}.parm").is_file():
@@ -160,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         fleet.open(signing_key=key)
         fleet.wait_heartbeats(args.heartbeat_timeout)
         progress("every vehicle heard: " + ", ".join(f"uav {v.uav_id} = sysid {v.sysid}" for v in vehicles))
-        transfer = mission_checks(fleet, args)
+        transfer = mission_checks(fleet, args, fence=fence)
         shown = []
 
         def confirm(preflight: Sequence[PreflightCheck]) -> bool:

@@ -4,6 +4,13 @@
     gcs upload DIR --connect URL1 --connect URL2 ...     (DIR/uav1.waypoints to URL1, ...)
     gcs upload DIR --only uav2,uav3 --connect URL1 --connect URL2    (uav2 to URL1, uav3 to URL2)
     gcs upload DIR --params [--reboot] --connect URL ...   (DIR/uav<N>.parm first; gcs.params)
+    gcs upload fence.waypoints --connect URL             (a file of fence items: the FENCE type)
+
+A directory with a `fence.waypoints` (mission.export.fence.FENCE_FILE) sends that fence to every
+vehicle as MAV_MISSION_TYPE_FENCE before the vehicle's mission, read back and verified as the
+mission is (`--no-fence` leaves the vehicles' fences alone); a vehicle whose fence fails gets no
+mission. The fence file is checked before anything is sent (every item a fence command, every
+polygon's vertex count right).
 
 A directory's missions are all uploaded or the command refuses (exit 2, nothing sent): fewer
 --connect than missions names the ones left out, so a forgotten URL is not a silent half upload.
@@ -20,13 +27,16 @@ import argparse
 import re
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from gcs import params as gcs_params
-from gcs.transfer import DEFAULT_HEARTBEAT_TIMEOUT_S, Job, Outcome, TransferOptions, run_jobs
+from gcs.transfer import DEFAULT_HEARTBEAT_TIMEOUT_S, Job, Outcome, TransferOptions, check_fence, fence_summary, is_fence, is_fence_job, read_fence, run_job_chains
 from mission.argtypes import number_arg
 from mission.errors import PlanFileError
+from mission.export.fence import FENCE_FILE, MISSION_TYPE_FENCE
 from mission.export.waypoints import read_waypoints
+from mission.items import MissionItem
 from mission.mavlink2 import signing_key
 from mission.progress import Progress
 from mission.protocol import SPEC_RETRIES, SPEC_TIMEOUT_S, TransferConfig
@@ -77,17 +87,26 @@ class ProgressPrinter:
         print(f"gcs {self.command}: {label}: {progress.stage} {progress.step}/{progress.total}", file=sys.stderr, flush=True)
 
 
-def report_outcomes(command: str, outcomes: list[Outcome]) -> int:
-    """One result line per vehicle on stdout, one error line per failure on stderr; the exit
-    status of the first failure (0 when all succeeded)."""
+def report_outcomes(command: str, outcomes: list[Outcome], *, not_run: dict[int, str] | None = None) -> int:
+    """One result line per job on stdout, one error line per failure on stderr; the exit
+    status of the first failure (0 when all succeeded). A fence's line says
+    `fence: N vertices in K polygons verified`. `not_run`: per index into `outcomes`, what was not
+    done because that job failed (said at the end of its error line)."""
     status = 0
-    for o in outcomes:
+    for k, o in enumerate(outcomes):
         if o.error is None:
-            what = "uploaded and verified" if o.verified else ("uploaded" if o.job.operation == "upload" else "downloaded")
             rtt = f", rtt {o.rtt_s * 1000:.1f} ms" if o.rtt_s is not None else ""
+            if is_fence_job(o.job):
+                what = "verified" if o.verified else ("uploaded" if o.job.operation == "upload" else "downloaded")
+                print(f"{o.job.label} {o.job.url}: fence: {fence_summary(o.items)} {what} in {o.transfer_s:.2f} s, {o.retries} retries{rtt}")
+                continue
+            what = "uploaded and verified" if o.verified else ("uploaded" if o.job.operation == "upload" else "downloaded")
             print(f"{o.job.label} {o.job.url}: {what} {len(o.items)} items in {o.transfer_s:.2f} s, {o.retries} retries{rtt}")
         else:
-            print(f"gcs {command}: error: {o.job.label} ({o.job.url}): {o.error}", file=sys.stderr)
+            # "fence: " once the vehicle was heard: a missing heartbeat is no fault of the fence
+            what = "fence: " if is_fence_job(o.job) and o.system is not None else ""
+            left = f"; {not_run[k]}" if not_run and k in not_run else ""
+            print(f"gcs {command}: error: {o.job.label} ({o.job.url}): {what}{o.error}{left}", file=sys.stderr)
             if status == 0:
                 status = o.error.exit_status
     return status
@@ -95,7 +114,12 @@ def report_outcomes(command: str, outcomes: list[Outcome]) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("upload", help="upload .waypoints missions over MAVLink (with readback verification)")
-    p.add_argument("path", metavar="PATH", help="a .waypoints file (one vehicle) or a directory with uav1.waypoints, uav2.waypoints, ...")
+    p.add_argument(
+        "path",
+        metavar="PATH",
+        help=f"a .waypoints file (one vehicle: a mission, or a fence when every item is a fence command) or a directory with "
+        f"uav1.waypoints, uav2.waypoints, ... (and {FENCE_FILE}, every vehicle's fence)",
+    )
     p.add_argument("--connect", action="append", required=True, metavar="URL", help="vehicle connection (pymavlink syntax, e.g. udpout:127.0.0.1:14550); repeat per vehicle")
     p.add_argument(
         "--only",
@@ -122,6 +146,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --params: reboot a vehicle whose SCR_ENABLE changed (it takes effect only at boot), wait until it is out of BOOT, "
         "then set the script's WSN_* parameters and upload its mission",
+    )
+    p.add_argument(
+        "--no-fence",
+        action="store_true",
+        help=f"do not upload DIR/{FENCE_FILE} (by default it goes to every vehicle as its geofence, read back and verified, before its mission)",
     )
     add_transfer_arguments(p)
     p.set_defaults(func=run)
@@ -184,18 +213,37 @@ def run(args: argparse.Namespace) -> int:
     options = transfer_options(args)
     if args.reboot and args.params is None:
         raise PlanFileError("--reboot goes with --params (it reboots a vehicle whose SCR_ENABLE the parameters changed)")
-    jobs = []
-    for (label, file), url in zip(missions_for(Path(args.path), args.connect, args.only), args.connect):
+    path = Path(args.path)
+    pairs = missions_for(path, args.connect, args.only)
+    # Everything is read and checked before anything is sent: a bad file is exit 2 with no traffic.
+    fence: tuple[MissionItem, ...] = ()
+    if path.is_dir() and not args.no_fence and (path / FENCE_FILE).is_file():
+        fence = read_fence(path / FENCE_FILE)
+    chains: list[list[Job]] = []
+    for (label, file), url in zip(pairs, args.connect):
         items = read_waypoints(file)
-        jobs.append(Job(label=label, url=url, operation="upload", items=tuple(items), verify=not args.no_verify, target_system=args.target_system, compare_home=args.compare_home))
+        base = Job(label=label, url=url, operation="upload", verify=not args.no_verify, target_system=args.target_system)
+        if not path.is_dir() and is_fence(items):  # a fence file on its own: the FENCE type
+            if args.no_fence:
+                raise PlanFileError(f"{file} is a fence (every item a fence command) and --no-fence says not to upload one")
+            chains.append([replace(base, items=check_fence(items, str(file)), mission_type=MISSION_TYPE_FENCE)])
+            continue
+        chain = [replace(base, items=fence, mission_type=MISSION_TYPE_FENCE)] if fence else []
+        chain.append(replace(base, items=tuple(items), compare_home=args.compare_home))
+        chains.append(chain)
     params_status = 0
-    if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its mission goes up
-        pairs = missions_for(Path(args.path), args.connect, args.only)
-        param_jobs = gcs_params.param_jobs(Path(args.path), pairs, args.connect, args.params, target_system=args.target_system)
+    if args.params is not None:  # gcs.params: every vehicle's parameters confirmed before its fence and mission go up
+        param_jobs = gcs_params.param_jobs(path, pairs, args.connect, args.params, target_system=args.target_system)
         params_status, failed = gcs_params.set_parameters(param_jobs, options, quiet=args.quiet, reboot=args.reboot)
-        jobs = [j for j in jobs if j.label not in failed]
-    outcomes = run_jobs(jobs, options, report=ProgressPrinter(quiet=args.quiet, command="upload")) if jobs else []
-    mission_status = report_outcomes("upload", outcomes)
+        chains = [c for c in chains if c[0].label not in failed]
+    results = run_job_chains(chains, options, report=ProgressPrinter(quiet=args.quiet, command="upload")) if chains else []
+    outcomes: list[Outcome] = []
+    not_run: dict[int, str] = {}
+    for chain, done in zip(chains, results):
+        outcomes.extend(done)
+        if len(done) < len(chain):  # the fence failed: the mission was held back
+            not_run[len(outcomes) - 1] = "its mission was not uploaded"
+    mission_status = report_outcomes("upload", outcomes, not_run=not_run)
     return params_status or mission_status
 
 
