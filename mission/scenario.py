@@ -378,6 +378,8 @@ class Scenario:
         if self.sensors.positions_m is not None:
             return np.asarray(self.sensors.positions_m, dtype=float).reshape(-1, 2)
         rng = np.random.default_rng(self.sensors.seed)
+        if self.area.boundary_m is not None or self.area.nofly:
+            return self._random_in_site(rng)
         side = self.area.side_m
         r = self.sensors.uncertainty_radius_m
         # Keep the whole uncertainty circle inside the area when the area allows it.
@@ -385,6 +387,30 @@ class Scenario:
         x = rng.uniform(margin, side - margin, self.sensors.count)
         y = rng.uniform(-side / 2 + margin, side / 2 - margin, self.sensors.count)
         return np.column_stack([x, y])
+
+    def _random_in_site(self, rng: np.random.Generator) -> np.ndarray:
+        """A random layout inside the given site (or the side_m square) and outside every zone,
+        each circle whole where the site allows, by rejection."""
+        from mission.geometry import distance_to_polygon_m, points_in_polygon
+
+        side = self.area.side_m
+        site = (
+            np.asarray(self.area.boundary_m, float)
+            if self.area.boundary_m is not None
+            else np.array([[0.0, -side / 2], [side, -side / 2], [side, side / 2], [0.0, side / 2]])
+        )
+        lo, hi = site.min(axis=0), site.max(axis=0)
+        r = self.sensors.uncertainty_radius_m
+        out = np.zeros((0, 2))
+        for _ in range(1000):
+            cand = rng.uniform(lo, hi, (4 * self.sensors.count, 2))
+            ok = points_in_polygon(cand, site) & (-distance_to_polygon_m(cand, site) >= min(r, float(np.min(hi - lo)) / 4))
+            for z in self.area.nofly:
+                ok &= distance_to_polygon_m(cand, np.asarray(z.vertices_m, float)) > r
+            out = np.vstack([out, cand[ok]])
+            if len(out) >= self.sensors.count:
+                return out[: self.sensors.count]
+        raise ScenarioError("sensors.count: no room for a random layout in the site outside the no-fly zones; give positions_m")
 
     @property
     def sensor_count(self) -> int:
