@@ -52,6 +52,17 @@ The checks, and what each measures (name, subject, value, limit):
               uncertainty circle) over the wake windows. Limit I_min (a lower limit).
 - positioning per sensor with a POP: worst-case CRLB with every UAV at its flown position at the
               POP time, vs the planned CRLB + 10%.
+- fence       per polygon of the plan's fence (`mission.export.fence.fence_polygons`: the site,
+              then every no-fly zone): the least clearance over every flown segment (consecutive
+              track samples, the whole logged flight) of every UAV: from a zone, the distance
+              outside it (inside: minus the depth reached), from the site's edge, the distance
+              inside it (outside: minus how far). Limit: the zone's margin_m, the site's
+              area.fence_margin_m (a lower limit). A breach the vehicle reported fails the row
+              of the polygon it names (the mock's log gives the polygon's index in the fence;
+              an autopilot's "Polygon fence breached" or FENCE_STATUS is put on the polygon the
+              track was breaching, or within 1 m of, within a second of it); a report on no
+              polygon of the plan (an altitude or circle fence, another fence) is a row of its
+              own, "vehicle fence", counting them against 0.
 """
 
 from __future__ import annotations
@@ -63,8 +74,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gcs.records import EV_ARRIVED, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
+from gcs.records import EV_ARRIVED, EV_FENCE_BREACH, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
 from mission.ardupilot import has_timing_marks, is_timing_mark, is_wakeup_message
+from mission.export.fence import FencePolygon, fence_polygons
+from mission.geometry import distance_to_polygon_m, segment_clearance_m, segments_intersect
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from mission.models import propulsion_power_w, radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
@@ -89,7 +102,7 @@ _POSITIONAL = (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND)
 class Check:
     """One limit checked: `value` measured against `limit` (an upper limit unless `lower`)."""
 
-    name: str  # "timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning"
+    name: str  # "timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning", "fence"
     subject: str  # "uav 2", "sensor 3", "POP of sensor 1", "all"
     value: float | None  # None when it could not be measured (then the check fails)
     limit: float
@@ -138,6 +151,16 @@ class WakeCommand:
 
 
 @dataclass(frozen=True, kw_only=True)
+class FenceReport:
+    """A geofence breach the vehicle reported: when (mission time), the polygon (its index in
+    the fence) when the log names it, and what the vehicle said."""
+
+    t_s: float
+    polygon: int | None
+    detail: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
 class FlownUav:
     """One UAV's flight in the plan's frame and mission time (0 = its mission start).
 
@@ -163,6 +186,8 @@ class FlownUav:
     wake_items_started: Mapping[int, float] = field(default_factory=dict)
     #: when the landing began: the mission's NAV_LAND started (or the mock's descent), mission time
     land_start_s: float | None = None
+    #: the geofence breaches the vehicle reported, in time order
+    fence_breaches: tuple[FenceReport, ...] = ()
 
     def position_at(self, t_s: np.ndarray | float) -> np.ndarray:
         """Interpolated positions at times t_s, shape (..., 2)."""
@@ -244,6 +269,11 @@ def flown_from_record(
         battery_energy_j=record.battery_energy_j,
         ended_at_s=record.ended_at_s,
         wake_items_started=started,
+        fence_breaches=tuple(
+            FenceReport(t_s=e.t_s, polygon=None if e.value is None else int(round(e.value)), detail=e.detail)
+            for e in record.events
+            if e.kind == EV_FENCE_BREACH
+        ),
     )
 
 
@@ -704,6 +734,124 @@ def validate(
                 f"planned {s.crlb_m2:.4g} m^2 at t = {s.pop.t_s:g} s; UAVs up to {off:.2f} m off their POPs",
             )
         )
+
+    # the fence: every flown segment against the site and every no-fly zone, and what the
+    # vehicles reported of it.
+    checks += fence_checks(plan, uavs)
+    return checks
+
+
+# --- the fence ----------------------------------------------------------------------------
+
+#: A breach the vehicle reported without naming its polygon goes to the polygons the track was
+#: breaching, or within this of breaching (m), within _FENCE_REPORT_S of the report.
+_FENCE_NEAR_M = 1.0
+_FENCE_REPORT_S = 1.0
+
+
+def _point_segments_m(p: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
+    """Distance from points p to segments [s0, s1], broadcast over leading axes."""
+    ab = s1 - s0
+    den = np.maximum((ab**2).sum(-1), 1e-300)
+    f = np.clip(((p - s0) * ab).sum(-1) / den, 0.0, 1.0)
+    return np.linalg.norm(p - (s0 + f[..., None] * ab), axis=-1)
+
+
+def _segments_to_ring_m(a: np.ndarray, b: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    """Distance from every segment [a, b] (S, 2) to a ring's edges (S,): 0 where one crosses an edge."""
+    A, B = a[:, None], b[:, None]
+    C, D = ring[None], np.roll(ring, -1, axis=0)[None]
+    d = np.minimum.reduce([_point_segments_m(A, C, D), _point_segments_m(B, C, D), _point_segments_m(C, A, B), _point_segments_m(D, A, B)])
+    return np.where(segments_intersect(A, B, C, D), 0.0, d).min(axis=1)
+
+
+def track_clearance_m(xy_m: np.ndarray, poly: FencePolygon) -> tuple[np.ndarray, np.ndarray]:
+    """Per flown segment (consecutive samples; one sample: a segment of no length), the clearance
+    from a fence polygon (S,): from an exclusion polygon, the segment's distance to it, and where
+    the segment enters it, 0 or minus the depth of its deeper end inside; from an inclusion
+    polygon, the segment's distance to its edge while inside, else minus how far its outer end is
+    outside. Also, per sample, the signed distance (K,): + clear, - breaching."""
+    xy = np.asarray(xy_m, float).reshape(-1, 2)
+    ring = np.asarray(poly.vertices_m, float)
+    a, b = (xy[:-1], xy[1:]) if len(xy) > 1 else (xy, xy)
+    signed = distance_to_polygon_m(xy, ring)  # + outside, - inside
+    if poly.inclusion:
+        signed = -signed
+    sa, sb = (signed[:-1], signed[1:]) if len(xy) > 1 else (signed, signed)
+    worst_end = np.minimum(sa, sb)
+    if poly.inclusion:
+        seg = np.where(worst_end > 0.0, _segments_to_ring_m(a, b, ring), worst_end)
+    else:
+        enters = segment_clearance_m(a, b, ring)
+        seg = np.where(enters > 0.0, enters, np.minimum(worst_end, 0.0))
+    return seg, signed
+
+
+def _polygons_of_report(f: FlownUav, r: FenceReport, polys: Sequence[FencePolygon]) -> list[int]:
+    """The polygons of the plan's fence a reported breach stands for (see the module doc)."""
+    if r.polygon is not None:
+        return [r.polygon]
+    near = (f.t_s >= r.t_s - _FENCE_REPORT_S) & (f.t_s <= r.t_s + _FENCE_REPORT_S)
+    pts = np.vstack([f.position_at(r.t_s).reshape(1, 2), f.xy_m[near]])
+    out = []
+    for k, p in enumerate(polys):
+        signed = distance_to_polygon_m(pts, np.asarray(p.vertices_m, float))
+        if p.inclusion:
+            signed = -signed
+        if float(signed.min()) <= _FENCE_NEAR_M:
+            out.append(k)
+    return out
+
+
+def fence_checks(plan: Plan, flown: Sequence[FlownUav]) -> list[Check]:
+    """The fence rows (module doc): one per polygon of the plan's fence, site first, and one for
+    breaches reported on no polygon of it. The site's row is there whether or not the plan has
+    no-fly zones."""
+    sc = plan.scenario
+    polys = fence_polygons(sc)
+    margins = [sc.area.fence_margin_m] + [float(z.margin_m or 0.0) for z in sc.nofly_zones()]
+    reports: dict[int, list[str]] = {}
+    stray: list[str] = []
+    for f in flown:
+        for r in f.fence_breaches:
+            said = f"uav {f.id} reported a breach at t = {r.t_s:.2f} s" + (f" ({r.detail})" if r.detail else "")
+            ks = _polygons_of_report(f, r, polys)
+            for k in ks:
+                if 0 <= k < len(polys):
+                    reports.setdefault(k, []).append(said)
+                else:
+                    stray.append(f"{said}: polygon {k}, not in the plan's fence of {len(polys)}")
+            if not ks:
+                stray.append(said)
+    checks = []
+    for k, (poly, margin) in enumerate(zip(polys, margins)):
+        best: tuple[float, int, float] | None = None  # clearance, uav, time
+        per_uav = []
+        for f in flown:
+            ok = np.all(np.isfinite(f.xy_m), axis=1) & np.isfinite(f.t_s)
+            xy, t = f.xy_m[ok], f.t_s[ok]
+            if not len(xy):
+                continue
+            seg, signed = track_clearance_m(xy, poly)
+            j = int(np.argmin(seg))
+            # the segment's nearer end: its time (the samples are 0.1 s apart, or the log's rate)
+            at = float(t[j] if len(t) == 1 or signed[j] <= signed[j + 1] else t[j + 1])
+            per_uav.append(f"{f.id}: {float(seg[j]):.2f}")
+            if best is None or float(seg[j]) < best[0]:
+                best = (float(seg[j]), f.id, at)
+        subject = poly.name if poly.inclusion else f"zone {poly.name!r}"
+        notes = []
+        if best is not None:
+            where = "inside it" if poly.inclusion else "outside it"
+            if best[0] < 0.0:
+                where = f"{'outside' if poly.inclusion else 'inside'} it by {-best[0]:.2f} m"
+            notes.append(f"uav {best[1]} at t = {best[2]:.1f} s, {where}; least per uav (m) {', '.join(per_uav)}")
+        said = reports.get(k, [])
+        notes += said[:3] + ([f"{len(said) - 3} more breach reports"] if len(said) > 3 else [])
+        check = _lower("fence", subject, None if best is None else best[0], margin, "m", "; ".join(notes))
+        checks.append(replace(check, passed=False) if said else check)
+    if stray:
+        checks.append(_upper("fence", "vehicle fence", float(len(stray)), 0.0, "breach", "; ".join(stray[:3])))
     return checks
 
 

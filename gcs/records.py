@@ -39,7 +39,11 @@ latest of items completed together); arrivals at an item's point (the mock's exa
 wake-ups executed (the mock's script-message and relay events; on ArduPilot those that
 `mission/ardupilot/wsn_wakeup.lua` reports: STATUSTEXT "WSN wake sensor N for W s", its
 NAMED_VALUE_FLOAT (or _INT) "WSN_WAKE" = N, stamped with the vehicle's clock, and in a DataFlash
-log the same text as MSG and its WSNW record).
+log the same text as MSG and its WSNW record); geofence breaches and their end (the mock's
+`fence_breach` events, which name the polygon by its index in the fence; ArduCopter's texts
+"Polygon fence breached" and "Fence breach cleared", and a tlog's FENCE_STATUS turning to
+breached, stamped with its breach_time on the vehicle's clock, which name only the fence type:
+the reports of one breach, until it is reported cleared, are one, the earliest kept).
 
 A log cut mid-message (a vehicle or GCS killed, a copy interrupted) is read up to its last whole
 message; `ended_at_s` says when that was and `ended_at_byte` where.
@@ -79,6 +83,10 @@ EV_WAKE = "wake"  # sensor, value: window length (s) when known
 EV_LAND_START = "land-start"
 EV_LANDED = "landed"
 EV_TEXT = "text"  # detail: a STATUSTEXT / MSG line as the autopilot sent it
+#: The vehicle reported a geofence breach. value: the polygon's index in the fence (the mock's
+#: log names it; an autopilot's messages do not: None); detail: what it said.
+EV_FENCE_BREACH = "fence-breach"
+EV_FENCE_CLEARED = "fence-cleared"
 
 #: ArduCopter's custom mode numbers (HEARTBEAT.custom_mode, DataFlash MODE.ModeNum).
 COPTER_AUTO = 3
@@ -89,6 +97,10 @@ WAKE_TEXT = re.compile(r"WSN wake sensor (\d+) for ([0-9.]+) s")
 WAKE_VALUE_NAME = "WSN_WAKE"
 _ITEM_TEXT = re.compile(r"^Mission: (\d+) (\w+)")
 _REACHED_TEXT = re.compile(r"^Reached command #(\d+)")
+#: ArduCopter's texts of a new breach and of its end (Copter::fence_check: AC_Fence's fence names
+#: and "breached", e.g. "Polygon fence breached", "Max Alt and Polygon fences breached").
+_FENCE_BREACH_TEXT = re.compile(r"^((?:Max Alt|Circle|Polygon|Min Alt)(?:(?:, | and )(?:Max Alt|Circle|Polygon|Min Alt))* fences?) breached$")
+_FENCE_CLEARED_TEXT = "Fence breach cleared"
 #: ArduPilot's names of NAV items in "Mission: N NAME" (AP_Mission), for the current item when
 #: the mission itself is not in the log.
 _NAV_NAMES = frozenset({"WP", "SplineWP", "LoitTime", "LoitUnlim", "LoitTurns", "Takeoff", "Land", "RTL", "PayloadPlace"})
@@ -202,6 +214,28 @@ def _text_events(t_s: float, text: str) -> list[RecordEvent]:
     m = WAKE_TEXT.search(text)
     if m:
         out.append(RecordEvent(t_s=t_s, kind=EV_WAKE, sensor=int(m.group(1)), value=float(m.group(2)), detail="text"))
+    if _FENCE_BREACH_TEXT.match(text.strip()):
+        out.append(RecordEvent(t_s=t_s, kind=EV_FENCE_BREACH, detail=text.strip()))
+    elif text.strip() == _FENCE_CLEARED_TEXT:
+        out.append(RecordEvent(t_s=t_s, kind=EV_FENCE_CLEARED, detail=text.strip()))
+    return out
+
+
+def _dedupe_fence(events: list[RecordEvent]) -> list[RecordEvent]:
+    """One breach per report: a breach that names no polygon (a text, a FENCE_STATUS) while the
+    last one has not been reported cleared, or within a second of it, is that breach (the first
+    kept: a tlog's text comes a link's delay after the FENCE_STATUS stamped on the vehicle's
+    clock); a breach that names its polygon (the mock's) is never merged away."""
+    out: list[RecordEvent] = []
+    open_, last_s = False, -math.inf
+    for e in sorted(events, key=lambda e: e.t_s):
+        if e.kind == EV_FENCE_CLEARED:
+            open_ = False
+        elif e.kind == EV_FENCE_BREACH:
+            if e.value is None and (open_ or e.t_s - last_s <= 1.0):
+                continue
+            open_, last_s = True, e.t_s
+        out.append(e)
     return out
 
 
@@ -313,6 +347,12 @@ def record_from_flight_log(log: FlightLog, *, uav_id: int, path: str = "", start
             events.append(RecordEvent(t_s=t, kind=switches[e.kind], detail=e.detail))
         elif e.kind == mock_commands.EV_MODE:
             events.append(RecordEvent(t_s=t, kind=EV_MODE, value=float(e.params[0]) if e.params else None, detail=e.detail))
+        elif e.kind == mock_commands.EV_FENCE_BREACH:
+            # params: fence type bit, polygon index (-1: not a polygon), inclusion, m beyond
+            polygon = int(e.params[1]) if len(e.params) > 1 and e.params[1] >= 0 else None
+            events.append(RecordEvent(t_s=t, kind=EV_FENCE_BREACH, value=None if polygon is None else float(polygon), detail=e.detail))
+        elif e.kind == mock_commands.EV_FENCE_CLEARED:
+            events.append(RecordEvent(t_s=t, kind=EV_FENCE_CLEARED, detail=e.detail))
     # Event positions are in the vehicle's own frame (its home); the vehicle's geodesy
     # (sitl_mock.frame.local_frame is mission.geo's) takes them to WGS84.
     vertices = [e for e in log.events if e.kind in (mf.EV_MISSION_START, mf.EV_ARRIVED, mf.EV_ITEM_REACHED) and e.t_s >= own_start]
@@ -443,8 +483,12 @@ def read_tlog(path: str | Path, *, uav_id: int, sysid: int | None = None) -> Fli
     pos_wall, pos = [], []
     for m in msgs:
         if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == vid:
+            if m.lat == 0 and m.lon == 0:
+                continue  # what ArduPilot sends before it has a position: none, not (0, 0)
             pos_wall.append(m._timestamp)
             pos.append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0, math.hypot(m.vx, m.vy) / 100.0))
+    if not pos:
+        raise PlanFileError(f"{p}: GLOBAL_POSITION_INT without a position (lat = lon = 0) all through: the vehicle never had a fix")
     arr = np.array(pos, dtype=float)
     wall = np.array(pos_wall, dtype=float)
     # A reboot restarts time_boot_ms: only the last boot's positions (and what came after it) count.
@@ -469,6 +513,7 @@ def read_tlog(path: str | Path, *, uav_id: int, sysid: int | None = None) -> Fli
     session: dict[int, MissionItem] = {}
     session_count = -1
     current = -1
+    fence_breached = False
     for m in msgs:
         if m._timestamp < first_wall:
             continue
@@ -503,6 +548,15 @@ def read_tlog(path: str | Path, *, uav_id: int, sysid: int | None = None) -> Fli
                 battery.append((b, m.energy_consumed * 100.0))  # hJ
         elif kind == "HOME_POSITION":
             home = (m.latitude / 1e7, m.longitude / 1e7)
+        elif kind == "FENCE_STATUS":
+            # streamed while a fence is enabled: a breach starts where breach_status turns 1, at
+            # breach_time (the vehicle's clock, ms: no receive-time mapping needed)
+            if m.breach_status and not fence_breached:
+                at = m.breach_time / 1000.0 if m.breach_time > 0 else b
+                raw_events.append((at, RecordEvent(t_s=0.0, kind=EV_FENCE_BREACH, detail=f"FENCE_STATUS breach_type {int(m.breach_type)}, count {int(m.breach_count)}")))
+            elif fence_breached and not m.breach_status:
+                raw_events.append((b, RecordEvent(t_s=0.0, kind=EV_FENCE_CLEARED, detail="FENCE_STATUS")))
+            fence_breached = bool(m.breach_status)
         elif kind == "MISSION_COUNT" and getattr(m, "mission_type", 0) == 0:
             session, session_count = {}, int(m.count)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and getattr(m, "mission_type", 0) == 0 and session_count > 0:
@@ -540,7 +594,7 @@ def read_tlog(path: str | Path, *, uav_id: int, sysid: int | None = None) -> Fli
         raise PlanFileError(f"{p}: no mission start (no accepted MISSION_START and no switch to AUTO): not a log of a mission flight")
     events = [RecordEvent(t_s=0.0, kind=EV_MISSION_START, detail=how)]
     events += [_at(e, b - start) for b, e in raw_events]
-    events = _dedupe_wakes(events)
+    events = _dedupe_fence(_dedupe_wakes(events))
     mission = _last_complete_mission(missions, start)
     t = arr[:, 0] - start
     last_wall = float(msgs[-1]._timestamp)
@@ -703,7 +757,7 @@ def read_dataflash(path: str | Path, *, uav_id: int) -> FlightRecord:
         speed = np.full(tb.shape, np.nan)
     events = [RecordEvent(t_s=0.0, kind=EV_MISSION_START, detail=DF_START)]
     events += [_at(e, b - start) for b, e in raw_events]
-    events = _dedupe_wakes(events)
+    events = _dedupe_fence(_dedupe_wakes(events))
     mission = _last_complete_mission(missions, start)
     home: tuple[float, float] | None = None
     if mission and (mission[0].x, mission[0].y) != (0, 0):

@@ -21,6 +21,19 @@ LOITER 5, RTL 6, LAND 9, BRAKE 17):
   current item).
 - MAV_CMD_DO_SET_MISSION_CURRENT: sets the next item (jumps at once while the mission runs).
 - After touchdown the vehicle disarms itself (ArduCopter's auto-disarm), ending the flight.
+- RTL flies home and lands (sitl_mock.flight's `rtl`); BRAKE stops and hovers.
+- The geofence (sitl_mock.fence), as ArduCopter's Copter::fence_check: with FENCE_ENABLE 1 the
+  fences of FENCE_TYPE are checked at the vehicle's position every physics tick while armed, and
+  at arming (refused as "PreArm: Vehicle breaching Polygon fence", "PreArm: Fences enabled, but
+  none selected", "PreArm: Polygon fence(s) invalid"). A new breach in flight: the flight log's
+  `fence_breach` event naming the polygon (its index in the fence; one event per polygon entered),
+  STATUSTEXT "Polygon fence breached" (NOTICE), FENCE_STATUS at once, SYS_STATUS's geofence
+  sensor unhealthy until it clears ("Fence breach cleared", `fence_cleared`), and FENCE_ACTION:
+  0 report only; 1 RTL (RTL or land); 2 LAND; 3 RTL (SmartRTL or RTL or land: the mock has no
+  SmartRTL, so its fallback); 4 BRAKE (brake or land), then, the mock having no pilot to take
+  over, LAND once it has hovered FENCE_BRAKE_HOVER_S at rest; 5 LAND (SmartRTL or land). More
+  than 100 m beyond the fence it lands whatever the action, and a breach on the ground (armed)
+  disarms, as Copter does. MAV_CMD_DO_FENCE_ENABLE switches the fences at run time.
 - MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1 1 (or 3, reboot to the bootloader, taken as 1):
   ACCEPTED and `reboot_requested` set (the vehicle layer goes silent and comes back in
   MAV_STATE_BOOT, sitl_mock.vehicle); refused (FAILED) while armed, as ArduPilot refuses; any
@@ -59,6 +72,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.export.params import top_speed_mps
 from mission.items import MissionItem
+from sitl_mock import fence as geofence
 from sitl_mock import scripting, telemetry
 from sitl_mock.flight import (
     EV_ITEM_REACHED,
@@ -87,10 +101,13 @@ LOITER = mavlink.COPTER_MODE_LOITER
 RTL = mavlink.COPTER_MODE_RTL
 LAND = mavlink.COPTER_MODE_LAND
 BRAKE = mavlink.COPTER_MODE_BRAKE
-MODE_NAMES = {STABILIZE: "STABILIZE", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", LAND: "LAND", BRAKE: "BRAKE"}
+MODE_NAMES = {STABILIZE: "STABILIZE", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
 
 MAV_CMD_REQUEST_MESSAGE = 512  # common.xml; answered for HOME_POSITION only
 FORCE_DISARM = 21196  # ArduPilot's magic param2 for arming/disarming without checks
+#: FENCE_ACTION 4 (brake or land): how long the mock hovers at rest in BRAKE before it lands.
+#: ArduCopter holds BRAKE until the pilot takes over; the mock has no pilot.
+FENCE_BRAKE_HOVER_S = 5.0
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 FAILED = mavlink.MAV_RESULT_FAILED
@@ -108,6 +125,10 @@ EV_SCRIPT_CHANNEL = "script_servo_channel"  # params (channel, pwm, timeout_ms)
 EV_SCRIPT_LOG = "script_log"  # detail "NAME Label=value,...", params the values when all are finite numbers
 EV_SCRIPT_LOADED = "script_loaded"  # detail: the script
 EV_SCRIPT_STOPPED = "script_stopped"  # detail: "NAME: Lua: ..." as said
+# The geofence (sitl_mock.fence).
+EV_FENCE_LOADED = "fence_loaded"  # params (polygons,); detail: each polygon's label, or why the fence is invalid
+EV_FENCE_BREACH = "fence_breach"  # params (fence type bit, polygon index or -1, 1 inclusion / 0 exclusion / -1, m beyond); detail
+EV_FENCE_CLEARED = "fence_cleared"  # every breach ended
 _SCRIPT_OUTPUTS = {scripting.RELAY: EV_SCRIPT_RELAY, scripting.SERVO_FUNCTION: EV_SCRIPT_SERVO, scripting.SERVO_CHANNEL: EV_SCRIPT_CHANNEL}
 
 
@@ -178,6 +199,10 @@ class Autopilot:
         self._disarm_due = False
         self.reboot_requested = False
         self.scripts: scripting.ScriptHost | None = None
+        self.fence = geofence.Fence()
+        self._fence_t = -math.inf  # the flight's time at the last fence check
+        self._brake_land = False  # BRAKE for a fence breach: land after the hover
+        self._brake_rest_s: float | None = None  # when that BRAKE came to rest
         self._out: list[Message] = []
 
     # --- the clock --------------------------------------------------------------------------
@@ -216,8 +241,20 @@ class Autopilot:
     def _fly_to(self, t_s: float) -> None:
         # _given is the simulated time handed to the model so far; the model itself runs whole
         # ticks and carries the rest, so its t_s may trail _given by less than a tick.
-        for ev in self.flight.step(max(t_s - self._given, 0.0)):
-            self._on_event(ev)
+        if self.armed and (self.fence.enabled_fences() or self._brake_land):
+            # The fence is checked where the vehicle is at every tick: the flight is handed at
+            # most a tick at a time (each call runs at most one of its ticks).
+            tick = self.flight.params.tick_s
+            while t_s - self._given > 1e-12:
+                h = min(tick, t_s - self._given)
+                for ev in self.flight.step(h):
+                    self._on_event(ev)
+                self._given += h
+                if self.flight.t_s != self._fence_t:
+                    self._fence_tick()
+        else:
+            for ev in self.flight.step(max(t_s - self._given, 0.0)):
+                self._on_event(ev)
         self._given = max(self._given, t_s)
 
     def _run_scripts(self, now_ms: int) -> None:
@@ -250,6 +287,86 @@ class Autopilot:
             if kind:
                 p = tuple(float(v) for v in params)
                 self._log_event(FlightEvent(t_s=call.t_ms / 1000.0, kind=kind, params=p, x_m=s.x_m, y_m=s.y_m, alt_m=s.alt_m, detail=detail))
+
+    # --- the geofence ---------------------------------------------------------------------------
+
+    def fence_accepted(self, items: Sequence[MissionItem], now_s: float) -> None:
+        """A FENCE mission accepted (or cleared): its polygons in the vehicle's frame."""
+        self._advance(now_s)
+        self.fence.load(items, self.frame.to_local_m)
+        polys = self.fence.polygons
+        detail = self.fence.invalid or "; ".join(p.label for p in polys)
+        self._event(EV_FENCE_LOADED, detail=f"invalid: {detail}" if self.fence.invalid else detail, params=(float(len(polys)),))
+
+    def set_fence_params(self, params: geofence.FenceParams) -> None:
+        self.fence.set_params(params)
+
+    def _fence_tick(self) -> None:
+        """One fence check at the flight's position (every tick while armed and enabled)."""
+        self._fence_t = self.flight.t_s
+        x, y, alt = self.flight.position_m
+        found = self.fence.check(x, y, alt, int(self._fence_t * 1000.0 + 1e-6))
+        if found.anything:
+            self._on_fence(found, x, y)
+        if self._brake_land:
+            self._brake_then_land()
+
+    def _on_fence(self, found: geofence.FenceCheck, x: float, y: float) -> None:
+        f = self.fence
+        landed = not self.flight.airborne
+        for i in found.entered:
+            p = f.polygons[i]
+            depth = p.edge_distance_m(x, y)
+            self._event(EV_FENCE_BREACH, detail=f"{p.label} breached, {depth:.2f} m beyond it",
+                        params=(float(geofence.FENCE_TYPE_POLYGON), float(i), 1.0 if p.inclusion else 0.0, depth))
+        for bit in (geofence.FENCE_TYPE_ALT_MAX, geofence.FENCE_TYPE_CIRCLE):
+            if found.new_breaches & bit:
+                self._event(EV_FENCE_BREACH, detail=f"{geofence.fence_names(bit)} breached", params=(float(bit), -1.0, -1.0, found.distance_m))
+        if found.cleared:
+            self._event(EV_FENCE_CLEARED)
+            if not landed:
+                self._text("Fence breach cleared", mavlink.MAV_SEVERITY_NOTICE)
+        if not found.new_breaches:
+            return
+        if not landed:
+            self._text(f"{geofence.fence_names(found.new_breaches)} breached", mavlink.MAV_SEVERITY_NOTICE)
+        self._out.append(self._fence_status())
+        action = f.params.action
+        if action == geofence.ACTION_REPORT_ONLY:
+            return
+        if landed:
+            self._disarm("fence breach")
+        elif found.distance_m > geofence.GIVE_UP_DISTANCE_M or action in (geofence.ACTION_ALWAYS_LAND, geofence.ACTION_SMART_RTL_OR_LAND):
+            self._fence_mode(LAND)
+        elif action == geofence.ACTION_BRAKE:
+            self._fence_mode(BRAKE)
+            self._brake_land = True
+        else:  # 1 RTL or land, 3 SmartRTL or RTL or land, and any other value (Copter's default)
+            self._fence_mode(RTL)
+
+    def _fence_mode(self, mode: int) -> None:
+        """The mode change of a breach (as set_mode(mode, FENCE_BREACHED)): none when already in it."""
+        if mode != self.mode:
+            self._change_mode(mode)
+            self._enter(mode)
+
+    def _brake_then_land(self) -> None:
+        if self.mode != BRAKE or not self.flight.airborne:
+            self._brake_land, self._brake_rest_s = False, None
+            return
+        t = self.flight.t_s
+        if self._brake_rest_s is None:
+            if self.flight.at_rest:
+                self._brake_rest_s = t
+            return
+        if t - self._brake_rest_s >= FENCE_BRAKE_HOVER_S - 1e-9:
+            self._brake_land, self._brake_rest_s = False, None
+            self._change_mode(LAND)
+            self._enter(LAND)
+
+    def _fence_status(self) -> Message:
+        f = self.fence
+        return telemetry.fence_status(f.breaches != 0, f.breach_count, f.breach_type(), f.breach_time_ms)
 
     def _sample(self) -> None:
         if self.log is None:
@@ -384,8 +501,11 @@ class Autopilot:
         if self.streams.due("battery", now_s):
             self._out.append(telemetry.battery_status(s))
         if self.streams.due("sys_status", now_s):
-            self._out.append(telemetry.sys_status(s, prearm_ok=self.flight.has_mission()))
+            ok = self.flight.has_mission() and self.fence.prearm_failure(*self.flight.position_m) is None
+            self._out.append(telemetry.sys_status(s, prearm_ok=ok, geofence=self.fence.sys_status()))
             self._out.append(telemetry.ekf_status_report())
+            if self.fence.enabled:
+                self._out.append(self._fence_status())
         if self.streams.due("gps", now_s):
             lat, lon = self.frame.to_global_deg(s.x_m, s.y_m)
             self._out.append(telemetry.gps_raw_int(s, lat, lon, self.home[2]))
@@ -479,6 +599,14 @@ class Autopilot:
             return ACCEPTED
         if command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             return self._reboot(int(p[0]))
+        if command == mavlink.MAV_CMD_DO_FENCE_ENABLE:
+            # GCS_MAVLINK::handle_command_do_fence_enable: 0 off, 1 on (FAILED with no fence
+            # present), 2 off for the floor only (the mock checks no floor)
+            if int(p[0]) not in (0, 1, 2):
+                return FAILED
+            if int(p[0]) == 2:
+                return ACCEPTED
+            return ACCEPTED if self.fence.enable(int(p[0]) == 1) else FAILED
         if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             try:
                 self.flight.set_current(int(p[0]))
@@ -500,12 +628,16 @@ class Autopilot:
         ArduPilot keeps it in storage)."""
         self._change_mode(STABILIZE)
         self.flight.hold()
+        self.fence.reboot()
 
     def _arm(self, *, force: bool) -> int:
         if self.armed:
             return ACCEPTED
         if not self.flight.has_mission() and not force:
             return self._refuse("PreArm: no mission loaded")
+        why = self.fence.prearm_failure(*self.flight.position_m)
+        if why is not None and not force:
+            return self._refuse(f"PreArm: {why}")
         if self.mode in (AUTO, LAND) and not force:
             return self._refuse(f"Arm: not in {MODE_NAMES[self.mode]} mode (use GUIDED)")
         self.armed = True
@@ -543,13 +675,20 @@ class Autopilot:
                     self.flight.start_mission()
                 return ACCEPTED
         self._change_mode(custom_mode)
-        if custom_mode in (GUIDED, LOITER, BRAKE, STABILIZE):
-            self.flight.hold()
-        elif custom_mode == LAND:
-            self.flight.land()
+        self._enter(custom_mode)
         return ACCEPTED
 
+    def _enter(self, mode: int) -> None:
+        """What a mode does to the flight as it is entered (AUTO: see _set_mode)."""
+        if mode in (GUIDED, LOITER, BRAKE, STABILIZE):
+            self.flight.hold()
+        elif mode == LAND:
+            self.flight.land()
+        elif mode == RTL:
+            self.flight.rtl()
+
     def _change_mode(self, mode: int) -> None:
+        self._brake_land, self._brake_rest_s = False, None  # a mode of anyone's ends the fence's BRAKE
         if mode != self.mode:
             self.mode = mode
             self._event(EV_MODE, detail=MODE_NAMES[mode], params=(float(mode),))

@@ -14,6 +14,10 @@ acceleration. An accepted mission is stored, flown and read back as ArduCopter k
 (mission.readback.ardupilot_readback: its home as item 0, frame 0 for commands without a
 position, whole seconds and centimetres, ...), not echoed byte for byte.
 
+The geofence: a FENCE mission uploaded (the mission protocol's mission_type 1, which the
+vehicle layer stores and serves back) is the vehicle's fence, and the FENCE_* parameters decide
+whether and how it is enforced (sitl_mock.fence, sitl_mock.commands).
+
 `--scripts DIR` is the vehicle's scripts folder (SITL's working folder scripts/, an SD card's
 APM/scripts/): at every boot with SCR_ENABLE 1 its `*.lua` run under sitl_mock.scripting, read
 afresh, as ArduPilot loads them. `--param NAME=VALUE` is a value the vehicle has saved when it
@@ -41,6 +45,7 @@ from typing import Any
 
 from mission.argtypes import number_arg
 from mission.errors import PlannerError, ScenarioError
+from mission.export.fence import MISSION_TYPE_FENCE
 from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.readback import ardupilot_readback
 from mission.scenario import Propulsion, default_scenario
@@ -49,7 +54,7 @@ from sitl_mock.arducopter import ArduCopterLegModel
 from sitl_mock.flight import FlightParams, LegModel, Wind
 from sitl_mock.frame import local_frame
 from sitl_mock.log import IDLE_SAMPLE_S, FlightLogWriter
-from sitl_mock.params import ARDUCOPTER_PARAMS, PARAM_MESSAGE_TYPES, REAL32, ParamSpec, ParamStore, configure_flight, initial_values
+from sitl_mock.params import ARDUCOPTER_PARAMS, PARAM_MESSAGE_TYPES, REAL32, ParamSpec, ParamStore, configure_flight, fence_params, initial_values
 from sitl_mock.scripting import ScriptHost
 from sitl_mock.vehicle import Vehicle, VehicleConfig
 
@@ -135,6 +140,7 @@ class Copter(Vehicle):
             self.autopilot.flight.top_speed_mps = self.parameters.speed_cap_mps
         if self._wind is not None:
             self.autopilot.flight.set_wind(wind_of(self._wind, self.parameters))
+        self.autopilot.set_fence_params(fence_params(self.parameters))
 
     def _boot_scripts(self) -> None:
         # A new boot: the scripts of the last one are gone, with their queue and outputs.
@@ -146,6 +152,10 @@ class Copter(Vehicle):
 
     def _sync(self) -> None:
         # The communication layer reports these in HEARTBEAT and in mission downloads.
+        if self.autopilot.mode != self.custom_mode:
+            # ArduCopter sends a HEARTBEAT at once on a mode change (a GCS sees a failsafe's or a
+            # fence's mode without waiting for the next 1 Hz beat)
+            self._next_heartbeat_s = self.clock()
         self.armed = self.autopilot.armed
         self.custom_mode = self.autopilot.mode
         self.mission.current_seq = self.autopilot.flight.state.current_seq
@@ -171,10 +181,13 @@ class Copter(Vehicle):
         if mission_type == MISSION_TYPE_MISSION:
             self.autopilot.mission_accepted(items, now_s)
             self._sync()
+        elif mission_type == MISSION_TYPE_FENCE:
+            self.autopilot.fence_accepted(items, now_s)
 
     def rebooted(self, now_s: float) -> None:
-        self.autopilot.rebooted()
         self.parameters.reboot()
+        self.autopilot.set_fence_params(fence_params(self.parameters))
+        self.autopilot.rebooted()
         self._boot_scripts()
         self._sync()
 

@@ -32,6 +32,11 @@ What it flies (ArduCopter's AUTO semantics, simplified where the note says so):
   command (DO_SEND_SCRIPT_MESSAGE, DO_SET_RELAY) right after waypoint k fires at the arrival at k.
 - NAV_LAND descends at `descent_rate_mps` (WPNAV_SPEED_DN, 1.5 m/s) down to `land_alt_low_m`
   (LAND_ALT_LOW, 10 m), then at `land_speed_mps` (LAND_SPEED, 0.5 m/s).
+- RTL (`rtl`, ArduCopter's RTL mode, simplified): brake to a stop, climb to `rtl_alt_m` (RTL_ALT,
+  15 m) when lower, fly a straight leg home at WPNAV_SPEED (RTL_SPEED 0) through the leg model,
+  hover `rtl_loiter_s` (RTL_LOIT_TIME, 5 s) over home, then land as NAV_LAND does. (ArduCopter
+  also has a cone for the return altitude and a final altitude; the mock returns at its own
+  altitude and lands.)
 
 - Scripts steer it as ArduCopter's scripting does (sitl_mock.commands passes the calls on):
   `set_desired_speed` is a DO_CHANGE_SPEED from now on (the leg model decides how the flown
@@ -129,6 +134,7 @@ EV_MISSION_COMPLETE = "mission_complete"
 EV_LAND_START = "land_start"  # vertical descent begins (NAV_LAND or LAND mode)
 EV_LANDED = "landed"
 EV_SCRIPT_TIME_DONE = "script_time_done"  # a NAV_SCRIPT_TIME ended by its script (not its timeout)
+EV_RTL_HOME = "rtl_home"  # RTL arrived over home (its hover there begins)
 
 
 class FlightError(ValueError):
@@ -155,6 +161,8 @@ class FlightParams:
     descent_rate_mps: float = 1.5  # WPNAV_SPEED_DN 150 cm/s
     land_speed_mps: float = 0.5  # LAND_SPEED 50 cm/s, below land_alt_low_m
     land_alt_low_m: float = 10.0  # LAND_ALT_LOW 1000 cm
+    rtl_alt_m: float = 15.0  # RTL_ALT 1500 cm: RTL climbs to it first when lower
+    rtl_loiter_s: float = 5.0  # RTL_LOIT_TIME 5000 ms: the hover over home before landing
     weight_n: float = 20.0  # Zeng et al. 2019, Table I: the airframe behind the energy constants
     tick_s: float = 0.02  # integration step; step(dt) runs whole ticks, so flights are repeatable
     propulsion: Propulsion = field(default_factory=lambda: default_scenario().propulsion)
@@ -165,6 +173,10 @@ class FlightParams:
             unbounded = name == "accel_mps2" and value == math.inf
             if not ((math.isfinite(value) or unbounded) and value > 0):
                 raise ValueError(f"FlightParams.{name} must be a positive number, got {value!r}")
+        for name in ("rtl_alt_m", "rtl_loiter_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"FlightParams.{name} must be a number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -194,7 +206,7 @@ class FlightState:
     vz_mps: float
     speed_mps: float
     energy_j: float
-    phase: str  # "ground", "takeoff", "hold", "mission", "landing"
+    phase: str  # "ground", "takeoff", "hold", "mission", "landing", "rtl"
     current_seq: int  # mission item the vehicle is working on (MISSION_CURRENT)
     mission_running: bool
     airborne: bool
@@ -505,6 +517,7 @@ class FlightModel:
         self._off = (0.0, 0.0)
         self._off_rate = (0.0, 0.0)
         self._air: tuple[float, float] | None = None
+        self._rtl_home = (0.0, 0.0)
 
     # --- queries ------------------------------------------------------------------------------
 
@@ -531,6 +544,26 @@ class FlightModel:
             airborne=self._airborne(),
             airspeed_mps=self._airspeed(self._v, self._air_now()) if self._airborne() else 0.0,
         )
+
+    @property
+    def t_s(self) -> float:
+        """The model's simulated time (s)."""
+        return self._t
+
+    @property
+    def position_m(self) -> tuple[float, float, float]:
+        """(x, y, altitude) as `state` reports them, without building a FlightState (the fence
+        asks every tick)."""
+        return self._x + self._off[0], self._y + self._off[1], self._alt
+
+    @property
+    def airborne(self) -> bool:
+        return self._airborne()
+
+    @property
+    def at_rest(self) -> bool:
+        """No horizontal motion along the track (a hover, or the ground)."""
+        return self._v == 0.0
 
     @property
     def current_nav_index(self) -> int:
@@ -688,6 +721,17 @@ class FlightModel:
             self._phase = "landing"
             self._nav = "brake"
 
+    def rtl(self, home_m: tuple[float, float] = (0.0, 0.0)) -> None:
+        """RTL mode (module doc): brake, climb to rtl_alt_m if lower, straight home, hover, land."""
+        self._running = False
+        self._end_script()
+        if self._airborne():
+            self._phase = "rtl"
+            self._nav = "brake"
+            self._rtl_home = (float(home_m[0]), float(home_m[1]))
+            if self._v == 0.0:
+                self._rtl_stopped()
+
     # --- time -----------------------------------------------------------------------------------
 
     def step(self, dt_s: float) -> list[FlightEvent]:
@@ -728,6 +772,8 @@ class FlightModel:
                 self._descend(dt, t_end)
         elif phase == "mission":
             self._tick_mission(dt, t_end)
+        elif phase == "rtl":
+            self._tick_rtl(dt, t_end)
         self._event_t = None
         self._t = t_end
         self._vz = (self._alt - alt0) / dt
@@ -1035,13 +1081,20 @@ class FlightModel:
         reached (the arrival time when the leg ended inside)."""
         leg = self._leg
         assert leg is not None
+        t, arrived = self._piece_of(leg, self._speed, t, t_end, whole=whole)
+        if arrived:
+            self._arrive(leg.seq, at=t)
+        return t
+
+    def _piece_of(self, leg: _Leg, speed_mps: float, t: float, t_end: float, *, whole: bool) -> tuple[float, bool]:
+        """One piece of `leg` at the commanded speed: the time reached, and whether the leg ended
+        there (then the vehicle is at its end, and `_event_t` is the arrival)."""
         if self._remaining <= _ARRIVE_M:
             self._remaining = 0.0
             self._x, self._y, self._alt = leg.x1, leg.y1, leg.alt1
-            self._arrive(leg.seq, at=t)
-            return t
+            return t, True
         dt = t_end - t
-        path = (LegAhead(length_m=self._remaining, speed_mps=self._speed, stop_at_end=leg.stop_at_end, turn_rad=leg.turn_rad), *leg.ahead)
+        path = (LegAhead(length_m=self._remaining, speed_mps=speed_mps, stop_at_end=leg.stop_at_end, turn_rad=leg.turn_rad), *leg.ahead)
         v0 = self._v
         nxt = self.leg_model.advance(AlongTrack(speed_mps=v0, accel_mps2=self._accel), path, dt)
         h = dt if whole or nxt.duration_s is None else min(max(float(nxt.duration_s), 0.0), dt)
@@ -1053,7 +1106,7 @@ class FlightModel:
             self._v = v1
             self._x, self._y, self._alt = leg.point_at(self._remaining)
             self._segment(v0, v1, h)
-            return t + h
+            return t + h, False
         # The leg ends inside this piece: where the distance runs out under the linear speed.
         ta = _time_to_cover_s(self._remaining, v0, v1, h)
         va = v0 + (v1 - v0) * (ta / h) if h > 0.0 else v1
@@ -1063,8 +1116,61 @@ class FlightModel:
         self._v = va
         at = t + ta
         self._event_t = at  # DO items run now (a wake-up fires at the arrival, not the tick's end)
-        self._arrive(leg.seq, at=at)
-        return at
+        return at, True
+
+    # --- RTL ------------------------------------------------------------------------------
+
+    def _tick_rtl(self, dt: float, t_end: float) -> None:
+        nav = self._nav
+        if nav == "brake":
+            self._brake(dt)
+            if self._v == 0.0:
+                self._rtl_stopped()
+        elif nav == "climb":
+            if self._climb_to(self.params.rtl_alt_m, dt) is not None:
+                self._rtl_leg()
+        elif nav == "return":
+            t = t_end - dt
+            pieces = 0
+            while t_end - t > _TIME_EPS_S and self._nav == "return":
+                pieces += 1
+                assert self._leg is not None
+                t, arrived = self._piece_of(self._leg, self.params.default_speed_mps, t, t_end, whole=pieces > _MAX_PIECES)
+                if arrived:
+                    self._rtl_home_reached(t)
+        elif nav == "loiter" and self._hold_until <= t_end + _TIME_EPS_S:
+            self._phase = "landing"
+            self._nav = "descend"
+            self._emit(EV_LAND_START, at=max(self._hold_until, t_end - dt))
+
+    def _rtl_stopped(self) -> None:
+        """At rest: climb to rtl_alt_m first when lower, else home."""
+        if self._alt < self.params.rtl_alt_m - 1e-9:
+            self._nav = "climb"
+        else:
+            self._rtl_leg()
+
+    def _rtl_leg(self) -> None:
+        """From rest: the straight leg home at the current altitude."""
+        hx, hy = self._rtl_home
+        length = math.hypot(hx - self._x, hy - self._y)
+        self._leg = _Leg(seq=-1, x0=self._x, y0=self._y, alt0=self._alt, x1=hx, y1=hy, alt1=self._alt, length_m=length, stop_at_end=True, ahead=())
+        self._remaining = length
+        self._v = 0.0
+        self._accel = 0.0
+        self.leg_model.reset()
+        if length > 1e-9:
+            self._hx, self._hy = (hx - self._x) / length, (hy - self._y) / length
+            self._nav = "return"
+        else:
+            self._rtl_home_reached(self._t)
+
+    def _rtl_home_reached(self, at: float) -> None:
+        self._v = 0.0
+        self._leg = None
+        self._nav = "loiter"
+        self._hold_until = at + self.params.rtl_loiter_s
+        self._emit(EV_RTL_HOME, at=at)
 
     # --- NAV_SCRIPT_TIME: guided control by a script ---------------------------------------
 

@@ -6,7 +6,10 @@ Lines, each with a "type":
     mission   t_s, items [MissionItem fields]      a mission the vehicle accepted (whole)
     sample    t_s, lat_deg, lon_deg, alt_m, x_m, y_m, speed_mps, vz_mps, energy_j, seq, phase
     event     t_s, kind, seq, params, x_m, y_m, alt_m, detail   (sitl_mock.flight event kinds,
-              plus "armed", "disarmed", "mode" from the command layer)
+              plus "armed", "disarmed", "mode", the scripts' and the geofence's "fence_loaded",
+              "fence_breach" (params: fence type bit, polygon index in the fence or -1,
+              inclusion 1 / exclusion 0, metres beyond it) and "fence_cleared" from the
+              command layer, sitl_mock.commands)
 
 t_s is the vehicle's simulated clock (s since the process started); x_m, y_m are metres east and
 north of the vehicle's home (its start point). Every line is flushed as written, so a vehicle

@@ -36,6 +36,10 @@ mission starts, as ArduCopter resets to WPNAV_SPEED on entering AUTO; `--wpnav-s
 start-up is flown). The cap is the lean, not WPNAV_SPEED: ArduCopter flies DO_CHANGE_SPEED above
 WPNAV_SPEED (SITL at a 45 degree lean: 15.2 m/s with WPNAV_SPEED at its stock 10 m/s). Before any
 PARAM_SET nothing changes, so a vehicle nobody configures flies as it did.
+
+Fence (`fence_params`): FENCE_ENABLE, FENCE_TYPE, FENCE_ACTION, FENCE_MARGIN, FENCE_ALT_MAX and
+FENCE_RADIUS at ArduCopter's defaults (0, 7, 1, 2 m, 100 m, 300 m) configure the vehicle's
+geofence (sitl_mock.fence) from boot and at every PARAM_SET.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.export.params import top_speed_mps
+from sitl_mock.fence import FenceParams
 from sitl_mock.flight import AlongTrack, FlightModel, FlightParams, LegAhead, LegModel
 
 Message = Any
@@ -79,9 +84,16 @@ class ParamSpec:
 
 #: A small ArduCopter table: what the project sets (ranged), what a GCS commonly reads, and one
 #: read-only parameter. Defaults and ranges from AC_WPNav.cpp, AC_AttitudeControl.cpp, Copter's
-#: Parameters.cpp.
+#: Parameters.cpp, AC_Fence.cpp (FENCE_*: the types are AC_Fence's AP_Int8 / AP_Float; the
+#: ranges of FENCE_ACTION and FENCE_TYPE are Copter's documented values and bits).
 ARDUCOPTER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(name="ANGLE_MAX", param_type=INT16, default=3000, minimum=1000, maximum=8000),
+    ParamSpec(name="FENCE_ACTION", param_type=INT8, default=1, minimum=0, maximum=5),
+    ParamSpec(name="FENCE_ALT_MAX", param_type=REAL32, default=100.0, minimum=10.0, maximum=1000.0),
+    ParamSpec(name="FENCE_ENABLE", param_type=INT8, default=0, minimum=0, maximum=1),
+    ParamSpec(name="FENCE_MARGIN", param_type=REAL32, default=2.0, minimum=1.0, maximum=10.0),
+    ParamSpec(name="FENCE_RADIUS", param_type=REAL32, default=300.0, minimum=30.0, maximum=10000.0),
+    ParamSpec(name="FENCE_TYPE", param_type=INT8, default=7, minimum=0, maximum=15),
     ParamSpec(name="FORMAT_VERSION", param_type=INT16, default=120, read_only=True),
     ParamSpec(name="LAND_SPEED", param_type=INT16, default=50, minimum=30, maximum=200),
     ParamSpec(name="SCR_ENABLE", param_type=INT8, default=0, minimum=0, maximum=1),
@@ -362,6 +374,21 @@ def configure_flight(flight: FlightModel, store: ParamStore) -> None:
         changes["accel_mps2"] = store.accel_mps2
     if changes:
         flight.params = replace(flight.params, **changes)
+
+
+def fence_params(store: ParamStore) -> FenceParams:
+    """The FENCE_* values as sitl_mock.fence takes them. Unlike the flight's, they count from
+    boot, set or not: they are ArduCopter's own, and FENCE_ENABLE's stock 0 leaves the fence off."""
+    v = store.values
+    d = FenceParams()
+    return FenceParams(
+        enable=v.get("FENCE_ENABLE", 0.0) >= 1.0,
+        types=int(v.get("FENCE_TYPE", d.types)),
+        action=int(v.get("FENCE_ACTION", d.action)),
+        margin_m=float(v.get("FENCE_MARGIN", d.margin_m)),
+        alt_max_m=float(v.get("FENCE_ALT_MAX", d.alt_max_m)),
+        radius_m=float(v.get("FENCE_RADIUS", d.radius_m)),
+    )
 
 
 def initial_values(params: FlightParams, names: Iterable[str] = ("WPNAV_SPEED", "WPNAV_ACCEL")) -> dict[str, float]:

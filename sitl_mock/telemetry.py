@@ -3,7 +3,8 @@
 What ArduCopter streams and the mock copies: GLOBAL_POSITION_INT (time_boot_ms is the simulated
 clock, as SITL reports it; alt mm AMSL, relative_alt mm above home, velocities cm/s NED),
 MISSION_CURRENT, BATTERY_STATUS (energy_consumed in hJ, the field MAVLink has for energy),
-SYS_STATUS (sensor health and the pre-arm bit), GPS_RAW_INT, and HOME_POSITION on request. Streams run at a rate in *wall* time: at --speedup 100 a 10 Hz simulated stream
+SYS_STATUS (sensor health, the geofence's and the pre-arm bit), FENCE_STATUS (with SYS_STATUS while a
+fence is enabled, and at once on a breach), GPS_RAW_INT, and HOME_POSITION on request. Streams run at a rate in *wall* time: at --speedup 100 a 10 Hz simulated stream
 would be 1000 messages a second per vehicle, which loopback carries but a 2-core CI box running
 three vehicles and a GCS does not need; the flight log has the full-rate truth.
 """
@@ -73,14 +74,20 @@ SENSORS = (
 )
 
 
-def sys_status(state: FlightState, *, prearm_ok: bool = True) -> mavlink.MAVLink_sys_status_message:
+def sys_status(
+    state: FlightState, *, prearm_ok: bool = True, geofence: tuple[bool, bool, bool] = (False, False, False)
+) -> mavlink.MAVLink_sys_status_message:
     """Sensor health and ArduPilot's pre-arm bit (MAV_SYS_STATUS_PREARM_CHECK: present and enabled
-    always, healthy while arming would be allowed), as a GCS reads the autopilot's own verdict."""
+    always, healthy while arming would be allowed), as a GCS reads the autopilot's own verdict.
+    geofence: the MAV_SYS_STATUS_GEOFENCE bits (present, enabled, healthy), sitl_mock.fence's
+    `Fence.sys_status`: unhealthy while a fence is breached."""
     prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    present, enabled, healthy = geofence
     return mavlink.MAVLink_sys_status_message(
-        onboard_control_sensors_present=SENSORS | prearm,
-        onboard_control_sensors_enabled=SENSORS | prearm,
-        onboard_control_sensors_health=SENSORS | (prearm if prearm_ok else 0),
+        onboard_control_sensors_present=SENSORS | prearm | (fence if present else 0),
+        onboard_control_sensors_enabled=SENSORS | prearm | (fence if enabled else 0),
+        onboard_control_sensors_health=SENSORS | (prearm if prearm_ok else 0) | (fence if healthy else 0),
         load=0,
         voltage_battery=65535,
         current_battery=-1,
@@ -91,6 +98,19 @@ def sys_status(state: FlightState, *, prearm_ok: bool = True) -> mavlink.MAVLink
         errors_count2=0,
         errors_count3=0,
         errors_count4=0,
+    )
+
+
+def fence_status(breached: bool, count: int, breach_type: int, breach_time_ms: int) -> mavlink.MAVLink_fence_status_message:
+    """FENCE_STATUS as GCS_MAVLINK::send_fence_status sends it (only while a fence is enabled):
+    breach_status 1 while breached, the count of breaches, FENCE_BREACH type, the vehicle's ms at
+    the breach, and FENCE_MITIGATE_NONE (Copter's avoidance is not limiting: the mock has none)."""
+    return mavlink.MAVLink_fence_status_message(
+        breach_status=1 if breached else 0,
+        breach_count=int(count) & 0xFFFF,
+        breach_type=int(breach_type),
+        breach_time=int(breach_time_ms) & 0xFFFFFFFF,
+        breach_mitigation=mavlink.FENCE_MITIGATE_NONE,
     )
 
 

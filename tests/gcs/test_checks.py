@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs.checks import Check, FlownUav, Options, WakeCommand, failed, match_waypoints, validate
+from gcs.checks import Check, FenceReport, FlownUav, Options, WakeCommand, failed, fence_checks, match_waypoints, validate
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem, deg_to_e7
 from mission.models import propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_crlb_m2, worst_case_rates_bps
 from mission.plan import Plan, Pop, SensorPlan, UavPlan
@@ -114,8 +114,12 @@ def test_a_perfect_flight_passes_every_check() -> None:
     checks = run()
     assert failed(checks) == []
     names = {c.name for c in checks}
-    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning"}
+    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning", "fence"}
     by = {(c.name, c.subject): c for c in checks}
+    # No no-fly zone: the site's row alone. The site is the sensors' circles and the launch and
+    # landing points widened by 100 m: x -100..300, y -140..130; UAVs 2 and 3 end at x = 210.
+    assert [c.subject for c in checks if c.name == "fence"] == ["site boundary"]
+    assert by["fence", "site boundary"].value == pytest.approx(90.0) and by["fence", "site boundary"].limit == SCEN.area.fence_margin_m
     assert by["range", "uav 2"].value == pytest.approx(np.hypot(10, 15))
     assert by["separation", "all"].value == pytest.approx(np.hypot(10, 15))
     assert by["timing", "uav 1"].value == pytest.approx(0.0)
@@ -288,3 +292,80 @@ def test_the_flown_track_has_its_exact_corners_not_only_the_10_hz_samples(tmp_pa
     x = [float(flown.position_at(t)[0]) for t in (2.5, 5.05, 6.5, 8.05, 9.05)]
     # 1e-7 degree rounding of the items: < 1 cm
     assert x == pytest.approx([50.0, 101.0, 101.0, 101.0, 121.0], abs=0.01)
+
+
+# --- the fence -----------------------------------------------------------------------------
+
+
+def with_zones(*zones: dict) -> Plan:
+    return replace(PLAN, scenario=PLAN.scenario.with_values(area={"nofly": list(zones)}))
+
+
+def fence_rows(checks: list[Check]) -> dict[str, Check]:
+    return {c.subject: c for c in checks if c.name == "fence"}
+
+
+def test_a_zone_across_the_path_fails_with_the_depth_reached() -> None:
+    # UAV 1 flies y = 0 through a 10 m square centred on (100, 0): its deepest sample, (100, 0),
+    # is 5 m inside; UAVs 2 and 3 pass 10 m north and south of it (y = +-15).
+    plan = with_zones({"name": "tower", "vertices_m": [[95, -5], [105, -5], [105, 5], [95, 5]]})
+    rows = fence_rows(run(plan=plan))
+    c = rows["zone 'tower'"]
+    assert not c.passed and c.lower and c.limit == 5.0  # area.fence_margin_m, the zone having none
+    assert c.value == pytest.approx(-5.0)
+    assert "uav 1 at t = 10.0 s, inside it by 5.00 m" in c.detail and "2: 10.00, 3: 10.00" in c.detail
+    assert rows["site boundary"].passed
+
+
+def test_a_zone_kept_clear_passes_with_the_measured_clearance() -> None:
+    # 4 m north of UAV 1's line, 7 m south of UAV 2's (y = 15): the least is UAV 1's 4 m
+    zone = {"name": "mast", "vertices_m": [[95, 4], [105, 4], [105, 8], [95, 8]], "margin_m": 3.0}
+    c = fence_rows(run(plan=with_zones(zone)))["zone 'mast'"]
+    assert c.passed and c.value == pytest.approx(4.0) and c.limit == 3.0 and "uav 1" in c.detail
+    strict = fence_rows(run(plan=with_zones({**zone, "margin_m": 4.5})))["zone 'mast'"]
+    assert not strict.passed and strict.value == pytest.approx(4.0)
+
+
+def test_every_flown_segment_counts_not_only_the_samples() -> None:
+    # two samples 100 m apart on either side of a zone: no sample is near it, the segment crosses it
+    plan = with_zones({"name": "gap", "vertices_m": [[40, -5], [60, -5], [60, 5], [40, 5]]})
+    sparse = replace(perfect(1), t_s=np.array([0.0, 10.0]), xy_m=np.array([[0.0, 0.0], [100.0, 0.0]]))
+    c = fence_rows(fence_checks(plan, [sparse]))["zone 'gap'"]
+    assert not c.passed and c.value == 0.0
+    # a segment passing a corner counts its closest point, not its ends (30 m and more away):
+    # (0, 30) -> (100, -10) is the line 2x + 5y = 150, which passes the corner (60, 5) at
+    # |120 + 25 - 150| / sqrt(29) = 0.93 m
+    corner = replace(sparse, xy_m=np.array([[0.0, 30.0], [100.0, -10.0]]))
+    assert fence_rows(fence_checks(plan, [corner]))["zone 'gap'"].value == pytest.approx(5.0 / np.sqrt(29.0))
+    # (0, 20) -> (100, -20), 2x + 5y = 100, is at y = 4 at x = 40: it cuts through the zone
+    cut = replace(sparse, xy_m=np.array([[0.0, 20.0], [100.0, -20.0]]))
+    assert fence_rows(fence_checks(plan, [cut]))["zone 'gap'"].value == 0.0
+
+
+def test_leaving_the_site_fails_the_site_row_by_how_far_out() -> None:
+    # 140 m north of the plan: UAV 1 at y = 140, 10 m beyond the site's edge y = 130
+    c = fence_rows(run(perfect(1, shift=np.array([0.0, 140.0]))))["site boundary"]
+    assert not c.passed and c.value == pytest.approx(-10.0) and "outside it by 10.00 m" in c.detail
+
+
+def test_a_breach_the_vehicle_reported_fails_the_zone_it_names() -> None:
+    plan = with_zones({"name": "mast", "vertices_m": [[95, 4], [105, 4], [105, 8], [95, 8]], "margin_m": 3.0})
+    # the mock names the polygon by its index in the fence: 1 is the first zone (0 the site)
+    told = replace(perfect(1), fence_breaches=(FenceReport(t_s=9.9, polygon=1, detail="polygon 1 (exclusion, items 4-7) breached"),))
+    rows = fence_rows(run(told, plan=plan))
+    assert not rows["zone 'mast'"].passed and rows["zone 'mast'"].value == pytest.approx(4.0)
+    assert "uav 1 reported a breach at t = 9.90 s (polygon 1 (exclusion, items 4-7) breached)" in rows["zone 'mast'"].detail
+    assert rows["site boundary"].passed
+
+
+def test_a_breach_reported_without_its_polygon_goes_where_the_track_was() -> None:
+    # ArduCopter says "Polygon fence breached": the zone the track is in (within 1 m of) then
+    plan = with_zones({"name": "tower", "vertices_m": [[95, -5], [105, -5], [105, 5], [95, 5]]})
+    told = replace(perfect(1), fence_breaches=(FenceReport(t_s=9.5, polygon=None, detail="Polygon fence breached"),))
+    rows = fence_rows(run(told, plan=plan))
+    assert "uav 1 reported a breach at t = 9.50 s (Polygon fence breached)" in rows["zone 'tower'"].detail
+    assert "reported" not in rows["site boundary"].detail
+    # far from every polygon (an altitude fence, say): a row of its own
+    high = replace(perfect(1), fence_breaches=(FenceReport(t_s=2.0, polygon=None, detail="Max Alt fence breached"),))
+    rows = fence_rows(run(high, plan=plan))
+    assert not rows["vehicle fence"].passed and rows["vehicle fence"].value == 1.0 and "Max Alt fence breached" in rows["vehicle fence"].detail
