@@ -140,14 +140,14 @@ def circle_samples_m(centre_m: np.ndarray, radius_m: float | np.ndarray, rings: 
     centre_m (..., 2), radius_m a number or one per circle (...); returns (..., 1 + rings *
     per_ring, 2) (only the centre when every radius is 0)."""
     c = np.asarray(centre_m, dtype=float)
-    r = np.asarray(radius_m, dtype=float)
-    pts = [np.zeros((1, 2))]
+    r = np.broadcast_to(np.asarray(radius_m, dtype=float), c.shape[:-1])
+    pts = [np.zeros(c.shape[:-1] + (1, 2))]
     if np.any(r > 0):
         for ring in range(1, rings + 1):
             ang = 2 * np.pi * (np.arange(per_ring) + 0.5 * (ring % 2)) / per_ring
-            pts.append(np.column_stack([np.cos(ang), np.sin(ang)]) * ring / rings)
-    unit = np.concatenate(pts)  # on the unit circle's rings
-    return c[..., None, :] + r[..., None, None] * unit
+            rr = (r * ring / rings)[..., None]  # in this order: bit for bit the scalar radius's samples
+            pts.append(np.stack([rr * np.cos(ang), rr * np.sin(ang)], axis=-1))
+    return c[..., None, :] + np.concatenate(pts, axis=-2)
 
 
 def worst_case_crlb_m2(

@@ -605,8 +605,9 @@ class TrajectoryStep:
     of them made the DPP compile 4x slower. A sparse schedule Parameter was tried and dropped: its
     pattern moves as BCD reassigns slots, and each recompile cost more than the one dense compile."""
 
-    def __init__(self, scenario: Scenario, *, rebuild: bool = False) -> None:
+    def __init__(self, scenario: Scenario, *, rebuild: bool = False, with_hull: bool = True) -> None:
         self.scenario = scenario
+        self.with_hull = with_hull
         self.rebuild = rebuild  # benchmark only: the naive variant that recompiles every step
         w, m = scenario.time.slots, scenario.sensor_count
         self.w, self.m = w, m
@@ -657,10 +658,11 @@ class TrajectoryStep:
             energy <= s.uavs.energy_budget_j / self.e_scale,
             # (P6a) with the affine lower bound of ||v||^2 at v^l (docs/design.md: eq. 25 as printed is not convex).
             Kv + 2 * cp.multiply(Sl, sig) + 2 * self.a_ind * cp.sum(cp.multiply(Vl, V), axis=1) >= cp.power(sig, -2, approx=False),
-            K - quad >= self.weights * lam,
+            # Equal weights: the paper's row exactly (a vector of ones canonicalises differently).
+            K - quad >= (lam if np.all(self.weights == 1.0) else self.weights * lam),
         ]
         ko = self.keepout
-        if self.w > 1:
+        if self.w > 1 and self.with_hull:
             cons.append(U[1 : self.w] @ ko.hull_n.T <= (ko.hull_c / LENGTH_UNIT_M)[None, :])
         for zn, zc in zip(self.Zn, self.Zc):
             cons += [cp.sum(cp.multiply(zn, U[:-1]), axis=1) >= zc, cp.sum(cp.multiply(zn, U[1:]), axis=1) >= zc]
@@ -822,10 +824,19 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         "visit": _fit_energy(scenario, visit_trajectory(scenario), fallback),
         "straight": _fit_energy(scenario, straight_trajectory(scenario), fallback),
     }
-    step = TrajectoryStep(scenario, rebuild=rebuild)
+    # An inferred site is a box far wider than the paths: its half-planes go in only if a path
+    # without them leaves it (they would not bind, and inactive rows still move an interior-point
+    # answer by round-off). A given site's always go in.
+    ko = keepout(scenario)
+    lazy_hull = scenario.area.boundary_m is None
+    step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=not lazy_hull)
     runs: dict[str, tuple[np.ndarray, np.ndarray, list[float]]] = {}
     for label, init in inits.items():
         runs[label] = _run_bcd(scenario, step, init, label, progress)
+    if lazy_hull and any(not np.all(ko.inside_hull(r[0][1:-1])) for r in runs.values()):
+        step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=True)
+        for label, init in inits.items():
+            runs[label] = _run_bcd(scenario, step, init, label, progress)
     best = max(runs, key=lambda k: runs[k][2][-1])
     u, x_rel, history = runs[best]
     rates = _data_units(scenario, u)

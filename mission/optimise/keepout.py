@@ -55,6 +55,11 @@ class Keepout:
     def inside_hull(self, points_m: np.ndarray, tol_m: float = 1e-6) -> np.ndarray:
         return np.all(np.asarray(points_m) @ self.hull_n.T <= self.hull_c[None] + tol_m, axis=-1)
 
+    def hull_within(self, points_m: np.ndarray, reach_m: float) -> bool:
+        """Whether anything within reach_m of the points can be outside the (shrunk) hull."""
+        gap = self.hull_c[None] - np.asarray(points_m) @ self.hull_n.T
+        return bool(gap.min(initial=np.inf) < reach_m)
+
     def clearances_m(self, path_m: np.ndarray) -> np.ndarray:
         """Each segment's distance to each piece (P, T - 1), for a polyline (T, 2)."""
         p = np.asarray(path_m, float)

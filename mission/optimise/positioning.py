@@ -168,6 +168,10 @@ class _Setup:
     energy_check: bool  # E_max can bind at all
     scenario: Scenario
     keepout: Keepout
+    # Whether an auxiliary within range of UAV 1 can reach the site's hull at all: when not, its
+    # constraints are left out (they cannot bind, and inactive rows still move an SLSQP or
+    # interior-point answer by round-off, which the hold warp's discrete choices can magnify).
+    hull_reachable: bool
 
     @property
     def dim(self) -> int:
@@ -268,6 +272,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
         scenario=scenario,
         keepout=keepout(scenario),
+        hull_reachable=keepout(scenario).hull_within(u1, r_max),
     )
 
 
@@ -287,6 +292,8 @@ def _pop_zone_short(st: _Setup, slots: np.ndarray, off: np.ndarray) -> np.ndarra
     scale = np.maximum(st.keepout.clearance_m, 1.0)[:, None, None, None]
     short = np.maximum(0.0, -gaps) / scale
     out = short.sum(axis=(0, 2, 3))
+    if not st.hull_reachable:
+        return out
     # Outside the site's hull (its convex part) counts too.
     over = np.maximum(0.0, pos @ st.keepout.hull_n.T - st.keepout.hull_c).sum(axis=(1, 2, 3))
     return out + over / max(float(st.keepout.clearance_m.max(initial=1.0)), 1.0)
@@ -662,7 +669,8 @@ def _polish_offsets(
             ks, ko, _ = _keys(st, np.repeat(slots[None], y.shape[0], axis=0), o)
             parts.append(_time_slack(st, ks, ko, detour).reshape(y.shape[0], -1))
         pos = bb[..., None, :] + om  # (B, M_move, A, 2)
-        parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
+        if st.hull_reachable:
+            parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
         if st.keepout.count:
             parts.append(np.moveaxis(_zone_gaps_m(st.keepout, pos), 0, -1).reshape(y.shape[0], -1) / r_scale)
         return np.concatenate(parts, axis=1)
@@ -974,8 +982,8 @@ def _solve_trajectories(
         accel_step_m=accel * sc.time.slot_s**2 * (1 - 1e-6) if math.isfinite(accel) else math.inf,
         shifts_m=tuple(shifts),
         timing_weight=TIMING_WEIGHT,
-        hull_n=st.keepout.hull_n,
-        hull_c=st.keepout.hull_c,
+        hull_n=st.keepout.hull_n if st.hull_reachable else None,
+        hull_c=st.keepout.hull_c if st.hull_reachable else None,
     )
     pairs = list(itertools.combinations(range(a), 2))
     ref = _clear_reference(st, _reference_offsets(st, ks, ko), ks)

@@ -62,7 +62,7 @@ def test_three_uavs_fly_a_hand_built_plan_and_every_check_passes(tmp_path: Path,
     assert code == 0, failed(report)
     assert report["passed"] and report["failed"] == []
     names = {c["name"] for c in report["checks"]}
-    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning"}
+    assert names == {"timing", "speed", "energy", "range", "separation", "wake-up", "data", "positioning", "fence"}
     by = {(c["name"], c["subject"]): c for c in report["checks"]}
     # what was flown is what was planned, measured: POPs on time, CRLB close to plan, range below 50 m
     assert by["timing", "POP of sensor 2"]["value"] < 0.5
