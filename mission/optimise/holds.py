@@ -102,6 +102,9 @@ def _pop_speeds_mps(speed: np.ndarray, pops: np.ndarray) -> np.ndarray:
 #: sensor, is where time is won back: squeezing it more would cost UAV 1 its data) and slows
 #: one down at most this much (when a segment has time to spare).
 RATE_MAX = 2.0
+#: Rounds of the acceleration repair (each remakes the warp with lower rate caps where a slot
+#: change is over the limit).
+ACCEL_REPAIRS = 8
 #: A heading change per slot above this (rad) is a turn, which the warp does not speed up.
 TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
@@ -429,16 +432,25 @@ def warp_for_holds(
     # Such slots get a lower rate cap and the warp is made again, a few times at most.
     result = warp_with(rate_cap)
     if math.isfinite(accel_mps2):
-        for _ in range(4):
+        for _ in range(ACCEL_REPAIRS):
             vel_new = np.diff(result.positions_m, axis=1) / slot_s
             acc_new = np.zeros((n_uav, w))
             acc_new[:, 1:] = np.linalg.norm(np.diff(vel_new, axis=1), axis=-1) / slot_s
             over = acc_new.max(axis=0) > accel_mps2 * (1.0 + 1e-6)
             if not over.any():
                 break
-            # the plan slots those new slots fly (their plan time), with a neighbour each side
-            s_of = np.interp(np.arange(w) * slot_s, np.arange(w + 1) * slot_s, result.plan_clock_s)
-            bad = np.unique(np.clip(np.floor(s_of[over] / slot_s).astype(int) + np.array([[-1], [0], [1]]), 0, w - 1))
+            # The plan slots the faster of the two new slots flies: slowing the slower one (or the
+            # slot after a hold, which times the ramp out of it) makes the step larger, not smaller.
+            v_top = np.linalg.norm(vel_new, axis=-1).max(axis=0)
+            j = np.flatnonzero(over)
+            faster = np.where(v_top[j] >= v_top[np.maximum(j - 1, 0)], j, np.maximum(j - 1, 0))
+            clock = result.plan_clock_s
+            bad = np.unique(np.concatenate([
+                np.arange(int(np.floor(clock[f] / slot_s)), int(np.ceil(clock[f + 1] / slot_s - 1e-9)) + 1) for f in faster
+            ]).clip(0, w - 1))
+            bad = np.setdiff1d(bad, np.concatenate([pops - 1, pops]))
+            if bad.size == 0:
+                break
             factor = np.sqrt(accel_mps2 / acc_new.max(axis=0)[over].max()) * 0.95
             rate_cap = rate_cap.copy()
             current = np.minimum(rate_cap[bad], RATE_MAX)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,3 +218,19 @@ def test_the_optimisers_own_stop_at_the_landing_becomes_a_jerk_limited_one() -> 
         assert np.abs(np.diff(part)).max() <= RAMP_SHARE * 1.0 * 1.25
         assert np.abs(part).max() <= RAMP_SHARE * 2.5 + 1e-6
     assert speed[-1] < 0.2 and speed[0] < 0.2
+
+
+
+def test_a_slowed_slot_next_to_a_pop_does_not_shorten_the_ramp_out_of_its_hold() -> None:
+    """The paths of a field plan (examples/field, before its holds): at its first POP the slot
+    after it is held back (a turn), the straight beyond is sped up to win the hold back, and the
+    ramp out of the hold is timed from that first slot. The acceleration repair used to lower
+    that very slot's rate, which shortened the ramp and made the step onto the straight larger
+    each round: 3.2 m/s in a 1 s slot against 2.5 m/s^2, flown at 10.3 m/s against 10 by the mock."""
+    d = np.load(Path(__file__).parents[1] / "data" / "holds" / "field_prehold.npz")
+    warp = warp_for_holds(
+        d["positions_m"], d["sensor_per_slot"], d["pop_slots"], slot_s=1.0, hold_s=2.0, max_speed_mps=9.2, accel_mps2=2.5, jerk_mps3=1.0
+    )
+    speed = np.linalg.norm(np.diff(warp.positions_m, axis=1), axis=-1)
+    assert warp.max_speed_mps > speed.max() - 1e-9 > 8.0  # the straights do win the holds back
+    assert np.abs(np.diff(speed, axis=1)).max() <= 2.5 + 1e-6
