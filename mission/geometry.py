@@ -349,23 +349,6 @@ def _inside(pts: np.ndarray, halfplanes: tuple[np.ndarray, np.ndarray] | None) -
     return np.all(pts @ n.T <= c[None] + 1e-9, axis=1)
 
 
-def push_out(point: np.ndarray, obstacles: list[np.ndarray], clearance_m: float) -> np.ndarray:
-    """A point moved the least way out to clearance_m from the convex obstacles it is too near
-    (a few passes: moving out of one may move it toward another)."""
-    p = np.asarray(point, float).copy()
-    for _ in range(10):
-        moved = False
-        for o in obstacles:
-            n, c = separating_lines(p[None], p[None], o)
-            gap = float(n[0] @ p - c[0])
-            if gap < clearance_m * 1.001:
-                p = p + (clearance_m * 1.01 - gap) * n[0]
-                moved = True
-        if not moved:
-            break
-    return p
-
-
 __all__ = [
     "as_ccw",
     "convex_hull",
@@ -376,7 +359,6 @@ __all__ = [
     "path_clearance_m",
     "pockets",
     "points_in_polygon",
-    "push_out",
     "segment_clearance_m",
     "segments_intersect",
     "self_intersection",
