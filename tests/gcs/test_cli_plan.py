@@ -110,3 +110,28 @@ def test_plan_png_without_positioning_still_titles_min_data_and_marks_the_ends()
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_sensors_from_a_file_replace_the_scenarios_and_a_bad_file_writes_nothing(tmp_path: Path, capsys) -> None:
+    import argparse
+
+    from gcs.commands.plan import _scenario
+    from mission.geo import LocalFrame
+    from mission.scenario import default_scenario
+
+    home = default_scenario().area.home
+    pts = LocalFrame.at(home).to_wgs84(np.array([[200.0, 50.0], [600.0, -80.0]]))
+    good = tmp_path / "s.csv"
+    good.write_text("id,lat_deg,lon_deg,min_data_bits\n" + "\n".join(f"n{k},{la:.9f},{lo:.9f},{(k + 1) * 10e6:g}" for k, (la, lo) in enumerate(pts)) + "\n")
+    sc = _scenario(argparse.Namespace(sensors=str(good), scenario=None, preset="paper"))
+    assert sc.sensor_ids() == ("n0", "n1")
+    assert np.allclose(sc.sensor_positions_m(), [[200.0, 50.0], [600.0, -80.0]], atol=1e-3)
+    assert sc.sensor_min_data_bits().tolist() == [10e6, 20e6]
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("id,lat_deg\nS1,-35.36\n")
+    out = tmp_path / "out"
+    assert main(["plan", "--sensors", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and "missing column 'lon_deg'" in err[0]
+    assert not out.exists()
