@@ -2,7 +2,8 @@
 CRLB with the zones against without (the price of the detours).
 
 Each case plans the scenario (default: the paper's) with a zone set laid over it and reports the
-wall time of sub-problem 1 and of the whole plan, the min data, the mean CRLB, and the least
+wall time of sub-problem 1 and of the whole plan (holds included), the min data, the mean CRLB,
+the auxiliaries' trajectory repairs, and the least
 distance of any planned segment of any UAV to each zone against the zone's margin (the plan keeps
 margin + uavs.tracking_margin_m). The zones are fixed rectangles (and one L) between the
 sensors, the first across UAV 1's straight start-to-end line and on its path from S2 to S3.
@@ -19,8 +20,8 @@ import time
 import numpy as np
 
 from mission.geometry import path_clearance_m
-from mission.optimise.collection import solve_collection
-from mission.optimise.positioning import solve_positioning
+from mission.planner import make_plan
+from mission.progress import Progress
 from mission.scenario import default_scenario
 
 ZONES = [
@@ -36,23 +37,26 @@ def run(preset: str, count: int) -> dict[str, float]:
     sc = default_scenario(preset)
     if count:
         sc = sc.with_values(area={"nofly": ZONES[:count]})
+    stages: dict[str, float] = {}
     t0 = time.perf_counter()
-    col = solve_collection(sc)
-    t1 = time.perf_counter()
-    pos = solve_positioning(sc, col.positions_m) if sc.uavs.count >= 3 else None
-    t2 = time.perf_counter()
-    paths = [col.positions_m] + ([pos.positions_m[n] for n in range(1, sc.uavs.count)] if pos is not None else [])
+
+    def progress(p: Progress) -> None:
+        stages.setdefault(p.stage, time.perf_counter() - t0)
+
+    plan = make_plan(sc, progress=progress)
+    t_plan = time.perf_counter() - t0
     worst = np.inf
     for z in sc.nofly_zones():
-        clear = min(path_clearance_m(p, np.asarray(z.vertices_m))[0] for p in paths)
+        clear = min(path_clearance_m(u.positions_m, np.asarray(z.vertices_m))[0] for u in plan.uavs)
         worst = min(worst, clear - z.margin_m)
+    s = plan.summary
     return {
-        "collection_s": t1 - t0,
-        "plan_s": t2 - t0,
-        "min_data_mbit": col.min_data_bits / 1e6,
-        "mean_crlb_m2": pos.mean_crlb_m2 if pos is not None else float("nan"),
+        "collection_s": stages.get("pso", t_plan),  # sub-problem 1 ends where the swarm starts
+        "plan_s": t_plan,
+        "min_data_mbit": s["min_data_bits"] / 1e6,
+        "mean_crlb_m2": s.get("mean_crlb_m2", float("nan")),
         "clear_beyond_margin_m": worst,
-        "repairs": len(pos.diagnostics.repair_actions) if pos is not None else 0,
+        "repairs": sum(1 for n in s.get("positioning_notes", []) if "trajectory" in n or "re-optimised" in n),
     }
 
 

@@ -31,7 +31,7 @@ from scipy.sparse import csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
-from mission.optimise.keepout import keepout, routed
+from mission.optimise.keepout import collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
@@ -284,13 +284,13 @@ def straight_route(scenario: Scenario, extra_m: float = 0.0) -> np.ndarray:
     when nothing is in the way. Raises InfeasibleError when there is none."""
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
-    return routed(keepout(scenario), np.vstack([start, end]), what="UAV 1's launch-to-landing", extra_m=extra_m)
+    return routed(collector_keepout(scenario), np.vstack([start, end]), what="UAV 1's launch-to-landing", extra_m=extra_m)
 
 
 def _clear_of_keepout(scenario: Scenario, build: Callable[[float], np.ndarray]) -> np.ndarray:
     """build(extra_m) with the routes' clearance raised until the sampled path's chords (which
     cut the routes' corners) keep the clearance too."""
-    ko = keepout(scenario)
+    ko = collector_keepout(scenario)
     extra = 0.0
     for _ in range(8):
         traj = build(extra)
@@ -306,7 +306,7 @@ def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None
     T, (W + 1, 2). With slot speeds given, at those; else at rest at both ends, a trapezoid at the
     acceleration limit (constant speed when there is none); a route's corners are flown rest to
     rest under an acceleration limit (a slot model corner is a speed change)."""
-    if keepout(scenario).count:
+    if collector_keepout(scenario).count:
         return _clear_of_keepout(scenario, lambda extra: _straight_on(scenario, straight_route(scenario, extra), speeds_mps))
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
@@ -473,7 +473,7 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
     span = float(np.dot(axis, axis))
     proj = start + (np.clip((pts - start) @ axis / span, 0, 1)[:, None] * axis if span > 0 else 0 * pts)
 
-    ko = keepout(scenario)
+    ko = collector_keepout(scenario)
     extra = 0.0
 
     def knots(alpha: float) -> np.ndarray:
@@ -537,7 +537,7 @@ def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> n
     e_max = scenario.uavs.energy_budget_j - ENERGY_MARGIN * (scenario.uavs.energy_budget_j - min_energy_j(scenario))
     if trajectory_energy_j(traj, tau, p) <= e_max:
         return traj
-    ko = keepout(scenario)
+    ko = collector_keepout(scenario)
     lo, hi = 0.0, 1.0
     for _ in range(40):
         mid = 0.5 * (lo + hi)
@@ -624,7 +624,7 @@ class TrajectoryStep:
         self.Vl = cp.Parameter((w, 2), name="v_l")
         self.Kv = cp.Parameter(w, name="k_v")
         self.weights = scenario.sensor_weights()
-        self.keepout = keepout(scenario)
+        self.keepout = collector_keepout(scenario)
         # One separating line per segment and convex piece of the keep-out set (mission.optimise.keepout).
         self.Zn = [cp.Parameter((w, 2), name=f"zone_n{k}") for k in range(self.keepout.count)]
         self.Zc = [cp.Parameter(w, name=f"zone_c{k}") for k in range(self.keepout.count)]
@@ -827,7 +827,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     # An inferred site is a box far wider than the paths: its half-planes go in only if a path
     # without them leaves it (they would not bind, and inactive rows still move an interior-point
     # answer by round-off). A given site's always go in.
-    ko = keepout(scenario)
+    ko = collector_keepout(scenario)
     lazy_hull = scenario.area.boundary_m is None
     step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=not lazy_hull)
     runs: dict[str, tuple[np.ndarray, np.ndarray, list[float]]] = {}

@@ -131,12 +131,29 @@ class Keepout:
         return p
 
 
-def keepout(scenario: Scenario) -> Keepout:
+def passing_room_m(scenario: Scenario) -> float:
+    """What UAV 1 keeps from a zone beyond the auxiliaries' own clearance: room for an auxiliary
+    to pass between it and the zone (the separation and both tracking margins). Without it UAV 1
+    hugs a zone's corner and an auxiliary on that side is squeezed between them: the
+    auxiliaries' programme cannot move it round UAV 1 (a linearisation keeps each on its side),
+    and the arducopter preset with one zone was left 9 m short of the zone's clearance."""
+    if scenario.uavs.count < 3:
+        return 0.0
+    return scenario.uavs.min_separation_m + 2 * scenario.uavs.tracking_margin_m
+
+
+def collector_keepout(scenario: Scenario) -> Keepout:
+    """UAV 1's keep-out set: every clearance widened by passing_room_m."""
+    return keepout(scenario, extra_m=passing_room_m(scenario))
+
+
+def keepout(scenario: Scenario, *, extra_m: float = 0.0) -> Keepout:
     """The keep-out set the plan is made to: each zone's margin (and the site's fence margin)
     plus uavs.tracking_margin_m, for the thinned missions' and the copters' deviations from the
-    plan. A clearance is cut to what the launch and landing points have (validation keeps that
-    at least the margin), so the fixed ends never make the programme infeasible."""
-    track = scenario.uavs.tracking_margin_m
+    plan (and extra_m). A clearance is cut to what the launch and landing points have
+    (validation keeps that at least the margin), so the fixed ends never make the programme
+    infeasible."""
+    track = scenario.uavs.tracking_margin_m + extra_m
     ends = np.vstack([scenario.launch_points_m(), scenario.landing_points_m()])
     site = as_ccw(scenario.site_polygon_m())
     site_clear = scenario.area.fence_margin_m + track
@@ -181,4 +198,4 @@ def routed(ko: Keepout, points_m: np.ndarray, *, what: str, extra_m: float = 0.0
     return np.asarray(out)
 
 
-__all__ = ["SITE", "Keepout", "keepout", "routed"]
+__all__ = ["SITE", "Keepout", "collector_keepout", "keepout", "passing_room_m", "routed"]
