@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from mission.errors import PlannerError
 from mission.geometry import path_clearance_m
 from mission.planner import make_plan
 from mission.progress import Progress
@@ -67,10 +68,14 @@ def main() -> int:
     args = ap.parse_args()
     counts = [int(c) for c in args.zones.split(",")]
     rows = {}
+    failed: dict[int, str] = {}
     for c in counts:
         print(f"planning the {args.preset} scenario with {c} zone(s)", file=sys.stderr)
-        rows[c] = run(args.preset, c)
-    base = rows.get(0)
+        try:
+            rows[c] = run(args.preset, c)
+        except PlannerError as exc:  # an infeasible case is a figure too
+            failed[c] = str(exc)
+    base = rows.get(0)  # the zone-free case, the price's reference
     print(f"| zones | sub-problem 1 (s) | plan (s) | min data (Mbit) | vs none | mean CRLB (m^2) | vs none | least clearance beyond margin (m) | repairs |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for c, r in rows.items():
@@ -80,6 +85,8 @@ def main() -> int:
         print(
             f"| {c} | {r['collection_s']:.1f} | {r['plan_s']:.1f} | {r['min_data_mbit']:.2f} | {vs_d} | {r['mean_crlb_m2']:.2f} | {vs_c} | {clear} | {r['repairs']} |"
         )
+    for c, msg in failed.items():
+        print(f"| {c} | infeasible: {msg} | | | | | | | |")
     return 0
 
 
