@@ -31,7 +31,7 @@ from scipy.sparse import csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
-from mission.optimise.keepout import collector_keepout, routed
+from mission.optimise.keepout import Keepout, collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
 
@@ -279,18 +279,18 @@ def _route_time_s(route_m: np.ndarray, speed_mps: float, accel_mps2: float) -> f
     return float(sum(_leg_time_s(float(L), speed_mps, accel_mps2) for L in legs if L > 0))
 
 
-def straight_route(scenario: Scenario, extra_m: float = 0.0) -> np.ndarray:
-    """UAV 1's shortest way from start to end around the keep-out set (K, 2): the straight line
-    when nothing is in the way. Raises InfeasibleError when there is none."""
+def straight_route(scenario: Scenario, extra_m: float = 0.0, ko: Keepout | None = None) -> np.ndarray:
+    """UAV 1's shortest way from start to end around the keep-out set (K, 2; default UAV 1's):
+    the straight line when nothing is in the way. Raises InfeasibleError when there is none."""
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
-    return routed(collector_keepout(scenario), np.vstack([start, end]), what="UAV 1's launch-to-landing", extra_m=extra_m)
+    ko = collector_keepout(scenario) if ko is None else ko
+    return routed(ko, np.vstack([start, end]), what="UAV 1's launch-to-landing", extra_m=extra_m)
 
 
-def _clear_of_keepout(scenario: Scenario, build: Callable[[float], np.ndarray]) -> np.ndarray:
+def _clear_of_keepout(ko: Keepout, build: Callable[[float], np.ndarray]) -> np.ndarray:
     """build(extra_m) with the routes' clearance raised until the sampled path's chords (which
     cut the routes' corners) keep the clearance too."""
-    ko = collector_keepout(scenario)
     extra = 0.0
     for _ in range(8):
         traj = build(extra)
@@ -306,8 +306,9 @@ def straight_trajectory(scenario: Scenario, speeds_mps: np.ndarray | None = None
     T, (W + 1, 2). With slot speeds given, at those; else at rest at both ends, a trapezoid at the
     acceleration limit (constant speed when there is none); a route's corners are flown rest to
     rest under an acceleration limit (a slot model corner is a speed change)."""
-    if collector_keepout(scenario).count:
-        return _clear_of_keepout(scenario, lambda extra: _straight_on(scenario, straight_route(scenario, extra), speeds_mps))
+    ko = collector_keepout(scenario)
+    if ko.count:
+        return _clear_of_keepout(ko, lambda extra: _straight_on(scenario, straight_route(scenario, extra, ko), speeds_mps))
     start = np.asarray(scenario.uavs.start_m, float)
     end = np.asarray(scenario.uavs.end_m, float)
     return _straight_on(scenario, np.vstack([start, end]), speeds_mps)
@@ -474,17 +475,16 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
     proj = start + (np.clip((pts - start) @ axis / span, 0, 1)[:, None] * axis if span > 0 else 0 * pts)
 
     ko = collector_keepout(scenario)
-    extra = 0.0
 
-    def knots(alpha: float) -> np.ndarray:
+    def knots(alpha: float, extra: float) -> np.ndarray:
         kn = np.vstack([start, proj + alpha * (pts - proj), end])
         if ko.count:
             kn[1:-1] = [ko.push_out(p, extra) for p in kn[1:-1]]
         return kn
 
-    def route(alpha: float) -> tuple[np.ndarray, np.ndarray]:
-        """The knots joined around the keep-out set, and which route points are knots."""
-        kn = knots(alpha)
+    def route(alpha: float, extra: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The knots joined around the keep-out set (extra m wider), and which route points are knots."""
+        kn = knots(alpha, extra)
         if not ko.count:
             return kn, np.ones(len(kn), bool)
         pieces, is_knot = [kn[:1]], [True]
@@ -496,8 +496,8 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
 
     accel = collector_accel_mps2(scenario)
 
-    def flight_s(alpha: float) -> float:
-        legs = np.linalg.norm(np.diff(route(alpha)[0], axis=0), axis=1)
+    def flight_s(alpha: float, extra: float = 0.0) -> float:
+        legs = np.linalg.norm(np.diff(route(alpha, extra)[0], axis=0), axis=1)
         return float(sum(_leg_time_s(float(L), speed, accel) for L in legs if L > 0))
 
     if flight_s(0.0) > t_total:
@@ -511,21 +511,17 @@ def visit_trajectory(scenario: Scenario) -> np.ndarray:
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if flight_s(mid) <= t_total else (lo, mid)
         alpha = lo
-    for _ in range(8):
-        kn, is_knot = route(alpha)
-        spare = max(t_total - flight_s(alpha), 0.0)
+
+    def build(extra: float) -> np.ndarray:
+        kn, is_knot = route(alpha, extra)
+        spare = max(t_total - flight_s(alpha, extra), 0.0)
         hold = np.zeros(len(kn))
-        sensor_knots = np.flatnonzero(is_knot)[1:-1]
-        hold[sensor_knots] = spare / max(len(pts), 1)
+        hold[np.flatnonzero(is_knot)[1:-1]] = spare / max(len(pts), 1)
         if len(pts) == 0:
             hold[0] = spare
-        traj = _sample_timeline(kn, hold, speed, accel, np.arange(w + 1) * tau)
-        short = ko.shortfall_m(traj) if ko.count else 0.0
-        if short <= 1e-9:
-            break
-        # The slot points' chords cut the route's corners: go round them wider.
-        extra = 2 * extra + 2 * short + 0.5
-    return traj
+        return _sample_timeline(kn, hold, speed, accel, np.arange(w + 1) * tau)
+
+    return _clear_of_keepout(ko, build) if ko.count else build(0.0)
 
 
 def _fit_energy(scenario: Scenario, traj: np.ndarray, fallback: np.ndarray) -> np.ndarray:

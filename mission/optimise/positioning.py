@@ -246,6 +246,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
     worst_power = max(worst_power, float(propulsion_power_w(speeds, p).max()))
     launch = scenario.launch_points_m()
     land = scenario.landing_points_m()
+    ko = keepout(scenario)
     return _Setup(
         u1=u1,
         n_aux=n - 1,
@@ -271,8 +272,8 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
         energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
         scenario=scenario,
-        keepout=keepout(scenario),
-        hull_reachable=keepout(scenario).hull_within(u1, r_max),
+        keepout=ko,
+        hull_reachable=ko.hull_within(u1, r_max),
     )
 
 
