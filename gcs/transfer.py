@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs.link import GCS_HEARTBEAT_PERIOD_S, Link
 from mission.errors import LinkError, PlanFileError, PlannerError, ValidationFailed
-from mission.export.fence import MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MISSION_TYPE_FENCE, polygons_of_items
+from mission.export.fence import FENCE_VERTEX_COMMANDS, MISSION_TYPE_FENCE, polygons_of_items
 from mission.export.waypoints import read_waypoints
 from mission.items import MISSION_TYPE_MISSION, MissionItem
 from mission.progress import Progress
@@ -100,10 +100,9 @@ class TransferOptions:
 MAV_CMD_NAV_FENCE_RETURN_POINT = mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT  # 5000
 MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION  # 5003
 MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION  # 5004
-_POLYGON_VERTEX = frozenset({MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
 _CIRCLE = frozenset({MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
 #: The commands a FENCE mission type holds (common.xml, MAV_CMD 5000-5004).
-FENCE_COMMANDS = _POLYGON_VERTEX | _CIRCLE | {MAV_CMD_NAV_FENCE_RETURN_POINT}
+FENCE_COMMANDS = FENCE_VERTEX_COMMANDS | _CIRCLE | {MAV_CMD_NAV_FENCE_RETURN_POINT}
 
 
 def is_fence(items: Sequence[MissionItem]) -> bool:
@@ -142,7 +141,7 @@ def fence_summary(items: Sequence[MissionItem]) -> str:
     def count(n: int | None, one: str, many: str) -> str:
         return f"{'?' if n is None else n} {one if n == 1 else many}"
 
-    vertices = sum(1 for it in items if it.command in _POLYGON_VERTEX)
+    vertices = sum(1 for it in items if it.command in FENCE_VERTEX_COMMANDS)
     try:
         polygons: int | None = len(polygons_of_items(list(items)))
     except ValueError:
@@ -172,8 +171,8 @@ def fence_differences(sent: Sequence[MissionItem], read_back: Sequence[MissionIt
         if a.command != b.command:
             out.append(f"fence item {a.seq}: command {command_name(a.command)} ({a.command}) sent, {command_name(b.command)} ({b.command}) read back")
             continue
-        if a.command in _POLYGON_VERTEX | _CIRCLE:
-            name = "vertex count" if a.command in _POLYGON_VERTEX else "radius"
+        if a.command in FENCE_VERTEX_COMMANDS | _CIRCLE:
+            name = "vertex count" if a.command in FENCE_VERTEX_COMMANDS else "radius"
             p1 = to_wire(a).param1
             if not (p1 == b.param1 or (math.isnan(p1) and math.isnan(b.param1))):
                 out.append(f"{where}: {name} (param1) {p1:.7g} sent, {b.param1:.7g} read back")

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from mission.export.fence import fence_items, fence_polygons
+from mission.export.fence import fence_polygons, items_of_polygons
+from mission.geometry import as_ccw
 from mission.export.items import UavMission
 from mission.geo import LocalFrame
 from mission.items import MAV_CMD_NAV_TAKEOFF
@@ -40,31 +41,24 @@ def _feature(geometry: dict[str, Any], **properties: Any) -> dict[str, Any]:
     return {"type": "Feature", "geometry": geometry, "properties": properties}
 
 
-def signed_area_lonlat(ring: Sequence[Sequence[float]]) -> float:
-    """Shoelace area of a ring of [lon, lat] (closed or open), in square degrees: > 0 when it
-    runs counter-clockwise. Degrees are not metres, but the sign is the orientation."""
-    pts = np.asarray(ring, dtype=float)
-    x, y = pts[:, 0], pts[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
 def exterior_ring(lonlat: Sequence[Sequence[float]]) -> list[list[float]]:
     """An open ring of [lon, lat] as an RFC 7946 exterior ring: counter-clockwise, closed."""
     ring = [list(map(float, p)) for p in lonlat]
     if ring[0] == ring[-1]:
         ring = ring[:-1]
-    if signed_area_lonlat(ring) < 0:
-        ring.reverse()
+    # The shoelace's sign does not care that degrees are not metres.
+    ring = as_ccw(np.asarray(ring)).tolist()
     return ring + [ring[0]]
 
 
 def fence_features(plan: Plan) -> list[dict[str, Any]]:
     """The site and the no-fly zones as Polygon features, at the fence items' coordinates."""
     scenario = plan.scenario
-    items = fence_items(scenario)
+    polys = fence_polygons(scenario)
+    items = items_of_polygons([(p.inclusion, p.latlon_deg) for p in polys])
     margins = [scenario.area.fence_margin_m] + [z.margin_m for z in scenario.nofly_zones()]  # zones' margins come resolved
     features = []
-    for poly, margin_m in zip(fence_polygons(scenario), margins):
+    for poly, margin_m in zip(polys, margins):
         vertices = items[poly.first_item : poly.first_item + len(poly.vertices_m)]
         ring = exterior_ring([[it.lon_deg, it.lat_deg] for it in vertices])
         features.append(

@@ -83,7 +83,6 @@ FENCE_TYPE_POLYGON = 4  # AC_FENCE_TYPE_POLYGON: the inclusion/exclusion polygon
 FENCE_ACTION_BRAKE_OR_LAND = 4  # AC_Fence::Action::BRAKE ("Brake or Land" in Copter's @Values)
 FENCE_MARGIN_MIN_M = 1.0
 FENCE_MARGIN_MAX_M = 10.0
-FENCE_ALT_MAX_MIN_M = 10.0
 FENCE_ALT_MAX_MAX_M = 1000.0
 #: FENCE_ALT_MAX is this far above the mission's highest altitude, plus FENCE_MARGIN (m).
 FENCE_ALT_HEADROOM_M = 10.0
