@@ -77,7 +77,7 @@ import numpy as np
 from gcs.records import EV_ARRIVED, EV_FENCE_BREACH, EV_ITEM_STARTED, EV_LAND_START, EV_REACHED, EV_WAKE, FlightRecord, record_from_flight_log
 from mission.ardupilot import has_timing_marks, is_timing_mark, is_wakeup_message
 from mission.export.fence import FencePolygon, fence_polygons
-from mission.geometry import distance_to_polygon_m, segment_clearance_m, segments_intersect
+from mission.geometry import distance_to_polygon_m, segment_edge_distance_m
 from mission.items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_WAYPOINT, MissionItem
 from mission.models import propulsion_power_w, radio_rate_args, rate_bps, track_at_m, worst_case_crlb_m2, worst_case_distance_m
 from mission.plan import Plan, WakeWindow
@@ -749,20 +749,10 @@ _FENCE_NEAR_M = 1.0
 _FENCE_REPORT_S = 1.0
 
 
-def _point_segments_m(p: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
-    """Distance from points p to segments [s0, s1], broadcast over leading axes."""
-    ab = s1 - s0
-    den = np.maximum((ab**2).sum(-1), 1e-300)
-    f = np.clip(((p - s0) * ab).sum(-1) / den, 0.0, 1.0)
-    return np.linalg.norm(p - (s0 + f[..., None] * ab), axis=-1)
-
-
-def _segments_to_ring_m(a: np.ndarray, b: np.ndarray, ring: np.ndarray) -> np.ndarray:
-    """Distance from every segment [a, b] (S, 2) to a ring's edges (S,): 0 where one crosses an edge."""
-    A, B = a[:, None], b[:, None]
-    C, D = ring[None], np.roll(ring, -1, axis=0)[None]
-    d = np.minimum.reduce([_point_segments_m(A, C, D), _point_segments_m(B, C, D), _point_segments_m(C, A, B), _point_segments_m(D, A, B)])
-    return np.where(segments_intersect(A, B, C, D), 0.0, d).min(axis=1)
+def _signed_clearance_m(pts: np.ndarray, poly: FencePolygon) -> np.ndarray:
+    """Signed distance of points to a fence polygon: + on the allowed side, - breaching."""
+    signed = distance_to_polygon_m(pts, np.asarray(poly.vertices_m, float))  # + outside, - inside
+    return -signed if poly.inclusion else signed
 
 
 def track_clearance_m(xy_m: np.ndarray, poly: FencePolygon) -> tuple[np.ndarray, np.ndarray]:
@@ -772,18 +762,13 @@ def track_clearance_m(xy_m: np.ndarray, poly: FencePolygon) -> tuple[np.ndarray,
     polygon, the segment's distance to its edge while inside, else minus how far its outer end is
     outside. Also, per sample, the signed distance (K,): + clear, - breaching."""
     xy = np.asarray(xy_m, float).reshape(-1, 2)
-    ring = np.asarray(poly.vertices_m, float)
     a, b = (xy[:-1], xy[1:]) if len(xy) > 1 else (xy, xy)
-    signed = distance_to_polygon_m(xy, ring)  # + outside, - inside
-    if poly.inclusion:
-        signed = -signed
+    signed = _signed_clearance_m(xy, poly)
     sa, sb = (signed[:-1], signed[1:]) if len(xy) > 1 else (signed, signed)
     worst_end = np.minimum(sa, sb)
-    if poly.inclusion:
-        seg = np.where(worst_end > 0.0, _segments_to_ring_m(a, b, ring), worst_end)
-    else:
-        enters = segment_clearance_m(a, b, ring)
-        seg = np.where(enters > 0.0, enters, np.minimum(worst_end, 0.0))
+    # Both ends on the allowed side: the segment is as clear as its distance to the edges (0 if
+    # it crosses one); else as deep as its deeper end.
+    seg = np.where(worst_end > 0.0, segment_edge_distance_m(a, b, np.asarray(poly.vertices_m, float)), np.minimum(worst_end, 0.0))
     return seg, signed
 
 
@@ -795,10 +780,7 @@ def _polygons_of_report(f: FlownUav, r: FenceReport, polys: Sequence[FencePolygo
     pts = np.vstack([f.position_at(r.t_s).reshape(1, 2), f.xy_m[near]])
     out = []
     for k, p in enumerate(polys):
-        signed = distance_to_polygon_m(pts, np.asarray(p.vertices_m, float))
-        if p.inclusion:
-            signed = -signed
-        if float(signed.min()) <= _FENCE_NEAR_M:
+        if float(_signed_clearance_m(pts, p).min()) <= _FENCE_NEAR_M:
             out.append(k)
     return out
 

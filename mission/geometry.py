@@ -115,14 +115,23 @@ def _segment_segment(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray)
     return np.where(crossing, 0.0, best), pick(1), pick(2)
 
 
+def segment_edge_distance_m(a: np.ndarray, b: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance from segments [a, b] (S, 2) to a ring's edges (S,): 0 where one crosses an edge
+    (a segment wholly inside is as far as its nearest edge)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    p = np.asarray(poly, float)
+    d, _, _ = _segment_segment(a[:, None], b[:, None], p[None], np.roll(p, -1, axis=0)[None])
+    return d.min(axis=1)
+
+
 def segment_clearance_m(a: np.ndarray, b: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Distance from segments [a, b] (S, 2) to a simple ring's region (S,): 0 when a segment
     enters it (crosses an edge or lies inside)."""
     a = np.asarray(a, float)
     b = np.asarray(b, float)
     p = np.asarray(poly, float)
-    d, _, _ = _segment_segment(a[:, None], b[:, None], p[None], np.roll(p, -1, axis=0)[None])
-    dist = d.min(axis=1)
+    dist = segment_edge_distance_m(a, b, p)
     inside = points_in_polygon(a, p) | points_in_polygon(b, p)
     return np.where(inside, 0.0, dist)
 
@@ -360,6 +369,7 @@ __all__ = [
     "pockets",
     "points_in_polygon",
     "segment_clearance_m",
+    "segment_edge_distance_m",
     "segments_intersect",
     "self_intersection",
     "separating_lines",

@@ -360,9 +360,7 @@ class Autopilot:
                 self._brake_rest_s = t
             return
         if t - self._brake_rest_s >= FENCE_BRAKE_HOVER_S - 1e-9:
-            self._brake_land, self._brake_rest_s = False, None
-            self._change_mode(LAND)
-            self._enter(LAND)
+            self._fence_mode(LAND)  # its mode change ends the BRAKE's state too
 
     def _fence_status(self) -> Message:
         f = self.fence
