@@ -149,7 +149,7 @@ def test_script_wakes_the_sensor_at_the_planned_time_on_sitl(tmp_path: Path, cap
             assert f"set and verified {len(params)} parameters" in stdout and "uploaded and verified 7 items" in stdout
 
             monitor.pump()
-            for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 20), (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10), (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10)):
+            for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 20), (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10), (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10), (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 5)):
                 assert monitor.ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz) == mavlink.MAV_RESULT_ACCEPTED
             assert monitor.ack(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.COPTER_MODE_GUIDED) == mavlink.MAV_RESULT_ACCEPTED
             end = time.monotonic() + 30.0  # GPS lock and the EKF origin: 20-30 simulated s after boot
@@ -159,43 +159,53 @@ def test_script_wakes_the_sensor_at_the_planned_time_on_sitl(tmp_path: Path, cap
             assert monitor.ack(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, ALT_M) == mavlink.MAV_RESULT_ACCEPTED
             monitor.wait("take-off altitude", lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt >= (ALT_M - 0.5) * 1000, 15.0)
             assert monitor.ack(mavlink.MAV_CMD_MISSION_START, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
-            # Mission time 0 is the switch to AUTO (the acknowledgement, on the vehicle's clock to
-            # SYSTEM_TIME's 50 ms): the script opens the window at its planned start on that clock
-            # (WSN_CLOCK 1), not when the vehicle reaches the item, 1-2 s later here.
-            t0 = monitor.boot_ms
-            t_wake, wake = monitor.wait("the wake-up", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN wake sensor"), 10.0)
-            t_end, _ = monitor.wait("the window's end", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN sensor 3 window end"), 10.0)
+            # Mission time 0 is the switch to AUTO: the script opens the window at its planned start
+            # on that clock (WSN_CLOCK 1), not when the vehicle reaches the item, 1-2 s later here.
+            # The timings are read from the vehicle's own log below; the link is only waited on,
+            # and generously, because a loaded machine slows the simulation and can drop a
+            # datagram (the window's end text was lost so once, with three other SITLs running).
+            monitor.wait("the wake-up", lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("WSN wake sensor"), 30.0)
+            monitor.wait("the landing item", lambda m: m.get_type() == "MISSION_CURRENT" and m.seq >= len(items) - 1, 60.0)
             settle = time.monotonic() + 1.5  # 15 simulated s: the output after the window, logged and flushed
             while time.monotonic() < settle:
                 monitor.pump()
         finally:
             monitor.close()
 
-    print(f"mission start {t0} ms, wake-up {t_wake} ms (planned {t0 + WINDOW.start_s * 1000:.0f}), window end {t_end} ms; {time.monotonic() - wall0:.1f} s wall")
-    assert wake.text == "WSN wake sensor 3 for 2 s (plan 4 s)"
-    planned_ms = t0 + WINDOW.start_s * 1000
-    assert abs(t_wake - planned_ms) <= 500, f"wake-up at {t_wake} ms, planned {planned_ms:.0f} ms (mission start {t0} ms)"
-    assert abs((t_end - t_wake) - WINDOW.length_s * 1000) <= 200
-    named = [(m.time_boot_ms, m.value) for _, m in monitor.seen if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "WSN_WAKE"]
-    assert len(named) == 1 and named[0][1] == 3.0 and abs(named[0][0] - planned_ms) <= 500
-    # The vehicle's own DataFlash log has the window as the script wrote it (on and off), and the
-    # servo output it drove (RCOU, the vehicle's truth: SERVO_OUTPUT_RAW carries channels above 8
-    # only in MAVLink 2 extension fields, which a link may leave out).
-    records, windows, servo = [], [], []
+    # The vehicle's own DataFlash log is the truth: the switch to AUTO (MODE), the script's texts
+    # (MSG) and window records (WSNW), and the servo output it drove (RCOU: SERVO_OUTPUT_RAW
+    # carries channels above 8 only in MAVLink 2 extension fields, which a link may leave out).
+    auto_s, texts, records, windows, servo = [], [], [], [], []
     for path in sorted((inst.workdir / "logs").glob("*.BIN")):
         log = DFReader_binary(str(path))
         try:
-            while (m := log.recv_match(type=["WSNW", "RCOU"])) is not None:
-                if m.get_type() == "WSNW":
+            while (m := log.recv_match(type=["MODE", "MSG", "WSNW", "RCOU"])) is not None:
+                t_s = m.TimeUS / 1e6
+                if m.get_type() == "MODE" and m.Mode == mavlink.COPTER_MODE_AUTO:
+                    auto_s.append(t_s)
+                elif m.get_type() == "MSG" and m.Message.startswith("WSN"):
+                    texts.append((t_s, m.Message))
+                elif m.get_type() == "WSNW":
                     records.append((m.Sensor, round(m.Win, 3), round(m.Plan, 3), m.On))
-                    windows.append(m.TimeUS / 1e6)
-                else:
-                    servo.append((m.TimeUS / 1e6, getattr(m, f"C{SERVO_CH}")))
+                    windows.append(t_s)
+                elif m.get_type() == "RCOU":
+                    servo.append((t_s, getattr(m, f"C{SERVO_CH}")))
         finally:
             log.close()
+    assert len(auto_s) == 1, auto_s
+    planned_s = auto_s[0] + WINDOW.start_s
+    print(f"mission start {auto_s[0]:.3f} s, texts {texts}; {time.monotonic() - wall0:.1f} s wall")
+    assert [text for _, text in texts] == ["WSN wake sensor 3 for 2 s (plan 4 s)", "WSN sensor 3 window end"]
     assert records == [(3, 2.0, 4.0, 1), (3, 2.0, 4.0, 0)]
     on_s, off_s = windows
+    assert abs(on_s - planned_s) <= 0.5, f"wake-up at {on_s:.3f} s, planned {planned_s:.3f} s (mission start {auto_s[0]:.3f} s)"
+    assert abs((off_s - on_s) - WINDOW.length_s) <= 0.2
+    # The ground station heard the wake-up as it happened (waited for above), and the named value
+    # sent with it, if it arrived, names the sensor on the vehicle's clock.
+    heard = [m.text for _, m in monitor.seen if m.get_type() == "STATUSTEXT" and m.text.startswith("WSN wake")]
+    named = [(m.time_boot_ms, m.value) for _, m in monitor.seen if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "WSN_WAKE"]
+    assert heard == [texts[0][1]]
+    assert len(named) <= 1 and all(value == 3.0 and abs(t_ms / 1000 - on_s) <= 0.1 for t_ms, value in named), named
     during = [pwm for t, pwm in servo if on_s + 0.1 <= t <= off_s - 0.1]
     after = [pwm for t, pwm in servo if off_s + 0.2 <= t <= off_s + 2.0]
     assert during and set(during) == {1900} and after and set(after) == {1100}, servo[-40:]
-    assert time.monotonic() - wall0 < 60.0
