@@ -582,6 +582,7 @@ class FlyOptions:
     status_period_s: float = 1.0
     wait_landing: bool = False
     climb_timeout_s: float = 120.0
+    command_timeout_s: float = 3.0  # wall time for every vehicle's COMMAND_ACK (three sends)
     mission_timeout_s: float | None = None  # wall; None: 3 x the plan's period + 60 s
     after_abort_s: float = 10.0  # recording goes on this long (wall) after an abort
     speedup: float = 1.0  # simulated seconds per wall second (a SITL or mock); 1 for real vehicles
@@ -620,7 +621,7 @@ def fly(
     alt = float(plan.uavs[0].altitude_m)
     fleet.progress(f"pre-flight passed on {len(fleet.vehicles)} vehicles; GUIDED, arm, take-off to {alt:g} m")
     try:
-        spread = fleet.start(alt, climb_timeout_s=options.climb_timeout_s)
+        spread = fleet.start(alt, climb_timeout_s=options.climb_timeout_s, command_timeout_s=options.command_timeout_s)
     except (KeyboardInterrupt, FlightError):
         # Some may be armed and climbing: they get the abort action before the error is told.
         for p in fleet.abort(options.abort):

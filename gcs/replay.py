@@ -94,7 +94,9 @@ class ReplayConfig:
     wait_landing: bool = False  # fly to touchdown (adds the descent: ~80 s simulated at 100 m)
     options: Options = field(default_factory=Options)
     plot: bool = True
-    command_timeout_s: float = 3.0  # wall time for a COMMAND_ACK (three sends)
+    # Wall time for a COMMAND_ACK (three sends). Simulated vehicles share the machine with what
+    # else runs there: with three ArduCopter SITLs beside them a mock once took over 3 s to answer.
+    command_timeout_s: float = 10.0
     vehicle_module: str = "sitl_mock"
     # "mock" (sitl_mock processes) or "ardupilot-sitl" (ArduPilot's own SITL, `sitl` the
     # binary and `sitl_defaults` its copter.parm; their environment variables when None).
@@ -306,6 +308,7 @@ def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progres
         # a vehicle's GPS and home come within seconds of simulated time
         limits=PreflightLimits(wait_s=10.0 + 60.0 / config.speedup),
         climb_timeout_s=10.0 + 3.0 * alt / 2.5 / config.speedup,
+        command_timeout_s=config.command_timeout_s,
         mission_timeout_s=10.0 + 3.0 * (period + 30.0 + landing_sim) / config.speedup,
         # a little more simulated time after a fault, so the log shows what the abort did
         after_abort_s=2.0 / config.speedup + 0.05,
