@@ -27,7 +27,10 @@ Pipeline (`solve_positioning`):
 4. Trajectories: a convex programme (Clarabel, mission.optimise.aux_paths) over each auxiliary's *offset* from UAV 1,
    minimum acceleration (a discrete cubic spline when no limit is active) through the POPs,
    with range, speed and (linearised, conservative) separation at every slot. Verified by
-   `check_trajectories`; a failure is repaired (a larger detour allowance, POPs re-optimised;
+   `check_trajectories`; a failure is repaired (a larger detour allowance on the leg between
+   the two POPs where the slack was needed and those two POPs polished again, else on every leg
+   with the POPs re-optimised; both strategies run when repairs were needed, the lower mean
+   CRLB wins;
    a speed shortfall left after those by part of the vehicle profile's headroom above the
    planning speed) or raised as InfeasibleError naming the constraint. A violating plan is never returned.
 
@@ -96,6 +99,7 @@ class PositioningOptions:
     per_ring: int = 8
     trajectory_iterations: int = 6  # convex re-linearisations of the separation constraints
     max_repairs: int = 3
+    max_leg_repairs: int = 8  # repairs of single legs (more room on that leg, its POPs polished), not counted in max_repairs
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -164,6 +168,10 @@ class _Setup:
     launch_off: np.ndarray  # (A, 2) auxiliary launch points relative to UAV 1's
     land_off: np.ndarray  # (A, 2)
     detour: float
+    # Extra detour allowance on single legs, (B, 2) rows of [slot, extra]: a leg between two keys
+    # (launch, POPs, landing) that holds the slot gets the largest extra of its rows. A trajectory
+    # that needs slack somewhere is repaired on that leg only, not by raising beta for every POP.
+    detour_bumps: np.ndarray
     penalty: float
     energy_check: bool  # E_max can bind at all
     scenario: Scenario
@@ -208,18 +216,43 @@ def _offset_accel_mps2(scenario: Scenario, u1: np.ndarray) -> float:
     return max(a - used, 0.0)
 
 
-def _need_slots(st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float) -> np.ndarray:
+def _need_slots(st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float, extra: np.ndarray | float = 0.0) -> np.ndarray:
     """Slots an auxiliary needs to change its offset from UAV 1 by `do` (..., 2) while UAV 1 moves
     by `du1`: at V_max with the detour allowance beta ||do||, and, under an acceleration limit, rest
-    to rest in offset space with the acceleration UAV 1 leaves free (2 sqrt(||do|| / b))."""
+    to rest in offset space with the acceleration UAV 1 leaves free (2 sqrt(||do|| / b)). A leg's
+    `extra` (broadcast to do's leading shape) adds to beta and stretches the rest-to-rest time by
+    (1 + extra): a repaired leg is given room in whichever limit it fell short of."""
     dn = np.linalg.norm(do, axis=-1)
-    need = (np.linalg.norm(du1 + do, axis=-1) + detour * dn) / st.step
+    need = (np.linalg.norm(du1 + do, axis=-1) + (detour + extra) * dn) / st.step
     b = st.offset_accel_mps2
     if math.isfinite(b):
         with np.errstate(divide="ignore"):
             t_acc = np.where(dn > 0, 2.0 * np.sqrt(dn / b) if b > 0 else np.inf, 0.0)
-        need = np.maximum(need, t_acc / st.slot_s)
+        need = np.maximum(need, (1.0 + extra) * t_acc / st.slot_s)
     return need
+
+
+def _leg_extra(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
+    """The extra allowance of the legs from key slot ka to kb (same shapes): the largest bump
+    whose slot lies in (ka, kb], 0 without one."""
+    if st.detour_bumps.shape[0] == 0:
+        return 0.0
+    ka, kb = np.asarray(ka)[..., None], np.asarray(kb)[..., None]
+    at, extra = st.detour_bumps[:, 0], st.detour_bumps[:, 1]
+    return np.where((ka < at) & (at <= kb), extra, 0.0).max(axis=-1)
+
+
+def _leg_of(ks: np.ndarray, slot: int) -> int:
+    """Index i of the leg ks[i] -> ks[i + 1] (key slots in time order) that holds `slot`."""
+    return int(np.clip(np.searchsorted(ks, slot, side="left") - 1, 0, ks.size - 2))
+
+
+def _bump_leg(st: _Setup, slot: int, ks: np.ndarray, detour: float) -> tuple[_Setup, float]:
+    """The set-up with the leg holding `slot` allowed 2 beta_leg + 0.25 (the growth a global repair
+    uses); returns it and the leg's new allowance."""
+    i = _leg_of(ks, slot)
+    new = 2 * (detour + float(_leg_extra(st, np.array(ks[i]), np.array(ks[i + 1])))) + 0.25
+    return replace(st, detour_bumps=np.vstack([st.detour_bumps, [[float(slot), new - detour]]])), new
 
 
 def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, detour: float) -> _Setup:
@@ -268,6 +301,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         launch_off=launch[1:] - u1[0],
         land_off=land[1:] - u1[-1],
         detour=detour,
+        detour_bumps=np.zeros((0, 2)),
         penalty=opts.penalty,
         # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
         energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
@@ -383,7 +417,8 @@ def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np
     dk = np.diff(ks, axis=1)  # (P, M + 1)
     du1 = np.diff(st.u1[ks], axis=1)  # (P, M + 1, 2)
     do = np.diff(ko, axis=1)  # (P, M + 1, A, 2)
-    return dk[..., None] - _need_slots(st, du1[:, :, None, :], do, detour)
+    extra = _leg_extra(st, ks[:, :-1], ks[:, 1:])
+    return dk[..., None] - _need_slots(st, du1[:, :, None, :], do, detour, extra if np.isscalar(extra) else extra[..., None])
 
 
 def _blend_energy_j(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
@@ -620,6 +655,14 @@ def _candidate_table(st: _Setup, opts: PositioningOptions, seed: int, particles:
 # --- local polish ----------------------------------------------------------------------------
 
 
+#: SLSQP iterations of a polish that moves only some sensors (the slot search's and a leg
+#: repair's). Those start from a clash, where the time constraints' kinks (the norm at no offset
+#: change, the square root of the rest-to-rest time) stall SLSQP's line search: the ones that
+#: ran to 200 iterations took three quarters of the arducopter preset's planning time. At 45 the
+#: paper plan is the same and no copter case of the benchmark set plans worse (at 30 one did).
+_LOCAL_POLISH_ITERATIONS = 45
+
+
 def _polish_offsets(
     st: _Setup,
     slots: np.ndarray,
@@ -696,7 +739,7 @@ def _polish_offsets(
         jac=lambda y: np.concatenate([np.zeros(move.size * a * 2), np.full(move.size, 1.0 / move.size)]),
         bounds=bounds,
         constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-        options={"maxiter": 200, "ftol": 1e-12},
+        options={"maxiter": 200 if sensors is None else _LOCAL_POLISH_ITERATIONS, "ftol": 1e-12},
     )
     y = np.clip(res.x, [b[0] if b[0] is not None else -np.inf for b in bounds], [b[1] if b[1] is not None else np.inf for b in bounds])
     o_new = unpack(y[None])[0][0]
@@ -791,9 +834,10 @@ def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[
         dk = l1[0][None, :] - l0[0][:, None]  # (S0, S1)
         du1 = st.u1[l1[0]][None, :] - st.u1[l0[0]][:, None]  # (S0, S1, 2)
         ok = dk >= 1
+        extra = _leg_extra(st, l0[0][:, None], l1[0][None, :])
         for n in range(a):
             do = l1[1][None, :, n] - l0[1][:, None, n]
-            ok &= _need_slots(st, du1, do, detour) <= dk
+            ok &= _need_slots(st, du1, do, detour, extra) <= dk
         return ok
 
     cost = np.zeros(1)
@@ -835,7 +879,7 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
         o_a, o_b = states[j][:, None], states[j + 1][None, :]  # (Qa, 1, A, 2), (1, Qb, A, 2)
         do = o_b - o_a
         du1 = st.u1[ks[j + 1]] - st.u1[ks[j]]
-        slack = (ks[j + 1] - ks[j]) - _need_slots(st, du1, do, detour)
+        slack = (ks[j + 1] - ks[j]) - _need_slots(st, du1, do, detour, _leg_extra(st, ks[j], ks[j + 1]))
         return (big * np.maximum(0.0, -slack) + (do**2).sum(axis=-1)).sum(axis=-1)
 
     cost = np.zeros(1)
@@ -859,10 +903,11 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
 
 
 class _TrajectoryFailure(Exception):
-    def __init__(self, constraint: str, detail: str):
+    def __init__(self, constraint: str, detail: str, slot: int | None = None):
         super().__init__(f"{constraint}: {detail}")
         self.constraint = constraint
         self.detail = detail
+        self.slot = slot  # where the largest slack was needed (None: not known)
 
 
 def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
@@ -990,6 +1035,7 @@ def _solve_trajectories(
     ref = _clear_reference(st, _reference_offsets(st, ks, ko), ks)
     solves = 0
     last = None
+    last_at: dict[str, tuple[int, int] | None] = {}
     for _ in range(total):
         sep_dirs = _unit(ref)
         pair_dirs = np.stack([_unit(ref[:, i] - ref[:, j]) for i, j in pairs], axis=1) if pairs else np.zeros((w_count + 1, 0, 2))
@@ -1006,24 +1052,32 @@ def _solve_trajectories(
             raise SolverError(f"positioning: auxiliary trajectory solve ended with status {got.status}")
         ref = got.offsets_m
         worst = got.worst_slack_m
-        last = worst
-        feasible = max(worst.values()) <= 1e-7
+        prev = None if last is None else max(last.values())
+        last, last_at = worst, got.worst_at
+        largest = max(worst.values())
+        feasible = largest <= 1e-7
+        # Re-linearising moves only the separation lines: once the slack has stopped shrinking the
+        # POPs themselves are at fault, and the repair, not more solves, has to change them.
+        stalled = not feasible and solves >= 3 and prev is not None and largest >= 0.95 * prev
         progress(
             Progress(
                 stage="trajectory",
                 step=solves,
                 total=total,
-                message=f"{label}convex solve {solves}: largest slack {max(worst.values()):.3g} m"
-                + ("" if feasible or solves < total else "; still beyond a limit"),
-                stopped="within every limit" if feasible and solves < total else "",
+                message=f"{label}convex solve {solves}: largest slack {largest:.3g} m"
+                + ("" if feasible or (solves < total and not stalled) else "; still beyond a limit"),
+                stopped="within every limit" if feasible and solves < total else ("slack no longer shrinking" if stalled and solves < total else ""),
             )
         )
-        if feasible:
+        if feasible or stalled:
             break
     assert last is not None
     if max(last.values()) > 1e-7:
         name = max(last, key=lambda k: last[k])
-        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves")
+        at = last_at.get(name)
+        # Per-segment families index segment k, which ends at slot k + 1; the others index slots.
+        slot = None if at is None else at[1] + (1 if name in ("speed", "no-fly zones") else 0)
+        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot)
     pos = np.concatenate([st.u1[None], st.u1[None] + np.moveaxis(ref, 1, 0)])
     # The key slots are equalities; pin them exactly so POPs are exactly where planned.
     for j, k in enumerate(ks):
@@ -1241,6 +1295,117 @@ def _configure(
     return slots, off, notes
 
 
+@dataclass(frozen=True, kw_only=True)
+class _Flown:
+    """What one repair strategy ended with: trajectories within every limit through its POPs."""
+
+    positions: np.ndarray  # (N, W + 1, 2)
+    slots: np.ndarray
+    off: np.ndarray
+    detour: float
+    repairs: tuple[str, ...]
+    solves: int
+
+
+def _fly_through(
+    scenario: Scenario,
+    st: _Setup,
+    slots: np.ndarray,
+    off: np.ndarray,
+    options: PositioningOptions,
+    table: _Table | None,
+    aux_speed_mps: float,
+    max_leg_repairs: int,
+    progress: ProgressCallback,
+    prefix: str = "",
+) -> _Flown:
+    """Trajectories through the POPs (slots, off), repaired until check_trajectories passes:
+    first single legs (at most max_leg_repairs), then the detour allowance of every leg with the
+    POPs re-optimised, last the auxiliaries' speed headroom. Raises InfeasibleError."""
+    detour = st.detour
+    w = scenario.time.slots
+    solves = 0
+    positions = None
+    checked = scenario
+    last_attempt = options.max_repairs
+    leg_repairs = 0
+    repairs: list[str] = []
+    for attempt in range(options.max_repairs + 2 + max_leg_repairs):
+        if attempt > last_attempt:
+            break
+        _, pen = _cost_parts(st, slots[None], off[None], detour)
+        if pen[0] > 0:
+            # No feasible POP set under this detour allowance yet: search again, penalties in charge.
+            st = replace(st, detour=detour)
+            gbest2, gcost2, _ = _run_pso(st, options, scenario.optimiser.seed + 1 + attempt, progress, stage="pso-repair")
+            r2 = int(np.argmin(gcost2))
+            s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
+            slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
+            _, pen = _cost_parts(st, slots[None], off[None], detour)
+            repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
+            if pen[0] > 0:
+                raise InfeasibleError(
+                    "positioning: no POP set found within "
+                    + "; ".join(_violations(st, slots, off, detour))
+                )
+        off = _align_labels(st, slots, off, detour)
+        label = prefix + (f"repair {attempt}: " if attempt else "")
+        try:
+            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
+            solves += k
+        except _TrajectoryFailure as exc:
+            solves += options.trajectory_iterations
+            # Last: an auxiliary faster than the planning speed leaves the hold warp less to win
+            # the holds back with (it cost the arducopter preset its holds as a first resort).
+            if attempt == last_attempt and exc.constraint == "speed" and aux_speed_mps * scenario.time.slot_s > st.step * (1 + 1e-9):
+                last_attempt += 1
+                repairs.append(f"trajectory needed slack ({exc}); auxiliaries allowed {aux_speed_mps:.3g} m/s")
+                st = replace(st, step=aux_speed_mps * scenario.time.slot_s)
+                checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
+                continue
+            if attempt == last_attempt:
+                raise InfeasibleError(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})") from None
+            if exc.slot is not None and exc.constraint in ("speed", "acceleration") and leg_repairs < max_leg_repairs:
+                # The slack was needed on one leg: allow that leg more and move only the two POPs
+                # at its ends; the other POPs keep what the search found for them. When that
+                # moves nothing, every leg gets the larger allowance as before.
+                ks = _keys(st, slots[None], off[None])[0][0]
+                slot = int(np.clip(exc.slot, 1, w))  # the launch slot's acceleration is the first leg's
+                st_leg, leg = _bump_leg(st, slot, ks, detour)
+                i = _leg_of(ks, slot)
+                order = np.argsort(slots, kind="stable")
+                ends = order[max(0, i - 1) : i + 1]  # the POPs at the leg's ends (none for launch and landing)
+                off_local = _polish_offsets(st_leg, slots, off, detour, sensors=ends) if ends.size else off
+                if not np.array_equal(off_local, off):
+                    st = st_leg
+                    leg_repairs += 1
+                    last_attempt += 1  # a leg's repair is cheap and leaves the rest alone: it does not use up a repair
+                    if _cost_parts(st, slots[None], off_local[None], detour)[1][0] == 0:
+                        repairs.append(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, its POPs polished")
+                        off = off_local
+                    else:
+                        repairs.append(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, POPs re-optimised")
+                        slots, off, _ = _configure(st, slots, off, options, detour, table)
+                    continue
+            detour = 2 * detour + 0.25
+            repairs.append(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
+            st = replace(st, detour=detour)
+            slots, off, _ = _configure(st, slots, off, options, detour, table)
+            continue
+        bad = check_trajectories(checked, positions)
+        if not bad:
+            break
+        if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
+            raise InfeasibleError("positioning: " + "; ".join(bad[:4]))
+        detour = 2 * detour + 0.25
+        repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
+        st = replace(st, detour=detour)
+        slots, off, _ = _configure(st, slots, off, options, detour, table)
+        positions = None
+    assert positions is not None
+    return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves)
+
+
 def solve_positioning(
     scenario: Scenario,
     uav1_positions_m: np.ndarray,
@@ -1290,61 +1455,26 @@ def solve_positioning(
     pol_crlb, pol_pen = _cost_parts(st, slots[None], off[None], detour)
     progress(Progress(stage="polish", step=1, total=1, message=f"polished mean CRLB {pol_crlb[0]:.4g} m^2"))
 
-    solves = 0
-    positions = None
-    checked = scenario
-    last_attempt = options.max_repairs
-    for attempt in range(options.max_repairs + 2):
-        if attempt > last_attempt:
-            break
-        _, pen = _cost_parts(st, slots[None], off[None], detour)
-        if pen[0] > 0:
-            # No feasible POP set under this detour allowance yet: search again, penalties in charge.
-            st = replace(st, detour=detour)
-            gbest2, gcost2, _ = _run_pso(st, options, scenario.optimiser.seed + 1 + attempt, progress, stage="pso-repair")
-            r2 = int(np.argmin(gcost2))
-            s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
-            slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
-            _, pen = _cost_parts(st, slots[None], off[None], detour)
-            repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
-            if pen[0] > 0:
-                raise InfeasibleError(
-                    "positioning: no POP set found within "
-                    + "; ".join(_violations(st, slots, off, detour))
-                )
-        off = _align_labels(st, slots, off, detour)
-        label = f"repair {attempt} of {options.max_repairs}: " if attempt else ""
+    # Which repair strategy ends better is not known beforehand (leg by leg keeps the other POPs
+    # but can corner itself; the whole set moves everything): when the first needed repairs, the
+    # other runs too (they are cheap next to the search) and the lower mean CRLB wins.
+    failure: InfeasibleError | None = None
+    try:
+        flown: _Flown | None = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress)
+    except InfeasibleError as exc:
+        flown, failure = None, exc
+    if options.max_leg_repairs > 0 and (flown is None or flown.repairs):
         try:
-            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
-            solves += k
-        except _TrajectoryFailure as exc:
-            solves += options.trajectory_iterations
-            # Last: an auxiliary faster than the planning speed leaves the hold warp less to win
-            # the holds back with (it cost the arducopter preset its holds as a first resort).
-            if attempt == last_attempt and exc.constraint == "speed" and aux_speed_mps * scenario.time.slot_s > st.step * (1 + 1e-9):
-                last_attempt += 1
-                repairs.append(f"trajectory needed slack ({exc}); auxiliaries allowed {aux_speed_mps:.3g} m/s")
-                st = replace(st, step=aux_speed_mps * scenario.time.slot_s)
-                checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
-                continue
-            if attempt == last_attempt:
-                raise InfeasibleError(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})") from None
-            detour = 2 * detour + 0.25
-            repairs.append(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
-            st = replace(st, detour=detour)
-            slots, off, _ = _configure(st, slots, off, options, detour, table)
-            continue
-        bad = check_trajectories(checked, positions)
-        if not bad:
-            break
-        if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
-            raise InfeasibleError("positioning: " + "; ".join(bad[:4]))
-        detour = 2 * detour + 0.25
-        repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
-        st = replace(st, detour=detour)
-        slots, off, _ = _configure(st, slots, off, options, detour, table)
-        positions = None
-    assert positions is not None
+            other = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, progress, prefix="whole-set repairs, ")
+        except InfeasibleError:
+            other = None
+        if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
+            flown = other
+    if flown is None:
+        assert failure is not None
+        raise failure
+    positions, slots, off, detour, solves = flown.positions, flown.slots, flown.off, flown.detour, flown.solves
+    repairs += list(flown.repairs)
 
     pop_pos = positions[:, slots]  # (N, M, 2)
     sensors = scenario.sensor_positions_m()
