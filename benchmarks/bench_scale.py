@@ -42,10 +42,13 @@ sc = default_scenario(spec.pop("preset"))
 if spec:
     sc = sc.with_values(**spec)
 phases, last = {}, [time.perf_counter(), None]
+rss_mb = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+rss_at = {"imports": rss_mb()}
 def progress(p):
     now = time.perf_counter()
     if last[1] is not None:
         phases[last[1]] = phases.get(last[1], 0.0) + now - last[0]
+        rss_at[last[1]] = max(rss_at.get(last[1], 0.0), rss_mb())  # the peak so far, when the stage reports
     last[0], last[1] = now, p.stage
     print(f"[{p.stage} {p.step}/{p.total}] {p.message}", file=sys.stderr, flush=True)
 try:
@@ -56,7 +59,9 @@ except Exception as exc:  # report the case, go on with the next
 now = time.perf_counter()
 if last[1] is not None:
     phases[last[1]] = phases.get(last[1], 0.0) + now - last[0]
-out = {"imports_s": t_imp, "phases_s": phases, "total_s": now - t0, "error": err,
+if last[1] is not None:
+    rss_at[last[1]] = rss_mb()
+out = {"imports_s": t_imp, "phases_s": phases, "total_s": now - t0, "error": err, "peak_rss_by_stage_mb": rss_at,
        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 if plan is not None:
     out["min_data_mbit"] = plan.summary["min_data_bits"] / 1e6
@@ -100,7 +105,7 @@ def main() -> None:
     args = ap.parse_args()
     cases = [c for c in args.cases.split(",") if c]
     stages = ["bcd", "schedule", "pso", "polish", "trajectory", "pso-repair", "holds"]
-    print("| case | total (s) | imports | " + " | ".join(stages) + " | peak RSS (MB) | min data (Mbit) | mean CRLB (m^2) |")
+    print("| case | total (s) | imports | " + " | ".join(stages) + " | peak RSS (MB) (stage reached) | min data (Mbit) | mean CRLB (m^2) |")
     print("| --- " * (len(stages) + 6) + "|")
     for name in cases:
         print(f"planning {name}", file=sys.stderr, flush=True)
@@ -108,9 +113,11 @@ def main() -> None:
         ph = r.get("phases_s", {})
         cells = [f"{ph[s]:.2f}" if s in ph else "-" for s in stages]
         extra = f" ({r['error']})" if r.get("error") else ""
+        by = r.get("peak_rss_by_stage_mb", {})
+        peak_in = next((k for k, v in by.items() if v >= r.get("peak_rss_mb", math.inf) - 1.0), "-")
         crlb = r.get("mean_crlb_m2")
         print(f"| {name}{extra} | {r.get('total_s', math.nan):.1f} | {r.get('imports_s', math.nan):.2f} | " + " | ".join(cells)
-              + f" | {r.get('peak_rss_mb', math.nan):.0f} | {r.get('min_data_mbit', math.nan):.3f} | "
+              + f" | {r.get('peak_rss_mb', math.nan):.0f} ({peak_in}) | {r.get('min_data_mbit', math.nan):.3f} | "
               + (f"{crlb:.3f}" if crlb is not None else "-") + " |", flush=True)
 
 

@@ -593,19 +593,32 @@ def check_feasible(scenario: Scenario) -> None:
 # --- the SCA step (sP1-4), built once ------------------------------------------------------------
 
 
+#: Schedule cells (sensors x slots) up to which the SCA step is one DPP problem (TrajectoryStep).
+#: The presets are 500 and 1250. Measured: at 3000 a DPP step is 0.15 s against a rebuild's 0.17
+#: after a 1.1 s compile, at 4000 both are 0.13 s after a 0.7 s compile, at 12000 DPP is slower.
+DPP_MAX_CELLS = 3000
+
+
 class TrajectoryStep:
     """sP1-4 as one DPP problem per scenario: Parameters carry the tangent points and the schedule.
 
     Variables (scaled): U (W + 1, 2) positions / 100 m, sig (W,) the induced-power slack, lam.
     The cubic and inverse-square terms use exact power cones: cvxpy's default SOC approximation
     of them made the DPP compile 4x slower. A sparse schedule Parameter was tried and dropped: its
-    pattern moves as BCD reassigns slots, and each recompile cost more than the one dense compile."""
+    pattern moves as BCD reassigns slots, and each recompile cost more than the one dense compile.
 
-    def __init__(self, scenario: Scenario, *, rebuild: bool = False, with_hull: bool = True) -> None:
+    The dense (M, W) schedule Parameter multiplies the positions, and cvxpy's parameter tensor for
+    that grows as (M W)^2: 30 sensors over 400 slots compiled for 4.5 s to 2.6 GB, and every solve
+    then took longer to map the parameters than a fresh build with constants takes (0.41 s against
+    0.33 s). Above DPP_MAX_CELLS schedule cells each step is therefore built with constants
+    (`rebuild`), at about 110 MB whatever the size."""
+
+    def __init__(self, scenario: Scenario, *, rebuild: bool | None = None, with_hull: bool = True) -> None:
         self.scenario = scenario
         self.with_hull = with_hull
-        self.rebuild = rebuild  # benchmark only: the naive variant that recompiles every step
         w, m = scenario.time.slots, scenario.sensor_count
+        # None: by size (above); True always rebuilds (also the benchmark's naive variant).
+        self.rebuild = m * w > DPP_MAX_CELLS if rebuild is None else rebuild
         self.w, self.m = w, m
         tau = scenario.time.slot_s
         vmax = scenario.uavs.max_speed_mps
@@ -802,7 +815,7 @@ def _run_bcd(
     return u, x, history
 
 
-def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, rebuild: bool = False) -> CollectionResult:
+def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, rebuild: bool | None = None) -> CollectionResult:
     """Sub-problem 1: UAV 1 trajectory and binary schedule maximising the minimum worst-case data.
 
     Raises InfeasibleError when start-end distance, energy or I_min cannot be met. The speed limit

@@ -1305,6 +1305,16 @@ class _Flown:
     detour: float
     repairs: tuple[str, ...]
     solves: int
+    leg_repairs: int  # how many of the repairs were of single legs
+
+
+class _Unflyable(InfeasibleError):
+    """A strategy found no trajectories; says whether it tried any single-leg repair (if not,
+    the whole-set strategy would only repeat it)."""
+
+    def __init__(self, message: str, leg_repairs: int) -> None:
+        super().__init__(message)
+        self.leg_repairs = leg_repairs
 
 
 def _fly_through(
@@ -1344,10 +1354,7 @@ def _fly_through(
             _, pen = _cost_parts(st, slots[None], off[None], detour)
             repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
             if pen[0] > 0:
-                raise InfeasibleError(
-                    "positioning: no POP set found within "
-                    + "; ".join(_violations(st, slots, off, detour))
-                )
+                raise _Unflyable("positioning: no POP set found within " + "; ".join(_violations(st, slots, off, detour)), leg_repairs)
         off = _align_labels(st, slots, off, detour)
         label = prefix + (f"repair {attempt}: " if attempt else "")
         try:
@@ -1364,7 +1371,7 @@ def _fly_through(
                 checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
                 continue
             if attempt == last_attempt:
-                raise InfeasibleError(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})") from None
+                raise _Unflyable(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})", leg_repairs) from None
             if exc.slot is not None and exc.constraint in ("speed", "acceleration") and leg_repairs < max_leg_repairs:
                 # The slack was needed on one leg: allow that leg more and move only the two POPs
                 # at its ends; the other POPs keep what the search found for them. When that
@@ -1396,14 +1403,14 @@ def _fly_through(
         if not bad:
             break
         if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
-            raise InfeasibleError("positioning: " + "; ".join(bad[:4]))
+            raise _Unflyable("positioning: " + "; ".join(bad[:4]), leg_repairs)
         detour = 2 * detour + 0.25
         repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
         st = replace(st, detour=detour)
         slots, off, _ = _configure(st, slots, off, options, detour, table)
         positions = None
     assert positions is not None
-    return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves)
+    return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves, leg_repairs=leg_repairs)
 
 
 def solve_positioning(
@@ -1458,21 +1465,22 @@ def solve_positioning(
     # Which repair strategy ends better is not known beforehand (leg by leg keeps the other POPs
     # but can corner itself; the whole set moves everything): when the first needed repairs, the
     # other runs too (they are cheap next to the search) and the lower mean CRLB wins.
-    failure: InfeasibleError | None = None
+    failure: _Unflyable | None = None
     try:
         flown: _Flown | None = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress)
-    except InfeasibleError as exc:
+    except _Unflyable as exc:
         flown, failure = None, exc
-    if options.max_leg_repairs > 0 and (flown is None or flown.repairs):
+    legs_used = flown.leg_repairs if flown is not None else failure.leg_repairs if failure is not None else 0
+    if legs_used:  # without a single-leg repair the whole-set strategy would repeat the same run
         try:
             other = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, progress, prefix="whole-set repairs, ")
-        except InfeasibleError:
+        except _Unflyable:
             other = None
         if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
             flown = other
     if flown is None:
         assert failure is not None
-        raise failure
+        raise InfeasibleError(str(failure))
     positions, slots, off, detour, solves = flown.positions, flown.slots, flown.off, flown.detour, flown.solves
     repairs += list(flown.repairs)
 
