@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=600.0, help="give up a case after this long (s)")
     args = ap.parse_args()
     cases = [c for c in args.cases.split(",") if c]
-    stages = ["bcd", "schedule", "pso", "polish", "trajectory", "pso-repair", "holds"]
+    stages = ["bcd", "schedule", "pso", "polish", "trajectory", "pso-repair", "positioning-fallback", "holds"]
     print("| case | total (s) | imports | " + " | ".join(stages) + " | peak RSS (MB) (stage reached) | min data (Mbit) | mean CRLB (m^2) |")
     print("| --- " * (len(stages) + 6) + "|")
     for name in cases:

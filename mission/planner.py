@@ -11,7 +11,7 @@ from mission.errors import InfeasibleError
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
 from mission.optimise.holds import warp_for_holds
-from mission.optimise.positioning import PositioningResult, solve_positioning
+from mission.optimise.positioning import PREVIOUS_SEARCH, PositioningOptions, PositioningResult, solve_positioning
 from mission.plan import Plan, Pop, SensorPlan, UavPlan
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
@@ -62,9 +62,41 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         energy_j=col.energy_j,
         max_speed_mps=col.max_speed_mps,
     )
-    pos = None
-    if scenario.uavs.count >= 3:  # 2D TDoA needs three UAVs; with fewer only UAV 1 is planned
-        pos = solve_positioning(scenario, col.positions_m, progress=progress)
+    if scenario.uavs.count < 3:  # 2D TDoA needs three UAVs; with fewer only UAV 1 is planned
+        return _assemble(scenario, col, uav1, None)
+    try:
+        return _positioned(scenario, col, uav1, PositioningOptions(), progress)
+    except InfeasibleError as exc:
+        # The search as it was before its single-leg repairs and shorter polish finds, in a few
+        # scenarios, POPs the defaults miss or paths that leave the holds more time: the last
+        # resort, and its failure the error.
+        progress(Progress(stage="positioning-fallback", step=0, total=1, message=f"{exc}; searching again with the previous repairs"))
+        plan = _positioned(scenario, col, uav1, PREVIOUS_SEARCH, progress)
+        why = f"the default search failed ({exc}); the previous search's plan is used"
+        return replace(plan, summary={**plan.summary, "positioning_notes": [*plan.summary["positioning_notes"], why]})
+
+
+def _positioned(scenario: Scenario, col: CollectionResult, uav1: UavPlan, options: PositioningOptions, progress: ProgressCallback) -> Plan:
+    """Sub-problem 2 with `options` on sub-problem 1's result `col`, and the POP holds."""
+    pos = solve_positioning(scenario, col.positions_m, progress=progress, options=options)
+    plan = _assemble(scenario, col, uav1, pos)
+    if scenario.positioning.pop_hold_s > 0:
+        try:
+            plan = add_pop_holds(plan, progress=progress)
+        except InfeasibleError as exc:
+            # The better repair's paths can leave the hold warp too little time where the other
+            # strategy's do not: its plan is the fallback, and its own failure the error.
+            if pos.alternative is None:
+                raise
+            plan = add_pop_holds(_assemble(scenario, col, uav1, pos.alternative), progress=progress)
+            why = f"the plan of mean CRLB {pos.mean_crlb_m2:.4g} m^2 failed the holds ({exc}); the other repair's is used"
+            plan = replace(plan, summary={**plan.summary, "positioning_notes": [*plan.summary["positioning_notes"], why]})
+    return plan
+
+
+def _assemble(scenario: Scenario, col: CollectionResult, uav1: UavPlan, pos: PositioningResult | None) -> Plan:
+    """The plan of sub-problem 1's result and (with three UAVs or more) sub-problem 2's."""
+    if pos is not None:
         uavs = (uav1,) + tuple(
             UavPlan(
                 id=n + 1,
@@ -92,7 +124,7 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         )
         for j in range(est.shape[0])
     )
-    plan = Plan(
+    return Plan(
         scenario=scenario,
         uavs=uavs,
         sensor_per_slot=col.sensor_per_slot,
@@ -103,9 +135,6 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
             **(positioning_summary(pos) if pos is not None else {}),
         },
     )
-    if scenario.positioning.pop_hold_s > 0 and pos is not None:
-        plan = add_pop_holds(plan, progress=progress)
-    return plan
 
 
 def requirement_share(scenario: Scenario, data_bits: np.ndarray) -> float | None:

@@ -100,6 +100,7 @@ class PositioningOptions:
     trajectory_iterations: int = 6  # convex re-linearisations of the separation constraints
     max_repairs: int = 3
     max_leg_repairs: int = 8  # repairs of single legs (more room on that leg, its POPs polished), not counted in max_repairs
+    local_polish_iterations: int = 45  # SLSQP iterations of a polish that moves only some sensors (see _polish_offsets)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,6 +140,9 @@ class PositioningResult:
     energy_j: np.ndarray
     max_speed_mps: np.ndarray
     diagnostics: PositioningDiagnostics
+    # The other repair strategy's result, when both ran and both flew (its mean CRLB is higher):
+    # what the planner falls back on when this one's paths leave the hold warp too little time.
+    alternative: PositioningResult | None = None
 
 
 # --- problem set-up --------------------------------------------------------------------------
@@ -172,6 +176,7 @@ class _Setup:
     # (launch, POPs, landing) that holds the slot gets the largest extra of its rows. A trajectory
     # that needs slack somewhere is repaired on that leg only, not by raising beta for every POP.
     detour_bumps: np.ndarray
+    local_iterations: int  # PositioningOptions.local_polish_iterations
     penalty: float
     energy_check: bool  # E_max can bind at all
     scenario: Scenario
@@ -302,6 +307,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         land_off=land[1:] - u1[-1],
         detour=detour,
         detour_bumps=np.zeros((0, 2)),
+        local_iterations=opts.local_polish_iterations,
         penalty=opts.penalty,
         # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
         energy_check=worst_power * scenario.time.duration_s > scenario.uavs.energy_budget_j,
@@ -655,12 +661,9 @@ def _candidate_table(st: _Setup, opts: PositioningOptions, seed: int, particles:
 # --- local polish ----------------------------------------------------------------------------
 
 
-#: SLSQP iterations of a polish that moves only some sensors (the slot search's and a leg
-#: repair's). Those start from a clash, where the time constraints' kinks (the norm at no offset
-#: change, the square root of the rest-to-rest time) stall SLSQP's line search: the ones that
-#: ran to 200 iterations took three quarters of the arducopter preset's planning time. At 45 the
-#: paper plan is the same and no copter case of the benchmark set plans worse (at 30 one did).
-_LOCAL_POLISH_ITERATIONS = 45
+#: Options of the search as it was before single-leg repairs and the shorter local polish: the
+#: planner's last resort when a plan found with the defaults cannot be flown or held.
+PREVIOUS_SEARCH = PositioningOptions(max_leg_repairs=0, local_polish_iterations=200)
 
 
 def _polish_offsets(
@@ -739,7 +742,10 @@ def _polish_offsets(
         jac=lambda y: np.concatenate([np.zeros(move.size * a * 2), np.full(move.size, 1.0 / move.size)]),
         bounds=bounds,
         constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-        options={"maxiter": 200 if sensors is None else _LOCAL_POLISH_ITERATIONS, "ftol": 1e-12},
+        # A polish of some sensors starts from a clash, where the time constraints' kinks (the
+        # norm at no offset change, the rest-to-rest time's square root) stall SLSQP's line search:
+        # run to 200 iterations those took three quarters of the arducopter preset's planning time.
+        options={"maxiter": 200 if sensors is None else st.local_iterations, "ftol": 1e-12},
     )
     y = np.clip(res.x, [b[0] if b[0] is not None else -np.inf for b in bounds], [b[1] if b[1] is not None else np.inf for b in bounds])
     o_new = unpack(y[None])[0][0]
@@ -1477,12 +1483,36 @@ def solve_positioning(
         except _Unflyable:
             other = None
         if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
-            flown = other
+            flown, other = other, flown
+    else:
+        other = None
     if flown is None:
         assert failure is not None
         raise InfeasibleError(str(failure))
-    positions, slots, off, detour, solves = flown.positions, flown.slots, flown.off, flown.detour, flown.solves
-    repairs += list(flown.repairs)
+    best = _positioning_result(scenario, st, u1, flown, options, repairs, gcost, history, best_r, float(pso_crlb[0]), float(pol_crlb[0]), progress)
+    if other is None:
+        return best
+    return replace(best, alternative=_positioning_result(scenario, st, u1, other, replace(options, reference=False), repairs, gcost, history, best_r, float(pso_crlb[0]), float(pol_crlb[0]), progress))
+
+
+def _positioning_result(
+    scenario: Scenario,
+    st: _Setup,
+    u1: np.ndarray,
+    flown: _Flown,
+    options: PositioningOptions,
+    notes: list[str],
+    gcost: np.ndarray,
+    history: np.ndarray,
+    best_r: int,
+    pso_crlb_m2: float,
+    polished_crlb_m2: float,
+    progress: ProgressCallback,
+) -> PositioningResult:
+    """The result of sub-problem 2 for the trajectories `flown`: POPs, exact CRLB, energy, speeds
+    and how they were found (`notes` are the search's, before the repairs)."""
+    positions, slots, detour, solves = flown.positions, flown.slots, flown.detour, flown.solves
+    repairs = list(notes) + list(flown.repairs)
 
     pop_pos = positions[:, slots]  # (N, M, 2)
     sensors = scenario.sensor_positions_m()
@@ -1515,9 +1545,9 @@ def solve_positioning(
         pso_history_cost=history,
         pso_restart_cost=gcost,
         best_restart=best_r,
-        pso_mean_crlb_m2=float(pso_crlb[0]),
-        polished_mean_crlb_m2=float(pol_crlb[0]),
-        polish_gain=float(1.0 - pol_crlb[0] / pso_crlb[0]),
+        pso_mean_crlb_m2=pso_crlb_m2,
+        polished_mean_crlb_m2=polished_crlb_m2,
+        polish_gain=float(1.0 - polished_crlb_m2 / pso_crlb_m2),
         candidate_slots=st.cand,
         detour=detour,
         repair_actions=tuple(repairs),
@@ -1546,6 +1576,7 @@ __all__ = [
     "PositioningResult",
     "ReferenceResult",
     "solve_positioning",
+    "PREVIOUS_SEARCH",
     "reference_positioning",
     "pop_candidates",
     "check_trajectories",
