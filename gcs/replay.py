@@ -51,7 +51,7 @@ from gcs.checks import Check, FlownUav, Options, failed, flown_from_log, validat
 
 from gcs.flight import Fleet, FleetVehicle, FlightError, FlightOutcome, FlyOptions, PreflightLimits, fly
 from gcs.params import ParamJob, run_param_jobs
-from gcs.transfer import Job, fence_summary, read_fence, run_job_chains
+from gcs.transfer import Job, TransferOptions, fence_summary, read_fence, run_job_chains
 from mission.export.fence import FENCE_FILE, MISSION_TYPE_FENCE
 
 REPLAY_FORMAT = "wsn-mission-replay"
@@ -270,15 +270,23 @@ class _Flown:
     outcome: FlightOutcome
 
 
+#: Wall time the replay waits for each vehicle's heartbeat, at the start and in every transfer.
+HEARTBEAT_WAIT_S = 30.0
+
+
 def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progress, *, params: Sequence[ParamJob] = (), fence: Sequence[MissionItem] = ()) -> _Flown:
     """Heartbeats, parameters (when given), the fence (when given) and missions with readback,
     each vehicle's fence before its mission, then `gcs.flight.fly`."""
     fleet.open()
-    fleet.wait_heartbeats(30.0)
+    fleet.wait_heartbeats(HEARTBEAT_WAIT_S)
     t_ready = time.monotonic()
     links = [v.link for v in fleet.vehicles]
+    # Every vehicle has been heard: a transfer waits for the next heartbeat as long as the fleet
+    # did, since a simulated vehicle sharing a loaded machine can go quiet for over 5 s (a mock
+    # beside three ArduCopter SITLs and another replay once did).
+    link_options = TransferOptions(heartbeat_timeout_s=HEARTBEAT_WAIT_S)
     if params:
-        for v, o in zip(fleet.vehicles, run_param_jobs(params, links=links)):  # type: ignore[arg-type]
+        for v, o in zip(fleet.vehicles, run_param_jobs(params, link_options, links=links)):  # type: ignore[arg-type]
             if o.error is not None:
                 raise ReplayError(f"uav {v.uav_id}: parameters not set: {o.error}")
             progress(f"uav {v.uav_id}: {len(o.results)} parameters set and verified")
@@ -287,7 +295,7 @@ def _fly_fleet(fleet: Fleet, plan: Plan, config: ReplayConfig, progress: Progres
     for v in fleet.vehicles:
         fenced = [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(fence), mission_type=MISSION_TYPE_FENCE, target_system=v.sysid)] if fence else []
         chains.append(fenced + [Job(label=f"uav {v.uav_id}", url=v.url, operation="upload", items=tuple(v.mission), target_system=v.sysid)])
-    for v, done in zip(fleet.vehicles, run_job_chains(chains, links=links)):  # type: ignore[arg-type]
+    for v, done in zip(fleet.vehicles, run_job_chains(chains, link_options, links=links)):  # type: ignore[arg-type]
         if fence:
             f = done[0]
             if f.error is not None:
