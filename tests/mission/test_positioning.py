@@ -321,3 +321,38 @@ def test_timing_margin_keeps_range_to_uav1_displaced_in_time() -> None:
     assert out[2.0][1] < 0.15 * out[0.0][1]
     assert [p.slot for p in out[2.0][0].pops] == [p.slot for p in out[0.0][0].pops]
     assert out[2.0][0].mean_crlb_m2 == pytest.approx(out[0.0][0].mean_crlb_m2, rel=1e-6)
+
+
+def test_a_leg_repair_gives_room_on_that_leg_only_in_both_limits() -> None:
+    """A repaired leg's extra allowance applies to the leg that holds the slot and no other, and
+    it lengthens both the straight-flight time (beta ||do|| more) and the rest-to-rest time."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario("arducopter").for_planning()
+    u1 = np.linspace(sc.uavs.start_m, sc.uavs.end_m, sc.time.slots + 1)  # a steady pass: all of the acceleration is free
+    st = pos._make_setup(sc, u1, PositioningOptions(), 0.15)
+    ks = np.array([0, 40, 90, 150, sc.time.slots])
+    st2, leg = pos._bump_leg(st, 60, ks, 0.15)
+    assert leg == pytest.approx(2 * 0.15 + 0.25)
+    extra = pos._leg_extra(st2, ks[:-1], ks[1:])
+    assert_allclose(extra, [0.0, leg - 0.15, 0.0, 0.0])  # (40, 90] holds slot 60; its ends do not count twice
+    assert pos._leg_extra(st2, np.array(90), np.array(150)) == 0.0
+    # Hand-derived need for one offset change on UAV 1's straight pass: a 30 m sideways move while
+    # UAV 1 flies du1, at step = V tau per slot, and rest to rest at the free acceleration b.
+    du1, do = np.array([50.0, 0.0]), np.array([0.0, 30.0])
+    step_m = sc.uavs.max_speed_mps * sc.time.slot_s  # sc is the planning scenario
+    speed_slots = (np.hypot(50.0, 30.0) + 0.15 * 30.0) / step_m
+    assert st.offset_accel_mps2 == pytest.approx(sc.uavs.max_accel_mps2)
+    rest_slots = 2 * math.sqrt(30.0 / sc.uavs.max_accel_mps2) / sc.time.slot_s
+    assert pos._need_slots(st, du1, do, 0.15) == pytest.approx(max(speed_slots, rest_slots))
+    e = leg - 0.15
+    bumped = max(speed_slots + e * 30.0 / step_m, (1 + e) * rest_slots)
+    assert pos._need_slots(st, du1, do, 0.15, e) == pytest.approx(bumped)
+    assert bumped > max(speed_slots, rest_slots)
+    # A short move while UAV 1 barely moves: the rest-to-rest time binds, and the leg's extra
+    # stretches it.
+    du1, do = np.array([5.0, 0.0]), np.array([0.0, 10.0])
+    rest_slots = 2 * math.sqrt(10.0 / sc.uavs.max_accel_mps2) / sc.time.slot_s
+    assert (np.hypot(5.0, 10.0) + (0.15 + e) * 10.0) / step_m < rest_slots
+    assert pos._need_slots(st, du1, do, 0.15) == pytest.approx(rest_slots)
+    assert pos._need_slots(st, du1, do, 0.15, e) == pytest.approx((1 + e) * rest_slots)
