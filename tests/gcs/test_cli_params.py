@@ -35,6 +35,7 @@ from mission.readback import differences
 from mission.scenario import default_scenario
 from sitl_mock.copter import Copter
 from sitl_mock.vehicle import FaultConfig, VehicleConfig
+from mock_support import serving  # tests/gcs is on the path (its conftest.py imports sitl_support so)
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -57,15 +58,8 @@ class RecordingCopter(Copter):
 @contextmanager
 def copter_running(sysid: int = 1, **config: Any) -> Iterator[tuple[RecordingCopter, str]]:
     vehicle = RecordingCopter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=sysid, **config))
-    port = vehicle.port
-    thread = threading.Thread(target=vehicle.run, daemon=True)
-    thread.start()
-    try:
-        yield vehicle, f"udpout:127.0.0.1:{port}"
-    finally:
-        vehicle.stop()
-        thread.join(5)
-        vehicle.close()
+    with serving(vehicle) as url:
+        yield vehicle, url
 
 
 def read_back(url: str, name: str, sysid: int = 1) -> tuple[float, int]:

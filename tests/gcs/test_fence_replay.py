@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import select
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -44,6 +43,7 @@ from sitl_mock.vehicle import VehicleConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from replay_plans import gentle_plan  # noqa: E402
+from mock_support import serving  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -130,14 +130,8 @@ def vehicle_at_launch(plan: Plan, tmp_path: Path) -> Iterator[Copter]:
     )
     # the link carries positions at 2 simulated Hz, SYS_STATUS at 0.4 (wall 100 Hz and 20 Hz)
     vehicle.autopilot.streams.hz.update(position=100.0, sys_status=20.0)
-    thread = threading.Thread(target=vehicle.run, daemon=True)
-    thread.start()
-    try:
+    with serving(vehicle):
         yield vehicle
-    finally:
-        vehicle.stop()
-        thread.join(5)
-        vehicle.close()
 
 
 def fly_uav1(plan: Plan, tmp_path: Path, *, action: int) -> Flight:

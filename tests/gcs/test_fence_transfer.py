@@ -11,7 +11,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -36,6 +35,7 @@ from sitl_mock.vehicle import FaultConfig, Vehicle, VehicleConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from replay_plans import gentle_plan  # noqa: E402  (3 UAVs within a copter's limits, 72 s)
+from mock_support import serving  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -103,14 +103,8 @@ def vehicle_running(cls: type[Vehicle] = Recording, *, mission_types: frozenset[
         vehicle.mission = MissionServer(
             system=old.system, component=old.component, config=old.config, mission_types=mission_types, on_change=old.on_change
         )
-    thread = threading.Thread(target=vehicle.run, daemon=True)
-    thread.start()
-    try:
-        yield vehicle, f"udpout:127.0.0.1:{vehicle.port}"
-    finally:
-        vehicle.stop()
-        thread.join(5)
-        vehicle.close()
+    with serving(vehicle) as url:
+        yield vehicle, url
 
 
 def error_lines(err: str) -> list[str]:

@@ -5,7 +5,6 @@ where the wake-up script's WSN_* parameters exist only after a boot with SCR_ENA
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -27,6 +26,7 @@ from mission.mavlink2 import new_mavlink, parse
 from mission.protocol import TransferConfig
 from sitl_mock.copter import Copter
 from sitl_mock.vehicle import VehicleConfig
+from mock_support import serving  # tests/gcs is on the path (its conftest.py imports sitl_support so)
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -152,14 +152,8 @@ class RecordingCopter(Copter):
 @contextmanager
 def copter_running() -> Iterator[tuple[RecordingCopter, str]]:
     vehicle = RecordingCopter(VehicleConfig(listen="udpin:127.0.0.1:0", sysid=1, reboot_silence_s=0.3, reboot_boot_s=0.5), scripts_dir=SCRIPTS)
-    thread = threading.Thread(target=vehicle.run, daemon=True)
-    thread.start()
-    try:
-        yield vehicle, f"udpout:127.0.0.1:{vehicle.port}"
-    finally:
-        vehicle.stop()
-        thread.join(5)
-        vehicle.close()
+    with serving(vehicle) as url:
+        yield vehicle, url
 
 
 @pytest.fixture

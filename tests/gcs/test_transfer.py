@@ -29,6 +29,7 @@ from mission.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV
 from mission.mavlink2 import enable_signing, new_mavlink, parse, signing_key, signing_timestamp
 from mission.protocol import to_wire
 from sitl_mock.vehicle import GCS_SILENT_TIMEOUT_S, FaultConfig, Vehicle, VehicleConfig
+from mock_support import serving  # tests/gcs is on the path (its conftest.py imports sitl_support so)
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -66,15 +67,8 @@ def free_port() -> int:
 def vehicle_running(cls: type[Vehicle] = Vehicle, **config: Any) -> Iterator[tuple[Vehicle, str]]:
     """A mock vehicle serving in a thread; yields it and the GCS's connection string."""
     vehicle = cls(VehicleConfig(listen="udpin:127.0.0.1:0", **config))  # a free port, bound: no race
-    port = vehicle.port
-    thread = threading.Thread(target=vehicle.run, daemon=True)
-    thread.start()
-    try:
-        yield vehicle, f"udpout:127.0.0.1:{port}"
-    finally:
-        vehicle.stop()
-        thread.join(5)
-        vehicle.close()
+    with serving(vehicle) as url:
+        yield vehicle, url
 
 
 def wait_for(condition: Any, timeout_s: float, what: str) -> None:
