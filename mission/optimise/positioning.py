@@ -52,7 +52,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize
@@ -185,6 +185,11 @@ class _Setup:
     # constraints are left out (they cannot bind, and inactive rows still move an SLSQP or
     # interior-point answer by round-off, which the hold warp's discrete choices can magnify).
     hull_reachable: bool
+    # Polishes and trajectory solves already run on this set-up, by their inputs: the slot search
+    # and the repairs ask for the same polish again (a second pass over unchanged neighbours),
+    # the whole-set strategy's first attempt is the leg strategy's, and both are deterministic.
+    # Not carried over by replace(): a changed set-up computes afresh.
+    memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def dim(self) -> int:
@@ -679,6 +684,18 @@ def _polish_offsets(
 
     Only the sensors in `sensors` move (default: all). Returns offsets (M, A, 2); the input when
     SLSQP fails or finds nothing better and feasible."""
+    key = ("polish", slots.tobytes(), off.tobytes(), float(detour), None if sensors is None else np.asarray(sensors).tobytes(), coupled)
+    if key in st.memo:
+        found = st.memo[key]
+        return off if found is None else found.copy()
+    o_new = _polish_run(st, slots, off, detour, sensors, coupled)
+    st.memo[key] = None if o_new is off else o_new.copy()
+    return o_new
+
+
+def _polish_run(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, sensors: np.ndarray | None, coupled: bool
+) -> np.ndarray:
     m_all = st.n_sensor
     move = np.arange(m_all) if sensors is None else np.asarray(sensors)
     a = st.n_aux
@@ -699,6 +716,14 @@ def _polish_offsets(
         return o, y[:, n_off:] * t_scale
 
     base = st.u1[slots[move]]  # (M_move, 2)
+    # The slots stay fixed, so does the POPs' time order: the key slots, UAV 1's moves between
+    # them and the legs' allowances are worked out once, not at every evaluation.
+    ks1, _, order = _keys(st, slots[None], off[None])
+    order = order[0]
+    dk = np.diff(ks1, axis=1)[..., None]  # (1, M + 1, 1)
+    du1 = np.diff(st.u1[ks1], axis=1)[:, :, None, :]  # (1, M + 1, 1, 2)
+    extra = _leg_extra(st, ks1[:, :-1], ks1[:, 1:])
+    extra = extra if np.isscalar(extra) else extra[..., None]
 
     def cons_batch(y: np.ndarray) -> np.ndarray:
         """All inequality constraints (>= 0) for a batch y (B, n): (B, C). Batched so the
@@ -713,8 +738,11 @@ def _polish_offsets(
         for i, j in itertools.combinations(range(a), 2):
             parts.append((((om[:, :, i] - om[:, :, j]) ** 2).sum(axis=-1) - st.sep**2) / r_scale**2)
         if coupled:
-            ks, ko, _ = _keys(st, np.repeat(slots[None], y.shape[0], axis=0), o)
-            parts.append(_time_slack(st, ks, ko, detour).reshape(y.shape[0], -1))
+            b = y.shape[0]
+            ko = np.concatenate(
+                [np.broadcast_to(st.launch_off, (b, 1, a, 2)), o[:, order], np.broadcast_to(st.land_off, (b, 1, a, 2))], axis=1
+            )
+            parts.append((dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)).reshape(b, -1))
         pos = bb[..., None, :] + om  # (B, M_move, A, 2)
         if st.hull_reachable:
             parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
@@ -997,6 +1025,25 @@ def timing_shifts_m(u1_m: np.ndarray, key_slots: np.ndarray, margin_s: float, sl
         for sign in (-1.0, 1.0):
             out.append(u1 - track_at_m(w + sign * step, w, u1))  # held at the path's ends
     return out
+
+
+def _memo_trajectories(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback, label: str
+) -> tuple[np.ndarray, int]:
+    """_solve_trajectories, once per set-up and POP set: a repeat reports the first run's outcome."""
+    key = ("trajectories", slots.tobytes(), off.tobytes(), iterations)
+    if key not in st.memo:
+        try:
+            st.memo[key] = _solve_trajectories(st, slots, off, iterations, progress, label)
+        except _TrajectoryFailure as exc:
+            st.memo[key] = exc
+    else:
+        progress(Progress(stage="trajectory", step=0, total=iterations, message=f"{label}the same POPs as solved before"))
+    found = st.memo[key]
+    if isinstance(found, _TrajectoryFailure):
+        raise found
+    positions, k = found
+    return positions.copy(), k
 
 
 def _solve_trajectories(
@@ -1364,7 +1411,7 @@ def _fly_through(
         off = _align_labels(st, slots, off, detour)
         label = prefix + (f"repair {attempt}: " if attempt else "")
         try:
-            positions, k = _solve_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
+            positions, k = _memo_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
             solves += k
         except _TrajectoryFailure as exc:
             solves += options.trajectory_iterations

@@ -356,3 +356,44 @@ def test_a_leg_repair_gives_room_on_that_leg_only_in_both_limits() -> None:
     assert (np.hypot(5.0, 10.0) + (0.15 + e) * 10.0) / step_m < rest_slots
     assert pos._need_slots(st, du1, do, 0.15) == pytest.approx(rest_slots)
     assert pos._need_slots(st, du1, do, 0.15, e) == pytest.approx((1 + e) * rest_slots)
+
+
+def test_a_repeated_polish_is_answered_from_the_memo_and_the_answer_is_the_solvers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The slot search and the repairs ask for the same polish again: the second ask runs no
+    SLSQP and returns what a fresh set-up computes, and changing the returned array in place
+    does not change what the memo returns next."""
+    from scipy import optimize
+
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario("arducopter").for_planning()
+    u1 = np.linspace(sc.uavs.start_m, sc.uavs.end_m, sc.time.slots + 1)
+    opts = PositioningOptions()
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    slots = np.array([int(c[0]) for c in st.cand])
+    off = np.zeros((st.n_sensor, st.n_aux, 2))
+    off[:, 0] = [0.5 * (st.d_lo + st.d_hi), 0.0]
+    off[:, 1] = [-0.5 * (st.d_lo + st.d_hi), 0.0]
+    calls = []
+    real = optimize.minimize
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(pos.optimize, "minimize", counting)
+    first = pos._polish_offsets(st, slots, off, opts.detour, sensors=np.array([1, 2]))
+    assert len(calls) == 1
+    assert not np.array_equal(first, off)  # the polish moved something, so the memo holds an answer
+    first_copy = first.copy()
+    first[:] = 0.0
+    again = pos._polish_offsets(st, slots, off, opts.detour, sensors=np.array([1, 2]))
+    assert len(calls) == 1
+    assert_allclose(again, first_copy, rtol=0, atol=0)
+    fresh = pos._polish_offsets(pos._make_setup(sc, u1, opts, opts.detour), slots, off, opts.detour, sensors=np.array([1, 2]))
+    assert len(calls) == 2
+    assert_allclose(fresh, first_copy, rtol=0, atol=0)
+    # Another detour is another polish.
+    pos._polish_offsets(st, slots, off, 2 * opts.detour, sensors=np.array([1, 2]))
+    assert len(calls) == 3
+    assert_allclose(off[:, 1, 0], -0.5 * (st.d_lo + st.d_hi))  # the input is never changed
