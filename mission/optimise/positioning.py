@@ -471,7 +471,10 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     return crlb, pen
 
 
-#: Time slack between POPs (slots) this small counts as none: round-off, not a violation.
+#: Time slack between POPs (slots) this small counts as none. Not only round-off: SLSQP stops
+#: within its tolerance of a binding time constraint, on either side (1.5e-5 slots short in a
+#: 20-sensor case, which then had no POP set at all), and the model of the flight between POPs
+#: is coarser than a millisecond anyway; the trajectory programme holds the real limits.
 _SLACK_EPS_SLOTS = 1e-9
 
 
@@ -678,23 +681,25 @@ def _polish_offsets(
     detour: float,
     sensors: np.ndarray | None = None,
     coupled: bool = True,
+    margin_slots: float = 0.0,
 ) -> np.ndarray:
     """SLSQP on the epigraph form  min mean t_m  s.t.  t_m >= CRLB(m, sample s) for every sample,
     separation and (if coupled) POP-to-POP time constraints, distances within bounds; slots fixed.
 
     Only the sensors in `sensors` move (default: all). Returns offsets (M, A, 2); the input when
-    SLSQP fails or finds nothing better and feasible."""
-    key = ("polish", slots.tobytes(), off.tobytes(), float(detour), None if sensors is None else np.asarray(sensors).tobytes(), coupled)
+    SLSQP fails or finds nothing better and feasible. The time constraints are asked to hold
+    with margin_slots to spare (SLSQP may stop just outside a binding one)."""
+    key = ("polish", slots.tobytes(), off.tobytes(), float(detour), None if sensors is None else np.asarray(sensors).tobytes(), coupled, margin_slots)
     if key in st.memo:
         found = st.memo[key]
         return off if found is None else found.copy()
-    o_new = _polish_run(st, slots, off, detour, sensors, coupled)
+    o_new = _polish_run(st, slots, off, detour, sensors, coupled, margin_slots)
     st.memo[key] = None if o_new is off else o_new.copy()
     return o_new
 
 
 def _polish_run(
-    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, sensors: np.ndarray | None, coupled: bool
+    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, sensors: np.ndarray | None, coupled: bool, margin_slots: float
 ) -> np.ndarray:
     m_all = st.n_sensor
     move = np.arange(m_all) if sensors is None else np.asarray(sensors)
@@ -742,7 +747,8 @@ def _polish_run(
             ko = np.concatenate(
                 [np.broadcast_to(st.launch_off, (b, 1, a, 2)), o[:, order], np.broadcast_to(st.land_off, (b, 1, a, 2))], axis=1
             )
-            parts.append((dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)).reshape(b, -1))
+            slack = dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)
+            parts.append((slack - margin_slots if margin_slots else slack).reshape(b, -1))
         pos = bb[..., None, :] + om  # (B, M_move, A, 2)
         if st.hull_reachable:
             parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
@@ -1348,6 +1354,26 @@ def _configure(
     return slots, off, notes
 
 
+#: The rescue polish asks the time constraints between POPs to hold with this much to spare.
+_RESCUE_MARGIN_SLOTS = 1e-4
+
+
+def _rescued(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, notes: list[str]) -> tuple[np.ndarray, float]:
+    """Offsets and their penalty: `off` when it is feasible, else a polish of every POP with the
+    time constraints held with _RESCUE_MARGIN_SLOTS to spare, when that makes it feasible. The
+    polish stops within its tolerance of a binding constraint, on either side: a 20-sensor POP
+    set 1.5e-5 slots short of feasible was thrown away, and the search after it failed too."""
+    _, pen = _cost_parts(st, slots[None], off[None], detour)
+    if pen[0] == 0:
+        return off, 0.0
+    o2 = _polish_offsets(st, slots, off, detour, margin_slots=_RESCUE_MARGIN_SLOTS)
+    _, pen2 = _cost_parts(st, slots[None], o2[None], detour)
+    if pen2[0] == 0:
+        notes.append(f"a POP set short of the time between POPs ({'; '.join(_violations(st, slots, off, detour))}) polished to feasible")
+        return o2, 0.0
+    return off, float(pen[0])
+
+
 @dataclass(frozen=True, kw_only=True)
 class _Flown:
     """What one repair strategy ended with: trajectories within every limit through its POPs."""
@@ -1396,17 +1422,17 @@ def _fly_through(
     for attempt in range(options.max_repairs + 2 + max_leg_repairs):
         if attempt > last_attempt:
             break
-        _, pen = _cost_parts(st, slots[None], off[None], detour)
-        if pen[0] > 0:
+        off, pen = _rescued(st, slots, off, detour, repairs)
+        if pen > 0:
             # No feasible POP set under this detour allowance yet: search again, penalties in charge.
             st = replace(st, detour=detour)
             gbest2, gcost2, _ = _run_pso(st, options, scenario.optimiser.seed + 1 + attempt, progress, stage="pso-repair")
             r2 = int(np.argmin(gcost2))
             s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
             slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
-            _, pen = _cost_parts(st, slots[None], off[None], detour)
             repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
-            if pen[0] > 0:
+            off, pen = _rescued(st, slots, off, detour, repairs)
+            if pen > 0:
                 raise _Unflyable("positioning: no POP set found within " + "; ".join(_violations(st, slots, off, detour)), leg_repairs)
         off = _align_labels(st, slots, off, detour)
         label = prefix + (f"repair {attempt}: " if attempt else "")

@@ -397,3 +397,52 @@ def test_a_repeated_polish_is_answered_from_the_memo_and_the_answer_is_the_solve
     pos._polish_offsets(st, slots, off, 2 * opts.detour, sensors=np.array([1, 2]))
     assert len(calls) == 3
     assert_allclose(off[:, 1, 0], -0.5 * (st.d_lo + st.d_hi))  # the input is never changed
+
+
+def test_a_pop_set_a_hair_short_of_the_time_between_pops_is_polished_to_feasible() -> None:
+    """A configuration short of the flight time between two POPs by 1e-5 slots (where SLSQP can
+    stop, just outside a binding constraint) is made feasible by the rescue polish, every leg
+    with time to spare; one short by a whole slot after a large move stays as it was."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().for_planning()
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    opts = PositioningOptions()
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    slots = np.array([int(c[0]) for c in st.cand])
+    r = 0.5 * (st.d_lo + st.d_hi)
+    base = np.zeros((st.n_sensor, st.n_aux, 2))
+    base[:, 0], base[:, 1] = [r, 0.0], [-r, 0.0]
+    order = np.argsort(slots)
+    k = order[2]  # a POP with a neighbour on each side in time, moved to 2 slots after the one before
+    slots[k] = slots[order[1]] + 2
+    assert slots[order[1]] < slots[k] < slots[order[3]]
+
+    def turned(angle: float) -> np.ndarray:
+        o = base.copy()
+        c, s = math.cos(angle), math.sin(angle)
+        o[k] = o[k] @ np.array([[c, s], [-s, c]])
+        return o
+
+    def least_slack(o: np.ndarray) -> float:
+        ks, ko, _ = pos._keys(st, slots[None], o[None])
+        return float(pos._time_slack(st, ks, ko, opts.detour).min())
+
+    assert least_slack(base) > 0  # the same offsets everywhere: nothing to fly between POPs
+    # Turning POP k's pair changes its offsets from its neighbours'; find the angle at which the
+    # tighter leg is 1e-5 slots short (bisection on the slack, independent of the rescue).
+    lo, hi = 0.0, math.pi
+    assert least_slack(turned(hi)) < 0, "the slots are too far apart for this test's set-up"
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if least_slack(turned(mid)) > -1e-5 else (lo, mid)
+    short = turned(hi)
+    assert -2e-5 < least_slack(short) < -0.5e-5
+    notes: list[str] = []
+    fixed, pen = pos._rescued(st, slots, short, opts.detour, notes)
+    assert pen == 0.0 and least_slack(fixed) >= -1e-9
+    assert notes and "polished to feasible" in notes[0]
+    assert pos._cost_parts(st, slots[None], fixed[None], opts.detour)[1][0] == 0.0
+    # Already feasible: returned as it is, no note.
+    same, pen = pos._rescued(st, slots, base, opts.detour, notes)
+    assert same is base and pen == 0.0 and len(notes) == 1
