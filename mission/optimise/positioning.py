@@ -674,6 +674,32 @@ def _candidate_table(st: _Setup, opts: PositioningOptions, seed: int, particles:
 PREVIOUS_SEARCH = PositioningOptions(max_leg_repairs=0, local_polish_iterations=200)
 
 
+def _grouped_fd_jacobian(fun_batch: Callable[[np.ndarray], np.ndarray], y: np.ndarray, groups: list[np.ndarray], depends: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian (C, n) of fun_batch (B, n) -> (B, C) at y, with the variables
+    of each group perturbed at once: row r's column v is read from v's group wherever
+    depends[r, v] (no row may depend on two variables of one group). Each entry is the one a
+    variable-by-variable difference gives, bit for bit, at a fraction of the evaluations."""
+    h = 1e-7 * np.maximum(1.0, np.abs(y))
+    pert = np.repeat(y[None], len(groups), axis=0)
+    for b, g in enumerate(groups):
+        pert[b, g] += h[g]
+    f = fun_batch(np.concatenate([y[None], pert]))
+    jac = np.zeros(depends.shape)
+    for b, g in enumerate(groups):
+        d = depends[:, g]
+        jac[:, g] = np.where(d, ((f[b + 1] - f[0])[:, None]) / h[g][None, :], 0.0)
+    return jac
+
+
+#: Sensors from which a polish of some of them is local (_polish_offsets). Below, the constant
+#: rows of the other legs are few and cost nothing, and they are kept: dropping them moves
+#: SLSQP's path by round-off, and the search downstream turns that into another plan (the
+#: arducopter preset's mean CRLB went from 13.8 to 15.7 m^2, and seed 1's from 227 to 13.6),
+#: so small networks plan exactly as their validated plans were made. Above, those rows are
+#: most of SLSQP's subproblem: 20 sensors over 200 slots spent 195 s in 453 polishes.
+LOCAL_POLISH_MIN_SENSORS = 10
+
+
 def _polish_offsets(
     st: _Setup,
     slots: np.ndarray,
@@ -688,27 +714,64 @@ def _polish_offsets(
 
     Only the sensors in `sensors` move (default: all). Returns offsets (M, A, 2); the input when
     SLSQP fails or finds nothing better and feasible. The time constraints are asked to hold
-    with margin_slots to spare (SLSQP may stop just outside a binding one)."""
-    key = ("polish", slots.tobytes(), off.tobytes(), float(detour), None if sensors is None else np.asarray(sensors).tobytes(), coupled, margin_slots)
-    if key in st.memo:
-        found = st.memo[key]
-        return off if found is None else found.copy()
-    o_new = _polish_run(st, slots, off, detour, sensors, coupled, margin_slots)
-    st.memo[key] = None if o_new is off else o_new.copy()
-    return o_new
+    with margin_slots to spare (SLSQP may stop just outside a binding one).
+
+    In a network of LOCAL_POLISH_MIN_SENSORS or more, a polish of some sensors is local: it
+    carries the time constraints of the legs that end at a moving POP only (the others cannot
+    change), is scaled by the moving sensors' CRLB, and so depends only on the moving POPs and
+    their neighbours in time. Its answer is kept by those (st.memo), and the slot search's
+    second pass finds it again wherever nothing nearby changed."""
+    move = np.arange(st.n_sensor) if sensors is None else np.asarray(sensors)
+    local = sensors is not None and st.n_sensor >= LOCAL_POLISH_MIN_SENSORS
+    if not local:
+        legs = np.arange(st.n_sensor + 1)
+        scope = ("all", slots.tobytes(), off.tobytes(), move.tobytes())
+    else:
+        order = np.argsort(slots, kind="stable")
+        at = np.flatnonzero(np.isin(order, move))  # time positions of the moving POPs
+        legs = np.unique(np.concatenate([at, at + 1]))  # leg i runs from key i to key i + 1 (key 0: launch)
+        near = np.unique(order[np.clip(np.concatenate([at - 1, at, at + 1]), 0, st.n_sensor - 1)])
+        scope = ("near", move.tobytes(), near.tobytes(), slots[near].tobytes(), off[near].tobytes())
+    key = ("polish", *scope, float(detour), coupled, margin_slots)
+    if key not in st.memo:
+        st.memo[key] = _polish_slsqp(st, slots, off, detour, move, legs, sensors is None, local, coupled, margin_slots)
+    o_new = off.copy()
+    o_new[move] = st.memo[key]
+    if coupled:
+        c_old, p_old = _cost_parts(st, slots[None], off[None], detour)
+        c_new, p_new = _cost_parts(st, slots[None], o_new[None], detour)
+        ok = p_new[0] <= p_old[0] and c_new[0] + p_new[0] < c_old[0] + p_old[0]
+    else:
+        sep_ok = all(
+            np.all(np.linalg.norm(o_new[move, i] - o_new[move, j], axis=-1) >= st.sep * (1 - 1e-9))
+            for i, j in itertools.combinations(range(st.n_aux), 2)
+        )
+        crlb0 = _pop_crlb(st, slots[None], off[None])[0]
+        c_new = _pop_crlb(st, slots[None], o_new[None])[0, move].sum()
+        ok = sep_ok and c_new < crlb0[move].sum()
+    return o_new if ok else off
 
 
-def _polish_run(
-    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, sensors: np.ndarray | None, coupled: bool, margin_slots: float
+def _polish_slsqp(
+    st: _Setup,
+    slots: np.ndarray,
+    off: np.ndarray,
+    detour: float,
+    move: np.ndarray,
+    legs: np.ndarray,
+    full: bool,
+    local: bool,
+    coupled: bool,
+    margin_slots: float,
 ) -> np.ndarray:
-    m_all = st.n_sensor
-    move = np.arange(m_all) if sensors is None else np.asarray(sensors)
+    """SLSQP's answer for the moving sensors' offsets, (M_move, A, 2), before any acceptance:
+    with the time constraints of `legs`, scaled by the moving sensors' CRLB when `local`."""
     a = st.n_aux
     r_scale = st.d_hi
     d0 = np.linalg.norm(off, axis=-1)  # (M, A)
     th0 = np.arctan2(off[..., 1], off[..., 0])
     crlb0 = _pop_crlb(st, slots[None], off[None])[0]  # (M,)
-    t_scale = float(np.mean(crlb0))
+    t_scale = float(np.mean(crlb0[move] if local else crlb0))
 
     n_off = move.size * a * 2
 
@@ -725,10 +788,10 @@ def _polish_run(
     # them and the legs' allowances are worked out once, not at every evaluation.
     ks1, _, order = _keys(st, slots[None], off[None])
     order = order[0]
-    dk = np.diff(ks1, axis=1)[..., None]  # (1, M + 1, 1)
-    du1 = np.diff(st.u1[ks1], axis=1)[:, :, None, :]  # (1, M + 1, 1, 2)
+    dk = np.diff(ks1, axis=1)[:, legs, None]  # (1, L, 1)
+    du1 = np.diff(st.u1[ks1], axis=1)[:, legs, None, :]  # (1, L, 1, 2)
     extra = _leg_extra(st, ks1[:, :-1], ks1[:, 1:])
-    extra = extra if np.isscalar(extra) else extra[..., None]
+    extra = extra if np.isscalar(extra) else extra[:, legs, None]
 
     def cons_batch(y: np.ndarray) -> np.ndarray:
         """All inequality constraints (>= 0) for a batch y (B, n): (B, C). Batched so the
@@ -747,7 +810,7 @@ def _polish_run(
             ko = np.concatenate(
                 [np.broadcast_to(st.launch_off, (b, 1, a, 2)), o[:, order], np.broadcast_to(st.land_off, (b, 1, a, 2))], axis=1
             )
-            slack = dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)
+            slack = dk - _need_slots(st, du1, ko[:, legs + 1] - ko[:, legs], detour, extra)
             parts.append((slack - margin_slots if margin_slots else slack).reshape(b, -1))
         pos = bb[..., None, :] + om  # (B, M_move, A, 2)
         if st.hull_reachable:
@@ -759,11 +822,43 @@ def _polish_run(
     def cons(y: np.ndarray) -> np.ndarray:
         return cons_batch(y[None])[0]
 
+    # Which variables each constraint row can depend on, block by block in cons_batch's order: a
+    # sensor's CRLB, separation, hull and zone rows on its own offsets (and its epigraph value),
+    # a leg's time rows on the POPs at its two ends.
+    per = 2 * a
+    own = np.zeros((move.size, n_off + move.size), bool)
+    for j in range(move.size):
+        own[j, j * per : (j + 1) * per] = True
+    rows = [np.repeat(own, st.sx.shape[1], axis=0)]
+    rows[0][np.arange(rows[0].shape[0]), n_off + np.repeat(np.arange(move.size), st.sx.shape[1])] = True
+    rows += [own] * (a * (a - 1) // 2)
+    if coupled:
+        slot_of = {int(m): j for j, m in enumerate(move)}
+        for leg in legs:
+            ends = [slot_of.get(int(order[k - 1]), -1) for k in (leg, leg + 1) if 1 <= k <= st.n_sensor]
+            row = np.zeros(n_off + move.size, bool)
+            for j in ends:
+                if j >= 0:
+                    row |= own[j]
+            rows += [row[None]] * a
+    if st.hull_reachable:
+        rows.append(np.repeat(own, a * st.keepout.hull_n.shape[0], axis=0))
+    if st.keepout.count:
+        rows.append(np.repeat(own, a * st.keepout.count, axis=0))
+    depends = np.concatenate(rows, axis=0)
+    # Perturbed together: one offset coordinate of every moving POP of one parity in time (no
+    # row sees two of them), then every epigraph value. 2 A + 1 evaluations instead of n.
+    time_pos = np.empty(st.n_sensor, int)
+    time_pos[order] = np.arange(st.n_sensor)
+    parity = time_pos[move] % 2
+    groups = [
+        np.array([j * per + k for j in range(move.size) if parity[j] == c], int) for c in (0, 1) for k in range(per)
+    ] + [n_off + np.arange(move.size)]
+    groups = [g for g in groups if g.size]
+    assert all((depends[:, g].sum(axis=1) <= 1).all() for g in groups), "a constraint row sees two variables of one group"
+
     def cons_jac(y: np.ndarray) -> np.ndarray:
-        h = 1e-7 * np.maximum(1.0, np.abs(y))
-        f0 = cons_batch(y[None])
-        f = cons_batch(y[None] + np.diag(h))
-        return ((f - f0) / h[:, None]).T
+        return _grouped_fd_jacobian(cons_batch, y, groups, depends)
 
     y0 = np.concatenate(
         [np.stack([d0[move] / r_scale, th0[move]], axis=-1).ravel(), crlb0[move] / t_scale * (1 + 1e-9)]
@@ -779,22 +874,10 @@ def _polish_run(
         # A polish of some sensors starts from a clash, where the time constraints' kinks (the
         # norm at no offset change, the rest-to-rest time's square root) stall SLSQP's line search:
         # run to 200 iterations those took three quarters of the arducopter preset's planning time.
-        options={"maxiter": 200 if sensors is None else st.local_iterations, "ftol": 1e-12},
+        options={"maxiter": 200 if full else st.local_iterations, "ftol": 1e-12},
     )
     y = np.clip(res.x, [b[0] if b[0] is not None else -np.inf for b in bounds], [b[1] if b[1] is not None else np.inf for b in bounds])
-    o_new = unpack(y[None])[0][0]
-    if coupled:
-        c_old, p_old = _cost_parts(st, slots[None], off[None], detour)
-        c_new, p_new = _cost_parts(st, slots[None], o_new[None], detour)
-        ok = p_new[0] <= p_old[0] and c_new[0] + p_new[0] < c_old[0] + p_old[0]
-    else:
-        sep_ok = all(
-            np.all(np.linalg.norm(o_new[move, i] - o_new[move, j], axis=-1) >= st.sep * (1 - 1e-9))
-            for i, j in itertools.combinations(range(a), 2)
-        )
-        c_new = _pop_crlb(st, slots[None], o_new[None])[0, move].sum()
-        ok = sep_ok and c_new < crlb0[move].sum()
-    return o_new if ok else off
+    return unpack(y[None])[0][0][move]
 
 
 def _slot_search(
