@@ -21,6 +21,11 @@ class InfeasibleError(PlannerError):
     """The scenario is valid but a constraint cannot be met; the message names it and the numbers."""
 
 
+class MemoryBoundError(PlannerError):
+    """Planning would take, or took, more memory than optimiser.max_memory_mb; the message says
+    how much, for what, and the fix."""
+
+
 class SolverError(PlannerError):
     """A convex or linear solver returned a status other than optimal."""
 

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from mission.errors import InfeasibleError
+from mission.memory import check_estimate, guarded
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
 from mission.optimise.collection import CollectionResult, solve_collection
 from mission.optimise.holds import warp_for_holds
@@ -52,7 +53,10 @@ def positioning_summary(result: PositioningResult) -> dict[str, object]:
 
 
 def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -> Plan:
-    """Optimise a scenario into a plan. Raises InfeasibleError naming the constraint."""
+    """Optimise a scenario into a plan. Raises InfeasibleError naming the constraint, and
+    MemoryBoundError when planning would take more memory than optimiser.max_memory_mb."""
+    check_estimate(scenario)
+    progress = guarded(progress, scenario.optimiser.max_memory_mb)
     col = solve_collection(scenario, progress=progress)
     uav1 = UavPlan(
         id=1,

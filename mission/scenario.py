@@ -216,6 +216,14 @@ SPEC: dict[str, dict[str, _F]] = {
         "pso_iterations": _F("int", 200, "PSO iterations r_max", lo=1, hi=100_000),
         "pso_restarts": _F("int", 4, "independent PSO runs; the best is polished locally", lo=1, hi=1000),
         "seed": _F("int", 0, "seed of every random choice of the optimiser", lo=0),
+        "max_memory_mb": _F(
+            "float",
+            4096.0,
+            "planning refuses a scenario whose estimated peak resident memory is above this, and stops when it holds "
+            "more (inf: no bound)",
+            gt=0,
+            allow_inf=True,
+        ),
     },
 }
 
@@ -356,6 +364,7 @@ class Optimiser:
     pso_iterations: int
     pso_restarts: int
     seed: int
+    max_memory_mb: float
 
 
 @dataclass(frozen=True, kw_only=True)

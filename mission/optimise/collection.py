@@ -597,6 +597,22 @@ def check_feasible(scenario: Scenario) -> None:
 #: The presets are 500 and 1250. Measured: at 3000 a DPP step is 0.15 s against a rebuild's 0.17
 #: after a 1.1 s compile, at 4000 both are 0.13 s after a 0.7 s compile, at 12000 DPP is slower.
 DPP_MAX_CELLS = 3000
+#: ... and up to which cvxpy's parameter tensor stays this small (MB, dpp_tensor_mb): it grows
+#: with the square of the slots even for one sensor. One sensor over 1000 slots took 2.4 GB
+#: with DPP and 127 MB rebuilt, two over 1500 6.3 GB and 141 MB, and the rebuilds were faster
+#: (3.9 s against 5.9, 7.9 against 33.7) with the same min data to 0.01 Mbit.
+DPP_MAX_TENSOR_MB = 600.0
+
+
+def dpp_tensor_mb(sensors: int, slots: int) -> float:
+    """cvxpy's parameter tensor of the DPP SCA step (MB), fitted to peak resident memory above
+    the imports: W^2 (2 + 0.4 M) KiB, within 20 % from 5 x 100 to 3 x 1000 (paper profile)."""
+    return slots * slots * (2.0 + 0.4 * sensors) / 1024.0
+
+
+def uses_dpp(sensors: int, slots: int) -> bool:
+    """Whether TrajectoryStep builds one DPP problem (else a problem with constants per step)."""
+    return sensors * slots <= DPP_MAX_CELLS and dpp_tensor_mb(sensors, slots) <= DPP_MAX_TENSOR_MB
 
 
 class TrajectoryStep:
@@ -610,15 +626,15 @@ class TrajectoryStep:
     The dense (M, W) schedule Parameter multiplies the positions, and cvxpy's parameter tensor for
     that grows as (M W)^2: 30 sensors over 400 slots compiled for 4.5 s to 2.6 GB, and every solve
     then took longer to map the parameters than a fresh build with constants takes (0.41 s against
-    0.33 s). Above DPP_MAX_CELLS schedule cells each step is therefore built with constants
-    (`rebuild`), at about 110 MB whatever the size."""
+    0.33 s). Above DPP_MAX_CELLS schedule cells, or a tensor above DPP_MAX_TENSOR_MB, each step
+    is therefore built with constants (`rebuild`), at about 110 MB whatever the size."""
 
     def __init__(self, scenario: Scenario, *, rebuild: bool | None = None, with_hull: bool = True) -> None:
         self.scenario = scenario
         self.with_hull = with_hull
         w, m = scenario.time.slots, scenario.sensor_count
         # None: by size (above); True always rebuilds (also the benchmark's naive variant).
-        self.rebuild = m * w > DPP_MAX_CELLS if rebuild is None else rebuild
+        self.rebuild = not uses_dpp(m, w) if rebuild is None else rebuild
         self.w, self.m = w, m
         tau = scenario.time.slot_s
         vmax = scenario.uavs.max_speed_mps
