@@ -14,7 +14,14 @@ Cases: `paper` (5 sensors, 100 slots), `arducopter` (the preset: 5 sensors, 250 
 `m30w400` (30 random sensors over 2 km, 400 slots), `m50w600u5` (50 sensors, 600 slots, 5 UAVs),
 or any `mMwW[uN]` (M random sensors, W slots, N UAVs; the area grows as sqrt(M)).
 
+`--table` runs the scaling table instead: M = 5, 10, 20, 50, 100 sensors at W = 400 slots, and
+W = 100, 200, 400, 800 slots at M = 10, each case given --timeout (default 300 s there), then the
+growth exponent of every phase along each axis (the slope of log time against log M or log W,
+least squares over the cases that finished). `--baseline DIR` runs every case on the checkout
+in DIR too, for the quality of the same cases on other code.
+
 Run: python benchmarks/bench_scale.py [--cases paper,arducopter,m30w400] [--timeout 600]
+     python benchmarks/bench_scale.py --table [--baseline ../other-checkout]
 """
 
 from __future__ import annotations
@@ -23,10 +30,13 @@ import argparse
 import json
 import math
 import re
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,15 +90,19 @@ def case_spec(name: str) -> dict:
     sensors, slots, uavs = int(m.group(1)), int(m.group(2)), int(m.group(3) or 3)
     side = round(1000.0 * math.sqrt(max(1.0, sensors / 5.0)) / 100.0) * 100.0
     spec = {"preset": "paper", "time": {"slots": slots}, "area": {"side_m": side},
-            "uavs": {"end_m": [side, 0.0], "count": uavs}, "sensors": {"count": sensors, "seed": 1}}
+            "uavs": {"end_m": [side, 0.0], "count": uavs},
+            # 1 Mbit each: the objective (the smallest upload) is the same for any equal requirement,
+            # and the default 20 Mbit cannot be met by 50 sensors in 200 s.
+            "sensors": {"count": sensors, "seed": 1, "min_data_bits": 1e6}}
     return spec
 
 
-def run_case(name: str, timeout_s: float) -> dict:
+def run_case(name: str, timeout_s: float, root: Path = ROOT) -> dict:
     start = time.perf_counter()
+    env = dict(os.environ, PYTHONPATH=str(root))
     try:
         res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(case_spec(name))], capture_output=True, text=True,
-                             cwd=ROOT, timeout=timeout_s)
+                             cwd=root, timeout=timeout_s, env=env)
     except subprocess.TimeoutExpired:
         return {"error": f"over {timeout_s:g} s", "total_s": time.perf_counter() - start}
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
@@ -98,27 +112,94 @@ def run_case(name: str, timeout_s: float) -> dict:
     return json.loads(lines[-1])
 
 
+STAGES = ["bcd", "schedule", "pso", "polish", "trajectory", "pso-repair", "positioning-fallback", "holds"]
+TABLE_M = (5, 10, 20, 50, 100)  # sensors, at TABLE_W_FIXED slots
+TABLE_W = (100, 200, 400, 800)  # slots, at TABLE_M_FIXED sensors
+TABLE_W_FIXED, TABLE_M_FIXED = 400, 10
+
+
+def row(name: str, r: dict) -> str:
+    ph = r.get("phases_s", {})
+    cells = [f"{ph[s]:.2f}" if s in ph else "-" for s in STAGES]
+    extra = f" ({r['error']})" if r.get("error") else ""
+    by = r.get("peak_rss_by_stage_mb", {})
+    peak_in = next((k for k, v in by.items() if v >= r.get("peak_rss_mb", math.inf) - 1.0), "-")
+    crlb = r.get("mean_crlb_m2")
+    return (f"| {name}{extra} | {r.get('total_s', math.nan):.1f} | {r.get('imports_s', math.nan):.2f} | " + " | ".join(cells)
+            + f" | {r.get('peak_rss_mb', math.nan):.0f} ({peak_in}) | {r.get('min_data_mbit', math.nan):.3f} | "
+            + (f"{crlb:.3f}" if crlb is not None else "-") + " |")
+
+
+def growth_exponent(sizes: list[float], times: list[float]) -> float:
+    """Slope of log t on log size by least squares (nan with fewer than two usable points)."""
+    pts = [(x, t) for x, t in zip(sizes, times) if t is not None and t > 0.0 and math.isfinite(t)]
+    if len(pts) < 2:
+        return math.nan
+    x, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, t, 1)[0])
+
+
+def header() -> str:
+    return ("| case | total (s) | imports | " + " | ".join(STAGES) + " | peak RSS (MB) (stage reached) | min data (Mbit) | mean CRLB (m^2) |\n"
+            + "| --- " * (len(STAGES) + 6) + "|")
+
+
+def run_all(cases: list[str], timeout_s: float, root: Path, label: str = "") -> dict[str, dict]:
+    out = {}
+    print(header())
+    for name in cases:
+        print(f"planning {name}{label}", file=sys.stderr, flush=True)
+        out[name] = run_case(name, timeout_s, root)
+        print(row(name, out[name]), flush=True)
+    return out
+
+
+def table(timeout_s: float, baseline: Path | None) -> None:
+    m_cases = [f"m{m}w{TABLE_W_FIXED}" for m in TABLE_M]
+    w_cases = [f"m{TABLE_M_FIXED}w{w}" for w in TABLE_W]
+    cases = list(dict.fromkeys(m_cases + w_cases))
+    res = run_all(cases, timeout_s, ROOT)
+    print()
+    print(f"growth exponents (time ~ size^k; M at W = {TABLE_W_FIXED}, W at M = {TABLE_M_FIXED}; cases that finished):")
+    print("| phase | k in M | k in W |")
+    print("| --- | --- | --- |")
+    for phase in ["total", *STAGES]:
+        def t_of(c: str) -> float | None:
+            r = res[c]
+            if r.get("error"):
+                return None
+            return r.get("total_s") if phase == "total" else r.get("phases_s", {}).get(phase)
+        km = growth_exponent(list(TABLE_M), [t_of(c) for c in m_cases])
+        kw = growth_exponent(list(TABLE_W), [t_of(c) for c in w_cases])
+        if math.isfinite(km) or math.isfinite(kw):
+            print(f"| {phase} | {km:.2f} | {kw:.2f} |")
+    if baseline is None:
+        return
+    print()
+    print(f"the same cases on {baseline}:")
+    base = run_all(cases, timeout_s, baseline.resolve(), label=f" on {baseline}")
+    print()
+    print("| case | min data vs baseline | mean CRLB vs baseline | time vs baseline |")
+    print("| --- | --- | --- | --- |")
+    for c in cases:
+        a, b = res[c], base[c]
+        def ratio(k: str) -> str:
+            x, y = a.get(k), b.get(k)
+            return f"{x / y:.4f}" if x is not None and y else "-"
+        print(f"| {c} | {ratio('min_data_mbit')} | {ratio('mean_crlb_m2')} | {ratio('total_s')} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="paper,arducopter,m30w400", help="comma-separated cases (see the module note)")
-    ap.add_argument("--timeout", type=float, default=600.0, help="give up a case after this long (s)")
+    ap.add_argument("--timeout", type=float, default=None, help="give up a case after this long (s; 600, or 300 with --table)")
+    ap.add_argument("--table", action="store_true", help="the scaling table over M and W with growth exponents")
+    ap.add_argument("--baseline", type=Path, default=None, help="with --table: also run every case on the checkout in this folder")
     args = ap.parse_args()
-    cases = [c for c in args.cases.split(",") if c]
-    stages = ["bcd", "schedule", "pso", "polish", "trajectory", "pso-repair", "positioning-fallback", "holds"]
-    print("| case | total (s) | imports | " + " | ".join(stages) + " | peak RSS (MB) (stage reached) | min data (Mbit) | mean CRLB (m^2) |")
-    print("| --- " * (len(stages) + 6) + "|")
-    for name in cases:
-        print(f"planning {name}", file=sys.stderr, flush=True)
-        r = run_case(name, args.timeout)
-        ph = r.get("phases_s", {})
-        cells = [f"{ph[s]:.2f}" if s in ph else "-" for s in stages]
-        extra = f" ({r['error']})" if r.get("error") else ""
-        by = r.get("peak_rss_by_stage_mb", {})
-        peak_in = next((k for k, v in by.items() if v >= r.get("peak_rss_mb", math.inf) - 1.0), "-")
-        crlb = r.get("mean_crlb_m2")
-        print(f"| {name}{extra} | {r.get('total_s', math.nan):.1f} | {r.get('imports_s', math.nan):.2f} | " + " | ".join(cells)
-              + f" | {r.get('peak_rss_mb', math.nan):.0f} ({peak_in}) | {r.get('min_data_mbit', math.nan):.3f} | "
-              + (f"{crlb:.3f}" if crlb is not None else "-") + " |", flush=True)
+    if args.table:
+        table(args.timeout or 300.0, args.baseline)
+        return
+    run_all([c for c in args.cases.split(",") if c], args.timeout or 600.0, ROOT)
 
 
 if __name__ == "__main__":
