@@ -446,3 +446,59 @@ def test_a_pop_set_a_hair_short_of_the_time_between_pops_is_polished_to_feasible
     # Already feasible: returned as it is, no note.
     same, pen = pos._rescued(st, slots, base, opts.detour, notes)
     assert same is base and pen == 0.0 and len(notes) == 1
+
+
+def test_the_grouped_jacobian_is_the_variable_by_variable_one_bit_for_bit() -> None:
+    """Rows that each see one variable of a group get, from one perturbation of the whole group,
+    the entries a difference per variable gives; the row-by-row check refuses a wrong grouping."""
+    from mission.optimise.positioning import _grouped_fd_jacobian
+
+    rng = np.random.default_rng(4)
+    n = 9
+
+    def f(y: np.ndarray) -> np.ndarray:  # (B, 9) -> (B, 5): row r sees y[2r], y[2r+1] (and row 4 y[8])
+        rows = [np.sin(y[:, 2 * r]) * y[:, 2 * r + 1] ** 2 + np.exp(0.1 * y[:, 2 * r]) for r in range(4)]
+        return np.stack(rows + [np.cos(y[:, 8]) * y[:, 7]], axis=1)
+
+    depends = np.zeros((5, n), bool)
+    for r in range(4):
+        depends[r, [2 * r, 2 * r + 1]] = True
+    depends[4, [7, 8]] = True
+    groups = [np.array([0, 2, 4, 6, 8]), np.array([1, 3, 5]), np.array([7])]
+    for _ in range(5):
+        y = rng.normal(scale=3.0, size=n)
+        h = 1e-7 * np.maximum(1.0, np.abs(y))
+        dense = np.stack([(f((y + h[v] * np.eye(n)[v])[None])[0] - f(y[None])[0]) / h[v] for v in range(n)], axis=1)
+        assert np.array_equal(_grouped_fd_jacobian(f, y, groups, depends), dense)
+        # And it is a derivative: close to the analytic one of row 0.
+        assert dense[0, 0] == pytest.approx(math.cos(y[0]) * y[1] ** 2 + 0.1 * math.exp(0.1 * y[0]), rel=1e-5, abs=1e-6)
+
+
+def test_a_local_polish_in_a_large_network_does_not_see_far_pops() -> None:
+    """From LOCAL_POLISH_MIN_SENSORS sensors, polishing some POPs depends on them and their
+    neighbours in time only: moving a POP far away in time changes nothing in the answer."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(
+        sensors={"count": pos.LOCAL_POLISH_MIN_SENSORS + 2, "seed": 2}, time={"slots": 300}, area={"side_m": 1500.0},
+        uavs={"end_m": [1500.0, 0.0]},
+    ).for_planning()
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    opts = PositioningOptions()
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    slots = np.array([int(c[0]) for c in st.cand])
+    order = np.argsort(slots)
+    r = 0.5 * (st.d_lo + st.d_hi)
+    rng = np.random.default_rng(0)
+    ang = rng.uniform(-math.pi, math.pi, st.n_sensor)
+    off = np.stack([np.stack([r * np.cos(ang), r * np.sin(ang)], -1), np.stack([-r * np.cos(ang), -r * np.sin(ang)], -1)], axis=1)
+    moving = order[[3, 4]]
+    far = order[-1]
+    assert abs(int(np.flatnonzero(order == far)[0]) - 4) > 2
+    a = pos._polish_offsets(st, slots, off, opts.detour, sensors=moving)
+    off2 = off.copy()
+    off2[far] = -off2[far]
+    st2 = pos._make_setup(sc, u1, opts, opts.detour)  # a fresh memo: the second answer is computed, not recalled
+    b = pos._polish_offsets(st2, slots, off2, opts.detour, sensors=moving)
+    assert not np.array_equal(a[moving], off[moving])  # the polish did move them
+    assert np.array_equal(a[moving], b[moving])
