@@ -25,6 +25,7 @@ def collection_summary(result: CollectionResult) -> dict[str, object]:
         "min_data_bits_relaxed": float(result.data_bits_relaxed.min()),
         "min_data_bits_rounded": float(result.data_bits_rounded.min()),
         "rounding": result.rounding,
+        "schedule_gap": result.schedule_gap if math.isfinite(result.schedule_gap) else None,  # None: no MILP answer
         "uav1_energy_j": result.energy_j,
         "energy_budget_j": result.energy_budget_j,
         "uav1_energy_slack_j": result.energy_slack_j,

@@ -61,7 +61,7 @@ def summary_lines(plan: Plan) -> list[str]:
         f"UAV 1 energy    {s['uav1_energy_j'] / 1e3:.2f} kJ of {s['energy_budget_j'] / 1e3:.2f} kJ; "
         f"top speed {s['uav1_max_speed_mps']:.2f} m/s; active: {', '.join(s['active_constraints']) or 'none'}",
         f"BCD             {s['bcd_iterations']} iteration(s) from the '{s['initial_trajectory']}' start; "
-        f"schedule by {s['rounding']}",
+        f"schedule by {s['rounding']}" + (f" (within {100 * s['schedule_gap']:.2f}% of its bound)" if s.get("schedule_gap") else ""),
     ]
     if "mean_crlb_m2" in s:
         lines.append(f"mean CRLB       {s['mean_crlb_m2']:.3f} m^2 (RMSE bound {s['mean_crlb_m2'] ** 0.5:.3f} m)")

@@ -62,6 +62,7 @@ class CollectionResult:
     initial: str  # which initial trajectory won
     starts: dict[str, float] = field(default_factory=dict)  # min data (relaxed) reached from each start
     rounding: str = "milp"
+    schedule_gap: float = 0.0  # the binary schedule MILP's relative gap when it stopped unproved (0: optimal)
     sca_steps: int = 0  # trajectory solves over all starts and the fixed-schedule steps
     sca_builds: int = 0  # times a cvxpy problem was built (1 with DPP; every step when rebuilding)
     sca_failures: int = 0  # SCA steps the conic solver failed on; each ended its start's descent
@@ -173,16 +174,31 @@ def _native_stdout_silenced() -> Iterator[None]:
         os.close(null)
 
 
+#: Branch-and-bound nodes the binary schedule's MILP may explore. A node limit, not a time
+#: limit, so that a plan does not depend on how busy the machine is: with the 3 s time limit
+#: the same 30-sensor scenario planned differently in two runs. The presets prove optimality in
+#: 0 and 54 nodes; 30 sensors over 400 slots stop at a stated gap (3.0 % at 500 nodes, 2.3 % at
+#: 1000, 1.7 % at 3000, about 200 nodes a second). The time limit stays as a safety net.
+MILP_NODE_LIMIT = 500
+MILP_TIME_LIMIT_S = 60.0
+
+
 def schedule_binary(
-    rates: np.ndarray, relaxed: np.ndarray, *, time_limit_s: float = 3.0, weights: np.ndarray | None = None
-) -> tuple[np.ndarray, str]:
+    rates: np.ndarray,
+    relaxed: np.ndarray,
+    *,
+    node_limit: int = MILP_NODE_LIMIT,
+    time_limit_s: float = MILP_TIME_LIMIT_S,
+    weights: np.ndarray | None = None,
+) -> tuple[np.ndarray, str, float]:
     """One sensor per slot maximising the minimum data: a MILP (HiGHS) on the given rates.
 
     The full MILP is slow to prove (the max-min objective has many symmetric optima), and the LP
     answer is nearly integral: a basic solution splits at most M slots. So slots far from any
     split or change of sensor keep the LP's sensor, and the MILP decides the rest, each slot
     among the sensors the LP serves nearby. Falls back to argmax rounding if the MILP finds
-    nothing in time. Returns x (M, W) in {0, 1} and how it was made."""
+    nothing in time. Returns x (M, W) in {0, 1}, how it was made, and the MILP's relative gap
+    (0 when proved optimal: the min data is within that share of the best binary schedule's)."""
     m, w = rates.shape
     owner = relaxed.argmax(axis=0)
     whole = relaxed.max(axis=0) > 1 - 1e-7
@@ -197,7 +213,7 @@ def schedule_binary(
     fixed = np.flatnonzero(~free_mask)
     x[owner[fixed], fixed] = 1.0
     if free.size == 0:
-        return x, "lp-integral"
+        return x, "lp-integral", 0.0
     base_data = (rates * x).sum(axis=1)
     pairs = []  # (sensor, slot) candidates
     for slot in free:
@@ -221,14 +237,17 @@ def schedule_binary(
             constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],
             integrality=np.concatenate([np.ones(n), [0]]),
             bounds=Bounds(np.zeros(n + 1), np.concatenate([np.ones(n), [np.inf]])),
-            options={"time_limit": time_limit_s, "mip_rel_gap": 1e-6},
+            options={"time_limit": time_limit_s, "node_limit": node_limit, "mip_rel_gap": 1e-6},
         )
     if res.x is None:
         x[owner[free], free] = 1.0
-        return x, "argmax"
+        return x, "argmax", math.nan
     chosen = np.round(res.x[:n]) > 0.5
     x[pj[chosen], ps[chosen]] = 1.0
-    return x, "milp" if res.status == 0 else "milp-time-limited"
+    if res.status == 0:
+        return x, "milp", 0.0
+    gap = float(getattr(res, "mip_gap", math.nan))
+    return x, ("milp-time-limited" if "time limit" in str(res.message).lower() else "milp-node-limited"), gap
 
 
 # --- initial trajectories ------------------------------------------------------------------------
@@ -869,7 +888,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
 
     progress(Progress(stage="schedule", step=0, total=1, message=f"rounding the best start's ({best}) schedule to one sensor per slot"))
     wts = scenario.sensor_weights()
-    x_bin, how = schedule_binary(rates, x_rel, weights=wts)
+    x_bin, how, gap = schedule_binary(rates, x_rel, weights=wts)
     data_rounded = (rates * x_bin).sum(axis=1) * unit_bits
     # A few trajectory steps with the binary schedule fixed recover what rounding lost.
     for _ in range(5):
@@ -888,7 +907,8 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         u = u_new
     rates = _data_units(scenario, u)
     data_bits = (rates * x_bin).sum(axis=1) * unit_bits
-    progress(Progress(stage="schedule", step=1, total=1, message=f"binary schedule ({how}): min data {data_bits.min() / 1e6:.3f} Mbit"))
+    within = f", within {100 * gap:.2f}% of its bound" if gap > 0 else ""
+    progress(Progress(stage="schedule", step=1, total=1, message=f"binary schedule ({how}{within}): min data {data_bits.min() / 1e6:.3f} Mbit"))
 
     need = scenario.sensor_min_data_bits()
     if np.any(data_bits < need):
@@ -924,6 +944,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         initial=best,
         starts={k: v[2][-1] * unit_bits for k, v in runs.items()},
         rounding=how,
+        schedule_gap=gap,
         sca_steps=step.solves,
         sca_builds=step.builds,
         sca_failures=step.failures,

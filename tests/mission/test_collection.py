@@ -56,10 +56,29 @@ def test_binary_schedule_small_instance_by_hand() -> None:
     rates = np.array([[3.0, 3.0, 1.0], [1.0, 1.0, 3.0]])
     x_rel, lam = schedule_lp(rates)
     assert lam == pytest.approx(3.75)  # 3 + 3t = 1 - t + 3 -> t = 1/4
-    x, how = schedule_binary(rates, x_rel)
+    x, how, gap = schedule_binary(rates, x_rel)
     assert set(np.unique(x)) <= {0.0, 1.0} and (x.sum(axis=0) <= 1).all()
     assert (rates * x).sum(axis=1).min() == pytest.approx(3.0)  # the best of the 2^3 integral choices
-    assert how in ("milp", "lp-integral")
+    assert how in ("milp", "lp-integral") and gap == 0.0
+
+
+def test_a_binary_schedule_stopped_by_its_node_limit_states_its_gap_and_does_not_depend_on_the_clock() -> None:
+    """Many sensors with close rates: the MILP cannot prove its optimum in 3 nodes. It says so,
+    states a gap that brackets the LP's bound, and gives the same schedule every time."""
+    rng = np.random.default_rng(7)
+    m, w = 8, 160
+    rates = rng.uniform(0.5, 1.5, (m, w)) * np.exp(-((np.arange(w)[None, :] - np.linspace(10, 150, m)[:, None]) / 40.0) ** 2)
+    x_rel, lam = schedule_lp(rates)
+    runs = [schedule_binary(rates, x_rel, node_limit=3) for _ in range(3)]
+    x, how, gap = runs[0]
+    assert how == "milp-node-limited" and 0.0 < gap < 1.0
+    got = (rates * x).sum(axis=1).min()
+    assert got <= lam * (1 + 1e-9)  # no binary schedule beats the relaxation
+    assert got * (1 + gap) <= lam * (1 + 1e-6)  # the MILP's own bound is no looser than the LP's
+    assert all(np.array_equal(r[0], x) and r[1:] == (how, gap) for r in runs[1:])
+    # Given the nodes, it does better or proves it.
+    x2, how2, gap2 = schedule_binary(rates, x_rel)
+    assert (rates * x2).sum(axis=1).min() >= got * (1 - 1e-9) and gap2 <= gap
 
 
 def test_trajectory_step_is_dpp_and_built_once(paper_scenario) -> None:
