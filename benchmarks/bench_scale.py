@@ -60,7 +60,7 @@ def progress(p):
         phases[last[1]] = phases.get(last[1], 0.0) + now - last[0]
         rss_at[last[1]] = max(rss_at.get(last[1], 0.0), rss_mb())  # the peak so far, when the stage reports
     last[0], last[1] = now, p.stage
-    print(f"[{p.stage} {p.step}/{p.total}] {p.message}", file=sys.stderr, flush=True)
+    print(f"{now - t0:.3f} [{p.stage} {p.step}/{p.total}] {p.message}", file=sys.stderr, flush=True)
 try:
     plan = make_plan(sc, progress=progress)
     err = ""
@@ -97,14 +97,27 @@ def case_spec(name: str) -> dict:
     return spec
 
 
+def stages_so_far(stderr: str | bytes | None) -> dict:
+    """The phase times of a case stopped on its timeout, from its timestamped progress lines (a
+    stage's time runs to the next stage's first line; the last one's is unknown, so left out)."""
+    text = stderr.decode(errors="replace") if isinstance(stderr, bytes) else (stderr or "")
+    marks = [(float(m.group(1)), m.group(2)) for m in re.finditer(r"^(\d+\.\d+) \[(\S+) ", text, re.M)]
+    phases: dict[str, float] = {}
+    for (t, stage), (t_next, _) in zip(marks, marks[1:]):
+        phases[stage] = phases.get(stage, 0.0) + t_next - t
+    if marks:
+        phases[marks[-1][1] + " (running)"] = math.nan
+    return {"phases_s": phases} if phases else {}
+
+
 def run_case(name: str, timeout_s: float, root: Path = ROOT) -> dict:
     start = time.perf_counter()
     env = dict(os.environ, PYTHONPATH=str(root))
     try:
         res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(case_spec(name))], capture_output=True, text=True,
                              cwd=root, timeout=timeout_s, env=env)
-    except subprocess.TimeoutExpired:
-        return {"error": f"over {timeout_s:g} s", "total_s": time.perf_counter() - start}
+    except subprocess.TimeoutExpired as exc:
+        return {"error": f"over {timeout_s:g} s", "total_s": time.perf_counter() - start, **stages_so_far(exc.stderr)}
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if not lines:
         tail = res.stderr.strip().splitlines()[-1:] or [f"exit {res.returncode}"]
@@ -120,7 +133,8 @@ TABLE_W_FIXED, TABLE_M_FIXED = 400, 10
 
 def row(name: str, r: dict) -> str:
     ph = r.get("phases_s", {})
-    cells = [f"{ph[s]:.2f}" if s in ph else "-" for s in STAGES]
+    running = next((k[: -len(" (running)")] for k in ph if k.endswith(" (running)")), None)
+    cells = [f"{ph[s]:.2f}" + ("+" if s == running else "") if s in ph else ("running" if s == running else "-") for s in STAGES]
     extra = f" ({r['error']})" if r.get("error") else ""
     by = r.get("peak_rss_by_stage_mb", {})
     peak_in = next((k for k, v in by.items() if v >= r.get("peak_rss_mb", math.inf) - 1.0), "-")
