@@ -174,15 +174,17 @@ def table(timeout_s: float, baseline: Path | None) -> None:
     cases = list(dict.fromkeys(m_cases + w_cases))
     res = run_all(cases, timeout_s, ROOT)
     print()
-    print(f"growth exponents (time ~ size^k; M at W = {TABLE_W_FIXED}, W at M = {TABLE_M_FIXED}; cases that finished):")
+    print(f"growth exponents (time ~ size^k; M at W = {TABLE_W_FIXED}, W at M = {TABLE_M_FIXED}; every phase a case completed,")
+    print("also in a case that later failed or ran out of time; the total only of cases that finished):")
     print("| phase | k in M | k in W |")
     print("| --- | --- | --- |")
     for phase in ["total", *STAGES]:
         def t_of(c: str) -> float | None:
             r = res[c]
-            if r.get("error"):
-                return None
-            return r.get("total_s") if phase == "total" else r.get("phases_s", {}).get(phase)
+            if phase == "total":
+                return None if r.get("error") else r.get("total_s")
+            ph = r.get("phases_s", {})
+            return None if f"{phase} (running)" in ph else ph.get(phase)
         km = growth_exponent(list(TABLE_M), [t_of(c) for c in m_cases])
         kw = growth_exponent(list(TABLE_W), [t_of(c) for c in w_cases])
         if math.isfinite(km) or math.isfinite(kw):
