@@ -178,16 +178,24 @@ def _native_stdout_silenced() -> Iterator[None]:
 #: limit, so that a plan does not depend on how busy the machine is: with the 3 s time limit
 #: the same 30-sensor scenario planned differently in two runs. The presets prove optimality in
 #: 0 and 54 nodes; 30 sensors over 400 slots stop at a stated gap (3.0 % at 500 nodes, 2.3 % at
-#: 1000, 1.7 % at 3000, about 200 nodes a second). The time limit stays as a safety net.
+#: 1000, 1.7 % at 3000, about 200 nodes a second). A node costs more as the MILP grows (100
+#: sensors over 400 slots took 44 s for 500), so above MILP_NODE_BUDGET / 500 binaries the limit
+#: falls in proportion, to no fewer than 50 nodes. The time limit stays as a safety net.
 MILP_NODE_LIMIT = 500
+MILP_NODE_BUDGET = 260_000  # nodes x binaries
 MILP_TIME_LIMIT_S = 60.0
+
+
+def milp_node_limit(binaries: int) -> int:
+    """Nodes the binary schedule's MILP may explore with this many binaries."""
+    return int(np.clip(MILP_NODE_BUDGET // max(binaries, 1), 50, MILP_NODE_LIMIT))
 
 
 def schedule_binary(
     rates: np.ndarray,
     relaxed: np.ndarray,
     *,
-    node_limit: int = MILP_NODE_LIMIT,
+    node_limit: int | None = None,
     time_limit_s: float = MILP_TIME_LIMIT_S,
     weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, str, float]:
@@ -237,7 +245,7 @@ def schedule_binary(
             constraints=[LinearConstraint(a_data, -base_data, np.inf), LinearConstraint(a_slot, 0.0, 1.0)],
             integrality=np.concatenate([np.ones(n), [0]]),
             bounds=Bounds(np.zeros(n + 1), np.concatenate([np.ones(n), [np.inf]])),
-            options={"time_limit": time_limit_s, "node_limit": node_limit, "mip_rel_gap": 1e-6},
+            options={"time_limit": time_limit_s, "node_limit": milp_node_limit(n) if node_limit is None else node_limit, "mip_rel_gap": 1e-6},
         )
     if res.x is None:
         x[owner[free], free] = 1.0
