@@ -1441,20 +1441,62 @@ def _configure(
 _RESCUE_MARGIN_SLOTS = 1e-4
 
 
-def _rescued(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, notes: list[str]) -> tuple[np.ndarray, float]:
-    """Offsets and their penalty: `off` when it is feasible, else a polish of every POP with the
-    time constraints held with _RESCUE_MARGIN_SLOTS to spare, when that makes it feasible. The
-    polish stops within its tolerance of a binding constraint, on either side: a 20-sensor POP
-    set 1.5e-5 slots short of feasible was thrown away, and the search after it failed too."""
+def _rescued(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, notes: list[str], *, uniform: bool = False
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Slots, offsets and their penalty: (slots, off) when feasible, else a polish of every POP
+    with the time constraints held with _RESCUE_MARGIN_SLOTS to spare, when that makes it
+    feasible. The polish stops within its tolerance of a binding constraint, on either side: a
+    20-sensor POP set 1.5e-5 slots short of feasible was thrown away, and the search after it
+    failed too. With `uniform`, last, the same offsets at every POP (`_uniform_start`), polished."""
     _, pen = _cost_parts(st, slots[None], off[None], detour)
     if pen[0] == 0:
-        return off, 0.0
+        return slots, off, 0.0
     o2 = _polish_offsets(st, slots, off, detour, margin_slots=_RESCUE_MARGIN_SLOTS)
-    _, pen2 = _cost_parts(st, slots[None], o2[None], detour)
-    if pen2[0] == 0:
+    if _cost_parts(st, slots[None], o2[None], detour)[1][0] == 0:
         notes.append(f"a POP set short of the time between POPs ({'; '.join(_violations(st, slots, off, detour))}) polished to feasible")
-        return o2, 0.0
-    return off, float(pen[0])
+        return slots, o2, 0.0
+    if uniform:
+        s3, o3 = _uniform_start(st, slots, detour)
+        o3 = _polish_offsets(st, s3, o3, detour, margin_slots=_RESCUE_MARGIN_SLOTS)
+        if _cost_parts(st, s3[None], o3[None], detour)[1][0] == 0:
+            notes.append("no searched POP set was feasible; the same offsets at every POP, polished, were")
+            return s3, o3, 0.0
+    return slots, off, float(pen[0])
+
+
+def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct POP slots (each sensor's own, else its nearest free candidate, else the nearest
+    free slot) and one set of
+    offsets for every POP: the auxiliaries then change nothing relative to UAV 1 between POPs,
+    which UAV 1's own speed limit makes feasible, whatever the network's size. A swarm over 50
+    sensors' POPs found no feasible set where this one exists. The offsets are the cheapest of
+    the auxiliaries evenly spread around UAV 1 at 24 turns and two distances, and their launch
+    and landing offsets."""
+    out = slots.copy()
+    used: set[int] = set()
+    inner = np.arange(1, st.slots)
+    for m in np.argsort(slots, kind="stable"):
+        k = int(out[m])
+        if k in used:
+            # Dense networks can run out of candidates (30 m of UAV 1's path at 30 m/s is one
+            # slot): the free slot nearest in time to the sensor's nearest candidate then.
+            k = next((int(c) for c in st.cand[m] if int(c) not in used), -1)
+            if k < 0:
+                free = inner[~np.isin(inner, list(used))]
+                k = int(free[np.argmin(np.abs(free - int(st.cand[m][0])))])
+        out[m] = k
+        used.add(k)
+    a = st.n_aux
+    shapes = []
+    for d in (0.5 * (st.d_lo + st.d_hi), st.d_lo + 0.98 * (st.d_hi - st.d_lo)):
+        for th in np.linspace(-math.pi, math.pi, 24, endpoint=False):
+            ang = th + 2 * math.pi * np.arange(a) / a
+            shapes.append(np.stack([d * np.cos(ang), d * np.sin(ang)], axis=-1))
+    shapes += [st.launch_off, st.land_off]
+    offs = np.stack([np.broadcast_to(sh, (st.n_sensor, a, 2)) for sh in shapes])  # (P, M, A, 2)
+    c, p = _cost_parts(st, np.repeat(out[None], len(shapes), axis=0), offs, detour)
+    return out, offs[int(np.argmin(c + p))].copy()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1505,7 +1547,7 @@ def _fly_through(
     for attempt in range(options.max_repairs + 2 + max_leg_repairs):
         if attempt > last_attempt:
             break
-        off, pen = _rescued(st, slots, off, detour, repairs)
+        slots, off, pen = _rescued(st, slots, off, detour, repairs)
         if pen > 0:
             # No feasible POP set under this detour allowance yet: search again, penalties in charge.
             st = replace(st, detour=detour)
@@ -1514,7 +1556,7 @@ def _fly_through(
             s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
             slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
             repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
-            off, pen = _rescued(st, slots, off, detour, repairs)
+            slots, off, pen = _rescued(st, slots, off, detour, repairs, uniform=True)
             if pen > 0:
                 raise _Unflyable("positioning: no POP set found within " + "; ".join(_violations(st, slots, off, detour)), leg_repairs)
         off = _align_labels(st, slots, off, detour)

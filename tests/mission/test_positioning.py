@@ -439,12 +439,13 @@ def test_a_pop_set_a_hair_short_of_the_time_between_pops_is_polished_to_feasible
     short = turned(hi)
     assert -2e-5 < least_slack(short) < -0.5e-5
     notes: list[str] = []
-    fixed, pen = pos._rescued(st, slots, short, opts.detour, notes)
+    s_out, fixed, pen = pos._rescued(st, slots, short, opts.detour, notes)
+    assert np.array_equal(s_out, slots)
     assert pen == 0.0 and least_slack(fixed) >= -1e-9
     assert notes and "polished to feasible" in notes[0]
     assert pos._cost_parts(st, slots[None], fixed[None], opts.detour)[1][0] == 0.0
     # Already feasible: returned as it is, no note.
-    same, pen = pos._rescued(st, slots, base, opts.detour, notes)
+    _, same, pen = pos._rescued(st, slots, base, opts.detour, notes)
     assert same is base and pen == 0.0 and len(notes) == 1
 
 
@@ -502,3 +503,28 @@ def test_a_local_polish_in_a_large_network_does_not_see_far_pops() -> None:
     b = pos._polish_offsets(st2, slots, off2, opts.detour, sensors=moving)
     assert not np.array_equal(a[moving], off[moving])  # the polish did move them
     assert np.array_equal(a[moving], b[moving])
+
+
+def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None:
+    """The same offsets at every POP on distinct slots: no auxiliary changes its offset from UAV 1
+    between POPs, so every leg between two POPs has time to spare (UAV 1 keeps the speed limit),
+    the separation and range hold at every POP, and no two POPs share a slot."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(
+        sensors={"count": 30, "seed": 5}, time={"slots": 500}, area={"side_m": 2000.0}, uavs={"end_m": [2000.0, 0.0]}
+    ).for_planning()
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    opts = PositioningOptions()
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    nearest = np.array([int(c[0]) for c in st.cand])
+    slots, off = pos._uniform_start(st, nearest, opts.detour)
+    assert np.unique(slots).size == slots.size
+    assert all(1 <= k < sc.time.slots for k in slots)
+    assert np.array_equal(off, np.broadcast_to(off[0], off.shape))
+    ks, ko, _ = pos._keys(st, slots[None], off[None])
+    slack = pos._time_slack(st, ks, ko, opts.detour)[0]  # (M + 1, A): legs from launch, between POPs, to landing
+    assert slack[1:-1].min() >= -1e-9
+    d = np.linalg.norm(off[0], axis=-1)
+    assert np.all((d >= st.d_lo - 1e-9) & (d <= st.d_hi + 1e-9))
+    assert np.linalg.norm(off[0, 0] - off[0, 1]) >= st.sep
