@@ -76,8 +76,8 @@ def test_a_binary_schedule_stopped_by_its_node_limit_states_its_gap_and_does_not
     assert got <= lam * (1 + 1e-9)  # no binary schedule beats the relaxation
     assert got * (1 + gap) <= lam * (1 + 1e-6)  # the MILP's own bound is no looser than the LP's
     assert all(np.array_equal(r[0], x) and r[1:] == (how, gap) for r in runs[1:])
-    # Given the nodes, it does better or proves it.
-    x2, how2, gap2 = schedule_binary(rates, x_rel)
+    # Given more nodes, it does no worse and its gap shrinks.
+    x2, how2, gap2 = schedule_binary(rates, x_rel, node_limit=60)
     assert (rates * x2).sum(axis=1).min() >= got * (1 - 1e-9) and gap2 <= gap
 
 
