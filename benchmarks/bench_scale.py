@@ -52,6 +52,7 @@ sc = default_scenario(spec.pop("preset"))
 if spec:
     sc = sc.with_values(**spec)
 phases, last = {}, [time.perf_counter(), None]
+# Not mission.memory.peak_rss_mb: a --baseline checkout may predate it.
 rss_mb = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 rss_at = {"imports": rss_mb()}
 def progress(p):
@@ -72,7 +73,7 @@ if last[1] is not None:
 if last[1] is not None:
     rss_at[last[1]] = rss_mb()
 out = {"imports_s": t_imp, "phases_s": phases, "total_s": now - t0, "error": err, "peak_rss_by_stage_mb": rss_at,
-       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+       "peak_rss_mb": rss_mb()}
 if plan is not None:
     out["min_data_mbit"] = plan.summary["min_data_bits"] / 1e6
     out["mean_crlb_m2"] = plan.summary.get("mean_crlb_m2")

@@ -77,8 +77,12 @@ def make_plan(scenario: Scenario, *, progress: ProgressCallback = no_progress) -
         # resort, and its failure the error.
         progress(Progress(stage="positioning-fallback", step=0, total=1, message=f"{exc}; searching again with the previous repairs"))
         plan = _positioned(scenario, col, uav1, PREVIOUS_SEARCH, progress)
-        why = f"the default search failed ({exc}); the previous search's plan is used"
-        return replace(plan, summary={**plan.summary, "positioning_notes": [*plan.summary["positioning_notes"], why]})
+        return _noted(plan, f"the default search failed ({exc}); the previous search's plan is used")
+
+
+def _noted(plan: Plan, why: str) -> Plan:
+    """The plan with one more positioning note: why it is not the search's first choice."""
+    return replace(plan, summary={**plan.summary, "positioning_notes": [*plan.summary["positioning_notes"], why]})
 
 
 def _positioned(scenario: Scenario, col: CollectionResult, uav1: UavPlan, options: PositioningOptions, progress: ProgressCallback) -> Plan:
@@ -94,8 +98,7 @@ def _positioned(scenario: Scenario, col: CollectionResult, uav1: UavPlan, option
             if pos.alternative is None:
                 raise
             plan = add_pop_holds(_assemble(scenario, col, uav1, pos.alternative), progress=progress)
-            why = f"the plan of mean CRLB {pos.mean_crlb_m2:.4g} m^2 failed the holds ({exc}); the other repair's is used"
-            plan = replace(plan, summary={**plan.summary, "positioning_notes": [*plan.summary["positioning_notes"], why]})
+            plan = _noted(plan, f"the plan of mean CRLB {pos.mean_crlb_m2:.4g} m^2 failed the holds ({exc}); the other repair's is used")
     return plan
 
 

@@ -425,11 +425,18 @@ def _keys(st: _Setup, slots: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, n
 def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np.ndarray:
     """V_max tau (b - a) - ||u_n[b] - u_n[a]|| - beta ||o_b - o_a|| for consecutive keys, in units
     of V_max tau: (P, M + 1, A); negative = the auxiliary cannot make it."""
-    dk = np.diff(ks, axis=1)  # (P, M + 1)
-    du1 = np.diff(st.u1[ks], axis=1)  # (P, M + 1, 2)
-    do = np.diff(ko, axis=1)  # (P, M + 1, A, 2)
+    dk, du1, extra = _leg_terms(st, ks)
+    return dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)
+
+
+def _leg_terms(st: _Setup, ks: np.ndarray, legs: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray | float]:
+    """What a leg between consecutive key slots ks (P, M + 2) holds apart from the offsets: its
+    slots (P, L, 1), UAV 1's move (P, L, 1, 2) and its extra allowance (P, L, 1, or a scalar),
+    shaped for _need_slots against offset changes (P, L, A, 2); `legs` picks some of them."""
+    dk = np.diff(ks, axis=1)[:, legs, None]
+    du1 = np.diff(st.u1[ks], axis=1)[:, legs, None, :]
     extra = _leg_extra(st, ks[:, :-1], ks[:, 1:])
-    return dk[..., None] - _need_slots(st, du1[:, :, None, :], do, detour, extra if np.isscalar(extra) else extra[..., None])
+    return dk, du1, extra if np.isscalar(extra) else extra[:, legs, None]
 
 
 def _blend_energy_j(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
@@ -471,10 +478,8 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     return crlb, pen
 
 
-#: Time slack between POPs (slots) this small counts as none. Not only round-off: SLSQP stops
-#: within its tolerance of a binding time constraint, on either side (1.5e-5 slots short in a
-#: 20-sensor case, which then had no POP set at all), and the model of the flight between POPs
-#: is coarser than a millisecond anyway; the trajectory programme holds the real limits.
+#: Time slack between POPs (slots) this small counts as none: round-off, not a violation (a
+#: polish that stops just short of a binding constraint is rescued with a margin: _rescued).
 _SLACK_EPS_SLOTS = 1e-9
 
 
@@ -788,10 +793,7 @@ def _polish_slsqp(
     # them and the legs' allowances are worked out once, not at every evaluation.
     ks1, _, order = _keys(st, slots[None], off[None])
     order = order[0]
-    dk = np.diff(ks1, axis=1)[:, legs, None]  # (1, L, 1)
-    du1 = np.diff(st.u1[ks1], axis=1)[:, legs, None, :]  # (1, L, 1, 2)
-    extra = _leg_extra(st, ks1[:, :-1], ks1[:, 1:])
-    extra = extra if np.isscalar(extra) else extra[:, legs, None]
+    dk, du1, extra = _leg_terms(st, ks1, legs)
 
     def cons_batch(y: np.ndarray) -> np.ndarray:
         """All inequality constraints (>= 0) for a batch y (B, n): (B, C). Batched so the
@@ -1467,12 +1469,11 @@ def _rescued(
 
 def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.ndarray, np.ndarray]:
     """Distinct POP slots (each sensor's own, else its nearest free candidate, else the nearest
-    free slot) and one set of
-    offsets for every POP: the auxiliaries then change nothing relative to UAV 1 between POPs,
-    which UAV 1's own speed limit makes feasible, whatever the network's size. A swarm over 50
-    sensors' POPs found no feasible set where this one exists. The offsets are the cheapest of
-    the auxiliaries evenly spread around UAV 1 at 24 turns and two distances, and their launch
-    and landing offsets."""
+    free slot) and one set of offsets for every POP: the auxiliaries then change nothing relative
+    to UAV 1 between POPs, which UAV 1's own speed limit makes feasible, whatever the network's
+    size. A swarm over 50 sensors' POPs found no feasible set where this one exists. The offsets
+    are the cheapest of the auxiliaries evenly spread around UAV 1 at 24 turns and two
+    distances, and their launch and landing offsets."""
     out = slots.copy()
     used: set[int] = set()
     inner = np.arange(1, st.slots)
