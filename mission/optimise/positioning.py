@@ -232,12 +232,14 @@ def _need_slots(st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float, extr
     to rest in offset space with the acceleration UAV 1 leaves free (2 sqrt(||do|| / b)). A leg's
     `extra` (broadcast to do's leading shape) adds to beta and stretches the rest-to-rest time by
     (1 + extra): a repaired leg is given room in whichever limit it fell short of."""
-    dn = np.linalg.norm(do, axis=-1)
-    need = (np.linalg.norm(du1 + do, axis=-1) + (detour + extra) * dn) / st.step
+    # Norms as np.linalg.norm computes them, without its per-call overhead: polishes call this
+    # tens of thousands of times on a few legs.
+    dn = np.sqrt(np.add.reduce(do * do, axis=-1))
+    dv = du1 + do
+    need = (np.sqrt(np.add.reduce(dv * dv, axis=-1)) + (detour + extra) * dn) / st.step
     b = st.offset_accel_mps2
     if math.isfinite(b):
-        with np.errstate(divide="ignore"):
-            t_acc = np.where(dn > 0, 2.0 * np.sqrt(dn / b) if b > 0 else np.inf, 0.0)
+        t_acc = np.where(dn > 0, 2.0 * np.sqrt(dn / b) if b > 0 else np.inf, 0.0)
         need = np.maximum(need, (1.0 + extra) * t_acc / st.slot_s)
     return need
 
@@ -348,43 +350,62 @@ def _pop_zone_short(st: _Setup, slots: np.ndarray, off: np.ndarray) -> np.ndarra
 # --- evaluation of many configurations at once ----------------------------------------------------
 
 
+#: Elements per UAV in one block of _crlb_samples: a block's dozen temporaries stay in cache.
+#: The swarm's batches of 480 particles x 5 sensors x 17 samples ran 3.5x faster in blocks.
+_CRLB_BLOCK = 8192
+
+
+def _in_blocks(fn: Callable[..., np.ndarray], ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
+    """fn(ux, uy, sx, sy, h2, sigma) over blocks of the leading axes of ux, uy (N, ..., M), joined:
+    each result element depends on its own row only, so the bits are those of one call."""
+    lead = ux.shape[1:-1]
+    rows = math.prod(lead)
+    per = ux.shape[-1] * sx.shape[-1]
+    if rows < 2 or rows * per <= _CRLB_BLOCK:
+        return fn(ux, uy, sx, sy, h2, sigma)
+    fx = ux.reshape(ux.shape[0], rows, ux.shape[-1])
+    fy = uy.reshape(uy.shape[0], rows, uy.shape[-1])
+    c = max(1, _CRLB_BLOCK // per)
+    out = np.concatenate([fn(fx[:, i : i + c], fy[:, i : i + c], sx, sy, h2, sigma) for i in range(0, rows, c)])
+    return out.reshape(lead + out.shape[1:])
+
+
 def _crlb_samples(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
     """CRLB (m^2) at every sample for UAV positions ux, uy (N, ..., M) and samples sx, sy (M, S);
     returns (..., M, S), capped at a large finite value where the geometry is degenerate.
 
     Same quantity as models.tdoa_crlb_m2, arranged for the swarm: the Fisher matrix of TDoA with
     Q = sigma^2/2 (I + 1 1^T) equals (2 / sigma^2) sum_n (g_n - g_mean)(g_n - g_mean)^T with
-    g_n = (u_n - s) / r_n (the ToA-with-unknown-offset form), looped over the few UAVs so every
-    array op runs on (..., M, S) blocks (4-8x faster than the general einsum). Centred in two
-    passes: the polish's finite-difference gradients need the digits that
-    a - (sum g)^2 / N would lose."""
+    g_n = (u_n - s) / r_n (the ToA-with-unknown-offset form), the few UAVs on a leading axis so
+    every step is one array op (4-8x faster than the general einsum; reductions over that axis
+    add in UAV order). Centred in two passes: the polish's finite-difference gradients need the
+    digits that a - (sum g)^2 / N would lose."""
+    return _in_blocks(_crlb_block, ux, uy, sx, sy, h2, sigma)
+
+
+def _crlb_block(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
+    """_crlb_samples in one pass."""
     n = ux.shape[0]
-    gx = []
-    gy = []
-    for k in range(n):
-        dx = ux[k][..., None] - sx
-        dy = uy[k][..., None] - sy
-        inv = 1.0 / np.sqrt(dx * dx + dy * dy + h2)
-        gx.append(dx * inv)
-        gy.append(dy * inv)
-    mx = sum(gx) / n
-    my = sum(gy) / n
-    a = b = c = 0.0
-    for k in range(n):
-        ex = gx[k] - mx
-        ey = gy[k] - my
-        a = a + ex * ex
-        b = b + ey * ey
-        c = c + ex * ey
+    dx = ux[..., None] - sx
+    dy = uy[..., None] - sy
+    inv = 1.0 / np.sqrt(dx * dx + dy * dy + h2)
+    gx = dx * inv
+    gy = dy * inv
+    ex = gx - np.add.reduce(gx, axis=0) / n
+    ey = gy - np.add.reduce(gy, axis=0) / n
+    a = np.add.reduce(ex * ex, axis=0)
+    b = np.add.reduce(ey * ey, axis=0)
+    c = np.add.reduce(ex * ey, axis=0)
     det = a * b - c * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        crlb = np.where(det > 1e-14 * (a + b) ** 2, 0.5 * sigma**2 * (a + b) / det, _CRLB_CAP_M2)
+    tr = a + b
+    ok = det > 1e-14 * tr * tr
+    crlb = np.where(ok, 0.5 * sigma**2 * tr / np.where(ok, det, 1.0), _CRLB_CAP_M2)
     return np.minimum(crlb, _CRLB_CAP_M2)
 
 
 def _worst_crlb(ux: np.ndarray, uy: np.ndarray, sx: np.ndarray, sy: np.ndarray, h2: float | np.ndarray, sigma: float) -> np.ndarray:
     """Worst case over the samples of `_crlb_samples`: (..., M)."""
-    return _crlb_samples(ux, uy, sx, sy, h2, sigma).max(axis=-1)
+    return _in_blocks(lambda *args: _crlb_block(*args).max(axis=-1), ux, uy, sx, sy, h2, sigma)
 
 
 def _decode(st: _Setup, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -780,45 +801,50 @@ def _polish_slsqp(
 
     n_off = move.size * a * 2
 
-    def unpack(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """y (B, n) -> offsets (B, M, A, 2), epigraph values t (B, M_move)."""
-        o = np.repeat(off[None], y.shape[0], axis=0)
-        q = y[:, :n_off].reshape(-1, move.size, a, 2)
-        d = q[..., 0] * r_scale
-        o[:, move] = np.stack([d * np.cos(q[..., 1]), d * np.sin(q[..., 1])], axis=-1)
-        return o, y[:, n_off:] * t_scale
-
     base = st.u1[slots[move]]  # (M_move, 2)
     # The slots stay fixed, so does the POPs' time order: the key slots, UAV 1's moves between
-    # them and the legs' allowances are worked out once, not at every evaluation.
-    ks1, _, order = _keys(st, slots[None], off[None])
+    # them, the legs' allowances, the still POPs' keys and the moving sensors' samples are worked
+    # out once, not at every evaluation (SLSQP's line search evaluates one point at a time, where
+    # each array op's overhead is the cost).
+    ks1, ko1, order = _keys(st, slots[None], off[None])
     order = order[0]
     dk, du1, extra = _leg_terms(st, ks1, legs)
+    time_pos = np.empty(st.n_sensor, int)
+    time_pos[order] = np.arange(st.n_sensor)
+    key_of_move = time_pos[move] + 1  # key 0 is the launch
+    sxm, sym, h2m = st.sx[move], st.sy[move], st.h2[move]
+    pairs = list(itertools.combinations(range(a), 2))
+    pair_i, pair_j = [i for i, _ in pairs], [j for _, j in pairs]
+
+    def moved(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """y (B, n) -> the moving sensors' offsets (B, M_move, A, 2), epigraph values t (B, M_move)."""
+        q = y[:, :n_off].reshape(-1, move.size, a, 2)
+        d = q[..., 0] * r_scale
+        return np.stack([d * np.cos(q[..., 1]), d * np.sin(q[..., 1])], axis=-1), y[:, n_off:] * t_scale
 
     def cons_batch(y: np.ndarray) -> np.ndarray:
         """All inequality constraints (>= 0) for a batch y (B, n): (B, C). Batched so the
         finite-difference Jacobian costs one call, not n + 1."""
-        o, t = unpack(y)
-        om = o[:, move]  # (B, M_move, A, 2)
-        bb = np.broadcast_to(base, om.shape[:2] + (2,))
-        ux = np.concatenate([bb[None, ..., 0], np.moveaxis(bb[..., None, 0] + om[..., 0], -1, 0)])
-        uy = np.concatenate([bb[None, ..., 1], np.moveaxis(bb[..., None, 1] + om[..., 1], -1, 0)])
-        crlb = _crlb_samples(ux, uy, st.sx[move], st.sy[move], st.h2[move], st.sigma)  # (B, M_move, S)
-        parts = [((t[..., None] - crlb) / t_scale).reshape(y.shape[0], -1)]
-        for i, j in itertools.combinations(range(a), 2):
-            parts.append((((om[:, :, i] - om[:, :, j]) ** 2).sum(axis=-1) - st.sep**2) / r_scale**2)
+        b = y.shape[0]
+        om, t = moved(y)
+        pos = base[:, None, :] + om  # (B, M_move, A, 2)
+        u = np.empty((a + 1, b, move.size, 2))
+        u[0] = base
+        u[1:] = pos.transpose(2, 0, 1, 3)
+        crlb = _crlb_samples(u[..., 0], u[..., 1], sxm, sym, h2m, st.sigma)  # (B, M_move, S)
+        parts = [((t[..., None] - crlb) / t_scale).reshape(b, -1)]
+        if pairs:
+            sep = ((om[:, :, pair_i] - om[:, :, pair_j]) ** 2).sum(axis=-1)  # (B, M_move, pairs)
+            parts.append(((sep - st.sep**2) / r_scale**2).swapaxes(1, 2).reshape(b, -1))
         if coupled:
-            b = y.shape[0]
-            ko = np.concatenate(
-                [np.broadcast_to(st.launch_off, (b, 1, a, 2)), o[:, order], np.broadcast_to(st.land_off, (b, 1, a, 2))], axis=1
-            )
+            ko = np.repeat(ko1, b, axis=0)
+            ko[:, key_of_move] = om
             slack = dk - _need_slots(st, du1, ko[:, legs + 1] - ko[:, legs], detour, extra)
             parts.append((slack - margin_slots if margin_slots else slack).reshape(b, -1))
-        pos = bb[..., None, :] + om  # (B, M_move, A, 2)
         if st.hull_reachable:
-            parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(y.shape[0], -1) / r_scale)
+            parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(b, -1) / r_scale)
         if st.keepout.count:
-            parts.append(np.moveaxis(_zone_gaps_m(st.keepout, pos), 0, -1).reshape(y.shape[0], -1) / r_scale)
+            parts.append(np.moveaxis(_zone_gaps_m(st.keepout, pos), 0, -1).reshape(b, -1) / r_scale)
         return np.concatenate(parts, axis=1)
 
     def cons(y: np.ndarray) -> np.ndarray:
@@ -850,8 +876,6 @@ def _polish_slsqp(
     depends = np.concatenate(rows, axis=0)
     # Perturbed together: one offset coordinate of every moving POP of one parity in time (no
     # row sees two of them), then every epigraph value. 2 A + 1 evaluations instead of n.
-    time_pos = np.empty(st.n_sensor, int)
-    time_pos[order] = np.arange(st.n_sensor)
     parity = time_pos[move] % 2
     groups = [
         np.array([j * per + k for j in range(move.size) if parity[j] == c], int) for c in (0, 1) for k in range(per)
@@ -866,11 +890,12 @@ def _polish_slsqp(
         [np.stack([d0[move] / r_scale, th0[move]], axis=-1).ravel(), crlb0[move] / t_scale * (1 + 1e-9)]
     )
     bounds = [(st.d_lo / r_scale, st.d_hi / r_scale), (None, None)] * (move.size * a) + [(0.0, None)] * move.size
+    grad = np.concatenate([np.zeros(n_off), np.full(move.size, 1.0 / move.size)])
     res = optimize.minimize(
-        lambda y: float(np.mean(y[move.size * a * 2 :])),
+        lambda y: float(np.add.reduce(y[n_off:]) / move.size),  # np.mean's arithmetic, without its overhead
         y0,
         method="SLSQP",
-        jac=lambda y: np.concatenate([np.zeros(move.size * a * 2), np.full(move.size, 1.0 / move.size)]),
+        jac=lambda y: grad.copy(),
         bounds=bounds,
         constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
         # A polish of some sensors starts from a clash, where the time constraints' kinks (the
@@ -879,7 +904,7 @@ def _polish_slsqp(
         options={"maxiter": 200 if full else st.local_iterations, "ftol": 1e-12},
     )
     y = np.clip(res.x, [b[0] if b[0] is not None else -np.inf for b in bounds], [b[1] if b[1] is not None else np.inf for b in bounds])
-    return unpack(y[None])[0][0][move]
+    return moved(y[None])[0][0]
 
 
 def _slot_search(
