@@ -11,8 +11,9 @@ A stage's time runs from its first report to the next stage's: work done between
 repair's new POP search) counts to the stage that reported last.
 
 Cases: `paper` (5 sensors, 100 slots), `arducopter` (the preset: 5 sensors, 250 slots),
-`m30w400` (30 random sensors over 2 km, 400 slots), `m50w600u5` (50 sensors, 600 slots, 5 UAVs),
-or any `mMwW[uN]` (M random sensors, W slots, N UAVs; the area grows as sqrt(M)).
+`m30w400s2000` (30 random sensors over 2 km, 400 slots), `m50w600u5` (50 sensors, 600 slots, 5
+UAVs), or any `mMwW[uN][sSIDE]` (M random sensors, W slots, N UAVs, a square field SIDE metres
+wide with UAV 1 flying to (SIDE, 0); without `s` the side grows as sqrt(M): 1 km at 5 sensors).
 
 `--table` runs the scaling table instead: M = 5, 10, 20, 50, 100 sensors at W = 400 slots, and
 W = 100, 200, 400, 800 slots at M = 10, each case given --timeout (default 300 s there), then the
@@ -20,7 +21,7 @@ growth exponent of every phase along each axis (the slope of log time against lo
 least squares over the cases that finished). `--baseline DIR` runs every case on the checkout
 in DIR too, for the quality of the same cases on other code.
 
-Run: python benchmarks/bench_scale.py [--cases paper,arducopter,m30w400] [--timeout 600]
+Run: python benchmarks/bench_scale.py [--cases paper,arducopter,m30w400s2000] [--timeout 600]
      python benchmarks/bench_scale.py --table [--baseline ../other-checkout]
 """
 
@@ -85,11 +86,11 @@ print(json.dumps(out))
 def case_spec(name: str) -> dict:
     if name in ("paper", "arducopter"):
         return {"preset": name}
-    m = re.fullmatch(r"m(\d+)w(\d+)(?:u(\d+))?", name)
+    m = re.fullmatch(r"m(\d+)w(\d+)(?:u(\d+))?(?:s(\d+))?", name)
     if m is None:
-        raise SystemExit(f"bench_scale: unknown case {name!r} (paper, arducopter or mMwW[uN])")
+        raise SystemExit(f"bench_scale: unknown case {name!r} (paper, arducopter or mMwW[uN][sSIDE])")
     sensors, slots, uavs = int(m.group(1)), int(m.group(2)), int(m.group(3) or 3)
-    side = round(1000.0 * math.sqrt(max(1.0, sensors / 5.0)) / 100.0) * 100.0
+    side = float(m.group(4)) if m.group(4) else round(1000.0 * math.sqrt(max(1.0, sensors / 5.0)) / 100.0) * 100.0
     spec = {"preset": "paper", "time": {"slots": slots}, "area": {"side_m": side},
             "uavs": {"end_m": [side, 0.0], "count": uavs},
             # 1 Mbit each: the objective (the smallest upload) is the same for any equal requirement,
@@ -208,7 +209,7 @@ def table(timeout_s: float, baseline: Path | None) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="paper,arducopter,m30w400", help="comma-separated cases (see the module note)")
+    ap.add_argument("--cases", default="paper,arducopter,m30w400s2000", help="comma-separated cases (see the module note)")
     ap.add_argument("--timeout", type=float, default=None, help="give up a case after this long (s; 600, or 300 with --table)")
     ap.add_argument("--table", action="store_true", help="the scaling table over M and W with growth exponents")
     ap.add_argument("--baseline", type=Path, default=None, help="with --table: also run every case on the checkout in this folder")
