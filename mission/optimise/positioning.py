@@ -67,7 +67,7 @@ from mission.models import (
     worst_case_crlb_m2,
 )
 from mission.geometry import distance_to_polygon_m
-from mission.optimise.aux_paths import AuxPathProblem, solve_aux_paths
+from mission.optimise.aux_paths import AuxPathProblem, AuxPathSolution, solve_aux_paths
 from mission.optimise.keepout import Keepout, keepout
 from mission.plan import Pop
 from mission.progress import Progress, ProgressCallback, no_progress
@@ -1162,6 +1162,11 @@ def _memo_trajectories(
     return positions.copy(), k
 
 
+#: A speed or acceleration slack at most this many V_max tau is the aiming hair's (below): the
+#: programme is solved once more at the limits themselves.
+_HAIR_RETRY = 1e-4
+
+
 def _solve_trajectories(
     st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback = no_progress, label: str = ""
 ) -> tuple[np.ndarray, int]:
@@ -1205,15 +1210,19 @@ def _solve_trajectories(
     solves = 0
     last = None
     last_at: dict[str, tuple[int, int] | None] = {}
-    for _ in range(total):
-        sep_dirs = _unit(ref)
+
+    def linearised(p: AuxPathProblem, ref: np.ndarray) -> AuxPathSolution:
+        """One solve of `p` with the separation and keep-out lines taken at the offsets `ref`."""
         pair_dirs = np.stack([_unit(ref[:, i] - ref[:, j]) for i, j in pairs], axis=1) if pairs else np.zeros((w_count + 1, 0, 2))
         zone_n = zone_c = None
         if st.keepout.count:
             lines = [st.keepout.linearise(st.u1 + ref[:, n]) for n in range(a)]
             zone_n = np.stack([ln[0] for ln in lines])
             zone_c = np.stack([ln[1] for ln in lines])
-        got = solve_aux_paths(prob, sep_dirs, pair_dirs, pairs, zone_n, zone_c)
+        return solve_aux_paths(p, _unit(ref), pair_dirs, pairs, zone_n, zone_c)
+
+    for _ in range(total):
+        got = linearised(prob, ref)
         solves += 1
         # An inaccurate answer is fine here: every limit of the result is checked exactly
         # afterwards (check_trajectories).
@@ -1241,6 +1250,18 @@ def _solve_trajectories(
         if feasible or stalled:
             break
     assert last is not None
+    if 1e-7 < max(last.values()) <= _HAIR_RETRY * st.step and max(last, key=lambda k: last[k]) in ("speed", "acceleration"):
+        # The POPs' time constraints allow exactly V_max (and the acceleration limit), the
+        # programme a hair less: a leg the polish left tight, often one slot between adjacent
+        # POPs, then needs a few hairs of slack that no POP repair gives back (30 sensors over
+        # 2 km ran five leg repairs and a whole-set strategy on 4e-5 m). Solved at the limits
+        # themselves, the result is held to them by check_trajectories.
+        exact = replace(prob, speed_m=st.step, accel_step_m=accel * sc.time.slot_s**2 if math.isfinite(accel) else math.inf)
+        got = linearised(exact, ref)
+        solves += 1
+        if got.status in ("Solved", "AlmostSolved") and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7:
+            ref, last, last_at = got.offsets_m, got.worst_slack_m, got.worst_at
+            progress(Progress(stage="trajectory", step=solves, total=max(total, solves), message=f"{label}convex solve {solves} at the limits themselves: within every limit"))
     if max(last.values()) > 1e-7:
         name = max(last, key=lambda k: last[k])
         at = last_at.get(name)

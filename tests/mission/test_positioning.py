@@ -528,3 +528,61 @@ def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None
     d = np.linalg.norm(off[0], axis=-1)
     assert np.all((d >= st.d_lo - 1e-9) & (d <= st.d_hi + 1e-9))
     assert np.linalg.norm(off[0, 0] - off[0, 1]) >= st.sep
+
+
+def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two POPs one slot apart whose offsets make the auxiliary fly exactly V_max between them
+    (the POPs' time constraint binding, as a polish leaves it): the trajectory programme, which
+    aims a hair below V_max, cannot fly it; solved at the limit itself it is flown within every
+    limit (checked independently). A leg short by 1e-3 of a slot still fails, naming the speed."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().for_planning()
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    st = pos._make_setup(sc, u1, PositioningOptions(), 0.0)  # no detour allowance: a straight leg
+    slots = np.array([int(c[0]) for c in st.cand])
+    r = 0.5 * (st.d_lo + st.d_hi)
+    base = np.zeros((st.n_sensor, st.n_aux, 2))
+    base[:, 0], base[:, 1] = [r, 0.0], [-r, 0.0]
+    order = np.argsort(slots)
+    k = order[2]
+    slots[k] = slots[order[1]] + 1
+
+    def turned(angle: float) -> np.ndarray:
+        o = base.copy()
+        c, s = math.cos(angle), math.sin(angle)
+        o[k] = o[k] @ np.array([[c, s], [-s, c]])
+        return o
+
+    def least_slack(o: np.ndarray) -> float:
+        ks, ko, _ = pos._keys(st, slots[None], o[None])
+        return float(pos._time_slack(st, ks, ko, 0.0).min())
+
+    lo, hi = 0.0, math.pi
+    assert least_slack(turned(hi)) < -1e-3
+    for _ in range(200):  # bisection on the slack, independent of the trajectory programme
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if least_slack(turned(mid)) >= 0 else (lo, mid)
+    tight = turned(lo)
+    assert 0.0 <= least_slack(tight) < 1e-9
+    # Hand-derived: the auxiliary's step between the two POPs is V_max tau.
+    a, b = slots[order[1]], slots[k]
+    steps = np.linalg.norm((u1[b] + tight[k]) - (u1[a] + tight[order[1]]), axis=-1)
+    assert steps.max() == pytest.approx(sc.uavs.max_speed_mps * sc.time.slot_s, rel=1e-9)
+
+    monkeypatch.setattr(pos, "_HAIR_RETRY", 0.0)
+    with pytest.raises(pos._TrajectoryFailure) as failed:
+        pos._solve_trajectories(st, slots, tight, 6)
+    assert failed.value.constraint == "speed"
+    monkeypatch.undo()
+    positions, _ = pos._solve_trajectories(st, slots, tight, 6)
+    assert independent_violations(sc, positions, u1) == []
+    assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(tight, 1, 0), atol=1e-9)
+
+    lo2, hi2 = lo, math.pi  # the same leg 1e-3 of a slot short
+    for _ in range(200):
+        mid = 0.5 * (lo2 + hi2)
+        lo2, hi2 = (mid, hi2) if least_slack(turned(mid)) >= -1e-3 else (lo2, mid)
+    with pytest.raises(pos._TrajectoryFailure) as failed:
+        pos._solve_trajectories(st, slots, turned(lo2), 6)
+    assert failed.value.constraint == "speed"
