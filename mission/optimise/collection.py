@@ -813,14 +813,26 @@ def _project_limits(scenario: Scenario, positions_m: np.ndarray) -> np.ndarray:
     return lo * positions_m + (1 - lo) * line
 
 
+#: Iterations whose largest gain bounds what a start behind the best can still gain per
+#: iteration. BCD's gains mostly shrink but not always (one of 30 sensors' grew 2x for an
+#: iteration), hence several. 30 sensors over 2 km: the straight start, 20 Mbit behind, stopped
+#: after 12 of its 23 iterations.
+BCD_BOUND_WINDOW = 3
+
+
 def _run_bcd(
     scenario: Scenario,
     step: TrajectoryStep,
     init_m: np.ndarray,
     label: str,
     progress: ProgressCallback,
+    beat: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """Algorithm 1 from one initial trajectory: returns positions, relaxed schedule, history (B tau units)."""
+    """Algorithm 1 from one initial trajectory: returns positions, relaxed schedule, history (B tau units).
+
+    With `beat` (the best start's min data so far, B tau units), the descent stops once it cannot
+    reach that at the largest gain of its last BCD_BOUND_WINDOW iterations for every iteration
+    left: it is then behind, and losing ground."""
     opt = scenario.optimiser
     total = opt.bcd_iterations
     u = init_m
@@ -852,6 +864,12 @@ def _run_bcd(
         u, x, lam = u_new, x_new, lam_new
         history.append(lam)
         converged = gain < opt.bcd_tolerance
+        recent = max(np.diff(history[-BCD_BOUND_WINDOW - 1 :]), default=0.0)
+        behind = beat is not None and it < total and lam + (total - it) * recent < beat
+        if behind:
+            best_bits = beat * scenario.radio.bandwidth_hz * scenario.time.slot_s
+            report(it, f"cannot reach the best start's {best_bits / 1e6:.3f} Mbit at its recent gains")
+            break
         report(it, "converged" if converged and it < total else "")
         if converged:
             break
@@ -883,12 +901,17 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     lazy_hull = scenario.area.boundary_m is None
     step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=not lazy_hull)
     runs: dict[str, tuple[np.ndarray, np.ndarray, list[float]]] = {}
-    for label, init in inits.items():
-        runs[label] = _run_bcd(scenario, step, init, label, progress)
+
+    def descend() -> None:
+        for label, init in inits.items():
+            beat = max((r[2][-1] for r in runs.values()), default=None)
+            runs[label] = _run_bcd(scenario, step, init, label, progress, beat)
+
+    descend()
     if lazy_hull and any(not np.all(ko.inside_hull(r[0][1:-1])) for r in runs.values()):
         step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=True)
-        for label, init in inits.items():
-            runs[label] = _run_bcd(scenario, step, init, label, progress)
+        runs.clear()
+        descend()
     best = max(runs, key=lambda k: runs[k][2][-1])
     u, x_rel, history = runs[best]
     rates = _data_units(scenario, u)

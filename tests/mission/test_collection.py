@@ -11,6 +11,7 @@ import pytest
 from gcs.cli import main
 from mission.errors import InfeasibleError
 from mission.models import worst_case_rates_bps
+from mission.scenario import default_scenario
 from mission.optimise.collection import (
     TrajectoryStep,
     min_energy_j,
@@ -217,3 +218,26 @@ def test_a_failing_conic_solver_leaves_a_feasible_plan(paper_scenario, monkeypat
     assert tuple(u[0]) == paper_scenario.uavs.start_m and tuple(u[-1]) == paper_scenario.uavs.end_m
     assert max(math.hypot(*(u[w] - u[w - 1])) for w in range(1, 101)) <= 30.0
     assert r.min_data_bits >= paper_scenario.sensors.min_data_bits
+
+
+def test_a_start_behind_the_best_and_losing_ground_stops_and_the_plan_is_the_same(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Six sensors off UAV 1's line: the straight start trails the visit start and its gains
+    shrink, so it stops early, saying why. Run to the end it would indeed have lost, and the
+    plan is the same bit for bit with fewer trajectory solves."""
+    from mission.optimise import collection as col
+
+    sc = default_scenario().with_values(
+        time={"slots": 100}, area={"side_m": 1200.0}, uavs={"end_m": [1200.0, 0.0]}, sensors={"count": 6, "seed": 1, "min_data_bits": 1e6}
+    )
+    seen: list = []
+    bounded = solve_collection(sc, progress=seen.append)
+    stops = [p for p in seen if p.stage == "bcd" and "cannot reach the best start" in p.stopped]
+    assert len(stops) == 1 and "start straight" in stops[0].message and stops[0].step < sc.optimiser.bcd_iterations
+    run = col._run_bcd
+    monkeypatch.setattr(col, "_run_bcd", lambda scenario, step, init, label, progress, beat=None: run(scenario, step, init, label, progress))
+    full = solve_collection(sc)
+    assert full.initial == bounded.initial == "visit"
+    assert bounded.starts["straight"] <= full.starts["straight"] < bounded.starts["visit"]
+    assert np.array_equal(bounded.positions_m, full.positions_m)
+    assert np.array_equal(bounded.sensor_per_slot, full.sensor_per_slot)
+    assert bounded.sca_steps < full.sca_steps
