@@ -1591,6 +1591,12 @@ def _fly_through(
     last_attempt = options.max_repairs
     leg_repairs = 0
     repairs: list[str] = []
+
+    def repair(why: str) -> None:
+        """Record a repair, and say it: the next search or polish can take minutes."""
+        repairs.append(why)
+        progress(Progress(stage="trajectory", step=1, total=1, message=f"{prefix}repair: {why}"))
+
     for attempt in range(options.max_repairs + 2 + max_leg_repairs):
         if attempt > last_attempt:
             break
@@ -1602,7 +1608,7 @@ def _fly_through(
             r2 = int(np.argmin(gcost2))
             s2, o2 = _decode(st, gbest2[r2 : r2 + 1])
             slots, off, _ = _configure(st, s2[0], o2[0], options, detour, table)
-            repairs.append(f"POPs re-optimised with detour allowance {detour:g}")
+            repair(f"POPs re-optimised with detour allowance {detour:g}")
             slots, off, pen = _rescued(st, slots, off, detour, repairs, uniform=True)
             if pen > 0:
                 raise _Unflyable("positioning: no POP set found within " + "; ".join(_violations(st, slots, off, detour)), leg_repairs)
@@ -1617,7 +1623,7 @@ def _fly_through(
             # the holds back with (it cost the arducopter preset its holds as a first resort).
             if attempt == last_attempt and exc.constraint == "speed" and aux_speed_mps * scenario.time.slot_s > st.step * (1 + 1e-9):
                 last_attempt += 1
-                repairs.append(f"trajectory needed slack ({exc}); auxiliaries allowed {aux_speed_mps:.3g} m/s")
+                repair(f"trajectory needed slack ({exc}); auxiliaries allowed {aux_speed_mps:.3g} m/s")
                 st = replace(st, step=aux_speed_mps * scenario.time.slot_s)
                 checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
                 continue
@@ -1639,14 +1645,14 @@ def _fly_through(
                     leg_repairs += 1
                     last_attempt += 1  # a leg's repair is cheap and leaves the rest alone: it does not use up a repair
                     if _cost_parts(st, slots[None], off_local[None], detour)[1][0] == 0:
-                        repairs.append(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, its POPs polished")
+                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, its POPs polished")
                         off = off_local
                     else:
-                        repairs.append(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, POPs re-optimised")
+                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, POPs re-optimised")
                         slots, off, _ = _configure(st, slots, off, options, detour, table)
                     continue
             detour = 2 * detour + 0.25
-            repairs.append(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
+            repair(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
             st = replace(st, detour=detour)
             slots, off, _ = _configure(st, slots, off, options, detour, table)
             continue
@@ -1656,7 +1662,7 @@ def _fly_through(
         if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
             raise _Unflyable("positioning: " + "; ".join(bad[:4]), leg_repairs)
         detour = 2 * detour + 0.25
-        repairs.append(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
+        repair(f"verification failed ({bad[0]}); detour allowance raised to {detour:g}")
         st = replace(st, detour=detour)
         slots, off, _ = _configure(st, slots, off, options, detour, table)
         positions = None

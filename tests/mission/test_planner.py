@@ -52,12 +52,30 @@ def test_the_collectors_path_reaches_its_landing_point() -> None:
 
 
 @pytest.fixture(scope="module")
-def copter_plan():
+def copter_run():
     # Without the POP holds (they are tested on this plan below, added by add_pop_holds).
     s = default_scenario("arducopter").with_values(
         sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}, positioning={"pop_hold_s": 0.0}
     )
-    return s, make_plan(s)
+    seen: list = []
+    return s, make_plan(s, progress=seen.append), seen
+
+
+@pytest.fixture(scope="module")
+def copter_plan(copter_run):
+    return copter_run[:2]
+
+
+def test_every_repair_of_the_trajectories_is_said_as_it_is_decided(copter_run) -> None:
+    """The repairs that plan.json lists were each reported on progress (a repair's search can
+    take minutes), in the order they were made, before the trajectory solves they led to."""
+    _, plan, seen = copter_run
+    listed = [n for n in plan.summary["positioning_notes"] if n.startswith(("trajectory needed", "verification failed", "POPs re-optimised"))]
+    assert listed, "this plan needs no repair; nothing tested"
+    said = [(i, p.message.split("repair: ", 1)[1]) for i, p in enumerate(seen) if p.stage == "trajectory" and p.message.startswith("repair: ")]
+    assert [m for _, m in said[: len(listed)]] == listed
+    for i, _ in said:
+        assert any(p.stage == "trajectory" and "building the convex programme" in p.message for p in seen[i + 1 :])
 
 
 @pytest.fixture(scope="module")
