@@ -1600,7 +1600,9 @@ def _fly_through(
     for attempt in range(options.max_repairs + 2 + max_leg_repairs):
         if attempt > last_attempt:
             break
-        slots, off, pen = _rescued(st, slots, off, detour, repairs)
+        # In a large network the uniform start comes before a new search: a swarm over 50 sensors'
+        # POPs (250 dimensions) never reached a feasible set, and polishing its best took a minute.
+        slots, off, pen = _rescued(st, slots, off, detour, repairs, uniform=st.n_sensor >= LOCAL_POLISH_MIN_SENSORS)
         if pen > 0:
             # No feasible POP set under this detour allowance yet: search again, penalties in charge.
             st = replace(st, detour=detour)
