@@ -1259,9 +1259,12 @@ def _solve_trajectories(
         exact = replace(prob, speed_m=st.step, accel_step_m=accel * sc.time.slot_s**2 if math.isfinite(accel) else math.inf)
         got = linearised(exact, ref)
         solves += 1
-        if got.status in ("Solved", "AlmostSolved") and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7:
+        flown = got.status in ("Solved", "AlmostSolved") and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7
+        if flown:
             ref, last, last_at = got.offsets_m, got.worst_slack_m, got.worst_at
-            progress(Progress(stage="trajectory", step=solves, total=max(total, solves), message=f"{label}convex solve {solves} at the limits themselves: within every limit"))
+        # A run of its own (one step): the solves before it have ended theirs, with their reason.
+        verdict = "within every limit" if flown else "still beyond a limit"
+        progress(Progress(stage="trajectory", step=1, total=1, message=f"{label}convex solve {solves}, at the limits themselves: {verdict}"))
     if max(last.values()) > 1e-7:
         name = max(last, key=lambda k: last[k])
         at = last_at.get(name)
