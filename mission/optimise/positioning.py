@@ -1162,8 +1162,8 @@ def _memo_trajectories(
     return positions.copy(), k
 
 
-#: A speed or acceleration slack at most this many V_max tau is the aiming hair's (below): the
-#: programme is solved once more at the limits themselves.
+#: A speed slack of at most this many V_max tau is the aiming hair's (below): the programme is
+#: solved once more at V_max itself.
 _HAIR_RETRY = 1e-4
 
 
@@ -1250,13 +1250,13 @@ def _solve_trajectories(
         if feasible or stalled:
             break
     assert last is not None
-    if 1e-7 < max(last.values()) <= _HAIR_RETRY * st.step and max(last, key=lambda k: last[k]) in ("speed", "acceleration"):
-        # The POPs' time constraints allow exactly V_max (and the acceleration limit), the
-        # programme a hair less: a leg the polish left tight, often one slot between adjacent
-        # POPs, then needs a few hairs of slack that no POP repair gives back (30 sensors over
-        # 2 km ran five leg repairs and a whole-set strategy on 4e-5 m). Solved at the limits
-        # themselves, the result is held to them by check_trajectories.
-        exact = replace(prob, speed_m=st.step, accel_step_m=accel * sc.time.slot_s**2 if math.isfinite(accel) else math.inf)
+    if 1e-7 < max(last.values()) <= _HAIR_RETRY * st.step and max(last, key=lambda k: last[k]) == "speed":
+        # The POPs' time constraints allow exactly V_max, the programme a hair less: a leg the
+        # polish left tight, often one slot between adjacent POPs, then needs a few hairs of
+        # slack that no POP repair gives back (30 sensors over 2 km ran five leg repairs and a
+        # whole-set strategy on 4e-5 m). Solved at V_max itself, the result is held to it by
+        # check_trajectories. The acceleration keeps its hair: nothing checks it exactly after.
+        exact = replace(prob, speed_m=st.step)
         got = linearised(exact, ref)
         solves += 1
         flown = got.status in ("Solved", "AlmostSolved") and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7
@@ -1264,7 +1264,7 @@ def _solve_trajectories(
             ref, last, last_at = got.offsets_m, got.worst_slack_m, got.worst_at
         # A run of its own (one step): the solves before it have ended theirs, with their reason.
         verdict = "within every limit" if flown else "still beyond a limit"
-        progress(Progress(stage="trajectory", step=1, total=1, message=f"{label}convex solve {solves}, at the limits themselves: {verdict}"))
+        progress(Progress(stage="trajectory", step=1, total=1, message=f"{label}convex solve {solves}, at V_max itself: {verdict}"))
     if max(last.values()) > 1e-7:
         name = max(last, key=lambda k: last[k])
         at = last_at.get(name)

@@ -579,7 +579,7 @@ def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(mo
     positions, _ = pos._solve_trajectories(st, slots, tight, 6, seen.append)
     assert independent_violations(sc, positions, u1) == []
     # Said, as a one-step run of its own after the solves that needed the slack ended theirs.
-    assert seen[-1].final and seen[-1].message.endswith("at the limits themselves: within every limit")
+    assert seen[-1].final and seen[-1].message.endswith("at V_max itself: within every limit")
     assert seen[-2].final and "still beyond a limit" in seen[-2].message
     assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(tight, 1, 0), atol=1e-9)
 
