@@ -809,6 +809,7 @@ def _polish_slsqp(
     ks1, ko1, order = _keys(st, slots[None], off[None])
     order = order[0]
     dk, du1, extra = _leg_terms(st, ks1, legs)
+    leg_ends = legs + 1  # key index of each leg's end
     time_pos = np.empty(st.n_sensor, int)
     time_pos[order] = np.arange(st.n_sensor)
     key_of_move = time_pos[move] + 1  # key 0 is the launch
@@ -839,7 +840,7 @@ def _polish_slsqp(
         if coupled:
             ko = np.repeat(ko1, b, axis=0)
             ko[:, key_of_move] = om
-            slack = dk - _need_slots(st, du1, ko[:, legs + 1] - ko[:, legs], detour, extra)
+            slack = dk - _need_slots(st, du1, ko[:, leg_ends] - ko[:, legs], detour, extra)
             parts.append((slack - margin_slots if margin_slots else slack).reshape(b, -1))
         if st.hull_reachable:
             parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(b, -1) / r_scale)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -399,53 +401,83 @@ def test_a_repeated_polish_is_answered_from_the_memo_and_the_answer_is_the_solve
     assert_allclose(off[:, 1, 0], -0.5 * (st.d_lo + st.d_hi))  # the input is never changed
 
 
+@dataclass
+class _TurnedPop:
+    """The paper scenario on a straight pass, every POP's pair of auxiliaries opposite each other
+    at mid range, and POP k (with a neighbour on each side in time) moved `gap` slots after the
+    one before: turning POP k's pair makes its offsets differ from its neighbours', so the legs
+    to and from it need time, more the more it turns."""
+
+    sc: Scenario
+    u1: np.ndarray
+    st: object
+    detour: float
+    slots: np.ndarray
+    base: np.ndarray
+    order: np.ndarray
+    k: int
+
+    @classmethod
+    def make(cls, gap: int, detour: float) -> "_TurnedPop":
+        from mission.optimise import positioning as pos
+
+        sc = default_scenario().for_planning()
+        u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+        st = pos._make_setup(sc, u1, PositioningOptions(), detour)
+        slots = np.array([int(c[0]) for c in st.cand])
+        r = 0.5 * (st.d_lo + st.d_hi)
+        base = np.zeros((st.n_sensor, st.n_aux, 2))
+        base[:, 0], base[:, 1] = [r, 0.0], [-r, 0.0]
+        order = np.argsort(slots)
+        k = int(order[2])
+        slots[k] = slots[order[1]] + gap
+        assert slots[order[1]] < slots[k] < slots[order[3]]
+        return cls(sc=sc, u1=u1, st=st, detour=detour, slots=slots, base=base, order=order, k=k)
+
+    def turned(self, angle: float) -> np.ndarray:
+        o = self.base.copy()
+        c, s = math.cos(angle), math.sin(angle)
+        o[self.k] = o[self.k] @ np.array([[c, s], [-s, c]])
+        return o
+
+    def least_slack(self, o: np.ndarray) -> float:
+        """The tightest leg's time to spare (slots), from the POP model alone."""
+        from mission.optimise import positioning as pos
+
+        ks, ko, _ = pos._keys(self.st, self.slots[None], o[None])
+        return float(pos._time_slack(self.st, ks, ko, self.detour).min())
+
+    def bisect(self, keeps: Callable[[float], bool], lo: float = 0.0, hi: float = math.pi) -> tuple[float, float]:
+        """The angles (lo, hi), 200 halvings apart, between which the slack stops meeting `keeps`
+        (true at lo, false at hi): independent of the code under test."""
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if keeps(self.least_slack(self.turned(mid))) else (lo, mid)
+        return lo, hi
+
+
 def test_a_pop_set_a_hair_short_of_the_time_between_pops_is_polished_to_feasible() -> None:
     """A configuration short of the flight time between two POPs by 1e-5 slots (where SLSQP can
     stop, just outside a binding constraint) is made feasible by the rescue polish, every leg
     with time to spare; one short by a whole slot after a large move stays as it was."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().for_planning()
-    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
-    opts = PositioningOptions()
-    st = pos._make_setup(sc, u1, opts, opts.detour)
-    slots = np.array([int(c[0]) for c in st.cand])
-    r = 0.5 * (st.d_lo + st.d_hi)
-    base = np.zeros((st.n_sensor, st.n_aux, 2))
-    base[:, 0], base[:, 1] = [r, 0.0], [-r, 0.0]
-    order = np.argsort(slots)
-    k = order[2]  # a POP with a neighbour on each side in time, moved to 2 slots after the one before
-    slots[k] = slots[order[1]] + 2
-    assert slots[order[1]] < slots[k] < slots[order[3]]
-
-    def turned(angle: float) -> np.ndarray:
-        o = base.copy()
-        c, s = math.cos(angle), math.sin(angle)
-        o[k] = o[k] @ np.array([[c, s], [-s, c]])
-        return o
-
-    def least_slack(o: np.ndarray) -> float:
-        ks, ko, _ = pos._keys(st, slots[None], o[None])
-        return float(pos._time_slack(st, ks, ko, opts.detour).min())
-
+    case = _TurnedPop.make(gap=2, detour=PositioningOptions().detour)
+    st, slots, base, detour, least_slack = case.st, case.slots, case.base, case.detour, case.least_slack
     assert least_slack(base) > 0  # the same offsets everywhere: nothing to fly between POPs
-    # Turning POP k's pair changes its offsets from its neighbours'; find the angle at which the
-    # tighter leg is 1e-5 slots short (bisection on the slack, independent of the rescue).
-    lo, hi = 0.0, math.pi
-    assert least_slack(turned(hi)) < 0, "the slots are too far apart for this test's set-up"
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if least_slack(turned(mid)) > -1e-5 else (lo, mid)
-    short = turned(hi)
+    # Find the angle at which the tighter leg is 1e-5 slots short.
+    assert least_slack(case.turned(math.pi)) < 0, "the slots are too far apart for this test's set-up"
+    _, hi = case.bisect(lambda slack: slack > -1e-5)
+    short = case.turned(hi)
     assert -2e-5 < least_slack(short) < -0.5e-5
     notes: list[str] = []
-    s_out, fixed, pen = pos._rescued(st, slots, short, opts.detour, notes)
+    s_out, fixed, pen = pos._rescued(st, slots, short, detour, notes)
     assert np.array_equal(s_out, slots)
     assert pen == 0.0 and least_slack(fixed) >= -1e-9
     assert notes and "polished to feasible" in notes[0]
-    assert pos._cost_parts(st, slots[None], fixed[None], opts.detour)[1][0] == 0.0
+    assert pos._cost_parts(st, slots[None], fixed[None], detour)[1][0] == 0.0
     # Already feasible: returned as it is, no note.
-    _, same, pen = pos._rescued(st, slots, base, opts.detour, notes)
+    _, same, pen = pos._rescued(st, slots, base, detour, notes)
     assert same is base and pen == 0.0 and len(notes) == 1
 
 
@@ -537,34 +569,12 @@ def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(mo
     limit (checked independently). A leg short by 1e-3 of a slot still fails, naming the speed."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().for_planning()
-    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
-    st = pos._make_setup(sc, u1, PositioningOptions(), 0.0)  # no detour allowance: a straight leg
-    slots = np.array([int(c[0]) for c in st.cand])
-    r = 0.5 * (st.d_lo + st.d_hi)
-    base = np.zeros((st.n_sensor, st.n_aux, 2))
-    base[:, 0], base[:, 1] = [r, 0.0], [-r, 0.0]
-    order = np.argsort(slots)
-    k = order[2]
-    slots[k] = slots[order[1]] + 1
-
-    def turned(angle: float) -> np.ndarray:
-        o = base.copy()
-        c, s = math.cos(angle), math.sin(angle)
-        o[k] = o[k] @ np.array([[c, s], [-s, c]])
-        return o
-
-    def least_slack(o: np.ndarray) -> float:
-        ks, ko, _ = pos._keys(st, slots[None], o[None])
-        return float(pos._time_slack(st, ks, ko, 0.0).min())
-
-    lo, hi = 0.0, math.pi
-    assert least_slack(turned(hi)) < -1e-3
-    for _ in range(200):  # bisection on the slack, independent of the trajectory programme
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if least_slack(turned(mid)) >= 0 else (lo, mid)
-    tight = turned(lo)
-    assert 0.0 <= least_slack(tight) < 1e-9
+    case = _TurnedPop.make(gap=1, detour=0.0)  # no detour allowance: a straight leg
+    sc, u1, st, slots, order, k = case.sc, case.u1, case.st, case.slots, case.order, case.k
+    assert case.least_slack(case.turned(math.pi)) < -1e-3
+    lo, _ = case.bisect(lambda slack: slack >= 0)
+    tight = case.turned(lo)
+    assert 0.0 <= case.least_slack(tight) < 1e-9
     # Hand-derived: the auxiliary's step between the two POPs is V_max tau.
     a, b = slots[order[1]], slots[k]
     steps = np.linalg.norm((u1[b] + tight[k]) - (u1[a] + tight[order[1]]), axis=-1)
@@ -583,10 +593,7 @@ def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(mo
     assert seen[-2].final and "still beyond a limit" in seen[-2].message
     assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(tight, 1, 0), atol=1e-9)
 
-    lo2, hi2 = lo, math.pi  # the same leg 1e-3 of a slot short
-    for _ in range(200):
-        mid = 0.5 * (lo2 + hi2)
-        lo2, hi2 = (mid, hi2) if least_slack(turned(mid)) >= -1e-3 else (lo2, mid)
+    short, _ = case.bisect(lambda slack: slack >= -1e-3, lo=lo)  # the same leg 1e-3 of a slot short
     with pytest.raises(pos._TrajectoryFailure) as failed:
-        pos._solve_trajectories(st, slots, turned(lo2), 6)
+        pos._solve_trajectories(st, slots, case.turned(short), 6)
     assert failed.value.constraint == "speed"
