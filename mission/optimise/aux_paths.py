@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from mission.optimise.conic import ConicRows
+
 #: Penalty per metre of a hard limit's slack: exact (far above the objective's gradients).
 SLACK_WEIGHT = 1e4
 
@@ -72,48 +74,6 @@ class AuxPathSolution:
     worst_at: dict[str, tuple[int, int] | None] = field(default_factory=dict)  # (auxiliary, slot) of each family's largest
 
 
-class _Rows:
-    """A growing conic constraint system A x + s = b, s in the cones, in the order added."""
-
-    def __init__(self) -> None:
-        self.rows: list[np.ndarray] = []
-        self.cols: list[np.ndarray] = []
-        self.vals: list[np.ndarray] = []
-        self.b: list[np.ndarray] = []
-        self.cones: list[object] = []
-        self.n = 0
-
-    def add(self, r: np.ndarray, c: np.ndarray, v: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Entries at local rows r (0-based within this block) of A; returns the block's first row."""
-        self.rows.append(np.asarray(r) + self.n)
-        self.cols.append(np.asarray(c))
-        self.vals.append(np.asarray(v, float))
-        self.b.append(np.asarray(b, float))
-        self.n += len(b)
-        return self.n
-
-    def soc(self, count: int, t_terms: list[tuple[np.ndarray, float]], x_terms: list[tuple[np.ndarray, np.ndarray, float]],
-            t_const: float | np.ndarray, x_const: np.ndarray) -> None:
-        """`count` 3-dimensional cones, one per i: (t_const[i] + sum c t_var[i], x_const[i] + sum
-        c x_var[i, :]) in SOC. t_terms: (variable index (count,), coefficient); x_terms: (index of
-        the x column (count,), of the y column (count,), coefficient)."""
-        import clarabel
-
-        base = 3 * np.arange(count)
-        r, c, v = [], [], []
-        for idx, coef in t_terms:
-            r.append(base), c.append(idx), v.append(np.full(count, -coef))
-        for ix, iy, coef in x_terms:
-            r += [base + 1, base + 2]
-            c += [ix, iy]
-            v += [np.full(count, -coef), np.full(count, -coef)]
-        b = np.empty((count, 3))
-        b[:, 0] = t_const
-        b[:, 1:] = x_const
-        self.add(np.concatenate(r), np.concatenate(c), np.concatenate(v), b.ravel())
-        self.cones += [clarabel.SecondOrderConeT(3)] * count
-
-
 def solve_aux_paths(
     prob: AuxPathProblem,
     sep_dirs: np.ndarray,
@@ -155,7 +115,7 @@ def solve_aux_paths(
     s_hull = [block(nb) for _ in range(a)] if prob.hull_n is not None else []
     hard = [*s_speed, *s_sep, *s_pair, *s_acc, *s_zone, *s_hull]
 
-    rows = _Rows()
+    rows = ConicRows()
     # Key slots: equalities.
     ks = np.asarray(prob.key_slots, int)
     for n in range(a):
@@ -223,10 +183,7 @@ def solve_aux_paths(
             for s_idx, lo, hi, st in ((s_acc[n][:1], 0, 1, step1[:1]), (s_acc[n][-1:], w - 1, w, step1[-1:])):
                 rows.soc(1, [(s_idx, 1.0)], [(ox(n, [hi]), ox(n, [hi]) + 1, 1.0), (ox(n, [lo]), ox(n, [lo]) + 1, -1.0)], prob.accel_step_m / 2, st)
 
-    a_mat = sp.csc_matrix(
-        (np.concatenate(rows.vals), (np.concatenate(rows.rows), np.concatenate(rows.cols))), shape=(rows.n, n_var)
-    )
-    b = np.concatenate(rows.b)
+    a_mat, b = rows.matrix(n_var)
     # Objective: sum_n ||D2 o_n + a1||^2 per coordinate = x' D2'D2 x + 2 a1' D2 x + const;
     # Clarabel minimises x' P x / 2 + q' x, P upper triangular.
     q = np.zeros(n_var)
