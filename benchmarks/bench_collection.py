@@ -25,7 +25,7 @@ def measure(name: str, scenario, naive: bool) -> None:
     )
     if naive:
         t0 = time.perf_counter()
-        rn = solve_collection(scenario, rebuild=True)
+        rn = solve_collection(scenario, how="rebuild")
         t_naive = time.perf_counter() - t0
         line += f"  naive rebuild {t_naive:7.2f} s  ratio {t_naive / t_dpp:5.2f}x (same result: {abs(rn.min_data_bits - r.min_data_bits) < 1e3})"
     print(line, flush=True)

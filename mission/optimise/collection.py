@@ -1,8 +1,9 @@
 """Sub-problem 1 (Algorithm 1): UAV 1 trajectory and sensor schedule by block coordinate descent.
 
 BCD alternates the schedule LP (sP1-1, HiGHS) and one SCA step of the trajectory (sP1-4,
-cvxpy + Clarabel), maximising the minimum worst-case data uploaded by any sensor. The SCA
-problem is built once per scenario with Parameters (DPP) and re-solved.
+Clarabel), maximising the minimum worst-case data uploaded by any sensor. Up to DPP_MAX_CELLS
+schedule cells the SCA problem is built once per scenario with cvxpy Parameters (DPP) and
+re-solved; above, each step is assembled straight into Clarabel's conic form.
 
 Worst case: the sensor sits at the far side of its uncertainty circle, horizontal distance
 ||u - s|| + r_u. As a function of q = ||u - s||^2 the worst-case rate f(q) is convex (f' < 0
@@ -31,6 +32,7 @@ from scipy.sparse import csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
+from mission.optimise.collector_step import CollectorStepProblem, solve_collector_step
 from mission.optimise.keepout import Keepout, collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Scenario
@@ -64,7 +66,7 @@ class CollectionResult:
     rounding: str = "milp"
     schedule_gap: float = 0.0  # the binary schedule MILP's relative gap when it stopped unproved (0: optimal)
     sca_steps: int = 0  # trajectory solves over all starts and the fixed-schedule steps
-    sca_builds: int = 0  # times a cvxpy problem was built (1 with DPP; every step when rebuilding)
+    sca_builds: int = 0  # times a cvxpy problem was built (1 with DPP, every step when rebuilding, 0 assembled directly)
     sca_failures: int = 0  # SCA steps the conic solver failed on; each ended its start's descent
 
     @property
@@ -120,6 +122,14 @@ def _slot_matrices(m: int, w: int) -> tuple[csr_array, csr_array]:
     return per_sensor, per_slot
 
 
+#: Schedule cells above which the LP runs HiGHS's interior-point method, with its crossover to a
+#: vertex: the same basic solution as the simplex's to 1e-13, in half its time (0.12 s against 0.24
+#: at 30 x 400, 0.31 against 0.68 at 50 x 600). Below, the simplex is as fast (0.016 s against
+#: 0.011 at 5 x 250) and keeps the smaller plans as they were: a 1e-13 change of the schedule
+#: moves the POP search's answer (docs/design.md, numerical lessons).
+LP_IPM_MIN_CELLS = 3000
+
+
 def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """max lambda s.t. sum_w R[m,w] x[m,w] >= weights[m] lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
 
@@ -139,7 +149,7 @@ def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[n
         A_ub=vstack([a_data, a_slot]).tocsc(),
         b_ub=np.concatenate([np.zeros(m), np.ones(w)]),
         bounds=[(0.0, 1.0)] * n + [(0.0, None)],
-        method="highs",
+        method="highs-ipm" if n > LP_IPM_MIN_CELLS else "highs",
     )
     if res.status != 0:
         raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
@@ -620,15 +630,23 @@ def check_feasible(scenario: Scenario) -> None:
 # --- the SCA step (sP1-4), built once ------------------------------------------------------------
 
 
-#: Schedule cells (sensors x slots) up to which the SCA step is one DPP problem (TrajectoryStep).
-#: The presets are 500 and 1250. Measured: at 3000 a DPP step is 0.15 s against a rebuild's 0.17
-#: after a 1.1 s compile, at 4000 both are 0.13 s after a 0.7 s compile, at 12000 DPP is slower.
+#: Schedule cells (sensors x slots) up to which the SCA step is one DPP problem (TrajectoryStep);
+#: above, it is assembled straight into Clarabel (mission.optimise.collector_step). The presets are
+#: 500 and 1250 cells, and keep their plans bit for bit: the direct assembly is as fast from the
+#: first step (0.07 s against DPP's 0.09 at 5 x 250, after DPP's 0.9 s compile), but a different
+#: programme, and a difference of solver round-off moves the POP search's answer (the preset's
+#: mean CRLB went from 13.8 to 16.0 m^2 on it). At 12000 cells a DPP step was slower than a
+#: cvxpy rebuild (0.41 s against 0.33), which is 0.25-0.3 s; the direct assembly is 0.15 s.
 DPP_MAX_CELLS = 3000
 #: ... and up to which cvxpy's parameter tensor stays this small (MB, dpp_tensor_mb): it grows
 #: with the square of the slots even for one sensor. One sensor over 1000 slots took 2.4 GB
 #: with DPP and 127 MB rebuilt, two over 1500 6.3 GB and 141 MB, and the rebuilds were faster
 #: (3.9 s against 5.9, 7.9 against 33.7) with the same min data to 0.01 Mbit.
 DPP_MAX_TENSOR_MB = 600.0
+#: How TrajectoryStep solves: one DPP problem, cvxpy rebuilt with constants every step (the
+#: benchmark's naive variant, and the reference the direct assembly is tested against), or
+#: assembled straight into Clarabel.
+STEP_KINDS = ("dpp", "rebuild", "conic")
 
 
 def dpp_tensor_mb(sensors: int, slots: int) -> float:
@@ -638,12 +656,13 @@ def dpp_tensor_mb(sensors: int, slots: int) -> float:
 
 
 def uses_dpp(sensors: int, slots: int) -> bool:
-    """Whether TrajectoryStep builds one DPP problem (else a problem with constants per step)."""
+    """Whether TrajectoryStep builds one DPP problem (else it assembles each step directly)."""
     return sensors * slots <= DPP_MAX_CELLS and dpp_tensor_mb(sensors, slots) <= DPP_MAX_TENSOR_MB
 
 
 class TrajectoryStep:
-    """sP1-4 as one DPP problem per scenario: Parameters carry the tangent points and the schedule.
+    """sP1-4, one SCA step per call: as one DPP problem per scenario (Parameters carry the tangent
+    points and the schedule) up to DPP_MAX_CELLS, assembled straight into Clarabel above.
 
     Variables (scaled): U (W + 1, 2) positions / 100 m, sig (W,) the induced-power slack, lam.
     The cubic and inverse-square terms use exact power cones: cvxpy's default SOC approximation
@@ -654,14 +673,17 @@ class TrajectoryStep:
     that grows as (M W)^2: 30 sensors over 400 slots compiled for 4.5 s to 2.6 GB, and every solve
     then took longer to map the parameters than a fresh build with constants takes (0.41 s against
     0.33 s). Above DPP_MAX_CELLS schedule cells, or a tensor above DPP_MAX_TENSOR_MB, each step
-    is therefore built with constants (`rebuild`), at about 110 MB whatever the size."""
+    is therefore assembled directly (`conic`), with only the schedule's nonzero cells in its data
+    rows, at about 25 MB for 30 sensors over 400 slots."""
 
-    def __init__(self, scenario: Scenario, *, rebuild: bool | None = None, with_hull: bool = True) -> None:
+    def __init__(self, scenario: Scenario, *, how: str | None = None, with_hull: bool = True) -> None:
         self.scenario = scenario
         self.with_hull = with_hull
         w, m = scenario.time.slots, scenario.sensor_count
-        # None: by size (above); True always rebuilds (also the benchmark's naive variant).
-        self.rebuild = not uses_dpp(m, w) if rebuild is None else rebuild
+        if how not in (None, *STEP_KINDS):
+            raise ValueError(f"TrajectoryStep: how must be one of {STEP_KINDS}, not {how!r}")
+        # None: by size (above).
+        self.how = ("dpp" if uses_dpp(m, w) else "conic") if how is None else how
         self.w, self.m = w, m
         tau = scenario.time.slot_s
         vmax = scenario.uavs.max_speed_mps
@@ -680,12 +702,41 @@ class TrajectoryStep:
         # One separating line per segment and convex piece of the keep-out set (mission.optimise.keepout).
         self.Zn = [cp.Parameter((w, 2), name=f"zone_n{k}") for k in range(self.keepout.count)]
         self.Zc = [cp.Parameter(w, name=f"zone_c{k}") for k in range(self.keepout.count)]
-        self._problem = self._build(self.C, self.K, self.Sl, self.Vl, self.Kv)
-        if not self._problem.is_dcp(dpp=True):
-            raise AssertionError("trajectory SCA problem is not DPP")
         self.solves = 0
         self.failures = 0
-        self.builds = 1
+        self.builds = 0
+        if self.how == "dpp":
+            self._problem = self._build(self.C, self.K, self.Sl, self.Vl, self.Kv)
+            if not self._problem.is_dcp(dpp=True):
+                raise AssertionError("trajectory SCA problem is not DPP")
+            self.builds = 1
+        elif self.how == "conic":
+            self._conic = self._conic_problem()
+
+    def _conic_problem(self) -> CollectorStepProblem:
+        s = self.scenario
+        pr = s.propulsion
+        vmax, tau = s.uavs.max_speed_mps, s.time.slot_s
+        c_par = 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
+        ko = self.keepout
+        hull = self.w > 1 and self.with_hull
+        return CollectorStepProblem(
+            slots=self.w,
+            start_u=np.asarray(s.uavs.start_m, float) / LENGTH_UNIT_M,
+            end_u=np.asarray(s.uavs.end_m, float) / LENGTH_UNIT_M,
+            kv=self.kv,
+            a_ind=self.a_ind,
+            sensors_u=self.sensors_u,
+            weights=self.weights,
+            energy_const=tau * pr.blade_profile_w * self.w / self.e_scale,
+            energy_sq=tau * pr.blade_profile_w * 3 * vmax**2 / pr.tip_speed_mps**2 / self.e_scale,
+            energy_cube=tau * c_par * vmax**3 / self.e_scale,
+            energy_sig=tau * pr.induced_w / self.e_scale,
+            energy_budget=s.uavs.energy_budget_j / self.e_scale,
+            accel_dv=collector_accel_mps2(s) * tau / vmax,
+            hull_n=ko.hull_n if hull else None,
+            hull_c=ko.hull_c / LENGTH_UNIT_M if hull else None,
+        )
 
     def _build(self, C, K, Sl, Vl, Kv) -> cp.Problem:  # noqa: N803 (math names)
         s = self.scenario
@@ -745,11 +796,15 @@ class TrajectoryStep:
         c = schedule * slope
         k = (schedule * (f - df * np.maximum(q_m2, Q_FLOOR_M2))).sum(axis=1) - (self.sensors_u**2).sum(axis=1) * c.sum(axis=1)
         kv = -(sig_l**2) - self.a_ind * x2
+        zones: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
         if self.keepout.count:
             zn, zc = self.keepout.linearise(positions_m)
+            zones = ([zn[k_] for k_ in range(self.keepout.count)], [zc[k_] / LENGTH_UNIT_M for k_ in range(self.keepout.count)])
             for k_ in range(self.keepout.count):
-                self.Zn[k_].value, self.Zc[k_].value = zn[k_], zc[k_] / LENGTH_UNIT_M
-        if self.rebuild:
+                self.Zn[k_].value, self.Zc[k_].value = zones[0][k_], zones[1][k_]
+        if self.how == "conic":
+            return self._solve_conic(c, k + (self.sensors_u**2).sum(axis=1) * c.sum(axis=1), sig_l, v, kv, zones)
+        if self.how == "rebuild":
             problem = self._build(*(cp.Constant(val) for val in (c, k, sig_l, v, kv)))
             self.builds += 1
         else:
@@ -768,10 +823,20 @@ class TrajectoryStep:
         if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             self.failures += 1
             raise SolverError(f"trajectory SCA: solver status {problem.status}")
-        out = self.U.value * LENGTH_UNIT_M
-        out[0] = s.uavs.start_m
-        out[-1] = s.uavs.end_m
+        return self._ends_exact(self.U.value * LENGTH_UNIT_M)
+
+    def _ends_exact(self, out: np.ndarray) -> np.ndarray:
+        out[0] = self.scenario.uavs.start_m
+        out[-1] = self.scenario.uavs.end_m
         return out
+
+    def _solve_conic(self, c, g, sig_l, v, kv, zones) -> np.ndarray:  # noqa: ANN001 (solve's arrays)
+        self.solves += 1
+        sol = solve_collector_step(self._conic, c, g, sig_l, v, kv, *zones)
+        if not sol.usable:
+            self.failures += 1
+            raise SolverError(f"trajectory SCA: Clarabel status {sol.status}")
+        return self._ends_exact(sol.positions_u * LENGTH_UNIT_M)
 
 
 # --- BCD -----------------------------------------------------------------------------------------
@@ -876,7 +941,7 @@ def _run_bcd(
     return u, x, history
 
 
-def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, rebuild: bool | None = None) -> CollectionResult:
+def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_progress, how: str | None = None) -> CollectionResult:
     """Sub-problem 1: UAV 1 trajectory and binary schedule maximising the minimum worst-case data.
 
     Raises InfeasibleError when start-end distance, energy or I_min cannot be met. The speed limit
@@ -899,7 +964,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     # answer by round-off). A given site's always go in.
     ko = collector_keepout(scenario)
     lazy_hull = scenario.area.boundary_m is None
-    step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=not lazy_hull)
+    step = TrajectoryStep(scenario, how=how, with_hull=not lazy_hull)
     runs: dict[str, tuple[np.ndarray, np.ndarray, list[float]]] = {}
 
     def descend() -> None:
@@ -909,7 +974,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
 
     descend()
     if lazy_hull and any(not np.all(ko.inside_hull(r[0][1:-1])) for r in runs.values()):
-        step = TrajectoryStep(scenario, rebuild=rebuild, with_hull=True)
+        step = TrajectoryStep(scenario, how=how, with_hull=True)
         runs.clear()
         descend()
     best = max(runs, key=lambda k: runs[k][2][-1])

@@ -195,6 +195,83 @@ def test_acceleration_limit_holds_and_costs_data(paper_scenario, paper_result) -
     assert r.min_data_bits >= s.sensors.min_data_bits
 
 
+def _linearised_min(s, u_from: np.ndarray, u_to: np.ndarray, x: np.ndarray) -> float:
+    """The SCA step's objective at u_to: each sensor's data under the tangents taken at u_from
+    (in B tau units, over its weight), the smallest; the tangent's slope by central differences."""
+    from mission.models import worst_case_rates_bps as rate
+
+    q_from = ((u_from[None, 1:] - s.sensor_positions_m()[:, None]) ** 2).sum(axis=-1)
+    q_to = ((u_to[None, 1:] - s.sensor_positions_m()[:, None]) ** 2).sum(axis=-1)
+    f = rate(s, u_from[1:]) / s.radio.bandwidth_hz
+    # The rate as a function of q alone: move each point along its sensor's radius to q +- h.
+    h = 1.0
+    def at_q(q):  # noqa: ANN001, ANN202
+        out = np.empty_like(q)
+        for k, sensor in enumerate(s.sensor_positions_m()):
+            d = u_from[1:] - sensor
+            scale = np.sqrt(np.maximum(q[k], 0.0)) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+            out[k] = rate(s, sensor + d * scale[:, None])[k] / s.radio.bandwidth_hz
+        return out
+    slope = (at_q(q_from + h) - at_q(q_from - h)) / (2 * h)
+    data = (x * (f + slope * (q_to - q_from))).sum(axis=1)
+    wts = s.sensor_weights()
+    return float((data[wts > 0] / wts[wts > 0]).min())
+
+
+def test_the_directly_assembled_step_is_cvxpys_programme(paper_scenario) -> None:
+    """Above the DPP sizes each SCA step is assembled straight into Clarabel. Against cvxpy's
+    formulation of the same step, with every constraint family in play (a no-fly zone, the site,
+    an acceleration limit, unequal requirements): the same optimum, and every limit held."""
+    from mission.geometry import path_clearance_m
+    from mission.optimise.collection import straight_trajectory
+    from mission.optimise.keepout import collector_keepout
+
+    farm = [[420, -80], [580, -80], [580, 80], [420, 80]]
+    s = paper_scenario.with_values(
+        area={"nofly": [{"name": "farm", "vertices_m": farm, "margin_m": 10.0}]},
+        uavs={"max_accel_mps2": 2.5},
+        sensors={"min_data_bits_each": [20e6, 20e6, 30e6, 20e6, 25e6]},
+    ).for_planning()
+    u0 = straight_trajectory(s)
+    x, _ = schedule_lp(worst_case_rates_bps(s, u0[1:]) / s.radio.bandwidth_hz, s.sensor_weights())
+    ref, conic = TrajectoryStep(s, how="rebuild"), TrajectoryStep(s, how="conic")
+    u_ref, u = ref.solve(u0, x), conic.solve(u0, x)
+    assert (conic.solves, conic.builds, ref.builds) == (1, 0, 1)
+    start = _linearised_min(s, u0, u0, x)
+    best_ref, best = _linearised_min(s, u0, u_ref, x), _linearised_min(s, u0, u, x)
+    assert best > start * 1.01  # the step moved somewhere better
+    assert best == pytest.approx(best_ref, rel=1e-6)
+    assert tuple(u[0]) == s.uavs.start_m and tuple(u[-1]) == s.uavs.end_m
+    v = np.diff(u, axis=0)  # tau = 1 s
+    speeds = np.hypot(v[:, 0], v[:, 1])
+    assert speeds.max() <= 30.0 * (1 + 1e-7)
+    a = 2.5 * s.optimiser.collector_accel_share
+    assert np.hypot(*np.diff(v, axis=0).T).max() <= a * (1 + 1e-6)
+    assert max(math.hypot(*v[0]), math.hypot(*v[-1])) <= a / 2 * (1 + 1e-6)
+    assert sum(_power_w(sp) for sp in speeds) <= s.uavs.energy_budget_j * (1 + 1e-7)
+    want = float(collector_keepout(s).clearance_m[0])
+    assert path_clearance_m(u, np.array(farm, float))[0] >= want - 1e-4
+
+
+def test_a_large_network_assembles_its_steps_and_a_failed_one_keeps_a_feasible_plan(paper_scenario, monkeypatch) -> None:
+    from mission.optimise import collection as col
+    from mission.optimise.collector_step import CollectorStepSolution
+
+    big = paper_scenario.with_values(time={"slots": 700})  # 5 x 700 cells: past the DPP sizes
+    assert TrajectoryStep(big).how == "conic" and TrajectoryStep(paper_scenario).how == "dpp"
+
+    def fail(prob, *args, **kwargs):
+        return CollectorStepSolution(positions_u=np.full((prob.slots + 1, 2), np.nan), status="InsufficientProgress", usable=False)
+
+    monkeypatch.setattr(col, "solve_collector_step", fail)
+    r = solve_collection(paper_scenario, how="conic")
+    assert r.sca_failures == r.sca_steps >= 2 and r.iterations == 0 and r.sca_builds == 0
+    u = r.positions_m
+    assert np.isfinite(u).all()
+    assert max(math.hypot(*(u[w] - u[w - 1])) for w in range(1, 101)) <= 30.0
+    assert r.min_data_bits >= paper_scenario.sensors.min_data_bits
+
+
 def test_acceleration_reach_is_checked_up_front(paper_scenario) -> None:
     # From rest to rest at 0.3 m/s^2 in 100 s a UAV covers at most a T^2 / 4 = 750 m < 1000 m
     # (UAV 1 alone: with auxiliaries it keeps only its share of the limit).
