@@ -21,15 +21,15 @@ from mission.scenario import Scenario
 
 # The estimate's parts, in MB, set above the measured peak resident memory of whole plans and of
 # sub-problem 1 alone on Linux x86-64 (benchmarks/bench_scale.py; 146 MB for the paper preset,
-# 532 for the arducopter preset, 125-154 MB for 10-100 sensors over 100-800 slots rebuilt,
+# 532 for the arducopter preset, 125-154 MB for 10-100 sensors over 100-800 slots assembled directly,
 # 235 MB for 50 sensors over 600 slots with 5 UAVs, 2.4-6.3 GB for DPP over 1000-1500 slots):
 # the imports and the solvers' start-up; sub-problem 1's DPP tensor (collection.dpp_tensor_mb,
 # with room for its other rows, and more under an acceleration limit, whose rows the preset
-# measured at 1.8x); or the rebuilt programme; and the auxiliaries' trajectory programme.
+# measured at 1.8x); or the directly assembled programme; and the auxiliaries' trajectory programme.
 BASE_MB = 110.0
 DPP_ROOM = 1.25
 DPP_ACCEL_ROOM = 1.5
-REBUILD_MB_PER_CELL = 0.002
+CONIC_MB_PER_CELL = 0.002
 AUX_MB_PER_UAV_SLOT = 0.04
 
 
@@ -50,7 +50,7 @@ def planning_estimate_mb(scenario: Scenario) -> MemoryEstimate:
         sp1 = room * dpp_tensor_mb(m, w)
         what = f"sub-problem 1's parametrised programme over {m} sensors x {w} slots"
     else:
-        sp1 = REBUILD_MB_PER_CELL * m * w
+        sp1 = CONIC_MB_PER_CELL * m * w
         what = f"sub-problem 1's programme over {m} sensors x {w} slots"
     aux = AUX_MB_PER_UAV_SLOT * (scenario.uavs.count - 1) * w if scenario.uavs.count >= 3 else 0.0
     if aux > sp1:
