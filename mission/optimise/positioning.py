@@ -747,6 +747,8 @@ def _polish_offsets(
     change), is scaled by the moving sensors' CRLB, and so depends only on the moving POPs and
     their neighbours in time. Its answer is kept by those (st.memo), and the slot search's
     second pass finds it again wherever nothing nearby changed."""
+    if sensors is None and st.n_sensor >= BLOCK_POLISH_MIN_SENSORS:
+        return _polish_in_blocks(st, slots, off, detour, coupled, margin_slots)
     move = np.arange(st.n_sensor) if sensors is None else np.asarray(sensors)
     local = sensors is not None and st.n_sensor >= LOCAL_POLISH_MIN_SENSORS
     if not local:
@@ -776,6 +778,40 @@ def _polish_offsets(
         c_new = _pop_crlb(st, slots[None], o_new[None])[0, move].sum()
         ok = sep_ok and c_new < crlb0[move].sum()
     return o_new if ok else off
+
+
+#: Sensors from which a polish of every POP is a sweep of local polishes over windows of POPs
+#: consecutive in time, not one SLSQP over all of them: SLSQP's dense subproblem grows as the
+#: cube of its variables, and at 50 sensors (250 variables, 1000 rows) one full polish took 40 s,
+#: nine tenths of it inside SLSQP's own QP, and a plan needs several. 30 sensors plan as before.
+BLOCK_POLISH_MIN_SENSORS = 40
+#: POPs per window, and sweeps at most; each sweep runs the windows twice, the second time
+#: shifted by half a window so that no pair of neighbours is only ever polished apart.
+BLOCK_POLISH_WINDOW = 6
+BLOCK_POLISH_SWEEPS = 4
+
+
+def _polish_in_blocks(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float, coupled: bool, margin_slots: float) -> np.ndarray:
+    """A polish of every POP as sweeps of local ones (BLOCK_POLISH_MIN_SENSORS), until a sweep
+    gains less than 1e-6 of the cost. Each window's polish keeps its answer only when it lowers
+    the whole set's cost without raising its penalty, so the sweep never goes backwards."""
+    order = np.argsort(slots, kind="stable")
+    n, k = st.n_sensor, BLOCK_POLISH_WINDOW
+    starts = [*range(0, n, k), *range(k // 2, n, k)]
+
+    def total(o: np.ndarray) -> float:
+        c, p = _cost_parts(st, slots[None], o[None], detour)
+        return float(c[0] + p[0])
+
+    cur, before = off, total(off)
+    for _ in range(BLOCK_POLISH_SWEEPS):
+        for a in starts:
+            cur = _polish_offsets(st, slots, cur, detour, sensors=order[a : a + k], coupled=coupled, margin_slots=margin_slots)
+        after = total(cur)
+        if after >= before * (1 - 1e-6):
+            break
+        before = after
+    return cur
 
 
 def _polish_slsqp(

@@ -537,6 +537,50 @@ def test_a_local_polish_in_a_large_network_does_not_see_far_pops() -> None:
     assert np.array_equal(a[moving], b[moving])
 
 
+def test_a_polish_of_every_pop_in_a_very_large_network_sweeps_windows_and_never_goes_backwards(monkeypatch) -> None:
+    """From BLOCK_POLISH_MIN_SENSORS sensors a polish of every POP is a sweep of local polishes
+    over windows of POPs consecutive in time: no SLSQP sees more than a window, the whole set's
+    cost falls without its penalty rising, every POP can move, and what the full polish would
+    reach the sweep reaches too (here with the threshold lowered to a 12-sensor network)."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(
+        sensors={"count": 12, "seed": 2}, time={"slots": 300}, area={"side_m": 1500.0}, uavs={"end_m": [1500.0, 0.0]},
+    ).for_planning()
+    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    opts = PositioningOptions()
+    slots_st = pos._make_setup(sc, u1, opts, opts.detour)
+    slots = np.array([int(c[0]) for c in slots_st.cand])
+    r = 0.5 * (slots_st.d_lo + slots_st.d_hi)
+    ang = np.random.default_rng(0).uniform(-math.pi, math.pi, slots_st.n_sensor)
+    turn = ang + 2 * math.pi / 3  # a triangle with UAV 1 at every POP, turned at random: 40-58 m^2
+    off = np.stack([np.stack([r * np.cos(ang), r * np.sin(ang)], -1), np.stack([r * np.cos(turn), r * np.sin(turn)], -1)], axis=1)
+
+    def cost(st, o):  # noqa: ANN001, ANN202
+        c, p = pos._cost_parts(st, slots[None], o[None], opts.detour)
+        return float(c[0]), float(p[0])
+
+    full = pos._polish_offsets(pos._make_setup(sc, u1, opts, opts.detour), slots, off, opts.detour)
+    seen: list[int] = []
+    real = pos._polish_slsqp
+
+    def spy(st, slots_, off_, detour, move, *args):  # noqa: ANN001, ANN202
+        seen.append(move.size)
+        return real(st, slots_, off_, detour, move, *args)
+
+    monkeypatch.setattr(pos, "BLOCK_POLISH_MIN_SENSORS", 10)
+    monkeypatch.setattr(pos, "_polish_slsqp", spy)
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    swept = pos._polish_offsets(st, slots, off, opts.detour)
+    assert seen and max(seen) <= pos.BLOCK_POLISH_WINDOW
+    c0, p0 = cost(st, off)
+    c1, p1 = cost(st, swept)
+    cf, _ = cost(st, full)
+    assert p1 <= p0 and c1 + p1 < c0 + p0
+    assert np.all(np.any(swept != off, axis=(1, 2)))  # every window moved its POPs
+    assert c1 <= 0.3 * c0 and c1 <= cf * 1.01
+
+
 def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None:
     """The same offsets at every POP on distinct slots: no auxiliary changes its offset from UAV 1
     between POPs, so every leg between two POPs has time to spare (UAV 1 keeps the speed limit),
