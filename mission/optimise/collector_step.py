@@ -34,6 +34,15 @@ import scipy.sparse as sp
 from mission.optimise.conic import ConicRows
 
 
+#: Clarabel's answers that are used: solved, or almost (cvxpy's optimal_inaccurate).
+USABLE = ("Solved", "AlmostSolved")
+#: Clarabel's largest step along its search direction, a fraction of the way to the cone's edge:
+#: its default first, then a more cautious one. 100 sensors over 400 slots stopped on
+#: InsufficientProgress at an iterate 12 % off the optimum with the default 0.99 (so did cvxpy's
+#: formulation of the same step); at 0.95 it solved in 51 iterations.
+RETRY_STEP_FRACTIONS = (0.99, 0.95)
+
+
 @dataclass(frozen=True, kw_only=True)
 class CollectorStepProblem:
     """The step's fixed data, per scenario (scaled units). energy_*: the energy as e0 + e_sq s2 +
@@ -169,13 +178,16 @@ def solve_collector_step(
     a_mat, b = rows.matrix(n_var)
     q = np.zeros(n_var)
     q[lam] = -1.0
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    sol = clarabel.DefaultSolver(sp.csc_matrix((n_var, n_var)), q, a_mat, b, rows.cones, settings).solve()
-    status = str(sol.status)
+    for step_fraction in RETRY_STEP_FRACTIONS:
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.max_step_fraction = step_fraction
+        sol = clarabel.DefaultSolver(sp.csc_matrix((n_var, n_var)), q, a_mat, b, rows.cones, settings).solve()
+        status = str(sol.status)
+        if status in USABLE:
+            break
     x = np.asarray(sol.x, float)
-    return CollectorStepSolution(positions_u=np.column_stack([x[ux], x[uy]]), status=status,
-                                 usable=status in ("Solved", "AlmostSolved"))
+    return CollectorStepSolution(positions_u=np.column_stack([x[ux], x[uy]]), status=status, usable=status in USABLE)
 
 
 __all__ = ["CollectorStepProblem", "CollectorStepSolution", "solve_collector_step"]

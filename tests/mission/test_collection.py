@@ -253,6 +253,42 @@ def test_the_directly_assembled_step_is_cvxpys_programme(paper_scenario) -> None
     assert path_clearance_m(u, np.array(farm, float))[0] >= want - 1e-4
 
 
+def test_a_directly_assembled_step_that_stalls_is_solved_again_with_shorter_steps(paper_scenario, monkeypatch) -> None:
+    """Clarabel can stop on InsufficientProgress at an iterate far from the optimum (100 sensors
+    over 400 slots, 12 % off); the step is then solved once more with a more cautious step
+    fraction, and that answer is the step's. Here the first solve is made to stall."""
+    import clarabel
+
+    from mission.optimise import collector_step as cs
+
+    s = paper_scenario.for_planning()
+    u0 = visit_trajectory(s)
+    x, _ = schedule_lp(worst_case_rates_bps(s, u0[1:]) / s.radio.bandwidth_hz)
+    plain = TrajectoryStep(s, how="conic").solve(u0, x)
+    real = clarabel.DefaultSolver
+    fractions: list[float] = []
+
+    class Stalling:
+        def __init__(self, p, q, a, b, cones, settings) -> None:  # noqa: ANN001
+            fractions.append(settings.max_step_fraction)
+            self.inner, self.stall = real(p, q, a, b, cones, settings), settings.max_step_fraction > 0.98
+
+        def solve(self):  # noqa: ANN202
+            sol = self.inner.solve()
+            if not self.stall:
+                return sol
+            class Stalled:  # the real answer's fields, with the status of a stall
+                status, x = "InsufficientProgress", np.zeros(len(sol.x))
+            return Stalled()
+
+    monkeypatch.setattr(clarabel, "DefaultSolver", Stalling)
+    step = TrajectoryStep(s, how="conic")
+    again = step.solve(u0, x)
+    assert fractions == list(cs.RETRY_STEP_FRACTIONS) and fractions[1] < fractions[0]
+    assert step.failures == 0
+    assert _linearised_min(s, u0, again, x) == pytest.approx(_linearised_min(s, u0, plain, x), rel=1e-6)
+
+
 def test_a_large_network_assembles_its_steps_and_a_failed_one_keeps_a_feasible_plan(paper_scenario, monkeypatch) -> None:
     from mission.optimise import collection as col
     from mission.optimise.collector_step import CollectorStepSolution
