@@ -153,6 +153,7 @@ class _Setup:
     """Arrays of one sub-problem 2 instance. A = N - 1 auxiliaries, M sensors, S samples."""
 
     u1: np.ndarray  # (W + 1, 2)
+    u1_len: np.ndarray  # (W + 1,): UAV 1's path length from the launch to each slot (m)
     n_aux: int
     n_sensor: int
     cand: tuple[np.ndarray, ...]  # per sensor, candidate slots (sorted by distance)
@@ -226,22 +227,49 @@ def _offset_accel_mps2(scenario: Scenario, u1: np.ndarray) -> float:
     return max(a - used, 0.0)
 
 
-def _need_slots(st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float, extra: np.ndarray | float = 0.0) -> np.ndarray:
+def _need_slots(
+    st: _Setup, du1: np.ndarray, do: np.ndarray, detour: float, extra: np.ndarray | float = 0.0, bend: np.ndarray | float = 0.0
+) -> np.ndarray:
     """Slots an auxiliary needs to change its offset from UAV 1 by `do` (..., 2) while UAV 1 moves
     by `du1`: at V_max with the detour allowance beta ||do||, and, under an acceleration limit, rest
     to rest in offset space with the acceleration UAV 1 leaves free (2 sqrt(||do|| / b)). A leg's
     `extra` (broadcast to do's leading shape) adds to beta and stretches the rest-to-rest time by
-    (1 + extra): a repaired leg is given room in whichever limit it fell short of."""
+    (1 + extra): a repaired leg is given room in whichever limit it fell short of. `bend` (m, from
+    _bend_m) is how much longer UAV 1's path over the leg is than its chord: an auxiliary held to
+    given offsets at both ends follows UAV 1's turns, so its own path is longer by about as much
+    (an offset kept unchanged then needs exactly UAV 1's own time)."""
     # Norms as np.linalg.norm computes them, without its per-call overhead: polishes call this
     # tens of thousands of times on a few legs.
     dn = np.sqrt(np.add.reduce(do * do, axis=-1))
     dv = du1 + do
-    need = (np.sqrt(np.add.reduce(dv * dv, axis=-1)) + (detour + extra) * dn) / st.step
+    need = (np.sqrt(np.add.reduce(dv * dv, axis=-1)) + bend + (detour + extra) * dn) / st.step
     b = st.offset_accel_mps2
     if math.isfinite(b):
         t_acc = np.where(dn > 0, 2.0 * np.sqrt(dn / b) if b > 0 else np.inf, 0.0)
         need = np.maximum(need, (1.0 + extra) * t_acc / st.slot_s)
     return need
+
+
+#: Sensors from which the POPs' time model counts UAV 1's turns between POPs (_bend_m). In a
+#: dense network the legs are short, UAV 1 flies them at V_max and turns within them, and the
+#: chord model let through POP sets no trajectory could fly: 50 sensors over 600 slots with four
+#: auxiliaries needed speed slack after every repair of both strategies, and was infeasible after
+#: 230 s; with the turns counted it plans with one leg repair. Smaller networks keep the chord
+#: model: their POP search is chaotic in the model's details (the two-sensor copter case's mean
+#: CRLB went from 128 to 407 m^2 with the turns, the arducopter preset's from 13.8 to 13.5, and a
+#: damped form, a turn cut by the range, 13.8 to 59.8 and failed the 50 sensors again).
+BEND_MIN_SENSORS = 40
+
+
+def _bend_m(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
+    """How much longer UAV 1's path from key slot ka to kb is than its chord (m, >= 0), from
+    BEND_MIN_SENSORS sensors (else 0): an auxiliary that must be at given offsets from UAV 1 at
+    both ends flies about as much further, since its path follows UAV 1's within range."""
+    if st.n_sensor < BEND_MIN_SENSORS:
+        return 0.0
+    ka, kb = np.asarray(ka), np.asarray(kb)
+    chord = st.u1[kb] - st.u1[ka]
+    return np.maximum(st.u1_len[kb] - st.u1_len[ka] - np.sqrt(np.add.reduce(chord * chord, axis=-1)), 0.0)
 
 
 def _leg_extra(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
@@ -294,6 +322,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
     ko = keepout(scenario)
     return _Setup(
         u1=u1,
+        u1_len=np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(u1, axis=0), axis=1))]),
         n_aux=n - 1,
         n_sensor=sensors.shape[0],
         cand=cand,
@@ -446,18 +475,22 @@ def _keys(st: _Setup, slots: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, n
 def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np.ndarray:
     """V_max tau (b - a) - ||u_n[b] - u_n[a]|| - beta ||o_b - o_a|| for consecutive keys, in units
     of V_max tau: (P, M + 1, A); negative = the auxiliary cannot make it."""
-    dk, du1, extra = _leg_terms(st, ks)
-    return dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra)
+    dk, du1, extra, bend = _leg_terms(st, ks)
+    return dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra, bend)
 
 
-def _leg_terms(st: _Setup, ks: np.ndarray, legs: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray | float]:
+def _leg_terms(
+    st: _Setup, ks: np.ndarray, legs: np.ndarray | slice = slice(None)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | float, np.ndarray | float]:
     """What a leg between consecutive key slots ks (P, M + 2) holds apart from the offsets: its
-    slots (P, L, 1), UAV 1's move (P, L, 1, 2) and its extra allowance (P, L, 1, or a scalar),
-    shaped for _need_slots against offset changes (P, L, A, 2); `legs` picks some of them."""
+    slots (P, L, 1), UAV 1's move (P, L, 1, 2), its extra allowance (P, L, 1, or a scalar) and
+    UAV 1's bend (P, L, 1, or 0), shaped for _need_slots against offset changes (P, L, A, 2); `legs`
+    picks some of them."""
     dk = np.diff(ks, axis=1)[:, legs, None]
     du1 = np.diff(st.u1[ks], axis=1)[:, legs, None, :]
     extra = _leg_extra(st, ks[:, :-1], ks[:, 1:])
-    return dk, du1, extra if np.isscalar(extra) else extra[:, legs, None]
+    bend = _bend_m(st, ks[:, :-1], ks[:, 1:])
+    return dk, du1, extra if np.isscalar(extra) else extra[:, legs, None], bend if np.isscalar(bend) else bend[:, legs, None]
 
 
 def _blend_energy_j(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
@@ -844,7 +877,7 @@ def _polish_slsqp(
     # each array op's overhead is the cost).
     ks1, ko1, order = _keys(st, slots[None], off[None])
     order = order[0]
-    dk, du1, extra = _leg_terms(st, ks1, legs)
+    dk, du1, extra, bend = _leg_terms(st, ks1, legs)
     leg_ends = legs + 1  # key index of each leg's end
     time_pos = np.empty(st.n_sensor, int)
     time_pos[order] = np.arange(st.n_sensor)
@@ -876,7 +909,7 @@ def _polish_slsqp(
         if coupled:
             ko = np.repeat(ko1, b, axis=0)
             ko[:, key_of_move] = om
-            slack = dk - _need_slots(st, du1, ko[:, leg_ends] - ko[:, legs], detour, extra)
+            slack = dk - _need_slots(st, du1, ko[:, leg_ends] - ko[:, legs], detour, extra, bend)
             parts.append((slack - margin_slots if margin_slots else slack).reshape(b, -1))
         if st.hull_reachable:
             parts.append((st.keepout.hull_c - pos @ st.keepout.hull_n.T).reshape(b, -1) / r_scale)
@@ -1022,9 +1055,10 @@ def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[
         du1 = st.u1[l1[0]][None, :] - st.u1[l0[0]][:, None]  # (S0, S1, 2)
         ok = dk >= 1
         extra = _leg_extra(st, l0[0][:, None], l1[0][None, :])
+        bend = _bend_m(st, l0[0][:, None], l1[0][None, :])
         for n in range(a):
             do = l1[1][None, :, n] - l0[1][:, None, n]
-            ok &= _need_slots(st, du1, do, detour, extra) <= dk
+            ok &= _need_slots(st, du1, do, detour, extra, bend) <= dk
         return ok
 
     cost = np.zeros(1)
@@ -1066,7 +1100,7 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
         o_a, o_b = states[j][:, None], states[j + 1][None, :]  # (Qa, 1, A, 2), (1, Qb, A, 2)
         do = o_b - o_a
         du1 = st.u1[ks[j + 1]] - st.u1[ks[j]]
-        slack = (ks[j + 1] - ks[j]) - _need_slots(st, du1, do, detour, _leg_extra(st, ks[j], ks[j + 1]))
+        slack = (ks[j + 1] - ks[j]) - _need_slots(st, du1, do, detour, _leg_extra(st, ks[j], ks[j + 1]), _bend_m(st, ks[j], ks[j + 1]))
         return (big * np.maximum(0.0, -slack) + (do**2).sum(axis=-1)).sum(axis=-1)
 
     cost = np.zeros(1)
@@ -1582,8 +1616,10 @@ def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.nda
             shapes.append(np.stack([d * np.cos(ang), d * np.sin(ang)], axis=-1))
     shapes += [st.launch_off, st.land_off]
     offs = np.stack([np.broadcast_to(sh, (st.n_sensor, a, 2)) for sh in shapes])  # (P, M, A, 2)
-    c, p = _cost_parts(st, np.repeat(out[None], len(shapes), axis=0), offs, detour)
-    return out, offs[int(np.argmin(c + p))].copy()
+    c, p = _cost_parts(st, np.repeat(out[None], len(offs), axis=0), offs, detour)
+    # Feasible first: a shape in line with UAV 1 has a CRLB (up to 1e9 m^2) that outweighs any
+    # penalty, and would win over a feasible one.
+    return out, offs[int(np.lexsort((c + p, p > 0))[0])].copy()
 
 
 @dataclass(frozen=True, kw_only=True)

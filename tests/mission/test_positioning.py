@@ -581,6 +581,37 @@ def test_a_polish_of_every_pop_in_a_very_large_network_sweeps_windows_and_never_
     assert c1 <= 0.3 * c0 and c1 <= cf * 1.01
 
 
+def test_in_a_dense_network_an_auxiliary_is_given_the_time_uav1_spends_turning() -> None:
+    """UAV 1 flies an L at V_max between two keys: 10 slots east, 10 north (600 m of path, a
+    424 m chord). An auxiliary that keeps its offset follows it and needs all 20 slots, which the
+    chord alone (14.1 slots) does not say. From BEND_MIN_SENSORS sensors the time model counts
+    the turn; below, it keeps the chord."""
+    from mission.optimise import positioning as pos
+
+    w = 40
+    steps = np.zeros((w, 2))
+    steps[:10, 0] = 30.0
+    steps[10:20, 1] = 30.0
+    steps[20:, 0] = 30.0
+    u1 = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, axis=0)])
+    for count, want_bend in ((pos.BEND_MIN_SENSORS, 600.0 - math.hypot(300.0, 300.0)), (pos.BEND_MIN_SENSORS - 1, 0.0)):
+        sc = default_scenario().with_values(
+            sensors={"count": count, "seed": 1}, time={"slots": w}, area={"side_m": 1500.0}, uavs={"end_m": [float(u1[-1, 0]), float(u1[-1, 1])]}
+        ).for_planning()
+        st = pos._make_setup(sc, u1, PositioningOptions(), 0.15)
+        assert st.step == pytest.approx(30.0)
+        assert float(pos._bend_m(st, np.array(0), np.array(20))) == pytest.approx(want_bend, rel=1e-12)
+        assert float(pos._bend_m(st, np.array(20), np.array(40))) == pytest.approx(0.0, abs=1e-9)  # straight: no turn
+        keep = np.zeros(2)
+        need = pos._need_slots(st, u1[20] - u1[0], keep, 0.15, 0.0, pos._bend_m(st, np.array(0), np.array(20)))
+        assert float(need) == pytest.approx(20.0 if want_bend else math.hypot(300.0, 300.0) / 30.0, rel=1e-12)
+        # The time slack of the POP search sees it: a POP pair at slots 0 -> 20 with no offset change.
+        ks = np.array([[0, 20, w]])
+        ko = np.zeros((1, 3, st.n_aux, 2))
+        slack = pos._time_slack(st, ks, ko, 0.15)[0]
+        assert slack[0] == pytest.approx(np.zeros(st.n_aux) if want_bend else np.full(st.n_aux, 20.0 - math.hypot(300.0, 300.0) / 30.0), abs=1e-9)
+
+
 def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None:
     """The same offsets at every POP on distinct slots: no auxiliary changes its offset from UAV 1
     between POPs, so every leg between two POPs has time to spare (UAV 1 keeps the speed limit),
@@ -604,6 +635,35 @@ def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None
     d = np.linalg.norm(off[0], axis=-1)
     assert np.all((d >= st.d_lo - 1e-9) & (d <= st.d_hi + 1e-9))
     assert np.linalg.norm(off[0, 0] - off[0, 1]) >= st.sep
+
+
+def test_the_uniform_start_takes_a_feasible_shape_over_a_cheaper_infeasible_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A shape in line with UAV 1 can have a CRLB (up to 1e9 m^2) above any penalty: the uniform
+    start picks among the feasible shapes first. Here every feasible shape is made to look far
+    dearer than any infeasible one, and the pick is still feasible."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(
+        sensors={"count": 30, "seed": 5}, time={"slots": 500}, area={"side_m": 2000.0}, uavs={"end_m": [2000.0, 0.0]}
+    ).for_planning()
+    st = pos._make_setup(sc, synthetic_uav1_trajectory(sc, pass_offset_m=15.0), PositioningOptions(), 0.15)
+    nearest = np.array([int(c[0]) for c in st.cand])
+    real = pos._cost_parts
+    batches = []
+
+    def dear_when_feasible(st_, slots, off, detour):  # noqa: ANN001, ANN202
+        c, p = real(st_, slots, off, detour)
+        batches.append(p)
+        return c + 1e15 * (p == 0), p
+
+    monkeypatch.setattr(pos, "_cost_parts", dear_when_feasible)
+    slots, off = pos._uniform_start(st, nearest, 0.15)
+    shapes_p = max(batches, key=len)
+    assert (shapes_p > 0).any() and (shapes_p == 0).any()  # infeasible shapes were there, and cheaper
+    monkeypatch.setattr(pos, "_cost_parts", real)
+    assert real(st, slots[None], off[None], 0.15)[1][0] == 0
+    ks, ko, _ = pos._keys(st, slots[None], off[None])
+    assert pos._time_slack(st, ks, ko, 0.15)[0].min() >= -1e-9
 
 
 def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(monkeypatch: pytest.MonkeyPatch) -> None:
