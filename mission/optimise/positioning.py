@@ -1616,6 +1616,19 @@ def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.nda
             shapes.append(np.stack([d * np.cos(ang), d * np.sin(ang)], axis=-1))
     shapes += [st.launch_off, st.land_off]
     offs = np.stack([np.broadcast_to(sh, (st.n_sensor, a, 2)) for sh in shapes])  # (P, M, A, 2)
+    if st.n_sensor >= BEND_MIN_SENSORS:
+        # Counting UAV 1's turns, the legs from the launch and to the landing can be short of time
+        # for every spread shape (50 sensors over 400 slots: the landing leg 0.76 slots short),
+        # which left only the launch shape, in line with UAV 1. The first and last few POPs in
+        # time then keep the launch and landing offsets, and the change is made between POPs.
+        rank = np.argsort(np.argsort(out, kind="stable"))
+        ends = [(j1, j2) for j1 in range(3) for j2 in range(st.n_sensor - 4, st.n_sensor + 1) if (j1, j2) != (0, st.n_sensor)]
+        mixed = [
+            np.where((rank < j1)[:, None, None], st.launch_off, np.where((rank >= j2)[:, None, None], st.land_off, sh))
+            for sh in shapes[:-2]
+            for j1, j2 in ends
+        ]
+        offs = np.concatenate([offs, np.stack(mixed)])
     c, p = _cost_parts(st, np.repeat(out[None], len(offs), axis=0), offs, detour)
     # Feasible first: a shape in line with UAV 1 has a CRLB (up to 1e9 m^2) that outweighs any
     # penalty, and would win over a feasible one.
