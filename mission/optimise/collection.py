@@ -35,7 +35,7 @@ from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajecto
 from mission.optimise.collector_step import CollectorStepProblem, solve_collector_step
 from mission.optimise.keepout import Keepout, collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
-from mission.scenario import Scenario
+from mission.scenario import Propulsion, Scenario
 
 LENGTH_UNIT_M = 100.0
 # Tangents at q -> 0 have infinite slope (the sqrt in the worst-case distance); a floor keeps the
@@ -649,6 +649,11 @@ DPP_MAX_TENSOR_MB = 600.0
 STEP_KINDS = ("dpp", "rebuild", "conic")
 
 
+def _parasitic_w_per_cube(pr: Propulsion) -> float:
+    """Eq. 14's parasitic term per (m/s)^3: 0.5 d0 rho s A."""
+    return 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
+
+
 def dpp_tensor_mb(sensors: int, slots: int) -> float:
     """cvxpy's parameter tensor of the DPP SCA step (MB), fitted to peak resident memory above
     the imports: W^2 (2 + 0.4 M) KiB, within 20 % from 5 x 100 to 3 x 1000 (paper profile)."""
@@ -674,7 +679,7 @@ class TrajectoryStep:
     then took longer to map the parameters than a fresh build with constants takes (0.41 s against
     0.33 s). Above DPP_MAX_CELLS schedule cells, or a tensor above DPP_MAX_TENSOR_MB, each step
     is therefore assembled directly (`conic`), with only the schedule's nonzero cells in its data
-    rows, at about 25 MB for 30 sensors over 400 slots."""
+    rows: the whole plan of 30 sensors over 400 slots peaks at 129 MB, the imports' 110 included."""
 
     def __init__(self, scenario: Scenario, *, how: str | None = None, with_hull: bool = True) -> None:
         self.scenario = scenario
@@ -717,7 +722,7 @@ class TrajectoryStep:
         s = self.scenario
         pr = s.propulsion
         vmax, tau = s.uavs.max_speed_mps, s.time.slot_s
-        c_par = 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
+        c_par = _parasitic_w_per_cube(pr)
         ko = self.keepout
         hull = self.w > 1 and self.with_hull
         return CollectorStepProblem(
@@ -751,7 +756,7 @@ class TrajectoryStep:
         q = cp.sum(cp.square(U[1:]), axis=1)
         quad = C @ q - 2 * cp.sum(cp.multiply(self.sensors_u, C @ U[1:]), axis=1)
         blade = pr.blade_profile_w * (self.w + 3 * vmax**2 / pr.tip_speed_mps**2 * cp.sum(cp.square(V)))
-        c_par = 0.5 * pr.fuselage_drag_ratio * pr.air_density_kgpm3 * pr.rotor_solidity * pr.rotor_area_m2
+        c_par = _parasitic_w_per_cube(pr)
         parasitic = c_par * vmax**3 * cp.sum(cp.power(speed, 3, approx=False))
         energy = tau * (blade + parasitic + pr.induced_w * cp.sum(sig)) / self.e_scale
         cons = [
