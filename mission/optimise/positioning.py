@@ -473,8 +473,8 @@ def _keys(st: _Setup, slots: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, n
 
 
 def _time_slack(st: _Setup, ks: np.ndarray, ko: np.ndarray, detour: float) -> np.ndarray:
-    """V_max tau (b - a) - ||u_n[b] - u_n[a]|| - beta ||o_b - o_a|| for consecutive keys, in units
-    of V_max tau: (P, M + 1, A); negative = the auxiliary cannot make it."""
+    """V_max tau (b - a) - ||u_n[b] - u_n[a]|| - beta ||o_b - o_a|| (- UAV 1's bend, _bend_m) for
+    consecutive keys, in units of V_max tau: (P, M + 1, A); negative = the auxiliary cannot make it."""
     dk, du1, extra, bend = _leg_terms(st, ks)
     return dk - _need_slots(st, du1, np.diff(ko, axis=1), detour, extra, bend)
 
