@@ -1761,6 +1761,14 @@ def _fly_through(
     return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves, leg_repairs=leg_repairs)
 
 
+#: Sensors from which the whole-set repair strategy runs only when the leg strategy failed, not
+#: beside it to pick the better: each of its repairs raises the detour allowance of every leg and
+#: re-optimises every POP, 20-25 s at 50 sensors, and with short legs a raise for all makes the
+#: POP set infeasible again. 50 sensors over 600 slots with four auxiliaries: the leg strategy
+#: planned in 3 s of repairs; the whole-set one beside it failed after 70 s.
+WHOLE_SET_FALLBACK_MIN_SENSORS = 40
+
+
 def solve_positioning(
     scenario: Scenario,
     uav1_positions_m: np.ndarray,
@@ -1819,7 +1827,9 @@ def solve_positioning(
     except _Unflyable as exc:
         flown, failure = None, exc
     legs_used = flown.leg_repairs if flown is not None else failure.leg_repairs if failure is not None else 0
-    if legs_used:  # without a single-leg repair the whole-set strategy would repeat the same run
+    # Without a single-leg repair the whole-set strategy would repeat the same run. In a dense
+    # network it runs only when the leg strategy failed (WHOLE_SET_FALLBACK_MIN_SENSORS).
+    if legs_used and (flown is None or st.n_sensor < WHOLE_SET_FALLBACK_MIN_SENSORS):
         try:
             other = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, progress, prefix="whole-set repairs, ")
         except _Unflyable:

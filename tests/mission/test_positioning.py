@@ -666,6 +666,32 @@ def test_the_uniform_start_takes_a_feasible_shape_over_a_cheaper_infeasible_one(
     assert pos._time_slack(st, ks, ko, 0.15)[0].min() >= -1e-9
 
 
+def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strategy_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A plan whose leg strategy succeeds with leg repairs: below WHOLE_SET_FALLBACK_MIN_SENSORS
+    the whole-set strategy runs beside it and the better is kept (the other as the alternative);
+    from it (here lowered to this two-sensor case) it does not run, and the plan is the leg
+    strategy's, bit for bit."""
+    from mission.optimise import positioning as pos
+    from mission.optimise.collection import solve_collection
+
+    s = default_scenario("arducopter").with_values(
+        sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}, positioning={"pop_hold_s": 0.0}
+    )
+    u1 = solve_collection(s).positions_m
+    seen: list = []
+    both = pos.solve_positioning(s, u1, progress=seen.append)
+    assert both.alternative is not None
+    assert any("whole-set repairs" in p.message for p in seen)
+    monkeypatch.setattr(pos, "WHOLE_SET_FALLBACK_MIN_SENSORS", 2)
+    seen.clear()
+    legs = pos.solve_positioning(s, u1, progress=seen.append)
+    assert legs.alternative is None
+    assert not any("whole-set repairs" in p.message for p in seen)
+    assert legs.diagnostics.repair_actions and any(n.startswith("trajectory needed slack") for n in legs.diagnostics.repair_actions)
+    kept = [r for r in (both, both.alternative) if np.array_equal(r.positions_m, legs.positions_m)]
+    assert len(kept) == 1
+
+
 def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(monkeypatch: pytest.MonkeyPatch) -> None:
     """Two POPs one slot apart whose offsets make the auxiliary fly exactly V_max between them
     (the POPs' time constraint binding, as a polish leaves it): the trajectory programme, which
