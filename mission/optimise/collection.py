@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
-from scipy.sparse import csr_array, hstack, vstack
+from scipy.sparse import csc_array, csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
@@ -130,6 +130,18 @@ def _slot_matrices(m: int, w: int) -> tuple[csr_array, csr_array]:
 LP_IPM_MIN_CELLS = 3000
 
 
+def _lp_form(rates: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, csc_array, np.ndarray]:
+    """The schedule LP as min c x s.t. A x <= b, 0 <= x[:MW] <= 1, lambda = x[MW] >= 0."""
+    m, w = rates.shape
+    per_sensor, per_slot = _slot_matrices(m, w)
+    scale = max(float(rates.max()), 1e-300)
+    c = np.concatenate([-TOTAL_DATA_WEIGHT * rates.ravel() / scale / w, [-1.0 / scale]])
+    # -sum_w R x + lambda <= 0 for every sensor; sum_m x <= 1 for every slot.
+    a_data = hstack([-(per_sensor.multiply(rates.ravel()[None, :])), csr_array(wt[:, None])])
+    a_slot = hstack([per_slot, csr_array((w, 1))])
+    return c, vstack([a_data, a_slot]).tocsc(), np.concatenate([np.zeros(m), np.ones(w)])
+
+
 def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """max lambda s.t. sum_w R[m,w] x[m,w] >= weights[m] lambda, sum_m x[m,w] <= 1, 0 <= x <= 1.
 
@@ -138,16 +150,11 @@ def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[n
     m, w = rates.shape
     wt = np.ones(m) if weights is None else np.asarray(weights, float)
     n = m * w
-    per_sensor, per_slot = _slot_matrices(m, w)
-    scale = max(float(rates.max()), 1e-300)
-    c = np.concatenate([-TOTAL_DATA_WEIGHT * rates.ravel() / scale / w, [-1.0 / scale]])
-    # -sum_w R x + lambda <= 0 for every sensor; sum_m x <= 1 for every slot.
-    a_data = hstack([-(per_sensor.multiply(rates.ravel()[None, :])), csr_array(wt[:, None])])
-    a_slot = hstack([per_slot, csr_array((w, 1))])
+    c, a, b = _lp_form(rates, wt)
     res = linprog(
         c,
-        A_ub=vstack([a_data, a_slot]).tocsc(),
-        b_ub=np.concatenate([np.zeros(m), np.ones(w)]),
+        A_ub=a,
+        b_ub=b,
         bounds=[(0.0, 1.0)] * n + [(0.0, None)],
         method="highs-ipm" if n > LP_IPM_MIN_CELLS else "highs",
     )
@@ -155,6 +162,46 @@ def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[n
         raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
     x = np.clip(res.x[:n].reshape(m, w), 0.0, 1.0)
     return x, weighted_min((rates * x).sum(axis=1), wt)
+
+
+class WarmScheduleLP:
+    """schedule_lp for one BCD descent above LP_IPM_MIN_CELLS cells: each solve starts HiGHS's
+    simplex from the last optimal basis. BCD changes the rates a little per iteration, so few
+    pivots follow: 0.09 s against the interior point's 0.40 at 50 sensors over 600 slots, 0.02
+    against 0.14 at 30 over 400, to the same vertex within 1e-13. A solve that does not end
+    optimal is done again by schedule_lp."""
+
+    def __init__(self, weights: np.ndarray) -> None:
+        self.weights = np.asarray(weights, float)
+        self._basis = None
+
+    def solve(self, rates: np.ndarray) -> tuple[np.ndarray, float]:
+        import highspy
+
+        m, w = rates.shape
+        n = m * w
+        c, a, b = _lp_form(rates, self.weights)
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = n + 1, m + w
+        lp.col_cost_ = c
+        lp.col_lower_ = np.zeros(n + 1)
+        lp.col_upper_ = np.concatenate([np.ones(n), [highspy.kHighsInf]])
+        lp.row_lower_ = np.full(m + w, -highspy.kHighsInf)
+        lp.row_upper_ = b
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = a.indptr, a.indices, a.data
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.passModel(lp)
+        if self._basis is not None:
+            h.setBasis(self._basis)
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            self._basis = None
+            return schedule_lp(rates, self.weights)
+        self._basis = h.getBasis()
+        x = np.clip(np.asarray(h.getSolution().col_value)[:n].reshape(m, w), 0.0, 1.0)
+        return x, weighted_min((rates * x).sum(axis=1), self.weights)
 
 
 def weighted_min(data: np.ndarray, weights: np.ndarray) -> float:
@@ -907,7 +954,12 @@ def _run_bcd(
     total = opt.bcd_iterations
     u = init_m
     wts = scenario.sensor_weights()
-    x, lam = schedule_lp(_data_units(scenario, u), wts)
+    warm = WarmScheduleLP(wts) if scenario.sensor_count * scenario.time.slots > LP_IPM_MIN_CELLS else None
+
+    def schedule(units: np.ndarray) -> tuple[np.ndarray, float]:
+        return warm.solve(units) if warm is not None else schedule_lp(units, wts)
+
+    x, lam = schedule(_data_units(scenario, u))
     history = [lam]
 
     def report(it: int, stopped: str = "") -> None:
@@ -926,7 +978,7 @@ def _run_bcd(
         if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
             report(it, "stopped at the energy budget")  # solver round-off beyond it: keep the last exact point
             break
-        x_new, lam_new = schedule_lp(_data_units(scenario, u_new), wts)
+        x_new, lam_new = schedule(_data_units(scenario, u_new))
         if lam_new < lam:  # the bound is tight, so only solver inaccuracy can get here
             report(it, "no further gain")
             break

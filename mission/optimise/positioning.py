@@ -759,6 +759,17 @@ def _grouped_fd_jacobian(fun_batch: Callable[[np.ndarray], np.ndarray], y: np.nd
 LOCAL_POLISH_MIN_SENSORS = 10
 
 
+def _cost_one(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> tuple[float, float]:
+    """_cost_parts of one configuration, remembered (st.memo): a sweep of polishes asks for the
+    cost of each window's answer, which is the next window's start (at 50 sensors half of a
+    polish's time was these whole-set costs)."""
+    key = ("cost", slots.tobytes(), off.tobytes(), float(detour))
+    if key not in st.memo:
+        c, p = _cost_parts(st, slots[None], off[None], detour)
+        st.memo[key] = (float(c[0]), float(p[0]))
+    return st.memo[key]
+
+
 def _polish_offsets(
     st: _Setup,
     slots: np.ndarray,
@@ -799,9 +810,9 @@ def _polish_offsets(
     o_new = off.copy()
     o_new[move] = st.memo[key]
     if coupled:
-        c_old, p_old = _cost_parts(st, slots[None], off[None], detour)
-        c_new, p_new = _cost_parts(st, slots[None], o_new[None], detour)
-        ok = p_new[0] <= p_old[0] and c_new[0] + p_new[0] < c_old[0] + p_old[0]
+        c_old, p_old = _cost_one(st, slots, off, detour)
+        c_new, p_new = _cost_one(st, slots, o_new, detour)
+        ok = p_new <= p_old and c_new + p_new < c_old + p_old
     else:
         sep_ok = all(
             np.all(np.linalg.norm(o_new[move, i] - o_new[move, j], axis=-1) >= st.sep * (1 - 1e-9))
@@ -833,8 +844,8 @@ def _polish_in_blocks(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: fl
     starts = [*range(0, n, k), *range(k // 2, n, k)]
 
     def total(o: np.ndarray) -> float:
-        c, p = _cost_parts(st, slots[None], o[None], detour)
-        return float(c[0] + p[0])
+        c, p = _cost_one(st, slots, o, detour)
+        return c + p
 
     cur, before = off, total(off)
     for _ in range(BLOCK_POLISH_SWEEPS):

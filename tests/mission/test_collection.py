@@ -82,6 +82,29 @@ def test_a_binary_schedule_stopped_by_its_node_limit_states_its_gap_and_does_not
     assert (rates * x2).sum(axis=1).min() >= got * (1 - 1e-9) and gap2 <= gap
 
 
+def test_the_warm_started_schedule_lp_finds_the_lps_own_optimum_along_a_descent() -> None:
+    """BCD's schedule LP above 3000 cells re-solves from the last basis. Along a sequence of
+    slowly changing rates (as BCD makes them), with unequal weights, each answer is the cold LP's
+    optimum: the same max-min value, a schedule within the slot and bound constraints, and the
+    cold LP's vertex (the total-data reward makes it unique)."""
+    from mission.optimise.collection import WarmScheduleLP
+
+    rng = np.random.default_rng(3)
+    m, w = 8, 400
+    centres = np.linspace(20, 380, m)
+    weights = np.array([1.0, 1.0, 1.5, 1.0, 0.5, 1.0, 2.0, 1.0])
+    warm = WarmScheduleLP(weights)
+    for k in range(4):
+        shift = 3.0 * k
+        rates = rng.uniform(0.9, 1.1, (m, w)) * np.exp(-((np.arange(w)[None, :] - centres[:, None] - shift) / 30.0) ** 2)
+        x_cold, lam_cold = schedule_lp(rates, weights)
+        x, lam = warm.solve(rates)
+        assert lam == pytest.approx(lam_cold, rel=1e-9)
+        assert x.min() >= 0.0 and x.max() <= 1.0 and x.sum(axis=0).max() <= 1.0 + 1e-9
+        assert ((rates * x).sum(axis=1) / weights).min() == pytest.approx(lam, rel=1e-12)
+        assert np.abs(x - x_cold).max() <= 1e-7
+
+
 def test_trajectory_step_is_dpp_and_built_once(paper_scenario) -> None:
     s = paper_scenario
     step = TrajectoryStep(s)
