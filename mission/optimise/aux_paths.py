@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from mission.optimise.conic import ConicRows
+from mission.optimise.conic import ConicRows, Variables
 
 #: Penalty per metre of a hard limit's slack: exact (far above the objective's gradients).
 SLACK_WEIGHT = 1e4
@@ -98,13 +98,8 @@ def solve_aux_paths(
     def ox(n: int, slots: np.ndarray) -> np.ndarray:
         return n * 2 * nb + 2 * np.asarray(slots)
 
-    n_var = a * 2 * nb
-    def block(size: int) -> np.ndarray:
-        nonlocal n_var
-        idx = np.arange(n_var, n_var + size)
-        n_var += size
-        return idx
-
+    var = Variables(first=a * 2 * nb)
+    block = var.block
     s_speed = [block(w) for _ in range(a)]
     s_sep = [block(nb) for _ in range(a)]
     s_pair = [block(nb) for _ in pairs]
@@ -183,6 +178,7 @@ def solve_aux_paths(
             for s_idx, lo, hi, st in ((s_acc[n][:1], 0, 1, step1[:1]), (s_acc[n][-1:], w - 1, w, step1[-1:])):
                 rows.soc(1, [(s_idx, 1.0)], [(ox(n, [hi]), ox(n, [hi]) + 1, 1.0), (ox(n, [lo]), ox(n, [lo]) + 1, -1.0)], prob.accel_step_m / 2, st)
 
+    n_var = var.n
     a_mat, b = rows.matrix(n_var)
     # Objective: sum_n ||D2 o_n + a1||^2 per coordinate = x' D2'D2 x + 2 a1' D2 x + const;
     # Clarabel minimises x' P x / 2 + q' x, P upper triangular.

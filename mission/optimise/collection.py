@@ -122,12 +122,11 @@ def _slot_matrices(m: int, w: int) -> tuple[csr_array, csr_array]:
     return per_sensor, per_slot
 
 
-#: Schedule cells above which the LP runs HiGHS's interior-point method, with its crossover to a
-#: vertex: the same basic solution as the simplex's to 1e-13, in half its time (0.12 s against 0.24
-#: at 30 x 400, 0.31 against 0.68 at 50 x 600). Below, the simplex is as fast (0.016 s against
-#: 0.011 at 5 x 250) and keeps the smaller plans as they were: a 1e-13 change of the schedule
-#: moves the POP search's answer (docs/design.md, numerical lessons).
-LP_IPM_MIN_CELLS = 3000
+#: Schedule cells above which BCD's LPs restart HiGHS's simplex from the last optimal basis
+#: (WarmScheduleLP). Below, each is solved afresh, which is as fast there (0.016 s at 5 x 250) and
+#: keeps the smaller plans as they were: a 1e-13 change of the schedule moves the POP search's
+#: answer (docs/design.md, numerical lessons).
+WARM_LP_MIN_CELLS = 3000
 
 
 def _lp_form(rates: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, csc_array, np.ndarray]:
@@ -156,20 +155,26 @@ def schedule_lp(rates: np.ndarray, weights: np.ndarray | None = None) -> tuple[n
         A_ub=a,
         b_ub=b,
         bounds=[(0.0, 1.0)] * n + [(0.0, None)],
-        method="highs-ipm" if n > LP_IPM_MIN_CELLS else "highs",
+        method="highs",
     )
     if res.status != 0:
         raise SolverError(f"schedule LP: HiGHS status {res.status}: {res.message}")
-    x = np.clip(res.x[:n].reshape(m, w), 0.0, 1.0)
+    return _lp_answer(rates, res.x, wt)
+
+
+def _lp_answer(rates: np.ndarray, col: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, float]:
+    """The schedule x (M, W) from the LP's column values, and its max-min value."""
+    x = np.clip(np.asarray(col)[: rates.size].reshape(rates.shape), 0.0, 1.0)
     return x, weighted_min((rates * x).sum(axis=1), wt)
 
 
 class WarmScheduleLP:
-    """schedule_lp for one BCD descent above LP_IPM_MIN_CELLS cells: each solve starts HiGHS's
-    simplex from the last optimal basis. BCD changes the rates a little per iteration, so few
-    pivots follow: 0.09 s against the interior point's 0.40 at 50 sensors over 600 slots, 0.02
-    against 0.14 at 30 over 400, to the same vertex within 1e-13. A solve that does not end
-    optimal is done again by schedule_lp."""
+    """schedule_lp for one BCD descent above WARM_LP_MIN_CELLS cells: each solve starts HiGHS's
+    simplex from the last optimal basis (the first of a descent from none). BCD changes the rates
+    a little per iteration, so few pivots follow: 0.09 s against 0.40 for HiGHS's interior point
+    and 0.68 for its simplex from scratch at 50 sensors over 600 slots, 0.02 against 0.14 and
+    0.24 at 30 over 400, to the same vertex within 1e-13. A solve that does not end optimal is
+    done again by schedule_lp."""
 
     def __init__(self, weights: np.ndarray) -> None:
         self.weights = np.asarray(weights, float)
@@ -200,8 +205,7 @@ class WarmScheduleLP:
             self._basis = None
             return schedule_lp(rates, self.weights)
         self._basis = h.getBasis()
-        x = np.clip(np.asarray(h.getSolution().col_value)[:n].reshape(m, w), 0.0, 1.0)
-        return x, weighted_min((rates * x).sum(axis=1), self.weights)
+        return _lp_answer(rates, h.getSolution().col_value, self.weights)
 
 
 def weighted_min(data: np.ndarray, weights: np.ndarray) -> float:
@@ -744,16 +748,17 @@ class TrajectoryStep:
         self.a_ind = (vmax / pr.induced_velocity_mps) ** 2
         self.sensors_u = scenario.sensor_positions_m() / LENGTH_UNIT_M
         self.e_scale = tau * w * (pr.blade_profile_w + pr.induced_w)
-        self.C = cp.Parameter((m, w), nonneg=True, name="C")
-        self.K = cp.Parameter(m, name="K")
-        self.Sl = cp.Parameter(w, nonneg=True, name="sigma_l")
-        self.Vl = cp.Parameter((w, 2), name="v_l")
-        self.Kv = cp.Parameter(w, name="k_v")
         self.weights = scenario.sensor_weights()
         self.keepout = collector_keepout(scenario)
-        # One separating line per segment and convex piece of the keep-out set (mission.optimise.keepout).
-        self.Zn = [cp.Parameter((w, 2), name=f"zone_n{k}") for k in range(self.keepout.count)]
-        self.Zc = [cp.Parameter(w, name=f"zone_c{k}") for k in range(self.keepout.count)]
+        if self.how != "conic":  # cvxpy's forms: the tangents and the schedule as Parameters
+            self.C = cp.Parameter((m, w), nonneg=True, name="C")
+            self.K = cp.Parameter(m, name="K")
+            self.Sl = cp.Parameter(w, nonneg=True, name="sigma_l")
+            self.Vl = cp.Parameter((w, 2), name="v_l")
+            self.Kv = cp.Parameter(w, name="k_v")
+            # One separating line per segment and convex piece of the keep-out set (mission.optimise.keepout).
+            self.Zn = [cp.Parameter((w, 2), name=f"zone_n{k}") for k in range(self.keepout.count)]
+            self.Zc = [cp.Parameter(w, name=f"zone_c{k}") for k in range(self.keepout.count)]
         self.solves = 0
         self.failures = 0
         self.builds = 0
@@ -852,10 +857,10 @@ class TrajectoryStep:
         if self.keepout.count:
             zn, zc = self.keepout.linearise(positions_m)
             zones = ([zn[k_] for k_ in range(self.keepout.count)], [zc[k_] / LENGTH_UNIT_M for k_ in range(self.keepout.count)])
-            for k_ in range(self.keepout.count):
-                self.Zn[k_].value, self.Zc[k_].value = zones[0][k_], zones[1][k_]
         if self.how == "conic":
             return self._solve_conic(c, k + (self.sensors_u**2).sum(axis=1) * c.sum(axis=1), sig_l, v, kv, zones)
+        for k_, (zn_k, zc_k) in enumerate(zip(*zones)):
+            self.Zn[k_].value, self.Zc[k_].value = zn_k, zc_k
         if self.how == "rebuild":
             problem = self._build(*(cp.Constant(val) for val in (c, k, sig_l, v, kv)))
             self.builds += 1
@@ -954,7 +959,7 @@ def _run_bcd(
     total = opt.bcd_iterations
     u = init_m
     wts = scenario.sensor_weights()
-    warm = WarmScheduleLP(wts) if scenario.sensor_count * scenario.time.slots > LP_IPM_MIN_CELLS else None
+    warm = WarmScheduleLP(wts) if scenario.sensor_count * scenario.time.slots > WARM_LP_MIN_CELLS else None
 
     def schedule(units: np.ndarray) -> tuple[np.ndarray, float]:
         return warm.solve(units) if warm is not None else schedule_lp(units, wts)

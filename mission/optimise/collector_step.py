@@ -9,16 +9,17 @@ The same programme as `collection.TrajectoryStep`'s cvxpy one, in the same scale
          t[w]^3 <= p[w],  ||t||^2 <= s2                                      the energy's speed terms
          e0 + e_sq s2 + e_cube sum p + e_sig sum sig <= E                    energy
          Kv[w] + 2 sig_l[w] sig[w] + 2 a_ind v_l[w] . V[w] >= r[w] >= sig[w]^-2   (P6a), linearised
-         g[m] - h[m] >= weight[m] lam,  sum_w C[m, w] ||U[w+1] - s_m||^2 <= h[m]   data, linearised
+         g[m] - sum_w C[m, w] d[m, w] >= weight[m] lam                         data, linearised
+         ||U[w+1] - s_m||^2 <= d[m, w]  where C[m, w] > 0
          ||V[w+1] - V[w]|| <= dv, ||V[0]||, ||V[W-1]|| <= dv / 2              acceleration
          hull and keep-out half-planes
 
-t, p, s2, r and h are epigraph variables: each appears only where a larger value is worse, so
+t, p, s2, r and d are epigraph variables: each appears only where a larger value is worse, so
 the feasible set in U is cvxpy's. The data rows are where the two differ in cost: cvxpy writes
 C @ ||U||^2 - 2 s . (C @ U) with the dense (M, W) schedule, which puts M x W entries into the
 rows and dense columns into Clarabel's factorisation; here each sensor's row holds only the
-slots its schedule gives it (about M + W in all, for the LP's basic schedules), and ||U - s||^2
-needs no cancellation of two large squares.
+slots its schedule gives it (about M + W in all, for the LP's basic schedules), with the rate's
+slope outside the cone, and ||U - s||^2 needs no cancellation of two large squares.
 
 Why not cvxpy above the DPP sizes: at 30 sensors over 400 slots the canonicalisation of a
 rebuilt step took 0.09 s and Clarabel 0.22 s on the dense rows, every SCA step."""
@@ -31,11 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mission.optimise.conic import ConicRows
+from mission.optimise.conic import CLARABEL_USABLE, ConicRows, Variables
 
 
-#: Clarabel's answers that are used: solved, or almost (cvxpy's optimal_inaccurate).
-USABLE = ("Solved", "AlmostSolved")
 #: Clarabel's largest step along its search direction, a fraction of the way to the cone's edge:
 #: its default first, then a more cautious one. 100 sensors over 400 slots stopped on
 #: InsufficientProgress at an iterate 12 % off the optimum with the default 0.99 (so did cvxpy's
@@ -90,15 +89,8 @@ def solve_collector_step(
 
     w, m = prob.slots, len(prob.sensors_u)
     nb = w + 1
-    # Variable layout: U (x, y per slot), sig, lam, t, p, s2, r, h.
-    n_var = 0
-
-    def block(size: int) -> np.ndarray:
-        nonlocal n_var
-        idx = np.arange(n_var, n_var + size)
-        n_var += size
-        return idx
-
+    # Variable layout: U (x, y per slot), sig, lam, t, p, s2, r, then d (one per scheduled cell).
+    block = (var := Variables()).block
     ux = block(2 * nb)[0::2]
     uy = ux + 1
     sig, (lam,), t, p, (s2,), r = block(w), block(1), block(w), block(w), block(1), block(w)
@@ -127,7 +119,7 @@ def solve_collector_step(
     rows.add(np.concatenate([seg] * 6), rc, rv, kv_w)
     # Data: g - sum_w c d - weight lam >= 0 (d: the squared distances, below).
     mk, wk = np.nonzero(c > 0.0)
-    dq = np.arange(n_var, n_var + mk.size)
+    dq = block(mk.size)
     rows.add(np.concatenate([np.arange(m), mk]), np.concatenate([np.full(m, lam), dq]),
              np.concatenate([np.asarray(prob.weights, float), c[mk, wk]]), g)
     # Hull: n . U[w] <= c at the interior slots; keep-out: n . U >= c at both ends of every segment.
@@ -150,9 +142,8 @@ def solve_collector_step(
              np.concatenate([[1.0, -1.0], np.zeros(w)]))
     rows.cones.append(clarabel.SecondOrderConeT(w + 2))
     # Data: d[m, w] >= ||U[w+1] - s_m||^2 at the slots the schedule gives sensor m, as
-    # (d + 1, d - 1, 2 (U - s)) in SOC, and h[m] = sum_w c[m, w] d[m, w] among the linear rows.
+    # (d + 1, d - 1, 2 (U - s)) in SOC (sum_w c[m, w] d[m, w] is among the linear rows).
     nd = mk.size
-    n_var += nd
     const = np.zeros((nd, 4))
     const[:, 0], const[:, 1] = 1.0, -1.0
     const[:, 2:] = -2.0 * prob.sensors_u[mk]
@@ -175,6 +166,7 @@ def solve_collector_step(
     # sig^-2 <= r: (sig, r, 1) in x^(2/3) y^(1/3) >= |z|.
     rows.triples(w, [[(sig, 1.0)], [(r, 1.0)], []], np.column_stack([np.zeros((w, 2)), np.ones(w)]), clarabel.PowerConeT(2.0 / 3.0))
 
+    n_var = var.n
     a_mat, b = rows.matrix(n_var)
     q = np.zeros(n_var)
     q[lam] = -1.0
@@ -184,10 +176,10 @@ def solve_collector_step(
         settings.max_step_fraction = step_fraction
         sol = clarabel.DefaultSolver(sp.csc_matrix((n_var, n_var)), q, a_mat, b, rows.cones, settings).solve()
         status = str(sol.status)
-        if status in USABLE:
+        if status in CLARABEL_USABLE:
             break
     x = np.asarray(sol.x, float)
-    return CollectorStepSolution(positions_u=np.column_stack([x[ux], x[uy]]), status=status, usable=status in USABLE)
+    return CollectorStepSolution(positions_u=np.column_stack([x[ux], x[uy]]), status=status, usable=status in CLARABEL_USABLE)
 
 
 __all__ = ["CollectorStepProblem", "CollectorStepSolution", "solve_collector_step"]

@@ -13,6 +13,21 @@ import scipy.sparse as sp
 
 #: One term of an affine expression: (variable indices, one per cone; coefficient(s)).
 Term = tuple[np.ndarray, float | np.ndarray]
+#: Clarabel's statuses whose answer is used: solved, or almost (cvxpy's optimal_inaccurate).
+CLARABEL_USABLE = ("Solved", "AlmostSolved")
+
+
+class Variables:
+    """The variable vector's layout, block by block in the order taken."""
+
+    def __init__(self, first: int = 0) -> None:
+        self.n = first
+
+    def block(self, size: int) -> np.ndarray:
+        """The indices of the next `size` variables."""
+        idx = np.arange(self.n, self.n + size)
+        self.n += size
+        return idx
 
 
 class ConicRows:
@@ -68,4 +83,4 @@ class ConicRows:
         return a, np.concatenate(self.b)
 
 
-__all__ = ["ConicRows", "Term"]
+__all__ = ["CLARABEL_USABLE", "ConicRows", "Term", "Variables"]

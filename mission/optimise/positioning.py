@@ -68,6 +68,7 @@ from mission.models import (
 )
 from mission.geometry import distance_to_polygon_m
 from mission.optimise.aux_paths import AuxPathProblem, AuxPathSolution, solve_aux_paths
+from mission.optimise.conic import CLARABEL_USABLE
 from mission.optimise.keepout import Keepout, keepout
 from mission.plan import Pop
 from mission.progress import Progress, ProgressCallback, no_progress
@@ -1308,7 +1309,7 @@ def _solve_trajectories(
         solves += 1
         # An inaccurate answer is fine here: every limit of the result is checked exactly
         # afterwards (check_trajectories).
-        if got.status not in ("Solved", "AlmostSolved") or not np.all(np.isfinite(got.offsets_m)):
+        if got.status not in CLARABEL_USABLE or not np.all(np.isfinite(got.offsets_m)):
             raise SolverError(f"positioning: auxiliary trajectory solve ended with status {got.status}")
         ref = got.offsets_m
         worst = got.worst_slack_m
@@ -1341,7 +1342,7 @@ def _solve_trajectories(
         exact = replace(prob, speed_m=st.step)
         got = linearised(exact, ref)
         solves += 1
-        flown = got.status in ("Solved", "AlmostSolved") and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7
+        flown = got.status in CLARABEL_USABLE and np.all(np.isfinite(got.offsets_m)) and max(got.worst_slack_m.values()) <= 1e-7
         if flown:
             ref, last, last_at = got.offsets_m, got.worst_slack_m, got.worst_at
         # A run of its own (one step): the solves before it have ended theirs, with their reason.
@@ -1620,12 +1621,12 @@ def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.nda
         out[m] = k
         used.add(k)
     a = st.n_aux
-    shapes = []
+    spread = []  # the auxiliaries evenly round UAV 1
     for d in (0.5 * (st.d_lo + st.d_hi), st.d_lo + 0.98 * (st.d_hi - st.d_lo)):
         for th in np.linspace(-math.pi, math.pi, 24, endpoint=False):
             ang = th + 2 * math.pi * np.arange(a) / a
-            shapes.append(np.stack([d * np.cos(ang), d * np.sin(ang)], axis=-1))
-    shapes += [st.launch_off, st.land_off]
+            spread.append(np.stack([d * np.cos(ang), d * np.sin(ang)], axis=-1))
+    shapes = [*spread, st.launch_off, st.land_off]
     offs = np.stack([np.broadcast_to(sh, (st.n_sensor, a, 2)) for sh in shapes])  # (P, M, A, 2)
     if st.n_sensor >= BEND_MIN_SENSORS:
         # Counting UAV 1's turns, the legs from the launch and to the landing can be short of time
@@ -1636,7 +1637,7 @@ def _uniform_start(st: _Setup, slots: np.ndarray, detour: float) -> tuple[np.nda
         ends = [(j1, j2) for j1 in range(3) for j2 in range(st.n_sensor - 4, st.n_sensor + 1) if (j1, j2) != (0, st.n_sensor)]
         mixed = [
             np.where((rank < j1)[:, None, None], st.launch_off, np.where((rank >= j2)[:, None, None], st.land_off, sh))
-            for sh in shapes[:-2]
+            for sh in spread
             for j1, j2 in ends
         ]
         offs = np.concatenate([offs, np.stack(mixed)])

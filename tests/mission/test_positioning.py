@@ -507,16 +507,21 @@ def test_the_grouped_jacobian_is_the_variable_by_variable_one_bit_for_bit() -> N
         assert dense[0, 0] == pytest.approx(math.cos(y[0]) * y[1] ** 2 + 0.1 * math.exp(0.1 * y[0]), rel=1e-5, abs=1e-6)
 
 
+def _random_network(count: int, *, seed: int, slots: int, side_m: float) -> tuple[Scenario, np.ndarray]:
+    """A random network on a square field, UAV 1 flying to its far corner on the synthetic path
+    that passes each sensor 15 m off (the planning scenario and that path)."""
+    sc = default_scenario().with_values(
+        sensors={"count": count, "seed": seed}, time={"slots": slots}, area={"side_m": side_m}, uavs={"end_m": [side_m, 0.0]}
+    ).for_planning()
+    return sc, synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+
+
 def test_a_local_polish_in_a_large_network_does_not_see_far_pops() -> None:
     """From LOCAL_POLISH_MIN_SENSORS sensors, polishing some POPs depends on them and their
     neighbours in time only: moving a POP far away in time changes nothing in the answer."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().with_values(
-        sensors={"count": pos.LOCAL_POLISH_MIN_SENSORS + 2, "seed": 2}, time={"slots": 300}, area={"side_m": 1500.0},
-        uavs={"end_m": [1500.0, 0.0]},
-    ).for_planning()
-    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    sc, u1 = _random_network(pos.LOCAL_POLISH_MIN_SENSORS + 2, seed=2, slots=300, side_m=1500.0)
     opts = PositioningOptions()
     st = pos._make_setup(sc, u1, opts, opts.detour)
     slots = np.array([int(c[0]) for c in st.cand])
@@ -544,10 +549,7 @@ def test_a_polish_of_every_pop_in_a_very_large_network_sweeps_windows_and_never_
     reach the sweep reaches too (here with the threshold lowered to a 12-sensor network)."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().with_values(
-        sensors={"count": 12, "seed": 2}, time={"slots": 300}, area={"side_m": 1500.0}, uavs={"end_m": [1500.0, 0.0]},
-    ).for_planning()
-    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    sc, u1 = _random_network(12, seed=2, slots=300, side_m=1500.0)
     opts = PositioningOptions()
     slots_st = pos._make_setup(sc, u1, opts, opts.detour)
     slots = np.array([int(c[0]) for c in slots_st.cand])
@@ -618,10 +620,7 @@ def test_the_uniform_start_is_feasible_between_pops_in_a_large_network() -> None
     the separation and range hold at every POP, and no two POPs share a slot."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().with_values(
-        sensors={"count": 30, "seed": 5}, time={"slots": 500}, area={"side_m": 2000.0}, uavs={"end_m": [2000.0, 0.0]}
-    ).for_planning()
-    u1 = synthetic_uav1_trajectory(sc, pass_offset_m=15.0)
+    sc, u1 = _random_network(30, seed=5, slots=500, side_m=2000.0)
     opts = PositioningOptions()
     st = pos._make_setup(sc, u1, opts, opts.detour)
     nearest = np.array([int(c[0]) for c in st.cand])
@@ -643,10 +642,8 @@ def test_the_uniform_start_takes_a_feasible_shape_over_a_cheaper_infeasible_one(
     dearer than any infeasible one, and the pick is still feasible."""
     from mission.optimise import positioning as pos
 
-    sc = default_scenario().with_values(
-        sensors={"count": 30, "seed": 5}, time={"slots": 500}, area={"side_m": 2000.0}, uavs={"end_m": [2000.0, 0.0]}
-    ).for_planning()
-    st = pos._make_setup(sc, synthetic_uav1_trajectory(sc, pass_offset_m=15.0), PositioningOptions(), 0.15)
+    sc, u1 = _random_network(30, seed=5, slots=500, side_m=2000.0)
+    st = pos._make_setup(sc, u1, PositioningOptions(), 0.15)
     nearest = np.array([int(c[0]) for c in st.cand])
     real = pos._cost_parts
     batches = []
