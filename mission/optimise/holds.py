@@ -108,6 +108,9 @@ ACCEL_REPAIRS = 8
 #: A heading change per slot above this (rad) is a turn, which the warp does not speed up.
 TURN_RAD = math.radians(5.0)
 RATE_MIN = 0.5
+#: Whether a warp made again reuses the segments whose rate caps it did not change (the tests
+#: turn it off to check that the reuse changes nothing).
+_REUSE_SEGMENTS = True
 #: A ramp at a mission end flies the plan's own last (first) slots, which the optimiser slows
 #: into the landing (out of the launch) at its acceleration limit, as fast as the S-curve needs:
 #: up to this many times their planned speed.
@@ -345,16 +348,36 @@ def warp_for_holds(
     turning[1:] |= (turn > TURN_RAD).any(axis=0)
     turning[:-1] |= (turn > TURN_RAD).any(axis=0)
     rate_cap = np.where(turning, np.minimum(rate_cap, 1.0), rate_cap)
+    sigma = pops * slot_s
+    v_pop = _pop_speeds_mps(speed, pops)
+    bounds = np.concatenate([[0.0], sigma, [t_total]])
+    # Plan time beyond its ends that a segment's ramps can read rate caps at: a ramp spans at
+    # most RATE_MAX times its duration, and none is longer than the one to the speed cap (the
+    # duration grows with the speed change; the levels tried lie between these two).
+    top_mps = max(max_speed_mps, float(v_slot.max()) * RATE_MIN)
+    reach_s = RATE_MAX * ramp_duration_s(top_mps, a_r, j_r)[0] + slot_s
+    window = [
+        (max(0, math.floor((bounds[i] - reach_s) / slot_s) - 1), min(w, math.ceil((bounds[i + 1] + reach_s) / slot_s) + 1))
+        for i in range(k + 1)
+    ]
+    made: dict[tuple[int, bytes], _Segment] = {}
+
+    def segment(i: int, rate_cap: np.ndarray) -> _Segment:
+        """Segment i under these rate caps: the one made before (with its remembered profiles)
+        when the caps it can read are unchanged. The acceleration repair below lowers the caps
+        of a few slots and warps again; the other segments' bisections are then the same."""
+        lo_w, hi_w = window[i] if _REUSE_SEGMENTS else (0, w)
+        key = (i, rate_cap[lo_w:hi_w].tobytes())
+        if key not in made:
+            # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
+            # landing point faster than a copter starts and stops, so the ends are ramped (None: `_end_ramp`).
+            made[key] = _Segment(
+                bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else None, v_pop[i] if i < k else None, a_r, j_r, rate_cap
+            )
+        return made[key]
+
     def warp_with(rate_cap: np.ndarray) -> HoldWarp:
-        sigma = pops * slot_s
-        v_pop = _pop_speeds_mps(speed, pops)
-        bounds = np.concatenate([[0.0], sigma, [t_total]])
-        # The mission's ends are rests too: the optimiser's paths leave the launch point and reach the
-        # landing point faster than a copter starts and stops, so the ends are ramped (None: `_end_ramp`).
-        segs = [
-            _Segment(bounds[i], bounds[i + 1], v_slot, slot_s, v_pop[i - 1] if i > 0 else None, v_pop[i] if i < k else None, a_r, j_r, rate_cap)
-            for i in range(k + 1)
-        ]
+        segs = [segment(i, rate_cap) for i in range(k + 1)]
         lo, hi = float(v_slot.max()) * RATE_MIN, max_speed_mps
         whole = _Total(segs, k * hold)
         short = [sg for sg in segs if not math.isfinite(sg.duration_s(hi))]

@@ -234,3 +234,34 @@ def test_a_slowed_slot_next_to_a_pop_does_not_shorten_the_ramp_out_of_its_hold()
     speed = np.linalg.norm(np.diff(warp.positions_m, axis=1), axis=-1)
     assert warp.max_speed_mps > speed.max() - 1e-9 > 8.0  # the straights do win the holds back
     assert np.abs(np.diff(speed, axis=1)).max() <= 2.5 + 1e-6
+
+
+def test_a_warp_made_again_reuses_only_segments_whose_rate_caps_it_did_not_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The field plan's acceleration repair lowers the rate caps of a few slots and warps again;
+    the segments whose caps it did not change (within their ramps' reach) are reused with the
+    profiles they remember. The warp is the one made with every segment new, bit for bit, and
+    the reuse did happen (fewer segments made)."""
+    import mission.optimise.holds as holds
+
+    d = np.load(Path(__file__).parents[1] / "data" / "holds" / "field_prehold.npz")
+    made = []
+    real = holds._Segment.__init__
+
+    def counted(self, *args, **kwargs) -> None:  # noqa: ANN001, ANN002, ANN003
+        made.append(1)
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(holds._Segment, "__init__", counted)
+    warps, counts = [], []
+    for reuse in (True, False):
+        monkeypatch.setattr(holds, "_REUSE_SEGMENTS", reuse)
+        made.clear()
+        warps.append(warp_for_holds(
+            d["positions_m"], d["sensor_per_slot"], d["pop_slots"], slot_s=1.0, hold_s=2.0, max_speed_mps=9.2, accel_mps2=2.5, jerk_mps3=1.0
+        ))
+        counts.append(len(made))
+    segments = d["pop_slots"].size + 1
+    assert counts[1] >= 2 * segments  # the repair warped again
+    assert counts[0] < counts[1]
+    for name in ("positions_m", "sensor_per_slot", "pop_slots", "speed_levels_mps", "plan_clock_s"):
+        assert np.array_equal(getattr(warps[0], name), getattr(warps[1], name)), name
