@@ -68,6 +68,7 @@ from mission.models import (
 )
 from mission.geometry import distance_to_polygon_m
 from mission.optimise.aux_paths import AuxPathProblem, AuxPathSolution, solve_aux_paths
+from mission.optimise.beside import Beside
 from mission.optimise.conic import CLARABEL_USABLE
 from mission.optimise.keepout import Keepout, keepout
 from mission.plan import Pop
@@ -102,6 +103,10 @@ class PositioningOptions:
     max_repairs: int = 3
     max_leg_repairs: int = 8  # repairs of single legs (more room on that leg, its POPs polished), not counted in max_repairs
     local_polish_iterations: int = 45  # SLSQP iterations of a polish that moves only some sensors (see _polish_offsets)
+    # The whole-set repair strategy runs in a forked process beside the leg strategy, from the
+    # leg strategy's first failed trajectory on (Linux, two cores: mission/optimise/beside.py).
+    # The plan is the same either way.
+    strategies_beside: bool = True
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1668,6 +1673,9 @@ class _Unflyable(InfeasibleError):
         super().__init__(message)
         self.leg_repairs = leg_repairs
 
+    def __reduce__(self) -> tuple[type, tuple[str, int]]:  # it comes back from the strategy run beside
+        return type(self), (str(self), self.leg_repairs)
+
 
 def _fly_through(
     scenario: Scenario,
@@ -1680,10 +1688,15 @@ def _fly_through(
     max_leg_repairs: int,
     progress: ProgressCallback,
     prefix: str = "",
+    on_failure: Callable[[], None] | None = None,
 ) -> _Flown:
     """Trajectories through the POPs (slots, off), repaired until check_trajectories passes:
     first single legs (at most max_leg_repairs), then the detour allowance of every leg with the
-    POPs re-optimised, last the auxiliaries' speed headroom. Raises InfeasibleError."""
+    POPs re-optimised, last the auxiliaries' speed headroom. Raises InfeasibleError.
+
+    on_failure is called once, at the first trajectory that fails and before any repair: up to
+    there every strategy does the same, and from there on this run touches set-ups of its own
+    only (each repair replaces st, and a replace does not carry the memo)."""
     detour = st.detour
     w = scenario.time.slots
     solves = 0
@@ -1722,6 +1735,9 @@ def _fly_through(
             solves += k
         except _TrajectoryFailure as exc:
             solves += options.trajectory_iterations
+            if on_failure is not None:
+                on_failure()
+                on_failure = None
             # Last: an auxiliary faster than the planning speed leaves the hold warp less to win
             # the holds back with (it cost the arducopter preset its holds as a first resort).
             if attempt == last_attempt and exc.constraint == "speed" and aux_speed_mps * scenario.time.slot_s > st.step * (1 + 1e-9):
@@ -1762,6 +1778,9 @@ def _fly_through(
         bad = check_trajectories(checked, positions)
         if not bad:
             break
+        if on_failure is not None:
+            on_failure()
+            on_failure = None
         if any(b.startswith("energy") for b in bad) or attempt == last_attempt:
             raise _Unflyable("positioning: " + "; ".join(bad[:4]), leg_repairs)
         detour = 2 * detour + 0.25
@@ -1832,24 +1851,42 @@ def solve_positioning(
 
     # Which repair strategy ends better is not known beforehand (leg by leg keeps the other POPs
     # but can corner itself; the whole set moves everything): when the first needed repairs, the
-    # other runs too (they are cheap next to the search) and the lower mean CRLB wins.
+    # other runs too and the lower mean CRLB wins.
+    def whole_set(prog: ProgressCallback) -> _Flown:
+        return _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, prog, prefix="whole-set repairs, ")
+
+    beside: list[Beside[_Flown] | None] = []
+
+    def branch() -> None:
+        """At the leg strategy's first failure the whole-set one starts beside it, to be kept or
+        cancelled below: forked there, it sees st's memo as the leg strategy leaves it for good,
+        so it ends as it would have run after the leg strategy."""
+        beside.append(Beside.start(whole_set) if options.strategies_beside and options.max_leg_repairs > 0 else None)
+
     failure: _Unflyable | None = None
+    other: _Flown | None = None
     try:
-        flown: _Flown | None = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress)
-    except _Unflyable as exc:
-        flown, failure = None, exc
-    legs_used = flown.leg_repairs if flown is not None else failure.leg_repairs if failure is not None else 0
-    # Without a single-leg repair the whole-set strategy would repeat the same run. In a dense
-    # network it runs only when the leg strategy failed (WHOLE_SET_FALLBACK_MIN_SENSORS).
-    if legs_used and (flown is None or st.n_sensor < WHOLE_SET_FALLBACK_MIN_SENSORS):
         try:
-            other = _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, progress, prefix="whole-set repairs, ")
-        except _Unflyable:
-            other = None
-        if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
-            flown, other = other, flown
-    else:
-        other = None
+            flown: _Flown | None = _fly_through(
+                scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress, on_failure=branch
+            )
+        except _Unflyable as exc:
+            flown, failure = None, exc
+        legs_used = flown.leg_repairs if flown is not None else failure.leg_repairs if failure is not None else 0
+        # Without a single-leg repair the whole-set strategy would repeat the same run. In a dense
+        # network it runs only when the leg strategy failed (WHOLE_SET_FALLBACK_MIN_SENSORS).
+        if legs_used and (flown is None or st.n_sensor < WHOLE_SET_FALLBACK_MIN_SENSORS):
+            run = beside.pop() if beside else None
+            try:
+                other = run.result(progress) if run is not None else whole_set(progress)
+            except _Unflyable:
+                other = None
+            if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
+                flown, other = other, flown
+    finally:
+        for run in beside:
+            if run is not None:
+                run.cancel()
     if flown is None:
         assert failure is not None
         raise InfeasibleError(str(failure))

@@ -679,6 +679,17 @@ def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strate
     both = pos.solve_positioning(s, u1, progress=seen.append)
     assert both.alternative is not None
     assert any("whole-set repairs" in p.message for p in seen)
+    # The whole-set strategy ran in a process beside the leg strategy (where a fork and a second
+    # core are there): the same plans and the same reports, in the same order, as run one after
+    # the other.
+    told = list(seen)
+    seen.clear()
+    after = pos.solve_positioning(s, u1, progress=seen.append, options=pos.PositioningOptions(strategies_beside=False))
+    for a, b in ((both, after), (both.alternative, after.alternative)):
+        assert a is not None and b is not None
+        assert np.array_equal(a.positions_m, b.positions_m) and a.mean_crlb_m2 == b.mean_crlb_m2
+        assert a.diagnostics.repair_actions == b.diagnostics.repair_actions
+    assert seen == told
     monkeypatch.setattr(pos, "WHOLE_SET_FALLBACK_MIN_SENSORS", 2)
     seen.clear()
     legs = pos.solve_positioning(s, u1, progress=seen.append)

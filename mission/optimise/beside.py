@@ -1,0 +1,98 @@
+"""A computation run beside the caller's, on the machine's other core, in a forked process.
+
+It is started before the caller knows whether it will need the answer: the caller then asks for
+the answer, which replays the computation's progress reports in order and waits for the rest,
+or cancels it. A fork sees the caller's state as it was at the fork, so a deterministic
+computation ends with the answer it would have given had the caller run it itself at that
+moment; nothing the caller changes after the fork reaches it.
+
+Where no fork is available (not Linux) or the process has one core, `start` returns None and
+the caller runs the computation itself when it needs it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+import queue as queues
+import sys
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+from mission.progress import ProgressCallback
+
+T = TypeVar("T")
+
+
+class Failed(Exception):
+    """The computation beside failed in a way that cannot cross to the caller as itself."""
+
+
+def available() -> bool:
+    """Whether a computation can run beside: Linux's fork, and a second core for it."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return sys.platform.startswith("linux") and cores >= 2 and "fork" in multiprocessing.get_all_start_methods()
+
+
+def _child(fn: Callable[[ProgressCallback], Any], queue: Any) -> None:
+    try:
+        answer: tuple[str, Any] = ("done", fn(lambda p: queue.put(("progress", p))))
+    except Exception as exc:  # every failure goes back to the caller, who raises it
+        try:
+            pickle.loads(pickle.dumps(exc))
+            answer = ("raised", exc)
+        except Exception:  # an exception pickling cannot rebuild
+            answer = ("raised", Failed(f"{type(exc).__name__}: {exc}"))
+    queue.put(answer)
+
+
+class Beside(Generic[T]):
+    """fn(progress) running in a forked process; see the module note."""
+
+    def __init__(self, proc: Any, queue: Any) -> None:
+        self._proc, self._queue = proc, queue
+
+    @classmethod
+    def start(cls, fn: Callable[[ProgressCallback], T]) -> Beside[T] | None:
+        """fn started in a fork, or None when `available()` is not. An exception fn raises is
+        raised again by `result`: as itself when pickling can rebuild it, else as a Failed."""
+        if not available():
+            return None
+        ctx = multiprocessing.get_context("fork")
+        # A queue, not a bare pipe: the child's reports never block on a full pipe while the
+        # caller is busy with its own work.
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_child, args=(fn, queue), daemon=True)
+        proc.start()
+        return cls(proc, queue)
+
+    def result(self, progress: ProgressCallback) -> T:
+        """fn's answer, or its exception raised here; its progress replayed to `progress` first."""
+        try:
+            while True:
+                try:
+                    kind, got = self._queue.get(timeout=1.0)
+                except queues.Empty:  # still running, unless it died
+                    if not self._proc.is_alive() and self._queue.empty():
+                        raise Failed(f"the process beside ended with exit code {self._proc.exitcode} and no answer") from None
+                    continue
+                if kind == "progress":
+                    progress(got)
+                elif kind == "done":
+                    return got
+                else:
+                    raise got
+        finally:
+            self.cancel()
+
+    def cancel(self) -> None:
+        """Stop fn if it still runs, and release the process."""
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join()
+        self._queue.close()
+        self._queue.join_thread()
+
+
+__all__ = ["Beside", "Failed", "available"]

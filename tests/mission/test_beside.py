@@ -1,0 +1,89 @@
+"""mission.optimise.beside: a computation in a forked process, its reports replayed in order."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import time
+
+import pytest
+
+from mission.errors import InfeasibleError
+from mission.optimise import beside
+from mission.optimise.positioning import _Unflyable
+from mission.progress import Progress
+
+pytestmark = pytest.mark.skipif(not beside.available(), reason="needs Linux's fork and two cores")
+
+
+def counting(progress) -> int:  # noqa: ANN001
+    for k in range(3):
+        progress(Progress(stage="count", step=k + 1, total=3, message=f"pid {os.getpid()}"))
+    return os.getpid()
+
+
+def test_the_answer_comes_from_another_process_after_its_reports_in_order() -> None:
+    run = beside.Beside.start(counting)
+    assert run is not None
+    seen: list[Progress] = []
+    pid = run.result(seen.append)
+    assert pid != os.getpid()
+    assert [p.step for p in seen] == [1, 2, 3] and all(p.message == f"pid {pid}" for p in seen)
+
+
+def test_the_fork_sees_the_callers_state_at_the_fork_and_not_after() -> None:
+    state = {"x": 1}
+
+    def read(progress) -> int:  # noqa: ANN001
+        time.sleep(0.2)
+        return state["x"]
+
+    run = beside.Beside.start(read)
+    state["x"] = 2
+    assert run is not None and run.result(lambda p: None) == 1
+
+
+def test_an_exception_is_raised_again_in_the_caller() -> None:
+    def infeasible(progress) -> None:  # noqa: ANN001
+        raise InfeasibleError("positioning: no POP set found")
+
+    def unflyable(progress) -> None:  # noqa: ANN001
+        raise _Unflyable("positioning: speed", 3)
+
+    class Odd(Exception):
+        def __init__(self, a: int, b: int) -> None:
+            super().__init__(f"{a} {b}")
+
+    def odd(progress) -> None:  # noqa: ANN001
+        raise Odd(1, 2)
+
+    for fn, kind, text in ((infeasible, InfeasibleError, "no POP set"), (unflyable, _Unflyable, "speed"), (odd, beside.Failed, "Odd: 1 2")):
+        run = beside.Beside.start(fn)
+        assert run is not None
+        with pytest.raises(kind, match=text) as got:
+            run.result(lambda p: None)
+    assert got.type is beside.Failed
+    assert pickle.loads(pickle.dumps(_Unflyable("m", 3))).leg_repairs == 3
+
+
+def test_a_cancelled_computation_stops() -> None:
+    def forever(progress) -> None:  # noqa: ANN001
+        while True:
+            time.sleep(0.01)
+
+    run = beside.Beside.start(forever)
+    assert run is not None
+    t0 = time.monotonic()
+    run.cancel()
+    assert time.monotonic() - t0 < 5.0
+    assert not run._proc.is_alive() and run._proc.exitcode is not None
+
+
+def test_a_process_that_dies_without_an_answer_is_named() -> None:
+    def dies(progress) -> None:  # noqa: ANN001
+        os._exit(7)
+
+    run = beside.Beside.start(dies)
+    assert run is not None
+    with pytest.raises(beside.Failed, match="exit code 7"):
+        run.result(lambda p: None)
