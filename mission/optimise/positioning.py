@@ -103,10 +103,11 @@ class PositioningOptions:
     max_repairs: int = 3
     max_leg_repairs: int = 8  # repairs of single legs (more room on that leg, its POPs polished), not counted in max_repairs
     local_polish_iterations: int = 45  # SLSQP iterations of a polish that moves only some sensors (see _polish_offsets)
-    # The whole-set repair strategy runs in a forked process beside the leg strategy, from the
-    # leg strategy's first failed trajectory on (Linux, two cores: mission/optimise/beside.py).
+    # Work that does not depend on the work beside it runs in a forked process (Linux, two
+    # cores: mission/optimise/beside.py): the candidate table beside the swarm, and the
+    # whole-set repair strategy beside the leg strategy from its first failed trajectory on.
     # The plan is the same either way.
-    strategies_beside: bool = True
+    beside: bool = True
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1837,13 +1838,23 @@ def solve_positioning(
     st = _make_setup(scenario, u1, options, detour)
     repairs: list[str] = []
 
-    gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, progress)
-    best_r = int(np.argmin(gcost))
-    slots, off = _decode(st, gbest[best_r : best_r + 1])
-    slots, off = slots[0], off[0]
-    pso_crlb, pso_pen = _cost_parts(st, slots[None], off[None], detour)
-    progress(Progress(stage="polish", step=0, total=1, message=f"PSO mean CRLB {pso_crlb[0]:.4g} m^2; polishing"))
-    table = _candidate_table(st, options, scenario.optimiser.seed + 1) if options.polish and options.slot_search else None
+    # The candidate table does not depend on the swarm: it is made beside it.
+    want_table = options.polish and options.slot_search
+    table_run = Beside.start(lambda _: _candidate_table(st, options, scenario.optimiser.seed + 1)) if want_table and options.beside else None
+    try:
+        gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, progress)
+        best_r = int(np.argmin(gcost))
+        slots, off = _decode(st, gbest[best_r : best_r + 1])
+        slots, off = slots[0], off[0]
+        pso_crlb, pso_pen = _cost_parts(st, slots[None], off[None], detour)
+        progress(Progress(stage="polish", step=0, total=1, message=f"PSO mean CRLB {pso_crlb[0]:.4g} m^2; polishing"))
+        if table_run is not None:
+            table = table_run.result(progress)
+        else:
+            table = _candidate_table(st, options, scenario.optimiser.seed + 1) if want_table else None
+    finally:
+        if table_run is not None:
+            table_run.cancel()
     slots, off, notes = _configure(st, slots, off, options, detour, table)
     repairs += notes
     pol_crlb, pol_pen = _cost_parts(st, slots[None], off[None], detour)
@@ -1861,7 +1872,7 @@ def solve_positioning(
         """At the leg strategy's first failure the whole-set one starts beside it, to be kept or
         cancelled below: forked there, it sees st's memo as the leg strategy leaves it for good,
         so it ends as it would have run after the leg strategy."""
-        beside.append(Beside.start(whole_set) if options.strategies_beside and options.max_leg_repairs > 0 else None)
+        beside.append(Beside.start(whole_set) if options.beside and options.max_leg_repairs > 0 else None)
 
     failure: _Unflyable | None = None
     other: _Flown | None = None

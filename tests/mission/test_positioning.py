@@ -684,7 +684,7 @@ def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strate
     # the other.
     told = list(seen)
     seen.clear()
-    after = pos.solve_positioning(s, u1, progress=seen.append, options=pos.PositioningOptions(strategies_beside=False))
+    after = pos.solve_positioning(s, u1, progress=seen.append, options=pos.PositioningOptions(beside=False))
     for a, b in ((both, after), (both.alternative, after.alternative)):
         assert a is not None and b is not None
         assert np.array_equal(a.positions_m, b.positions_m) and a.mean_crlb_m2 == b.mean_crlb_m2
