@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import math
 import time
 from pathlib import Path
@@ -104,6 +105,44 @@ def plot_plan(plan: Plan, path: Path) -> Path:
     return _save(plan_figure(plan), path)
 
 
+class _Plotter:
+    """plot_plan in a forked process (mission.optimise.beside) started before the plan is made:
+    it imports matplotlib and the figures' modules on the other core meanwhile (most of the
+    drawing's time: 0.9 s of the paper scenario's 3.8), then waits for the plan. It writes
+    nothing until it is sent the plan, so a plan that fails leaves no plan.png."""
+
+    def __init__(self) -> None:
+        import multiprocessing
+
+        from mission.optimise.beside import Beside
+
+        theirs, self._send = multiprocessing.get_context("fork").Pipe(duplex=False)
+
+        def draw(_: object) -> Path | None:
+            for name in ("gcs.report", "mission.studies"):  # what is done ahead
+                importlib.import_module(name)
+            try:
+                plan, path = theirs.recv()
+            except EOFError:
+                return None
+            return plot_plan(plan, path)
+
+        self._run = Beside.start(draw)
+
+    def plot(self, plan: Plan, path: Path) -> Path:
+        if self._run is None:
+            return plot_plan(plan, path)
+        self._send.send((plan, path))
+        got = self._run.result(lambda _: None)
+        assert got is not None
+        return got
+
+    def close(self) -> None:
+        if self._run is not None:
+            self._run.cancel()
+        self._send.close()
+
+
 def _scenario(args: argparse.Namespace) -> Scenario:
     if args.sensors is None:
         return load_scenario(args.scenario) if args.scenario else default_scenario(args.preset)
@@ -128,6 +167,15 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.output, option="-o")
     scenario = _scenario(args)
 
+    plotter = None if args.no_plot else _Plotter()
+    try:
+        return _plan_and_write(args, scenario, plotter)
+    finally:
+        if plotter is not None:
+            plotter.close()
+
+
+def _plan_and_write(args: argparse.Namespace, scenario: Scenario, plotter: _Plotter | None) -> int:
     from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
 
     t0 = time.perf_counter()
@@ -142,8 +190,8 @@ def run(args: argparse.Namespace) -> int:
     if export is not None:
         paths += export.write(out)
         paths += report_warnings(export, out, command="plan", quiet=args.quiet, verbose=args.verbose)
-    if not args.no_plot:
-        paths.append(plot_plan(plan, out / "plan.png"))
+    if plotter is not None:
+        paths.append(plotter.plot(plan, out / "plan.png"))
     for line in summary_lines(plan):
         print(line)
     if export is not None:

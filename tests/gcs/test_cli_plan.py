@@ -135,3 +135,19 @@ def test_sensors_from_a_file_replace_the_scenarios_and_a_bad_file_writes_nothing
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(bad) in err[0] and "missing column 'lon_deg'" in err[0]
     assert not out.exists()
+
+
+def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path, capsys) -> None:
+    """plan.png is drawn by a process started before the plan is made (it imports matplotlib
+    meanwhile): an infeasible scenario ends with the one-line error, nothing written, and that
+    process gone."""
+    import multiprocessing
+
+    scenario = tmp_path / "greedy.toml"
+    scenario.write_text('preset = "paper"\n[sensors]\nmin_data_bits = 5e9\n')
+    out = tmp_path / "out"
+    assert main(["plan", str(scenario), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "min_data_bits" in err[-1]
+    assert not (out / "plan.png").exists() and not (out / "plan.json").exists()
+    assert multiprocessing.active_children() == []
