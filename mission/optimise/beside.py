@@ -16,6 +16,7 @@ import multiprocessing
 import os
 import pickle
 import queue as queues
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
@@ -36,6 +37,9 @@ def available() -> bool:
 
 
 def _child(fn: Callable[[ProgressCallback], Any], queue: Any) -> None:
+    # Ctrl-C reaches the whole process group: the caller stops its work and cancels this one,
+    # which would otherwise print its own traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         answer: tuple[str, Any] = ("done", fn(lambda p: queue.put(("progress", p))))
     except Exception as exc:  # every failure goes back to the caller, who raises it

@@ -87,3 +87,23 @@ def test_a_process_that_dies_without_an_answer_is_named() -> None:
     assert run is not None
     with pytest.raises(beside.Failed, match="exit code 7"):
         run.result(lambda p: None)
+
+
+def test_ctrl_c_is_left_to_the_caller() -> None:
+    """Ctrl-C reaches the whole process group; the process beside ignores it (the caller stops
+    and cancels it), so it prints no traceback of its own."""
+    import signal
+
+    def forever(progress) -> None:  # noqa: ANN001
+        while True:
+            time.sleep(0.01)
+
+    run = beside.Beside.start(forever)
+    assert run is not None
+    try:
+        time.sleep(0.3)  # past the fork, into forever
+        os.kill(run._proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        assert run._proc.is_alive()
+    finally:
+        run.cancel()
