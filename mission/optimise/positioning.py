@@ -1866,13 +1866,13 @@ def solve_positioning(
     def whole_set(prog: ProgressCallback) -> _Flown:
         return _fly_through(scenario, st, slots, off, options, table, aux_speed_mps, 0, prog, prefix="whole-set repairs, ")
 
-    beside: list[Beside[_Flown] | None] = []
+    running: list[Beside[_Flown] | None] = []
 
     def branch() -> None:
         """At the leg strategy's first failure the whole-set one starts beside it, to be kept or
         cancelled below: forked there, it sees st's memo as the leg strategy leaves it for good,
         so it ends as it would have run after the leg strategy."""
-        beside.append(Beside.start(whole_set) if options.beside and options.max_leg_repairs > 0 else None)
+        running.append(Beside.start(whole_set) if options.beside and options.max_leg_repairs > 0 else None)
 
     failure: _Unflyable | None = None
     other: _Flown | None = None
@@ -1887,7 +1887,7 @@ def solve_positioning(
         # Without a single-leg repair the whole-set strategy would repeat the same run. In a dense
         # network it runs only when the leg strategy failed (WHOLE_SET_FALLBACK_MIN_SENSORS).
         if legs_used and (flown is None or st.n_sensor < WHOLE_SET_FALLBACK_MIN_SENSORS):
-            run = beside.pop() if beside else None
+            run = running.pop() if running else None
             try:
                 other = run.result(progress) if run is not None else whole_set(progress)
             except _Unflyable:
@@ -1895,7 +1895,7 @@ def solve_positioning(
             if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
                 flown, other = other, flown
     finally:
-        for run in beside:
+        for run in running:
             if run is not None:
                 run.cancel()
     if flown is None:
