@@ -31,9 +31,15 @@ class Failed(Exception):
 
 
 def available() -> bool:
-    """Whether a computation can run beside: Linux's fork, and a second core for it."""
+    """Whether a computation can run beside: Linux's fork, a second core for it, and not in a
+    process that multiprocessing started. A pool's worker (a sweep's, under dask) is daemonic,
+    and a daemonic process may not have children; the pool keeps the cores busy anyway."""
+    if not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    if multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon:
+        return False
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return sys.platform.startswith("linux") and cores >= 2 and "fork" in multiprocessing.get_all_start_methods()
+    return cores >= 2
 
 
 def _child(fn: Callable[[ProgressCallback], Any], queue: Any) -> None:

@@ -107,3 +107,15 @@ def test_ctrl_c_is_left_to_the_caller() -> None:
         assert run._proc.is_alive()
     finally:
         run.cancel()
+
+
+def test_nothing_runs_beside_in_a_pools_worker() -> None:
+    """A sweep's dask workers are daemonic processes, which may not have children (planning
+    there failed with "daemonic processes are not allowed to have children"): in any process
+    multiprocessing started, the work runs in the process itself."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply(beside.available) is False
+    assert beside.available() is True
