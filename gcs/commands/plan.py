@@ -116,7 +116,7 @@ class _Plotter:
 
         from mission.optimise.beside import Beside
 
-        theirs, self._send = multiprocessing.get_context("fork").Pipe(duplex=False)
+        theirs, self._send = multiprocessing.Pipe(duplex=False)  # a pipe is the same in every context
 
         def draw(_: object) -> Path | None:
             for name in ("gcs.report", "mission.studies"):  # what is done ahead

@@ -6,8 +6,8 @@ or cancels it. A fork sees the caller's state as it was at the fork, so a determ
 computation ends with the answer it would have given had the caller run it itself at that
 moment; nothing the caller changes after the fork reaches it.
 
-Where no fork is available (not Linux) or the process has one core, `start` returns None and
-the caller runs the computation itself when it needs it.
+Where no fork is available (not Linux), the process has one core or the machine's load leaves
+none free, `start` returns None and the caller runs the computation itself when it needs it.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import pickle
 import queue as queues
 import signal
 import sys
+import time
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -40,6 +41,28 @@ def available() -> bool:
         return False
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return cores >= 2
+
+
+def _cpu_times() -> tuple[int, int]:
+    """(idle, total) clock ticks of every core since boot, from /proc/stat."""
+    with open("/proc/stat") as f:
+        ticks = [int(v) for v in f.readline().split()[1:]]
+    return ticks[3] + ticks[4], sum(ticks)  # idle + iowait
+
+
+def _core_free(window_s: float = 0.05) -> bool:
+    """Whether a core is idle now, measured over window_s: a test suite on two workers or a SITL
+    fleet keeps both busy, and work beside would only slow them (and itself) down. Not the load
+    average: it still counts the minute before, and planning twice in a row saw its own first
+    run there."""
+    try:
+        idle0, total0 = _cpu_times()
+        time.sleep(window_s)
+        idle1, total1 = _cpu_times()
+    except (OSError, ValueError, IndexError):
+        return True
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return total1 > total0 and (idle1 - idle0) / (total1 - total0) * cores >= 0.6
 
 
 def _child(fn: Callable[[ProgressCallback], Any], queue: Any) -> None:
@@ -65,9 +88,9 @@ class Beside(Generic[T]):
 
     @classmethod
     def start(cls, fn: Callable[[ProgressCallback], T]) -> Beside[T] | None:
-        """fn started in a fork, or None when `available()` is not. An exception fn raises is
+        """fn started in a fork, or None when `available()` is not or no core is free. An exception fn raises is
         raised again by `result`: as itself when pickling can rebuild it, else as a Failed."""
-        if not available():
+        if not available() or not _core_free():
             return None
         ctx = multiprocessing.get_context("fork")
         # A queue, not a bare pipe: the child's reports never block on a full pipe while the

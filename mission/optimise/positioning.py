@@ -103,8 +103,8 @@ class PositioningOptions:
     max_repairs: int = 3
     max_leg_repairs: int = 8  # repairs of single legs (more room on that leg, its POPs polished), not counted in max_repairs
     local_polish_iterations: int = 45  # SLSQP iterations of a polish that moves only some sensors (see _polish_offsets)
-    # Work that does not depend on the work beside it runs in a forked process (Linux, two
-    # cores: mission/optimise/beside.py): the candidate table beside the swarm, and the
+    # Work that does not depend on the work beside it runs in a forked process (Linux, a core
+    # idle: mission/optimise/beside.py): the candidate table beside the swarm, and the
     # whole-set repair strategy beside the leg strategy from its first failed trajectory on.
     # The plan is the same either way.
     beside: bool = True

@@ -137,11 +137,18 @@ def test_sensors_from_a_file_replace_the_scenarios_and_a_bad_file_writes_nothing
     assert not out.exists()
 
 
-def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path, capsys) -> None:
+def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch) -> None:
     """plan.png is drawn by a process started before the plan is made (it imports matplotlib
     meanwhile): an infeasible scenario ends with the one-line error, nothing written, and that
     process gone."""
     import multiprocessing
+
+    from mission.optimise import beside
+
+    monkeypatch.setattr(beside, "_core_free", lambda: True)  # the suite's other worker keeps the load up
+    started = []
+    real = beside.Beside.start
+    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn: started.append(1) or real(fn)))
 
     scenario = tmp_path / "greedy.toml"
     scenario.write_text('preset = "paper"\n[sensors]\nmin_data_bits = 5e9\n')
@@ -150,4 +157,4 @@ def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert "min_data_bits" in err[-1]
     assert not (out / "plan.png").exists() and not (out / "plan.json").exists()
-    assert multiprocessing.active_children() == []
+    assert started and multiprocessing.active_children() == []

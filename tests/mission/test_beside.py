@@ -14,6 +14,29 @@ from mission.optimise.positioning import _Unflyable
 from mission.progress import Progress
 
 pytestmark = pytest.mark.skipif(not beside.available(), reason="needs Linux's fork and two cores")
+REAL_CORE_FREE, REAL_CPU_TIMES = beside._core_free, beside._cpu_times
+
+
+@pytest.fixture(autouse=True)
+def a_core_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beside the test suite's other worker no core is free: these tests start the work anyway."""
+    monkeypatch.setattr(beside, "_core_free", lambda: True)
+
+
+def test_on_a_busy_machine_nothing_starts_beside(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With every core busy (a suite on two workers), no core is free: start gives None and the
+    caller computes itself; with a core idle, it starts."""
+    monkeypatch.setattr(beside, "_core_free", REAL_CORE_FREE)
+    cores = len(os.sched_getaffinity(0))
+    ticks = iter([(0, 0), (0, 100 * cores)])  # no idle tick in the window
+    monkeypatch.setattr(beside, "_cpu_times", lambda: next(ticks))
+    assert beside.Beside.start(counting) is None
+    ticks = iter([(0, 0), (100, 100 * cores)])  # one core's worth idle
+    run = beside.Beside.start(counting)
+    assert run is not None
+    run.cancel()
+    idle, total = REAL_CPU_TIMES()  # /proc/stat as it is read for real
+    assert 0 <= idle <= total and total > 0
 
 
 def counting(progress) -> int:  # noqa: ANN001
