@@ -57,7 +57,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import optimize
 
-from mission.errors import InfeasibleError, SolverError
+from mission.errors import InfeasibleError
 from mission.models import (
     circle_samples_m,
     propulsion_power_w,
@@ -1261,8 +1261,9 @@ def _solve_trajectories(
 ) -> tuple[np.ndarray, int]:
     """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
     offsets from UAV 1 (mission.optimise.aux_paths), re-linearising the separation constraints.
-    Raises _TrajectoryFailure naming the constraint that still needs slack. Reports stage
-    "trajectory", one step per convex solve (`label` prefixes the messages)."""
+    Raises _TrajectoryFailure naming the constraint that still needs slack ("solver" when Clarabel
+    gave no usable answer). Reports stage "trajectory", one step per convex solve (`label`
+    prefixes the messages)."""
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
@@ -1316,7 +1317,10 @@ def _solve_trajectories(
         # An inaccurate answer is fine here: every limit of the result is checked exactly
         # afterwards (check_trajectories).
         if got.status not in CLARABEL_USABLE or not np.all(np.isfinite(got.offsets_m)):
-            raise SolverError(f"positioning: auxiliary trajectory solve ended with status {got.status}")
+            # A failure of these POPs, as a limit's would be: a repair moves them and poses a
+            # new programme (the arducopter preset with 6 sensors stopped on InsufficientProgress
+            # in its leg strategy's 12th repair, and the plan with it, the other strategy unasked).
+            raise _TrajectoryFailure("solver", f"the convex solve ended with status {got.status}")
         ref = got.offsets_m
         worst = got.worst_slack_m
         prev = None if last is None else max(last.values())
@@ -1748,7 +1752,8 @@ def _fly_through(
                 checked = scenario.with_values(uavs={"max_speed_mps": aux_speed_mps})
                 continue
             if attempt == last_attempt:
-                raise _Unflyable(f"positioning: auxiliary trajectories break {exc.constraint} ({exc.detail})", leg_repairs) from None
+                broke = "could not be solved" if exc.constraint == "solver" else f"break {exc.constraint}"
+                raise _Unflyable(f"positioning: auxiliary trajectories {broke} ({exc.detail})", leg_repairs) from None
             if exc.slot is not None and exc.constraint in ("speed", "acceleration") and leg_repairs < max_leg_repairs:
                 # The slack was needed on one leg: allow that leg more and move only the two POPs
                 # at its ends; the other POPs keep what the search found for them. When that
@@ -1772,7 +1777,8 @@ def _fly_through(
                         slots, off, _ = _configure(st, slots, off, options, detour, table)
                     continue
             detour = 2 * detour + 0.25
-            repair(f"trajectory needed slack ({exc}); detour allowance raised to {detour:g}")
+            failed = f"trajectory solve failed ({exc.detail})" if exc.constraint == "solver" else f"trajectory needed slack ({exc})"
+            repair(f"{failed}; detour allowance raised to {detour:g}")
             st = replace(st, detour=detour)
             slots, off, _ = _configure(st, slots, off, options, detour, table)
             continue

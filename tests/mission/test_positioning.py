@@ -6,7 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -738,3 +738,27 @@ def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(mo
     with pytest.raises(pos._TrajectoryFailure) as failed:
         pos._solve_trajectories(st, slots, case.turned(short), 6)
     assert failed.value.constraint == "speed"
+
+
+def test_a_trajectory_solve_without_a_usable_answer_is_repaired_like_a_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Clarabel stopping short (InsufficientProgress) on the first POPs is a failure of those
+    POPs: the repairs pose a new programme and the plan is flown within every limit, where it
+    used to end the plan with a solver error whatever the other strategy would have found."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(optimiser=FAST)
+    u1 = synthetic_uav1_trajectory(sc.for_planning(), pass_offset_m=15.0)
+    real = pos.solve_aux_paths
+    calls = []
+
+    def stalls_first(*args, **kw):
+        got = real(*args, **kw)
+        calls.append(got.status)
+        return replace(got, status="InsufficientProgress") if len(calls) == 1 else got
+
+    monkeypatch.setattr(pos, "solve_aux_paths", stalls_first)
+    res = pos.solve_positioning(sc, u1, options=pos.PositioningOptions(beside=False))
+    said = "trajectory solve failed (the convex solve ended with status InsufficientProgress)"
+    assert any(n.startswith(said) for n in res.diagnostics.repair_actions)
+    assert independent_violations(sc.for_planning(), res.positions_m, u1) == []
+    assert len(calls) > 1
