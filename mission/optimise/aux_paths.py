@@ -54,6 +54,10 @@ class AuxPathProblem:
     timing_weight: float
     hull_n: np.ndarray | None = None  # (H, 2): the site's hull, n . x <= c (mission.optimise.keepout)
     hull_c: np.ndarray | None = None
+    # Indices into key_slots whose offsets may move, at soft_key_weight per metre (the POPs when
+    # no trajectory through them exactly is flyable; launch and landing stay fixed).
+    soft_keys: np.ndarray | None = None
+    soft_key_weight: float = 0.0
 
     @property
     def n_aux(self) -> int:
@@ -111,11 +115,16 @@ def solve_aux_paths(
     hard = [*s_speed, *s_sep, *s_pair, *s_acc, *s_zone, *s_hull]
 
     rows = ConicRows()
-    # Key slots: equalities.
-    ks = np.asarray(prob.key_slots, int)
+    # Key slots: equalities, except the soft ones (below).
+    ks_all = np.asarray(prob.key_slots, int)
+    soft = np.zeros(ks_all.size, bool)
+    if prob.soft_keys is not None:
+        soft[np.asarray(prob.soft_keys, int)] = True
+    ks = ks_all[~soft]
+    s_move = [block(int(soft.sum())) for _ in range(a)] if soft.any() else []
     for n in range(a):
         cols = np.concatenate([ox(n, ks), ox(n, ks) + 1])
-        tgt = np.concatenate([prob.key_offsets_m[n, :, 0], prob.key_offsets_m[n, :, 1]])
+        tgt = np.concatenate([prob.key_offsets_m[n, ~soft, 0], prob.key_offsets_m[n, ~soft, 1]])
         rows.add(np.arange(cols.size), cols, np.ones(cols.size), tgt)
     rows.cones.append(clarabel.ZeroConeT(2 * ks.size * a))
     # Separation (linearised): e . o + slack - sep >= 0, and between pairs.
@@ -158,6 +167,10 @@ def solve_aux_paths(
     rows.add(np.arange(slacks.size), slacks, -np.ones(slacks.size), np.zeros(slacks.size))
     rows.cones.append(clarabel.NonnegativeConeT(rows.n - lin_start))
     for n in range(a):
+        if s_move:
+            # ||o_n[k] - target|| <= move: the distance a soft key moved.
+            k = ks_all[soft]
+            rows.soc(k.size, [(s_move[n], 1.0)], [(ox(n, k), ox(n, k) + 1, 1.0)], 0.0, -prob.key_offsets_m[n, soft])
         # Range (hard), and to UAV 1 displaced in time (soft).
         rows.soc(nb, [], [(ox(n, all_w), ox(n, all_w) + 1, 1.0)], prob.range_m, np.zeros((nb, 2)))
         for sh in prob.shifts_m:
@@ -201,6 +214,8 @@ def solve_aux_paths(
         q[idx] += SLACK_WEIGHT
     for idx in s_time:
         q[idx] += prob.timing_weight
+    for idx in s_move:
+        q[idx] += prob.soft_key_weight
 
     settings = clarabel.DefaultSettings()
     settings.verbose = False

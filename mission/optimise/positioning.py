@@ -108,6 +108,9 @@ class PositioningOptions:
     # whole-set repair strategy beside the leg strategy from its first failed trajectory on.
     # The plan is the same either way.
     beside: bool = True
+    # When no trajectory flies through the POPs within speed and acceleration, the nearest that
+    # does (the POPs moved as little as it takes) before any repair of allowances and POPs.
+    movable_pops: bool = True
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1256,14 +1259,21 @@ def _memo_trajectories(
 _HAIR_RETRY = 1e-4
 
 
+#: Penalty per metre a POP moves in the trajectory programme when the POPs may move (_soft_pops):
+#: far below the hard limits' (aux_paths.SLACK_WEIGHT), so a limit is kept by moving a POP, and
+#: far above the smoothness objective's pull, so a POP no limit presses on stays where it is.
+POP_MOVE_WEIGHT = 3000.0
+
+
 def _solve_trajectories(
-    st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback = no_progress, label: str = ""
+    st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback = no_progress, label: str = "",
+    movable_pops: bool = False,
 ) -> tuple[np.ndarray, int]:
     """Auxiliary trajectories (N, W + 1, 2) through the POPs, by a convex programme over the
     offsets from UAV 1 (mission.optimise.aux_paths), re-linearising the separation constraints.
     Raises _TrajectoryFailure naming the constraint that still needs slack ("solver" when Clarabel
     gave no usable answer). Reports stage "trajectory", one step per convex solve (`label`
-    prefixes the messages)."""
+    prefixes the messages). With movable_pops the POPs may move (_movable_pops)."""
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
@@ -1294,6 +1304,8 @@ def _solve_trajectories(
         timing_weight=TIMING_WEIGHT,
         hull_n=st.keepout.hull_n if st.hull_reachable else None,
         hull_c=st.keepout.hull_c if st.hull_reachable else None,
+        soft_keys=np.arange(1, ks.size - 1) if movable_pops else None,
+        soft_key_weight=POP_MOVE_WEIGHT,
     )
     pairs = list(itertools.combinations(range(a), 2))
     ref = _clear_reference(st, _reference_offsets(st, ks, ko), ks)
@@ -1365,9 +1377,11 @@ def _solve_trajectories(
         slot = None if at is None else at[1] + (1 if name in ("speed", "no-fly zones") else 0)
         raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot)
     pos = np.concatenate([st.u1[None], st.u1[None] + np.moveaxis(ref, 1, 0)])
-    # The key slots are equalities; pin them exactly so POPs are exactly where planned.
+    # The key slots are equalities; pin them exactly so POPs are exactly where planned (where
+    # they may move, only launch and landing are).
     for j, k in enumerate(ks):
-        pos[1:, k] = st.u1[k] + ko[j]
+        if not movable_pops or j in (0, ks.size - 1):
+            pos[1:, k] = st.u1[k] + ko[j]
     return pos, solves
 
 
@@ -1694,14 +1708,56 @@ def _fly_through(
     progress: ProgressCallback,
     prefix: str = "",
     on_failure: Callable[[], None] | None = None,
+    movable_pops: bool = False,
 ) -> _Flown:
     """Trajectories through the POPs (slots, off), repaired until check_trajectories passes:
     first single legs (at most max_leg_repairs), then the detour allowance of every leg with the
     POPs re-optimised, last the auxiliaries' speed headroom. Raises InfeasibleError.
 
+    With movable_pops, the first trajectory short of speed or acceleration is first flown with
+    the POPs free to move (_movable_pops): kept at once when that costs at most MOVABLE_KEEP of
+    the mean CRLB, else the repairs run and the better of the two is kept.
+
     on_failure is called once, at the first trajectory that fails and before any repair: up to
     there every strategy does the same, and from there on this run touches set-ups of its own
     only (each repair replaces st, and a replace does not carry the memo)."""
+    nearest: list[_Flown] | None = [] if movable_pops else None
+    try:
+        flown = _repaired(scenario, st, slots, off, options, table, aux_speed_mps, max_leg_repairs, progress, prefix, on_failure, nearest)
+    except _Unflyable as exc:
+        if not nearest:
+            raise
+        flown, kept = None, replace(nearest[0], leg_repairs=exc.leg_repairs)
+        why = f"kept the trajectories nearest the first POPs: the repairs failed ({exc})"
+    else:
+        if not nearest or flown is nearest[0]:
+            return flown
+        ours = float(_pop_crlb(st, nearest[0].slots[None], nearest[0].off[None]).mean())
+        theirs = float(_pop_crlb(st, flown.slots[None], flown.off[None]).mean())
+        if ours >= theirs:
+            return flown
+        kept = replace(nearest[0], leg_repairs=flown.leg_repairs, solves=flown.solves)
+        why = f"kept the trajectories nearest the first POPs: mean CRLB {ours:.4g} m^2 against the repairs' {theirs:.4g} m^2"
+    progress(Progress(stage="trajectory", step=1, total=1, message=f"{prefix}repair: {why}"))
+    return replace(kept, repairs=kept.repairs + (why,))
+
+
+def _repaired(
+    scenario: Scenario,
+    st: _Setup,
+    slots: np.ndarray,
+    off: np.ndarray,
+    options: PositioningOptions,
+    table: _Table | None,
+    aux_speed_mps: float,
+    max_leg_repairs: int,
+    progress: ProgressCallback,
+    prefix: str,
+    on_failure: Callable[[], None] | None,
+    nearest: list[_Flown] | None,
+) -> _Flown:
+    """_fly_through's repairs; `nearest` (if not None) receives the trajectories nearest the
+    first failing POPs when they are flyable and not kept at once."""
     detour = st.detour
     w = scenario.time.slots
     solves = 0
@@ -1740,6 +1796,16 @@ def _fly_through(
             solves += k
         except _TrajectoryFailure as exc:
             solves += options.trajectory_iterations
+            if nearest is not None and attempt == 0 and exc.constraint in ("speed", "acceleration"):
+                moved = _movable_pops(checked, st, slots, off, options, progress, label, exc)
+                if moved is not None:
+                    solves += moved.solves
+                    repair(moved.why if moved.keep else f"{moved.why}, more than {MOVABLE_KEEP:.0%} above: the repairs run to compare")
+                    near = _Flown(positions=moved.positions, slots=slots, off=moved.off, detour=detour,
+                                  repairs=tuple(repairs), solves=solves, leg_repairs=0)
+                    if moved.keep:
+                        return near
+                    nearest.append(near)
             if on_failure is not None:
                 on_failure()
                 on_failure = None
@@ -1797,6 +1863,44 @@ def _fly_through(
         positions = None
     assert positions is not None
     return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves, leg_repairs=leg_repairs)
+
+
+#: The trajectories nearest POPs no trajectory flies exactly are kept at once, without the
+#: repairs, when their mean CRLB is at most this much (relative) above the POPs': a repair
+#: raises allowances and searches again, and on the arducopter preset ended 15 times above them.
+MOVABLE_KEEP = 0.02
+
+
+@dataclass(frozen=True)
+class _Moved:
+    positions: np.ndarray  # (N, W + 1, 2), within every limit
+    off: np.ndarray  # (M, A, 2): the POPs where the trajectories pass them
+    solves: int
+    keep: bool  # within MOVABLE_KEEP of the POPs' mean CRLB
+    why: str
+
+
+def _movable_pops(
+    checked: Scenario, st: _Setup, slots: np.ndarray, off: np.ndarray, options: PositioningOptions,
+    progress: ProgressCallback, label: str, exc: _TrajectoryFailure,
+) -> _Moved | None:
+    """The flyable trajectories nearest the POPs (slots, off) that no trajectory flies exactly
+    through: the same programme with every POP free to move at POP_MOVE_WEIGHT per metre, the
+    POP slots unchanged. None when these too need slack or break a limit."""
+    try:
+        positions, k = _solve_trajectories(
+            st, slots, off, options.trajectory_iterations, progress, label + "POPs movable: ", movable_pops=True
+        )
+    except _TrajectoryFailure:
+        return None
+    if check_trajectories(checked, positions):
+        return None
+    new_off = np.moveaxis(positions[1:, slots] - st.u1[slots][None], 0, 1)
+    moved = float(np.linalg.norm(new_off - off, axis=-1).max())
+    before = float(_pop_crlb(st, slots[None], off[None]).mean())
+    after = float(_pop_crlb(st, slots[None], new_off[None]).mean())
+    why = f"trajectory needed slack ({exc}); POPs moved at most {moved:.3g} m onto flyable trajectories, mean CRLB {before:.4g} -> {after:.4g} m^2"
+    return _Moved(positions=positions, off=new_off, solves=k, keep=after <= before * (1 + MOVABLE_KEEP), why=why)
 
 
 #: Sensors from which the whole-set repair strategy runs only when the leg strategy failed, not
@@ -1885,7 +1989,8 @@ def solve_positioning(
     try:
         try:
             flown: _Flown | None = _fly_through(
-                scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress, on_failure=branch
+                scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress, on_failure=branch,
+                movable_pops=options.movable_pops,
             )
         except _Unflyable as exc:
             flown, failure = None, exc

@@ -71,3 +71,28 @@ def test_range_and_acceleration_hold_at_every_slot() -> None:
     assert np.linalg.norm(o, axis=1).min() >= 25.0 - 1e-6
     assert np.linalg.norm(o[2:] - 2 * o[1:-1] + o[:-2], axis=1).max() <= 1.0 + 1e-6
     assert np.linalg.norm(o[1] - o[0]) <= 0.5 + 1e-6 and np.linalg.norm(o[-1] - o[-2]) <= 0.5 + 1e-6
+
+
+def test_a_soft_key_moves_exactly_as_far_as_the_speed_limit_needs() -> None:
+    # Out 30 m and back in 5 + 5 slots at 5 m a slot: 25 m is as far as it gets, so the middle
+    # key, free to move at a cost per metre, comes 5 m in, on the line, and the path flies at
+    # the limit every slot with no slack; held fixed, the same key needs 10 m of speed slack.
+    keys = dict(key_slots=np.array([0, 5, 10]), key_offsets_m=np.array([[[0.0, 0.0], [30.0, 0.0], [0.0, 0.0]]]), speed_m=5.0)
+    got = solve(problem(10, (0.0, 0.0), (0.0, 0.0), **keys, soft_keys=np.array([1]), soft_key_weight=3000.0))
+    o = got.offsets_m[:, 0]
+    assert o[5] == pytest.approx([25.0, 0.0], abs=1e-5)
+    assert np.linalg.norm(np.diff(o, axis=0), axis=1) == pytest.approx(np.full(10, 5.0), abs=1e-5)
+    assert max(got.worst_slack_m.values()) < 1e-6
+    assert o[0] == pytest.approx([0.0, 0.0], abs=1e-7) and o[-1] == pytest.approx([0.0, 0.0], abs=1e-7)
+    fixed = solve(problem(10, (0.0, 0.0), (0.0, 0.0), **keys))
+    steps = np.linalg.norm(np.diff(fixed.offsets_m[:, 0], axis=0), axis=1)
+    assert fixed.offsets_m[5, 0] == pytest.approx([30.0, 0.0], abs=1e-6)
+    assert np.maximum(steps - 5.0, 0.0).sum() == pytest.approx(10.0, abs=1e-4)
+
+
+def test_a_soft_key_no_limit_presses_on_stays_where_it_is() -> None:
+    # 20 m out in 5 slots at 5 m a slot has time to spare: the key is not moved, though the
+    # smoothness objective would rather it came in.
+    keys = dict(key_slots=np.array([0, 5, 10]), key_offsets_m=np.array([[[0.0, 0.0], [20.0, 0.0], [0.0, 0.0]]]), speed_m=5.0)
+    got = solve(problem(10, (0.0, 0.0), (0.0, 0.0), **keys, soft_keys=np.array([1]), soft_key_weight=3000.0))
+    assert got.offsets_m[5, 0] == pytest.approx([20.0, 0.0], abs=1e-6)

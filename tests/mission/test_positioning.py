@@ -740,6 +740,62 @@ def test_a_leg_at_exactly_the_speed_limit_is_flown_and_one_short_of_it_is_not(mo
     assert failed.value.constraint == "speed"
 
 
+def test_a_leg_short_of_the_speed_limit_is_flown_with_its_pop_moved_by_the_shortfall() -> None:
+    """The leg 1e-3 of a slot short at V_max (above), with the POPs free to move: the
+    trajectories keep every limit (checked independently), and the POPs move by the shortfall
+    in all, 1e-3 V_max tau and the hair below V_max the programme aims at."""
+    from mission.optimise import positioning as pos
+
+    case = _TurnedPop.make(gap=1, detour=0.0)
+    lo, _ = case.bisect(lambda slack: slack >= 0)
+    short, _ = case.bisect(lambda slack: slack >= -1e-3, lo=lo)
+    o = case.turned(short)
+    positions, _ = pos._solve_trajectories(case.st, case.slots, o, 6, movable_pops=True)
+    assert independent_violations(case.sc, positions, case.u1) == []
+    planned = case.u1[case.slots][None] + np.moveaxis(o, 1, 0)  # (A, M, 2)
+    moved = np.linalg.norm(positions[1:, case.slots] - planned, axis=-1)
+    step = case.sc.uavs.max_speed_mps * case.sc.time.slot_s
+    assert moved.sum() == pytest.approx((1e-3 + 1e-6) * step, rel=1e-3)
+
+
+def _accel_excess_mps2(sc: Scenario, pos: np.ndarray) -> float:
+    """The largest slot-to-slot speed change beyond the acceleration limit (m/s^2, <= 0 within)."""
+    tau = sc.time.slot_s
+    d2 = pos[:, 2:] - 2 * pos[:, 1:-1] + pos[:, :-2]
+    return float(np.linalg.norm(d2, axis=-1).max() / tau**2 - sc.uavs.max_accel_mps2)
+
+
+def test_the_trajectories_nearest_the_pops_are_kept_only_where_they_cost_less(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The two-sensor copter case's first POPs need slack. Flown with the POPs free to move and
+    the repairs run as well, the plan's mean CRLB is the lower of the two, so never above the
+    repairs' alone; kept at once, no allowance is raised and the trajectories keep every limit,
+    acceleration included (checked independently)."""
+    from mission.optimise import positioning as pos
+    from mission.optimise.collection import solve_collection
+
+    s = default_scenario("arducopter").with_values(
+        sensors={"positions_m": [[300.0, 60.0], [650.0, -50.0]]}, time={"slots": 160}, positioning={"pop_hold_s": 0.0}
+    )
+    u1 = solve_collection(s).positions_m
+    plain = pos.PositioningOptions(beside=False)
+    repairs_only = pos.solve_positioning(s, u1, options=replace(plain, movable_pops=False))
+    assert any(n.startswith("trajectory needed slack") for n in repairs_only.diagnostics.repair_actions), "no repair: nothing tested"
+    monkeypatch.setattr(pos, "MOVABLE_KEEP", -1.0)
+    both = pos.solve_positioning(s, u1, options=plain)
+    assert any("POPs moved at most" in n for n in both.diagnostics.repair_actions)
+    assert both.mean_crlb_m2 <= repairs_only.mean_crlb_m2 * (1 + 1e-12)
+    monkeypatch.setattr(pos, "MOVABLE_KEEP", math.inf)
+    kept = pos.solve_positioning(s, u1, options=plain)
+    notes = kept.diagnostics.repair_actions
+    assert any("POPs moved at most" in n for n in notes)
+    assert not any("detour" in n or "re-optimised" in n for n in notes)
+    sc = s.for_planning()
+    assert independent_violations(sc, kept.positions_m, u1) == []
+    assert _accel_excess_mps2(sc, kept.positions_m[1:]) <= 1e-6
+    for p in kept.pops:
+        assert_allclose(p.positions_m, kept.positions_m[:, p.slot])
+
+
 def test_a_trajectory_solve_without_a_usable_answer_is_repaired_like_a_limit(monkeypatch: pytest.MonkeyPatch) -> None:
     """Clarabel stopping short (InsufficientProgress) on the first POPs is a failure of those
     POPs: the repairs pose a new programme and the plan is flown within every limit, where it
