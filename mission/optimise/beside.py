@@ -39,8 +39,12 @@ def available() -> bool:
         return False
     if multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon:
         return False
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return cores >= 2
+    return _cores() >= 2
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _cpu_times() -> tuple[int, int]:
@@ -61,8 +65,7 @@ def _core_free(window_s: float = 0.05) -> bool:
         idle1, total1 = _cpu_times()
     except (OSError, ValueError, IndexError):
         return True
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return total1 > total0 and (idle1 - idle0) / (total1 - total0) * cores >= 0.6
+    return total1 > total0 and (idle1 - idle0) / (total1 - total0) * _cores() >= 0.6
 
 
 def _child(fn: Callable[[ProgressCallback], Any], queue: Any) -> None:

@@ -1708,56 +1708,20 @@ def _fly_through(
     progress: ProgressCallback,
     prefix: str = "",
     on_failure: Callable[[], None] | None = None,
-    movable_pops: bool = False,
+    nearest: list[_Flown] | None = None,
 ) -> _Flown:
     """Trajectories through the POPs (slots, off), repaired until check_trajectories passes:
     first single legs (at most max_leg_repairs), then the detour allowance of every leg with the
     POPs re-optimised, last the auxiliaries' speed headroom. Raises InfeasibleError.
 
-    With movable_pops, the first trajectory short of speed or acceleration is first flown with
-    the POPs free to move (_movable_pops): kept at once when that costs at most MOVABLE_KEEP of
-    the mean CRLB, else the repairs run and the better of the two is kept.
+    With a `nearest` list, the first trajectory short of speed or acceleration is first flown
+    with the POPs free to move (_movable_pops): returned at once when that costs at most
+    MOVABLE_KEEP of the mean CRLB, else put in `nearest` for the caller to weigh against what
+    the repairs end at (_nearer).
 
     on_failure is called once, at the first trajectory that fails and before any repair: up to
     there every strategy does the same, and from there on this run touches set-ups of its own
     only (each repair replaces st, and a replace does not carry the memo)."""
-    nearest: list[_Flown] | None = [] if movable_pops else None
-    try:
-        flown = _repaired(scenario, st, slots, off, options, table, aux_speed_mps, max_leg_repairs, progress, prefix, on_failure, nearest)
-    except _Unflyable as exc:
-        if not nearest:
-            raise
-        flown, kept = None, replace(nearest[0], leg_repairs=exc.leg_repairs)
-        why = f"kept the trajectories nearest the first POPs: the repairs failed ({exc})"
-    else:
-        if not nearest or flown is nearest[0]:
-            return flown
-        ours = float(_pop_crlb(st, nearest[0].slots[None], nearest[0].off[None]).mean())
-        theirs = float(_pop_crlb(st, flown.slots[None], flown.off[None]).mean())
-        if ours >= theirs:
-            return flown
-        kept = replace(nearest[0], leg_repairs=flown.leg_repairs, solves=flown.solves)
-        why = f"kept the trajectories nearest the first POPs: mean CRLB {ours:.4g} m^2 against the repairs' {theirs:.4g} m^2"
-    progress(Progress(stage="trajectory", step=1, total=1, message=f"{prefix}repair: {why}"))
-    return replace(kept, repairs=kept.repairs + (why,))
-
-
-def _repaired(
-    scenario: Scenario,
-    st: _Setup,
-    slots: np.ndarray,
-    off: np.ndarray,
-    options: PositioningOptions,
-    table: _Table | None,
-    aux_speed_mps: float,
-    max_leg_repairs: int,
-    progress: ProgressCallback,
-    prefix: str,
-    on_failure: Callable[[], None] | None,
-    nearest: list[_Flown] | None,
-) -> _Flown:
-    """_fly_through's repairs; `nearest` (if not None) receives the trajectories nearest the
-    first failing POPs when they are flyable and not kept at once."""
     detour = st.detour
     w = scenario.time.slots
     solves = 0
@@ -1863,6 +1827,29 @@ def _repaired(
         positions = None
     assert positions is not None
     return _Flown(positions=positions, slots=slots, off=off, detour=detour, repairs=tuple(repairs), solves=solves, leg_repairs=leg_repairs)
+
+
+def _mean_crlb_m2(st: _Setup, flown: _Flown) -> float:
+    """The search's mean CRLB (m^2) of flown's POPs: what the strategies are weighed by."""
+    return float(_pop_crlb(st, flown.slots[None], flown.off[None]).mean())
+
+
+def _nearer(st: _Setup, flown: _Flown | None, failure: _Unflyable | None, near: _Flown, progress: ProgressCallback) -> _Flown:
+    """The trajectories nearest the first POPs (`near`) in place of the repairs' (`flown`, None
+    when they failed with `failure`) when those failed or end at a higher mean CRLB, with the
+    reason among its repairs and said; else `flown`."""
+    if flown is None:
+        assert failure is not None
+        kept = replace(near, leg_repairs=failure.leg_repairs)
+        why = f"kept the trajectories nearest the first POPs: the repairs failed ({failure})"
+    else:
+        ours, theirs = _mean_crlb_m2(st, near), _mean_crlb_m2(st, flown)
+        if ours >= theirs:
+            return flown
+        kept = replace(near, leg_repairs=flown.leg_repairs, solves=flown.solves)
+        why = f"kept the trajectories nearest the first POPs: mean CRLB {ours:.4g} m^2 against the repairs' {theirs:.4g} m^2"
+    progress(Progress(stage="trajectory", step=1, total=1, message=f"repair: {why}"))
+    return replace(kept, repairs=kept.repairs + (why,))
 
 
 #: The trajectories nearest POPs no trajectory flies exactly are kept at once, without the
@@ -1986,14 +1973,17 @@ def solve_positioning(
 
     failure: _Unflyable | None = None
     other: _Flown | None = None
+    nearest: list[_Flown] | None = [] if options.movable_pops else None
     try:
         try:
             flown: _Flown | None = _fly_through(
                 scenario, st, slots, off, options, table, aux_speed_mps, options.max_leg_repairs, progress, on_failure=branch,
-                movable_pops=options.movable_pops,
+                nearest=nearest,
             )
         except _Unflyable as exc:
             flown, failure = None, exc
+        if nearest:
+            flown = _nearer(st, flown, failure, nearest[0], progress)
         legs_used = flown.leg_repairs if flown is not None else failure.leg_repairs if failure is not None else 0
         # Without a single-leg repair the whole-set strategy would repeat the same run. In a dense
         # network it runs only when the leg strategy failed (WHOLE_SET_FALLBACK_MIN_SENSORS).
@@ -2003,7 +1993,7 @@ def solve_positioning(
                 other = run.result(progress) if run is not None else whole_set(progress)
             except _Unflyable:
                 other = None
-            if other is not None and (flown is None or _pop_crlb(st, other.slots[None], other.off[None]).mean() < _pop_crlb(st, flown.slots[None], flown.off[None]).mean()):
+            if other is not None and (flown is None or _mean_crlb_m2(st, other) < _mean_crlb_m2(st, flown)):
                 flown, other = other, flown
     finally:
         for run in running:
