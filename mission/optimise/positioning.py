@@ -1047,24 +1047,63 @@ def _slot_search(
     return slots, off, changes
 
 
+def _windows(cand: np.ndarray) -> list[np.ndarray]:
+    """A sensor's candidate columns split into UAV 1's passes by it: runs of consecutive slots."""
+    order = np.argsort(cand, kind="stable")
+    return np.split(order, np.flatnonzero(np.diff(cand[order]) > 1) + 1)
+
+
+#: The time-chain search tries every combination of passes up to this many, else each sensor's
+#: other passes one sensor at a time.
+_CHAIN_COMBINATIONS = 64
+
+
 def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[np.ndarray, np.ndarray] | None:
     """Best combination of table entries (slot, offsets, auxiliary labels) over all sensors with
     every POP-to-POP transition feasible, by dynamic programming along time.
 
     Single-slot moves get stuck where two neighbouring POPs must move together; this search
-    moves them all at once. It needs the sensors' candidate windows to follow one another in
-    time (true when UAV 1 passes each sensor once); returns None otherwise or when no chain of
-    table entries is feasible. Uses each sensor's `top` best table entries."""
+    moves them all at once. The dynamic programme needs the sensors' POPs in a known order: it
+    runs once per choice of UAV 1's pass by each sensor (where the path passes a sensor twice),
+    on the choices whose passes follow one another in time. A path that passes a sensor twice
+    is common (a return leg), and the better POP is often on the pass farther from the
+    sensor, between two other sensors' passes. Uses each sensor's `top` best table entries of
+    the chosen pass; returns None when no choice has a feasible chain."""
+    wins = [_windows(st.cand[m]) for m in range(st.n_sensor)]
+    best_col = [int(np.argmin(table.crlb_m2[m, : st.n_cand[m]])) for m in range(st.n_sensor)]
+    base = tuple(next(i for i, w in enumerate(ws) if best_col[m] in w) for m, ws in enumerate(wins))
+    if math.prod(len(ws) for ws in wins) <= _CHAIN_COMBINATIONS:
+        choices = list(itertools.product(*(range(len(ws)) for ws in wins)))
+    else:
+        choices = [base] + [base[:m] + (i,) + base[m + 1 :] for m, ws in enumerate(wins) for i in range(len(ws)) if i != base[m]]
+    found = None
+    for choice in choices:
+        cols = [wins[m][i] for m, i in enumerate(choice)]
+        got = _chain_dp_in(st, table, detour, cols, top)
+        if got is not None and (found is None or got[0] < found[0]):
+            found = got
+    return None if found is None else found[1:]
+
+
+def _chain_dp_in(
+    st: _Setup, table: _Table, detour: float, cols: list[np.ndarray], top: int
+) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """The time-chain search over table columns `cols` per sensor: (sum of the table's CRLBs,
+    slots, offsets), or None when the columns' slot ranges overlap in time or no chain of them
+    is feasible."""
     a = st.n_aux
     perms = np.array(list(itertools.permutations(range(a))))
-    t_order = np.argsort([np.median(c) for c in st.cand])
+    slots_of = [st.cand[m][c] for m, c in enumerate(cols)]
+    t_order = np.argsort([np.median(s) for s in slots_of])
     for i, j in zip(t_order[:-1], t_order[1:]):
-        if st.cand[i].max() >= st.cand[j].min():
+        if slots_of[i].max() >= slots_of[j].min():
             return None
-    layers = []  # per sensor in time order: slots (S,), offsets (S, A, 2), cost (S,), table index (S,)
+    layers = []  # per sensor in time order: slots (S,), offsets (S, A, 2), cost (S,)
     for m in t_order:
-        js = np.argsort(table.crlb_m2[m])[: min(top, int(st.n_cand[m]))]
+        js = cols[m][np.argsort(table.crlb_m2[m, cols[m]], kind="stable")[:top]]
         js = js[np.isfinite(table.crlb_m2[m, js])]
+        if js.size == 0:
+            return None
         sl = np.repeat(st.cand_pad[m, js], perms.shape[0])
         of = table.off[m, js][:, perms].reshape(-1, a, 2)
         layers.append((sl, of, np.repeat(table.crlb_m2[m, js], perms.shape[0])))
@@ -1099,7 +1138,7 @@ def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[
     for pos, m in enumerate(t_order):
         slots[m] = layers[pos + 1][0][pick[pos]]
         off[m] = layers[pos + 1][1][pick[pos]]
-    return slots, off
+    return float(cost[0]), slots, off
 
 
 # --- auxiliary labels ------------------------------------------------------------------------
@@ -1259,7 +1298,7 @@ def _memo_trajectories(
 _HAIR_RETRY = 1e-4
 
 
-#: Penalty per metre a POP moves in the trajectory programme when the POPs may move (_soft_pops):
+#: Penalty per metre a POP moves in the trajectory programme when the POPs may move (_movable_pops):
 #: far below the hard limits' (aux_paths.SLACK_WEIGHT), so a limit is kept by moving a POP, and
 #: far above the smoothness objective's pull, so a POP no limit presses on stays where it is.
 POP_MOVE_WEIGHT = 3000.0

@@ -818,3 +818,46 @@ def test_a_trajectory_solve_without_a_usable_answer_is_repaired_like_a_limit(mon
     assert any(n.startswith(said) for n in res.diagnostics.repair_actions)
     assert independent_violations(sc.for_planning(), res.positions_m, u1) == []
     assert len(calls) > 1
+
+
+def test_the_time_chain_search_takes_either_pass_where_uav1_passes_a_sensor_twice() -> None:
+    """UAV 1 flies out over sensors A, B and C and back 20 m beside B and A: A and B have two
+    passes each, and one of them lies on the far side of C's in time. The time chain is the
+    cheapest feasible choice of one candidate table entry per sensor, here counted out over
+    every combination (each auxiliary labelling included) and judged by the swarm's own cost
+    and penalties."""
+    from mission.optimise import positioning as pos
+
+    corners = np.array([[0.0, 0.0], [480.0, 0.0], [480.0, 20.0], [100.0, 20.0]])
+    legs = [np.linspace(a, b, int(round(np.linalg.norm(b - a) / 20.0)) + 1)[:-1] for a, b in zip(corners[:-1], corners[1:])]
+    u1 = np.vstack(legs + [corners[-1:]])
+    sc = default_scenario().with_values(
+        time={"slots": u1.shape[0] - 1},
+        sensors={"positions_m": [[150.0, 0.0], [300.0, 0.0], [450.0, 10.0]]},
+        uavs={"end_m": corners[-1].tolist()},
+    )
+    opts = PositioningOptions(max_candidates=8)
+    st = pos._make_setup(sc, u1, opts, opts.detour)
+    passes = [pos._windows(c) for c in st.cand]
+    assert [len(p) for p in passes] == [2, 2, 1]
+    # B's second pass comes after C's: the sensors' candidate slots do not follow one another.
+    assert st.cand[1].max() > st.cand[2].max()
+    table = pos._candidate_table(st, opts, seed=1)
+
+    perms = list(itertools.permutations(range(st.n_aux)))
+    entries = [
+        [(int(st.cand[m][j]), table.off[m, j][list(p)]) for j in range(int(st.n_cand[m])) if np.isfinite(table.crlb_m2[m, j]) for p in perms]
+        for m in range(st.n_sensor)
+    ]
+    combos = list(itertools.product(*entries))
+    slots = np.array([[e[0] for e in c] for c in combos])
+    off = np.array([[e[1] for e in c] for c in combos])
+    crlb, pen = pos._cost_parts(st, slots, off, opts.detour)
+    ok = (pen == 0) & np.array([len(set(s)) == len(s) for s in slots])
+    assert ok.any() and not ok.all()  # the time between POPs rules some combinations out
+
+    got = pos._chain_dp(st, table, opts.detour)
+    assert got is not None
+    c_got, p_got = pos._cost_parts(st, got[0][None], got[1][None], opts.detour)
+    assert p_got[0] == 0
+    assert c_got[0] == pytest.approx(crlb[ok].min(), rel=1e-9)
