@@ -187,6 +187,9 @@ class _Setup:
     # (launch, POPs, landing) that holds the slot gets the largest extra of its rows. A trajectory
     # that needs slack somewhere is repaired on that leg only, not by raising beta for every POP.
     detour_bumps: np.ndarray
+    # Slots whose legs count UAV 1's turns (_bend_m) in a network too small for every leg to: a leg
+    # a trajectory fell short of speed on, UAV 1 turning within it.
+    bend_at: np.ndarray
     local_iterations: int  # PositioningOptions.local_polish_iterations
     penalty: float
     energy_check: bool  # E_max can bind at all
@@ -269,17 +272,22 @@ def _need_slots(
 #: CRLB went from 128 to 407 m^2 with the turns, the arducopter preset's from 13.8 to 13.5, and a
 #: damped form, a turn cut by the range, 13.8 to 59.8 and failed the 50 sensors again).
 BEND_MIN_SENSORS = 40
+#: A leg repair counts UAV 1's turn first when that adds more than this to the leg's path (m).
+_BEND_COUNTED_M = 0.5
 
 
 def _bend_m(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
     """How much longer UAV 1's path from key slot ka to kb is than its chord (m, >= 0), from
     BEND_MIN_SENSORS sensors (else 0): an auxiliary that must be at given offsets from UAV 1 at
     both ends flies about as much further, since its path follows UAV 1's within range."""
-    if st.n_sensor < BEND_MIN_SENSORS:
+    if st.n_sensor < BEND_MIN_SENSORS and st.bend_at.size == 0:
         return 0.0
     ka, kb = np.asarray(ka), np.asarray(kb)
     chord = st.u1[kb] - st.u1[ka]
-    return np.maximum(st.u1_len[kb] - st.u1_len[ka] - np.sqrt(np.add.reduce(chord * chord, axis=-1)), 0.0)
+    bend = np.maximum(st.u1_len[kb] - st.u1_len[ka] - np.sqrt(np.add.reduce(chord * chord, axis=-1)), 0.0)
+    if st.n_sensor >= BEND_MIN_SENSORS:
+        return bend
+    return np.where(((ka[..., None] < st.bend_at) & (st.bend_at <= kb[..., None])).any(axis=-1), bend, 0.0)
 
 
 def _leg_extra(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
@@ -353,6 +361,7 @@ def _make_setup(scenario: Scenario, u1: np.ndarray, opts: PositioningOptions, de
         land_off=land[1:] - u1[-1],
         detour=detour,
         detour_bumps=np.zeros((0, 2)),
+        bend_at=np.zeros(0),
         local_iterations=opts.local_polish_iterations,
         penalty=opts.penalty,
         # The energy penalty is only worth computing when flying flat out for T could exceed E_max.
@@ -1829,8 +1838,17 @@ def _fly_through(
                 # moves nothing, every leg gets the larger allowance as before.
                 ks = _keys(st, slots[None], off[None])[0][0]
                 slot = int(np.clip(exc.slot, 1, w))  # the launch slot's acceleration is the first leg's
-                st_leg, leg = _bump_leg(st, slot, ks, detour)
                 i = _leg_of(ks, slot)
+                st_leg = replace(st, bend_at=np.append(st.bend_at, float(slot)))
+                turn = float(_bend_m(st_leg, ks[i], ks[i + 1]))
+                if exc.constraint == "speed" and turn > float(_bend_m(st, ks[i], ks[i + 1])) + _BEND_COUNTED_M:
+                    # First the turn the chord model left out: an auxiliary at given offsets at
+                    # both ends follows UAV 1 round it (m10w400: 58 m of turn on a leg 10 m from
+                    # V_max by the chord), which a larger beta stands for only by the offset change.
+                    room = f"counts UAV 1's turn ({turn:.3g} m)"
+                else:
+                    st_leg, leg = _bump_leg(st, slot, ks, detour)
+                    room = f"allowed detour {leg:g}"
                 order = np.argsort(slots, kind="stable")
                 ends = order[max(0, i - 1) : i + 1]  # the POPs at the leg's ends (none for launch and landing)
                 off_local = _polish_offsets(st_leg, slots, off, detour, sensors=ends) if ends.size else off
@@ -1839,10 +1857,10 @@ def _fly_through(
                     leg_repairs += 1
                     last_attempt += 1  # a leg's repair is cheap and leaves the rest alone: it does not use up a repair
                     if _cost_parts(st, slots[None], off_local[None], detour)[1][0] == 0:
-                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, its POPs polished")
+                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} {room}, its POPs polished")
                         off = off_local
                     else:
-                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} allowed detour {leg:g}, POPs re-optimised")
+                        repair(f"trajectory needed slack ({exc}); the leg through slot {slot} {room}, POPs re-optimised")
                         slots, off, _ = _configure(st, slots, off, options, detour, table)
                     continue
             detour = 2 * detour + 0.25

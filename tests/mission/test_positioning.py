@@ -861,3 +861,26 @@ def test_the_time_chain_search_takes_either_pass_where_uav1_passes_a_sensor_twic
     c_got, p_got = pos._cost_parts(st, got[0][None], got[1][None], opts.detour)
     assert p_got[0] == 0
     assert c_got[0] == pytest.approx(crlb[ok].min(), rel=1e-9)
+
+
+def test_a_leg_repaired_on_speed_counts_uav1s_turn_on_that_leg_only() -> None:
+    """Below BEND_MIN_SENSORS the POPs' time model takes UAV 1's chord between POPs; a leg that
+    falls short of speed is given UAV 1's turn on it: path less chord, 400 - 200 sqrt(2) m for
+    ten 20 m steps east and ten north, and so many more slots at V_max tau a slot."""
+    from mission.optimise import positioning as pos
+
+    w = np.arange(21)
+    u1 = np.column_stack([np.minimum(w, 10) * 20.0, np.maximum(w - 10, 0) * 20.0])
+    sc = default_scenario().with_values(
+        time={"slots": 20}, sensors={"positions_m": [[100.0, 0.0], [200.0, 100.0]]}, uavs={"end_m": [200.0, 200.0]}
+    )
+    st = pos._make_setup(sc, u1, PositioningOptions(), 0.15)
+    ka, kb = np.array([0, 5, 15]), np.array([5, 15, 20])
+    assert np.all(pos._bend_m(st, ka, kb) == 0.0)
+    counted = replace(st, bend_at=np.array([12.0]))
+    turn = 400.0 - 200.0 * math.sqrt(2.0)
+    assert_allclose(pos._bend_m(counted, ka, kb), [0.0, 100.0 + 100.0 - 100.0 * math.sqrt(2.0), 0.0], atol=1e-9)
+    assert_allclose(pos._bend_m(counted, np.array(0), np.array(20)), turn, atol=1e-9)
+    du1, do = u1[15] - u1[5], np.array([3.0, -4.0])
+    extra_slots = pos._need_slots(st, du1, do, 0.15, bend=pos._bend_m(counted, 5, 15)) - pos._need_slots(st, du1, do, 0.15)
+    assert extra_slots == pytest.approx((200.0 - 100.0 * math.sqrt(2.0)) / (sc.uavs.max_speed_mps * sc.time.slot_s))
