@@ -1,8 +1,6 @@
 """`python -m gcs`: the same command line as the `gcs` console script."""
 
-import sys
-
-from gcs.cli import main
+from gcs.cli import entry
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

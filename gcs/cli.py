@@ -7,6 +7,7 @@ Every PlannerError becomes one line on stderr with its exit status (2 bad input 
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import importlib.metadata
 import sys
@@ -14,6 +15,7 @@ import tomllib
 from pathlib import Path
 
 from mission.errors import PlannerError
+from mission.optimise.beside import Probe
 
 # Subcommand modules, in the order `gcs --help` lists them.
 COMMANDS = ("scenario", "plan", "export", "upload", "download", "fly", "replay", "check", "reproduce", "sweep")
@@ -55,12 +57,16 @@ def main(argv: list[str] | None = None) -> int:
     if argv == ["--version"]:  # without building the parser, which imports every command module
         print(f"gcs {package_version()}")
         return 0
+    # The cores watched while the command's modules load: work a command starts beside its own
+    # (gcs plan's plot) needs to know a core is free, and would otherwise wait to watch.
+    watched = Probe()
     # `gcs COMMAND ...` needs only COMMAND's module; `gcs`, `gcs --help` or a typo get them all
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse already printed a one-line usage error
         return int(exc.code or 0)
+    args.cores_watched = watched
     try:
         return int(args.func(args) or 0)
     except PlannerError as exc:
@@ -75,5 +81,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The `gcs` command: main, then exit without the collector sweeping every object the
+    command left (cvxpy's and scipy's modules among them): 0.08 s of the paper scenario's 1.25 s
+    plan. Exit handlers still run; only the sweep at shutdown is skipped."""
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

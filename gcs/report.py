@@ -19,14 +19,21 @@ from mission.fileio import write_atomic  # noqa: E402
 from mission.optimise.positioning import PositioningOptions  # noqa: E402
 
 
-def _save(fig: Any, path: Path) -> Path:
-    """Render to memory, then write atomically: no half-written PNG if drawing fails."""
+def png_bytes(fig: Any, *, dpi: int = 110) -> bytes:
+    """The figure as PNG bytes; closes it."""
     import io
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return write_atomic(path, buf.getvalue())
+    try:
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Render to memory, then write atomically: no half-written PNG if drawing fails."""
+    return write_atomic(path, png_bytes(fig))
 
 
 # --- sweep summary ------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
 from mission.plan import Plan
 from mission.errors import ScenarioError
+from mission.optimise.beside import Probe
 from mission.fileio import check_output_dir, read_toml
 from mission.scenario import PRESETS, Scenario, default_scenario, load_scenario, parse_scenario
 
@@ -99,43 +100,70 @@ def plan_figure(plan: Plan) -> Any:
     return fig
 
 
-def plot_plan(plan: Plan, path: Path) -> Path:
-    from gcs.report import _save
+def plot_png(plan: Plan) -> bytes:
+    """plan.png's bytes."""
+    from gcs.report import png_bytes
 
-    return _save(plan_figure(plan), path)
+    return png_bytes(plan_figure(plan))
+
+
+def _warm_up() -> None:
+    """Draw a small figure with the plan figure's parts (a mathtext title, lines, a legend) to
+    memory: the first drawing in a process builds matplotlib's mathtext parser and loads its
+    fonts, 0.05 s of the paper scenario's plot."""
+    from gcs.report import png_bytes, plt
+
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.plot([0, 1], [0, 1], label="x")
+    ax.legend()
+    ax.set_title("m$^2$")
+    png_bytes(fig, dpi=20)
 
 
 class _Plotter:
-    """plot_plan in a forked process (mission.optimise.beside) started before the plan is made:
-    it imports matplotlib and the figures' modules on the other core meanwhile (most of the
-    drawing's time: 0.9 s of the paper scenario's 3.8), then waits for the plan. It writes
-    nothing until it is sent the plan, so a plan that fails leaves no plan.png."""
+    """plan.png drawn in a forked process (mission.optimise.beside) started before the plan is
+    made: it imports matplotlib and the figures' modules on the other core meanwhile and draws
+    one small figure (most of the drawing's time: 0.9 s of the paper scenario's 3.8), then
+    waits for the plan. Sent the plan as soon as it is made, it draws while the missions are
+    exported, into memory: the parent writes the bytes with the other files, so a plan or an
+    export that fails leaves no plan.png."""
 
-    def __init__(self) -> None:
+    def __init__(self, watched: Probe | None = None) -> None:
         import multiprocessing
 
         from mission.optimise.beside import Beside
 
         theirs, self._send = multiprocessing.Pipe(duplex=False)  # a pipe is the same in every context
+        self._plan: Plan | None = None
 
-        def draw(_: object) -> Path | None:
+        def draw(_: object) -> bytes | None:
             for name in ("gcs.report", "mission.studies"):  # what is done ahead
                 importlib.import_module(name)
+            _warm_up()
             try:
-                plan, path = theirs.recv()
+                plan = theirs.recv()
             except EOFError:
                 return None
-            return plot_plan(plan, path)
+            return plot_png(plan)
 
-        self._run = Beside.start(draw)
+        self._run = Beside.start(draw, watched)
 
-    def plot(self, plan: Plan, path: Path) -> Path:
+    def draw(self, plan: Plan) -> None:
+        """Start drawing `plan` (beside, when there is a process for it)."""
+        self._plan = plan
+        if self._run is not None:
+            self._send.send(plan)
+
+    def write(self, path: Path) -> Path:
+        """plan.png of the plan given to draw(), written atomically to `path`."""
+        from mission.fileio import write_atomic
+
+        assert self._plan is not None
         if self._run is None:
-            return plot_plan(plan, path)
-        self._send.send((plan, path))
+            return write_atomic(path, plot_png(self._plan))
         got = self._run.result(lambda _: None)
         assert got is not None
-        return got
+        return write_atomic(path, got)
 
     def close(self) -> None:
         if self._run is not None:
@@ -167,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(args.output, option="-o")
     scenario = _scenario(args)
 
-    plotter = None if args.no_plot else _Plotter()
+    plotter = None if args.no_plot else _Plotter(getattr(args, "cores_watched", None))
     try:
         return _plan_and_write(args, scenario, plotter)
     finally:
@@ -181,6 +209,8 @@ def _plan_and_write(args: argparse.Namespace, scenario: Scenario, plotter: _Plot
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))
     plan = dataclasses.replace(plan, summary={**plan.summary, "solve_s": time.perf_counter() - t0})
+    if plotter is not None:
+        plotter.draw(plan)  # beside the export
     # Render the missions before writing anything, so a failure leaves no partial output.
     export = None if args.no_export else prepare_export(plan, args.formats)
     if export is not None:
@@ -191,7 +221,7 @@ def _plan_and_write(args: argparse.Namespace, scenario: Scenario, plotter: _Plot
         paths += export.write(out)
         paths += report_warnings(export, out, command="plan", quiet=args.quiet, verbose=args.verbose)
     if plotter is not None:
-        paths.append(plotter.plot(plan, out / "plan.png"))
+        paths.append(plotter.write(out / "plan.png"))
     for line in summary_lines(plan):
         print(line)
     if export is not None:

@@ -54,17 +54,42 @@ def _cpu_times() -> tuple[int, int]:
     return ticks[3] + ticks[4], sum(ticks)  # idle + iowait
 
 
-def _core_free(window_s: float = 0.05) -> bool:
-    """Whether a core is idle now, measured over window_s: a test suite on two workers or a SITL
-    fleet keeps both busy, and work beside would only slow them (and itself) down. Not the load
-    average: it still counts the minute before, and planning twice in a row saw its own first
-    run there."""
+#: How long the cores are watched before work starts beside them (s).
+WINDOW_S = 0.05
+
+
+class Probe:
+    """The cores watched from its making on: `Beside.start(fn, probe)` asks whether a core stayed
+    idle since then, and sleeps only what is left of WINDOW_S. Made before work of the caller's
+    own (the command line's parsing, a swarm's first iterations), the watching costs nothing."""
+
+    def __init__(self) -> None:
+        self.t_s = time.perf_counter()
+        try:
+            self.sample: tuple[int, int] | None = _cpu_times()
+        except (OSError, ValueError, IndexError):
+            self.sample = None
+
+    def watched_s(self) -> float:
+        return time.perf_counter() - self.t_s
+
+
+def _core_free(probe: Probe | None = None) -> bool:
+    """Whether a core was idle since `probe` was made (now, without one), over WINDOW_S at least,
+    sleeping what is left of it: a test suite on two workers or a SITL fleet keeps both busy, and
+    work beside would only slow them (and itself) down. Not the load average: it still counts
+    the minute before, and planning twice in a row saw its own first run there."""
+    probe = probe or Probe()
+    left = WINDOW_S - probe.watched_s()
+    if left > 0:
+        time.sleep(left)
+    if probe.sample is None:
+        return True
     try:
-        idle0, total0 = _cpu_times()
-        time.sleep(window_s)
         idle1, total1 = _cpu_times()
     except (OSError, ValueError, IndexError):
         return True
+    idle0, total0 = probe.sample
     return total1 > total0 and (idle1 - idle0) / (total1 - total0) * _cores() >= 0.6
 
 
@@ -90,10 +115,11 @@ class Beside(Generic[T]):
         self._proc, self._queue = proc, queue
 
     @classmethod
-    def start(cls, fn: Callable[[ProgressCallback], T]) -> Beside[T] | None:
-        """fn started in a fork, or None when `available()` is not or no core is free. An exception fn raises is
-        raised again by `result`: as itself when pickling can rebuild it, else as a Failed."""
-        if not available() or not _core_free():
+    def start(cls, fn: Callable[[ProgressCallback], T], probe: Probe | None = None) -> Beside[T] | None:
+        """fn started in a fork, or None when `available()` is not or no core is free (watched since
+        `probe` was made, else for WINDOW_S from now). An exception fn raises is raised again by
+        `result`: as itself when pickling can rebuild it, else as a Failed."""
+        if not available() or not _core_free(probe):
             return None
         ctx = multiprocessing.get_context("fork")
         # A queue, not a bare pipe: the child's reports never block on a full pipe while the
@@ -131,4 +157,4 @@ class Beside(Generic[T]):
         self._queue.join_thread()
 
 
-__all__ = ["Beside", "Failed", "available"]
+__all__ = ["Beside", "Failed", "Probe", "available"]

@@ -68,7 +68,7 @@ from mission.models import (
 )
 from mission.geometry import distance_to_polygon_m
 from mission.optimise.aux_paths import AuxPathProblem, AuxPathSolution, solve_aux_paths
-from mission.optimise.beside import Beside
+from mission.optimise.beside import WINDOW_S, Beside, Probe
 from mission.optimise.conic import CLARABEL_USABLE
 from mission.optimise.keepout import Keepout, keepout
 from mission.plan import Pop
@@ -1992,11 +1992,24 @@ def solve_positioning(
     st = _make_setup(scenario, u1, options, detour)
     repairs: list[str] = []
 
-    # The candidate table does not depend on the swarm: it is made beside it.
+    # The candidate table does not depend on the swarm: it is made beside it, started once the
+    # swarm's reports have watched the cores long enough to tell that one is free, tried again
+    # until half the swarm's iterations are done (the table takes a third of the swarm's time on
+    # the paper scenario, whose plot process may still be loading matplotlib at the swarm's
+    # start; a wait before the swarm for the watching was a twentieth of the whole plan).
     want_table = options.polish and options.slot_search
-    table_run = Beside.start(lambda _: _candidate_table(st, options, scenario.optimiser.seed + 1)) if want_table and options.beside else None
+    table_run = None
+    probe = Probe() if want_table and options.beside else None
+
+    def swarm_progress(p: Progress) -> None:
+        nonlocal table_run, probe
+        progress(p)
+        if probe is not None and probe.watched_s() >= WINDOW_S:
+            table_run = Beside.start(lambda _: _candidate_table(st, options, scenario.optimiser.seed + 1), probe)
+            probe = Probe() if table_run is None and p.step < p.total // 2 else None
+
     try:
-        gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, progress)
+        gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, swarm_progress)
         best_r = int(np.argmin(gcost))
         slots, off = _decode(st, gbest[best_r : best_r + 1])
         slots, off = slots[0], off[0]

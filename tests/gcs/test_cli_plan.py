@@ -145,10 +145,10 @@ def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path,
 
     from mission.optimise import beside
 
-    monkeypatch.setattr(beside, "_core_free", lambda: True)  # the suite's other worker keeps the load up
+    monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)  # the suite's other worker keeps the load up
     started = []
     real = beside.Beside.start
-    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn: started.append(1) or real(fn)))
+    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn, probe=None: started.append(1) or real(fn, probe)))
 
     scenario = tmp_path / "greedy.toml"
     scenario.write_text('preset = "paper"\n[sensors]\nmin_data_bits = 5e9\n')
@@ -158,3 +158,23 @@ def test_a_plan_that_fails_leaves_no_plot_and_no_drawing_process(tmp_path: Path,
     assert "min_data_bits" in err[-1]
     assert not (out / "plan.png").exists() and not (out / "plan.json").exists()
     assert started and multiprocessing.active_children() == []
+
+
+def test_an_export_that_fails_after_the_plan_leaves_no_plot(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The plot is drawn beside the export from the moment the plan exists, into memory: when
+    the export then fails (--strict on the paper scenario's legs beyond WPNAV_SPEED), nothing is
+    written, plan.png included, and the drawing process is gone."""
+    import multiprocessing
+
+    from mission.optimise import beside
+
+    monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)  # the suite's other worker keeps the load up
+    drawn = []
+    real = beside.Beside.start
+    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn, probe=None: drawn.append(1) or real(fn, probe)))
+    out = tmp_path / "out"
+    status = main(["plan", "-o", str(out), "--strict", "-q"])
+    err = capsys.readouterr().err
+    assert status != 0 and "WPNAV_SPEED" in err
+    assert drawn and (not out.exists() or not any(out.iterdir()))
+    assert multiprocessing.active_children() == []

@@ -20,7 +20,7 @@ REAL_CORE_FREE, REAL_CPU_TIMES = beside._core_free, beside._cpu_times
 @pytest.fixture(autouse=True)
 def a_core_free(monkeypatch: pytest.MonkeyPatch) -> None:
     """Beside the test suite's other worker no core is free: these tests start the work anyway."""
-    monkeypatch.setattr(beside, "_core_free", lambda: True)
+    monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)
 
 
 def test_on_a_busy_machine_nothing_starts_beside(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -37,6 +37,26 @@ def test_on_a_busy_machine_nothing_starts_beside(monkeypatch: pytest.MonkeyPatch
     run.cancel()
     idle, total = REAL_CPU_TIMES()  # /proc/stat as it is read for real
     assert 0 <= idle <= total and total > 0
+
+
+def test_a_probe_made_before_the_callers_own_work_spares_the_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Watched for WINDOW_S already, the cores are judged at once from the probe's sample; a
+    probe made just now sleeps the rest of the window first. Idle time from before the probe
+    does not count."""
+    monkeypatch.setattr(beside, "_core_free", REAL_CORE_FREE)
+    cores = len(os.sched_getaffinity(0))
+    ticks = iter([(500, 1000), (500, 1000 + 100 * cores)])  # idle before the probe, none since
+    monkeypatch.setattr(beside, "_cpu_times", lambda: next(ticks))
+    probe = beside.Probe()
+    time.sleep(beside.WINDOW_S)
+    t0 = time.perf_counter()
+    assert beside._core_free(probe) is False
+    assert time.perf_counter() - t0 < 0.5 * beside.WINDOW_S
+    ticks = iter([(0, 0), (100, 100 * cores)])
+    probe = beside.Probe()
+    t0 = time.perf_counter()
+    assert beside._core_free(probe) is True
+    assert time.perf_counter() - t0 >= 0.9 * beside.WINDOW_S
 
 
 def counting(progress) -> int:  # noqa: ANN001

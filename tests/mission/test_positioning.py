@@ -678,7 +678,7 @@ def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strate
     seen: list = []
     from mission.optimise import beside
 
-    monkeypatch.setattr(beside, "_core_free", lambda: True)  # the suite's other worker keeps the load up
+    monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)  # the suite's other worker keeps the load up
     both = pos.solve_positioning(s, u1, progress=seen.append)
     assert both.alternative is not None
     assert any("whole-set repairs" in p.message for p in seen)
