@@ -24,8 +24,8 @@ import sys
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 from scipy.sparse import csc_array, csr_array, hstack, vstack
@@ -36,6 +36,9 @@ from mission.optimise.collector_step import CollectorStepProblem, solve_collecto
 from mission.optimise.keepout import Keepout, collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Propulsion, Scenario
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 LENGTH_UNIT_M = 100.0
 # Tangents at q -> 0 have infinite slope (the sqrt in the worst-case distance); a floor keeps the
@@ -751,6 +754,7 @@ class TrajectoryStep:
         self.weights = scenario.sensor_weights()
         self.keepout = collector_keepout(scenario)
         if self.how != "conic":  # cvxpy's forms: the tangents and the schedule as Parameters
+            import cvxpy as cp  # a quarter of a second to import: only where these forms are used
             self.C = cp.Parameter((m, w), nonneg=True, name="C")
             self.K = cp.Parameter(m, name="K")
             self.Sl = cp.Parameter(w, nonneg=True, name="sigma_l")
@@ -796,6 +800,8 @@ class TrajectoryStep:
         )
 
     def _build(self, C, K, Sl, Vl, Kv) -> cp.Problem:  # noqa: N803 (math names)
+        import cvxpy as cp
+
         s = self.scenario
         pr = s.propulsion
         vmax = s.uavs.max_speed_mps
@@ -859,6 +865,8 @@ class TrajectoryStep:
             zones = ([zn[k_] for k_ in range(self.keepout.count)], [zc[k_] / LENGTH_UNIT_M for k_ in range(self.keepout.count)])
         if self.how == "conic":
             return self._solve_conic(c, k + (self.sensors_u**2).sum(axis=1) * c.sum(axis=1), sig_l, v, kv, zones)
+        import cvxpy as cp
+
         for k_, (zn_k, zc_k) in enumerate(zip(*zones)):
             self.Zn[k_].value, self.Zc[k_].value = zn_k, zc_k
         if self.how == "rebuild":
