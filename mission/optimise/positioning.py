@@ -1193,22 +1193,28 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
 
 
 class _TrajectoryFailure(Exception):
-    def __init__(self, constraint: str, detail: str, slot: int | None = None):
+    def __init__(self, constraint: str, detail: str, slot: int | None = None, aux: int | None = None, slack_m: float = math.inf):
         super().__init__(f"{constraint}: {detail}")
         self.constraint = constraint
         self.detail = detail
         self.slot = slot  # where the largest slack was needed (None: not known)
+        self.aux = aux  # which auxiliary (0-based) needed it (None: not known)
+        self.slack_m = slack_m  # the largest slack the last solve needed
 
 
-def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray) -> np.ndarray:
+def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray, other_way: frozenset[tuple[int, int]] = frozenset()) -> np.ndarray:
     """Offsets (W + 1, A, 2) interpolated in polar form between the keys: distance linearly,
-    angle along the shorter way. Keeps the distance to UAV 1 between the key distances (so
-    within [d_min, R_max]); it is the starting point of the separation linearisation."""
+    angle along the shorter way, or the longer for each (auxiliary, leg) in `other_way` (leg i
+    runs from key i to key i + 1). Keeps the distance to UAV 1 between the key distances (so
+    within [d_min, R_max]); it is the starting point of the separation linearisation, whose lines
+    keep each auxiliary on the side of UAV 1 it starts on."""
     w = np.arange(st.slots + 1)
     out = np.empty((w.size, st.n_aux, 2))
     for a in range(st.n_aux):
         d = np.linalg.norm(ko[:, a], axis=-1)
         th = np.unwrap(np.arctan2(ko[:, a, 1], ko[:, a, 0]))
+        for i in sorted(i for n, i in other_way if n == a):
+            th[i + 1 :] -= 2 * np.pi * (1.0 if th[i + 1] >= th[i] else -1.0)
         dd = np.interp(w, ks, d)
         tt = np.interp(w, ks, th)
         out[:, a] = np.column_stack([dd * np.cos(tt), dd * np.sin(tt)])
@@ -1321,7 +1327,37 @@ def _solve_trajectories(
     offsets from UAV 1 (mission.optimise.aux_paths), re-linearising the separation constraints.
     Raises _TrajectoryFailure naming the constraint that still needs slack ("solver" when Clarabel
     gave no usable answer). Reports stage "trajectory", one step per convex solve (`label`
-    prefixes the messages). With movable_pops the POPs may move (_movable_pops)."""
+    prefixes the messages). With movable_pops the POPs may move (_movable_pops).
+
+    The separation lines keep each auxiliary on the side of UAV 1 its reference path takes
+    round it, the shorter way between its offsets at two keys. When speed or acceleration still
+    needs slack, the auxiliary that needed it is flown once more the other way round UAV 1 on
+    that leg: where UAV 1 flies at the speed limit, an auxiliary that starts behind it cannot
+    come round the back to its place ahead in time (the arducopter preset with two sensors and
+    seed 3 needed 5.2 m of acceleration slack at landing through every repair, ending at a mean
+    CRLB 31 % above its first POPs'; the other way round, those POPs fly)."""
+    try:
+        return _solve_wound(st, slots, off, iterations, progress, label, movable_pops)
+    except _TrajectoryFailure as exc:
+        if exc.constraint not in ("speed", "acceleration") or exc.slot is None or exc.aux is None:
+            raise
+        ks = _keys(st, slots[None], off[None])[0][0]
+        leg = _leg_of(ks, int(np.clip(exc.slot, 1, st.slots)))
+        other = f"{label}auxiliary {exc.aux + 2} the other way round UAV 1 from slot {int(ks[leg])} to {int(ks[leg + 1])}: "
+        try:
+            positions, k = _solve_wound(st, slots, off, iterations, progress, other, movable_pops, frozenset({(exc.aux, leg)}), exc.slack_m)
+        except _TrajectoryFailure:
+            raise exc from None
+        return positions, k + iterations
+
+
+def _solve_wound(
+    st: _Setup, slots: np.ndarray, off: np.ndarray, iterations: int, progress: ProgressCallback, label: str,
+    movable_pops: bool, other_way: frozenset[tuple[int, int]] = frozenset(), beaten_m: float = math.inf,
+) -> tuple[np.ndarray, int]:
+    """_solve_trajectories with the reference paths of `other_way` (_reference_offsets) taken;
+    given up, as a failure, when a solve after the first (which starts from the rough reference)
+    needs more slack than `beaten_m` (what the other winding ended at)."""
     sc = st.scenario
     w_count = st.slots
     a = st.n_aux
@@ -1356,7 +1392,7 @@ def _solve_trajectories(
         soft_key_weight=POP_MOVE_WEIGHT,
     )
     pairs = list(itertools.combinations(range(a), 2))
-    ref = _clear_reference(st, _reference_offsets(st, ks, ko), ks)
+    ref = _clear_reference(st, _reference_offsets(st, ks, ko, other_way), ks)
     solves = 0
     last = None
     last_at: dict[str, tuple[int, int] | None] = {}
@@ -1390,6 +1426,8 @@ def _solve_trajectories(
         # Re-linearising moves only the separation lines: once the slack has stopped shrinking the
         # POPs themselves are at fault, and the repair, not more solves, has to change them.
         stalled = not feasible and solves >= 3 and prev is not None and largest >= 0.95 * prev
+        beaten = not feasible and solves >= 2 and largest > beaten_m
+        stalled = stalled or beaten
         progress(
             Progress(
                 stage="trajectory",
@@ -1397,7 +1435,9 @@ def _solve_trajectories(
                 total=total,
                 message=f"{label}convex solve {solves}: largest slack {largest:.3g} m"
                 + ("" if feasible or (solves < total and not stalled) else "; still beyond a limit"),
-                stopped="within every limit" if feasible and solves < total else ("slack no longer shrinking" if stalled and solves < total else ""),
+                stopped="within every limit" if feasible and solves < total else (
+                    ("more slack than the other way round" if beaten else "slack no longer shrinking") if stalled and solves < total else ""
+                ),
             )
         )
         if feasible or stalled:
@@ -1423,7 +1463,7 @@ def _solve_trajectories(
         at = last_at.get(name)
         # Per-segment families index segment k, which ends at slot k + 1; the others index slots.
         slot = None if at is None else at[1] + (1 if name in ("speed", "no-fly zones") else 0)
-        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot)
+        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot, None if at is None else at[0], last[name])
     pos = np.concatenate([st.u1[None], st.u1[None] + np.moveaxis(ref, 1, 0)])
     # The key slots are equalities; pin them exactly so POPs are exactly where planned (where
     # they may move, only launch and landing are).

@@ -884,3 +884,32 @@ def test_a_leg_repaired_on_speed_counts_uav1s_turn_on_that_leg_only() -> None:
     du1, do = u1[15] - u1[5], np.array([3.0, -4.0])
     extra_slots = pos._need_slots(st, du1, do, 0.15, bend=pos._bend_m(counted, 5, 15)) - pos._need_slots(st, du1, do, 0.15)
     assert extra_slots == pytest.approx((200.0 - 100.0 * math.sqrt(2.0)) / (sc.uavs.max_speed_mps * sc.time.slot_s))
+
+
+def test_an_auxiliary_that_cannot_come_round_the_back_of_uav1_in_time_is_flown_the_other_way_round() -> None:
+    """The separation lines keep an auxiliary on the side of UAV 1 its reference path takes. In
+    this recorded case (UAV 1's path and the first POPs of the arducopter preset with two
+    sensors) the shorter way round UAV 1 from the last POP to the landing offset needs
+    acceleration slack however often it is re-linearised; flown the other way round on that
+    leg, every limit holds, checked here independently."""
+    from pathlib import Path
+
+    from mission.optimise import positioning as pos
+
+    data = __import__("json").loads((Path(__file__).parents[1] / "data" / "positioning" / "other_way_round.json").read_text())
+    sc = default_scenario("arducopter").with_values(sensors=data["sensors"])
+    plan_sc = sc.for_planning()
+    u1 = np.array(data["uav1_positions_m"])
+    slots, off = np.array(data["pop_slots"]), np.array(data["pop_offsets_m"])
+    st = pos._make_setup(plan_sc, u1, PositioningOptions(), 0.15)
+    with pytest.raises(pos._TrajectoryFailure) as short_way:
+        pos._solve_wound(st, slots, off, 6, lambda p: None, "", False)
+    assert short_way.value.constraint == "acceleration" and short_way.value.slot == sc.time.slots
+    seen: list[str] = []
+    positions, _ = pos._solve_trajectories(st, slots, off, 6, lambda p: seen.append(p.message))
+    assert any(f"auxiliary {short_way.value.aux + 2} the other way round UAV 1 from slot {slots.max()} to {sc.time.slots}" in m for m in seen)
+    assert independent_violations(plan_sc, positions, u1) == []
+    steps = np.diff(positions, axis=1)  # m per slot
+    accel = np.linalg.norm(np.diff(steps, axis=1), axis=-1) / sc.time.slot_s**2
+    assert accel.max() <= sc.uavs.max_accel_mps2 * (1 + 1e-6)
+    assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(off, 0, 1), atol=1e-9)  # through the POPs
