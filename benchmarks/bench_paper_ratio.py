@@ -45,6 +45,7 @@ def main() -> None:
     ref_s: dict[str, list[float]] = {k: [] for k in refs}
     ref_solve_s: dict[str, list[float]] = {k: [] for k in refs}
     ref_out: dict[str, dict] = {}
+    ref_answers: dict[str, set[tuple[int, float]]] = {k: set() for k in refs}
     with tempfile.TemporaryDirectory(prefix="bench-ratio-") as tmp:
         for i in range(args.pairs):
             wall, _ = timed(gcs + ["plan", "-o", str(Path(tmp) / f"p{i}"), "-q"])
@@ -52,6 +53,7 @@ def main() -> None:
             for name, extra in refs.items():
                 wall, out = timed([sys.executable, str(REFERENCE), *extra])
                 ref_out[name] = json.loads(out.strip().splitlines()[-1])
+                ref_answers[name].add((ref_out[name]["iterations"], round(ref_out[name]["min_data_mbit"], 6)))
                 ref_s[name].append(wall)
                 ref_solve_s[name].append(ref_out[name]["solve_s"])
             print(f"pair {i + 1}/{args.pairs}: gcs plan {plan_s[-1]:.2f} s; "
@@ -64,7 +66,8 @@ def main() -> None:
     for name in refs:
         r = statistics.median(ref_s[name])
         print(f"reference sub-problem 1, {name}: median {r:.2f} s (solve alone {statistics.median(ref_solve_s[name]):.2f} s), "
-              f"{ref_out[name]['iterations']} iterations, relaxed min data {ref_out[name]['min_data_mbit']:.3f} Mbit; "
+              f"{ref_out[name]['iterations']} iterations, relaxed min data {ref_out[name]['min_data_mbit']:.3f} Mbit "
+              f"({'every pair the same' if len(ref_answers[name]) == 1 else 'pairs differ: ' + str(sorted(ref_answers[name]))}); "
               f"ratio gcs plan / reference {med / r:.2f}x")
 
 

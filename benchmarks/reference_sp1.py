@@ -1,5 +1,6 @@
-"""An independent reference for sub-problem 1: the paper's Algorithm 1 written from the paper
-alone, sharing no code with `mission` (the scenario's numbers are the only input taken from it).
+"""An independent reference for sub-problem 1: the paper's Algorithm 1 written from the paper and
+the design's decisions on its gaps (below), sharing no code with `mission` (the scenario's
+numbers are the only input taken from it).
 
 Block coordinate descent between (sP1-1), the linear programme of the relaxed schedule for a
 fixed trajectory (scipy's HiGHS), and (sP1-4), the successive convex approximation of UAV 1's

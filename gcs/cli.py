@@ -82,11 +82,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The `gcs` command: main, then exit without the collector sweeping every object the
-    command left (cvxpy's and scipy's modules among them): 0.08 s of the paper scenario's 1.25 s
-    plan. Exit handlers still run; only the sweep at shutdown is skipped."""
+    """The `gcs` command: main, and after `gcs plan` an exit without the collector sweeping every
+    object the plan left (scipy's and cvxpy's modules among them): 0.08 s of the paper
+    scenario's 1.25 s. Exit handlers still run, but the finalizers of objects in reference
+    cycles do not: plan writes every file whole (atomically) and closes it before this, and the
+    commands that keep files open to the end (flight records, logs) exit as usual."""
     status = main()
-    gc.freeze()
+    if sys.argv[1:2] == ["plan"]:
+        gc.freeze()
     sys.exit(status)
 
 

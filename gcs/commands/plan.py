@@ -137,6 +137,9 @@ class _Plotter:
         self._plan: Plan | None = None
 
         def draw(_: object) -> bytes | None:
+            # Each side keeps only its own end: the parent closing its end (a plan that failed)
+            # is then an end of file here, and this process ending is a broken pipe there.
+            self._send.close()
             for name in ("gcs.report", "mission.studies"):  # what is done ahead
                 importlib.import_module(name)
             _warm_up()
@@ -147,23 +150,32 @@ class _Plotter:
             return plot_png(plan)
 
         self._run = Beside.start(draw, watched)
+        theirs.close()
 
     def draw(self, plan: Plan) -> None:
-        """Start drawing `plan` (beside, when there is a process for it)."""
+        """Start drawing `plan` (beside, when there is a process for it; else write() draws)."""
         self._plan = plan
         if self._run is not None:
-            self._send.send(plan)
+            try:
+                self._send.send(plan)
+            except OSError:  # the process beside is gone
+                self._run.cancel()
+                self._run = None
 
     def write(self, path: Path) -> Path:
         """plan.png of the plan given to draw(), written atomically to `path`."""
         from mission.fileio import write_atomic
 
+        from mission.optimise.beside import Failed
+
         assert self._plan is not None
-        if self._run is None:
-            return write_atomic(path, plot_png(self._plan))
-        got = self._run.result(lambda _: None)
-        assert got is not None
-        return write_atomic(path, got)
+        got = None
+        if self._run is not None:
+            try:
+                got = self._run.result(lambda _: None)
+            except Failed:  # the process beside died (killed, out of memory): draw here
+                got = None
+        return write_atomic(path, got if got is not None else plot_png(self._plan))
 
     def close(self) -> None:
         if self._run is not None:
@@ -204,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plan_and_write(args: argparse.Namespace, scenario: Scenario, plotter: _Plotter | None) -> int:
-    from mission.planner import make_plan  # cvxpy: ~1.3 s to import, only worth it when planning
+    from mission.planner import make_plan  # scipy (and cvxpy where used): 0.3 s and more to import, only worth it when planning
 
     t0 = time.perf_counter()
     plan = make_plan(scenario, progress=StderrProgress(quiet=args.quiet))

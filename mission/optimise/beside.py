@@ -80,11 +80,11 @@ def _core_free(probe: Probe | None = None) -> bool:
     work beside would only slow them (and itself) down. Not the load average: it still counts
     the minute before, and planning twice in a row saw its own first run there."""
     probe = probe or Probe()
+    if probe.sample is None:  # no /proc/stat to watch
+        return True
     left = WINDOW_S - probe.watched_s()
     if left > 0:
         time.sleep(left)
-    if probe.sample is None:
-        return True
     try:
         idle1, total1 = _cpu_times()
     except (OSError, ValueError, IndexError):

@@ -278,8 +278,9 @@ _BEND_COUNTED_M = 0.5
 
 def _bend_m(st: _Setup, ka: np.ndarray, kb: np.ndarray) -> np.ndarray | float:
     """How much longer UAV 1's path from key slot ka to kb is than its chord (m, >= 0), from
-    BEND_MIN_SENSORS sensors (else 0): an auxiliary that must be at given offsets from UAV 1 at
-    both ends flies about as much further, since its path follows UAV 1's within range."""
+    BEND_MIN_SENSORS sensors, and below on the legs that hold a slot of st.bend_at (else 0): an
+    auxiliary that must be at given offsets from UAV 1 at both ends flies about as much further,
+    since its path follows UAV 1's within range."""
     if st.n_sensor < BEND_MIN_SENSORS and st.bend_at.size == 0:
         return 0.0
     ka, kb = np.asarray(ka), np.asarray(kb)
@@ -1193,13 +1194,16 @@ def _align_labels(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float)
 
 
 class _TrajectoryFailure(Exception):
-    def __init__(self, constraint: str, detail: str, slot: int | None = None, aux: int | None = None, slack_m: float = math.inf):
+    def __init__(
+        self, constraint: str, detail: str, slot: int | None = None, aux: int | None = None, slack_m: float = math.inf, solves: int = 0
+    ):
         super().__init__(f"{constraint}: {detail}")
         self.constraint = constraint
         self.detail = detail
         self.slot = slot  # where the largest slack was needed (None: not known)
         self.aux = aux  # which auxiliary (0-based) needed it (None: not known)
         self.slack_m = slack_m  # the largest slack the last solve needed
+        self.solves = solves  # convex solves run before giving up
 
 
 def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray, other_way: frozenset[tuple[int, int]] = frozenset()) -> np.ndarray:
@@ -1341,14 +1345,27 @@ def _solve_trajectories(
     except _TrajectoryFailure as exc:
         if exc.constraint not in ("speed", "acceleration") or exc.slot is None or exc.aux is None:
             raise
-        ks = _keys(st, slots[None], off[None])[0][0]
-        leg = _leg_of(ks, int(np.clip(exc.slot, 1, st.slots)))
+        ks, ko, _ = _keys(st, slots[None], off[None])
+        ks, ko = ks[0], ko[0]
+        turn = np.abs(np.diff(np.unwrap(np.arctan2(ko[:, exc.aux, 1], ko[:, exc.aux, 0]))))  # per leg, the shorter way
+        slot = int(np.clip(exc.slot, 1, st.slots))
+        leg = _leg_of(ks, slot)
+        if slot in ks[1:-1] and turn[leg + 1] > turn[leg]:
+            leg += 1  # at a POP, the leg after it turns more: the one a wrong side shows on
+        if turn[leg] < _OTHER_WAY_MIN_TURN_RAD:
+            raise  # the other way round would be nearly a full circle
         other = f"{label}auxiliary {exc.aux + 2} the other way round UAV 1 from slot {int(ks[leg])} to {int(ks[leg + 1])}: "
         try:
             positions, k = _solve_wound(st, slots, off, iterations, progress, other, movable_pops, frozenset({(exc.aux, leg)}), exc.slack_m)
-        except _TrajectoryFailure:
+        except _TrajectoryFailure as again:
+            exc.solves += again.solves
             raise exc from None
-        return positions, k + iterations
+        return positions, k + exc.solves
+
+
+#: The other way round UAV 1 is tried only where the shorter way turns by at least this much: it
+#: is the full turn less that, and a small turn's other way is nearly a circle.
+_OTHER_WAY_MIN_TURN_RAD = math.pi / 4
 
 
 def _solve_wound(
@@ -1416,7 +1433,7 @@ def _solve_wound(
             # A failure of these POPs, as a limit's would be: a repair moves them and poses a
             # new programme (the arducopter preset with 6 sensors stopped on InsufficientProgress
             # in its leg strategy's 12th repair, and the plan with it, the other strategy unasked).
-            raise _TrajectoryFailure("solver", f"the convex solve ended with status {got.status}")
+            raise _TrajectoryFailure("solver", f"the convex solve ended with status {got.status}", solves=solves)
         ref = got.offsets_m
         worst = got.worst_slack_m
         prev = None if last is None else max(last.values())
@@ -1436,7 +1453,7 @@ def _solve_wound(
                 message=f"{label}convex solve {solves}: largest slack {largest:.3g} m"
                 + ("" if feasible or (solves < total and not stalled) else "; still beyond a limit"),
                 stopped="within every limit" if feasible and solves < total else (
-                    ("more slack than the other way round" if beaten else "slack no longer shrinking") if stalled and solves < total else ""
+                    ("more slack than the shorter way" if beaten else "slack no longer shrinking") if stalled and solves < total else ""
                 ),
             )
         )
@@ -1463,7 +1480,9 @@ def _solve_wound(
         at = last_at.get(name)
         # Per-segment families index segment k, which ends at slot k + 1; the others index slots.
         slot = None if at is None else at[1] + (1 if name in ("speed", "no-fly zones") else 0)
-        raise _TrajectoryFailure(name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot, None if at is None else at[0], last[name])
+        raise _TrajectoryFailure(
+            name, f"needs {last[name]:.3g} m of slack after {solves} convex solves", slot, None if at is None else at[0], last[name], solves
+        )
     pos = np.concatenate([st.u1[None], st.u1[None] + np.moveaxis(ref, 1, 0)])
     # The key slots are equalities; pin them exactly so POPs are exactly where planned (where
     # they may move, only launch and landing are).
@@ -1847,7 +1866,7 @@ def _fly_through(
             positions, k = _memo_trajectories(st, slots, off, options.trajectory_iterations, progress, label)
             solves += k
         except _TrajectoryFailure as exc:
-            solves += options.trajectory_iterations
+            solves += exc.solves
             if nearest is not None and attempt == 0 and exc.constraint in ("speed", "acceleration"):
                 moved = _movable_pops(checked, st, slots, off, options, progress, label, exc)
                 if moved is not None:
@@ -2044,9 +2063,11 @@ def solve_positioning(
     def swarm_progress(p: Progress) -> None:
         nonlocal table_run, probe
         progress(p)
+        if probe is not None and p.step >= p.total // 2:
+            probe = None  # too late to gain: the swarm would be waiting for it
         if probe is not None and probe.watched_s() >= WINDOW_S:
             table_run = Beside.start(lambda _: _candidate_table(st, options, scenario.optimiser.seed + 1), probe)
-            probe = Probe() if table_run is None and p.step < p.total // 2 else None
+            probe = Probe() if table_run is None else None
 
     try:
         gbest, gcost, history = _run_pso(st, options, scenario.optimiser.seed, swarm_progress)

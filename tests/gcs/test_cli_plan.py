@@ -169,12 +169,16 @@ def test_an_export_that_fails_after_the_plan_leaves_no_plot(tmp_path: Path, caps
     from mission.optimise import beside
 
     monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)  # the suite's other worker keeps the load up
-    drawn = []
-    real = beside.Beside.start
-    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn, probe=None: drawn.append(1) or real(fn, probe)))
+    from gcs.commands import plan as plan_cmd
+
+    started, sent = [], []
+    real_start, real_draw = beside.Beside.start, plan_cmd._Plotter.draw
+    monkeypatch.setattr(beside.Beside, "start", classmethod(lambda cls, fn, probe=None: started.append(1) or real_start(fn, probe)))
+    monkeypatch.setattr(plan_cmd._Plotter, "draw", lambda self, plan: sent.append(self._run is not None) or real_draw(self, plan))
     out = tmp_path / "out"
     status = main(["plan", "-o", str(out), "--strict", "-q"])
     err = capsys.readouterr().err
     assert status != 0 and "WPNAV_SPEED" in err
-    assert drawn and (not out.exists() or not any(out.iterdir()))
+    assert started and sent == [True]  # the plan reached the drawing process before the export failed
+    assert not out.exists() or not any(out.iterdir())
     assert multiprocessing.active_children() == []

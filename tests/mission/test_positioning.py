@@ -679,7 +679,18 @@ def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strate
     from mission.optimise import beside
 
     monkeypatch.setattr(beside, "_core_free", lambda probe=None: True)  # the suite's other worker keeps the load up
+    starts: list[tuple[str, bool]] = []
+    real_start = beside.Beside.start
+
+    def start(cls, fn, probe=None):  # noqa: ANN001, ANN202
+        run = real_start(fn, probe)
+        starts.append((fn.__qualname__, run is not None))
+        return run
+
+    monkeypatch.setattr(beside.Beside, "start", classmethod(start))
     both = pos.solve_positioning(s, u1, progress=seen.append)
+    # The candidate table started beside from the swarm's reports, and the whole-set strategy too.
+    assert [ok for name, ok in starts if "<lambda>" in name] == [True] and len(starts) == 2
     assert both.alternative is not None
     assert any("whole-set repairs" in p.message for p in seen)
     # The whole-set strategy ran in a process beside the leg strategy (where a fork and a second
