@@ -22,7 +22,7 @@ least squares over the cases that finished). `--baseline DIR` runs every case on
 in DIR too, for the quality of the same cases on other code.
 
 Run: python benchmarks/bench_scale.py [--cases paper,arducopter,m30w400s2000] [--timeout 600]
-     python benchmarks/bench_scale.py --table [--baseline ../other-checkout]
+     python benchmarks/bench_scale.py --table [--baseline ../other-checkout] [--plot scaling.png]
 """
 
 from __future__ import annotations
@@ -170,7 +170,47 @@ def run_all(cases: list[str], timeout_s: float, root: Path, label: str = "") -> 
     return out
 
 
-def table(timeout_s: float, baseline: Path | None) -> None:
+def phase_time(r: dict, phase: str) -> float | None:
+    """A case's time in `phase` (s): the total only of a case that finished, a stage only when it
+    completed (also in a case that later failed or ran out of time)."""
+    if phase == "total":
+        return None if r.get("error") else r.get("total_s")
+    ph = r.get("phases_s", {})
+    return None if f"{phase} (running)" in ph else ph.get(phase)
+
+
+def plot_table(res: dict[str, dict], m_cases: list[str], w_cases: list[str], path: Path) -> None:
+    """Time per phase against M and against W on log-log axes, each line labelled with its
+    fitted growth exponent."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, sizes, cases, name in ((axes[0], TABLE_M, m_cases, f"sensors M (W = {TABLE_W_FIXED})"),
+                                   (axes[1], TABLE_W, w_cases, f"slots W (M = {TABLE_M_FIXED})")):
+        for phase in ["total", *STAGES]:
+            pts = [(x, phase_time(res[c], phase)) for x, c in zip(sizes, cases)]
+            pts = [(x, t) for x, t in pts if t is not None and t > 0 and math.isfinite(t)]
+            if len(pts) < 2:
+                continue
+            k = growth_exponent([p[0] for p in pts], [p[1] for p in pts])
+            ax.plot(*zip(*pts), "o-" if phase == "total" else ".--", lw=2.5 if phase == "total" else 1.2, label=f"{phase} (k = {k:.2f})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(name)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("wall time (s)")
+    fig.suptitle("planning time by phase, time ~ size^k")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}", file=sys.stderr)
+
+
+def table(timeout_s: float, baseline: Path | None, plot: Path | None = None) -> None:
     m_cases = [f"m{m}w{TABLE_W_FIXED}" for m in TABLE_M]
     w_cases = [f"m{TABLE_M_FIXED}w{w}" for w in TABLE_W]
     cases = list(dict.fromkeys(m_cases + w_cases))
@@ -181,16 +221,12 @@ def table(timeout_s: float, baseline: Path | None) -> None:
     print("| phase | k in M | k in W |")
     print("| --- | --- | --- |")
     for phase in ["total", *STAGES]:
-        def t_of(c: str) -> float | None:
-            r = res[c]
-            if phase == "total":
-                return None if r.get("error") else r.get("total_s")
-            ph = r.get("phases_s", {})
-            return None if f"{phase} (running)" in ph else ph.get(phase)
-        km = growth_exponent(list(TABLE_M), [t_of(c) for c in m_cases])
-        kw = growth_exponent(list(TABLE_W), [t_of(c) for c in w_cases])
+        km = growth_exponent(list(TABLE_M), [phase_time(res[c], phase) for c in m_cases])
+        kw = growth_exponent(list(TABLE_W), [phase_time(res[c], phase) for c in w_cases])
         if math.isfinite(km) or math.isfinite(kw):
             print(f"| {phase} | {km:.2f} | {kw:.2f} |")
+    if plot is not None:
+        plot_table(res, m_cases, w_cases, plot)
     if baseline is None:
         return
     print()
@@ -213,9 +249,10 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=None, help="give up a case after this long (s; 600, or 300 with --table)")
     ap.add_argument("--table", action="store_true", help="the scaling table over M and W with growth exponents")
     ap.add_argument("--baseline", type=Path, default=None, help="with --table: also run every case on the checkout in this folder")
+    ap.add_argument("--plot", type=Path, default=None, metavar="PNG", help="with --table: draw time per phase against M and W to PNG")
     args = ap.parse_args()
     if args.table:
-        table(args.timeout or 300.0, args.baseline)
+        table(args.timeout or 300.0, args.baseline, args.plot)
         return
     run_all([c for c in args.cases.split(",") if c], args.timeout or 600.0, ROOT)
 
