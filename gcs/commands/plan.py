@@ -16,8 +16,8 @@ from gcs.progress import StderrProgress
 from mission.export import ALL_FORMATS, prepare_export
 from mission.plan import Plan
 from mission.errors import ScenarioError
-from mission.optimise.beside import Probe
-from mission.fileio import check_output_dir, read_toml
+from mission.optimise.beside import Beside, Failed, Probe
+from mission.fileio import check_output_dir, read_toml, write_atomic
 from mission.scenario import PRESETS, Scenario, default_scenario, load_scenario, parse_scenario
 
 
@@ -131,8 +131,6 @@ class _Plotter:
     def __init__(self, watched: Probe | None = None) -> None:
         import multiprocessing
 
-        from mission.optimise.beside import Beside
-
         theirs, self._send = multiprocessing.Pipe(duplex=False)  # a pipe is the same in every context
         self._plan: Plan | None = None
 
@@ -164,10 +162,6 @@ class _Plotter:
 
     def write(self, path: Path) -> Path:
         """plan.png of the plan given to draw(), written atomically to `path`."""
-        from mission.fileio import write_atomic
-
-        from mission.optimise.beside import Failed
-
         assert self._plan is not None
         got = None
         if self._run is not None:

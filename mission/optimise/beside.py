@@ -54,6 +54,14 @@ def _cpu_times() -> tuple[int, int]:
     return ticks[3] + ticks[4], sum(ticks)  # idle + iowait
 
 
+def _cpu_times_read() -> tuple[int, int] | None:
+    """_cpu_times, or None where /proc/stat cannot be read."""
+    try:
+        return _cpu_times()
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 #: How long the cores are watched before work starts beside them (s).
 WINDOW_S = 0.05
 
@@ -65,10 +73,7 @@ class Probe:
 
     def __init__(self) -> None:
         self.t_s = time.perf_counter()
-        try:
-            self.sample: tuple[int, int] | None = _cpu_times()
-        except (OSError, ValueError, IndexError):
-            self.sample = None
+        self.sample = _cpu_times_read()
 
     def watched_s(self) -> float:
         return time.perf_counter() - self.t_s
@@ -85,11 +90,10 @@ def _core_free(probe: Probe | None = None) -> bool:
     left = WINDOW_S - probe.watched_s()
     if left > 0:
         time.sleep(left)
-    try:
-        idle1, total1 = _cpu_times()
-    except (OSError, ValueError, IndexError):
+    now = _cpu_times_read()
+    if now is None:
         return True
-    idle0, total0 = probe.sample
+    (idle0, total0), (idle1, total1) = probe.sample, now
     return total1 > total0 and (idle1 - idle0) / (total1 - total0) * _cores() >= 0.6
 
 

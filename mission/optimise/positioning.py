@@ -1206,6 +1206,12 @@ class _TrajectoryFailure(Exception):
         self.solves = solves  # convex solves run before giving up
 
 
+def _key_angles(ko: np.ndarray, a: int) -> np.ndarray:
+    """Auxiliary a's angle round UAV 1 at each key (ko (K, A, 2)), unwrapped: each leg turns the
+    shorter way."""
+    return np.unwrap(np.arctan2(ko[:, a, 1], ko[:, a, 0]))
+
+
 def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray, other_way: frozenset[tuple[int, int]] = frozenset()) -> np.ndarray:
     """Offsets (W + 1, A, 2) interpolated in polar form between the keys: distance linearly,
     angle along the shorter way, or the longer for each (auxiliary, leg) in `other_way` (leg i
@@ -1216,7 +1222,7 @@ def _reference_offsets(st: _Setup, ks: np.ndarray, ko: np.ndarray, other_way: fr
     out = np.empty((w.size, st.n_aux, 2))
     for a in range(st.n_aux):
         d = np.linalg.norm(ko[:, a], axis=-1)
-        th = np.unwrap(np.arctan2(ko[:, a, 1], ko[:, a, 0]))
+        th = _key_angles(ko, a)
         for i in sorted(i for n, i in other_way if n == a):
             th[i + 1 :] -= 2 * np.pi * (1.0 if th[i + 1] >= th[i] else -1.0)
         dd = np.interp(w, ks, d)
@@ -1347,7 +1353,7 @@ def _solve_trajectories(
             raise
         ks, ko, _ = _keys(st, slots[None], off[None])
         ks, ko = ks[0], ko[0]
-        turn = np.abs(np.diff(np.unwrap(np.arctan2(ko[:, exc.aux, 1], ko[:, exc.aux, 0]))))  # per leg, the shorter way
+        turn = np.abs(np.diff(_key_angles(ko, exc.aux)))  # per leg, the shorter way
         slot = int(np.clip(exc.slot, 1, st.slots))
         leg = _leg_of(ks, slot)
         if slot in ks[1:-1] and turn[leg + 1] > turn[leg]:
@@ -2060,13 +2066,16 @@ def solve_positioning(
     table_run = None
     probe = Probe() if want_table and options.beside else None
 
+    def make_table(_: ProgressCallback = no_progress) -> _Table:
+        return _candidate_table(st, options, scenario.optimiser.seed + 1)
+
     def swarm_progress(p: Progress) -> None:
         nonlocal table_run, probe
         progress(p)
         if probe is not None and p.step >= p.total // 2:
             probe = None  # too late to gain: the swarm would be waiting for it
         if probe is not None and probe.watched_s() >= WINDOW_S:
-            table_run = Beside.start(lambda _: _candidate_table(st, options, scenario.optimiser.seed + 1), probe)
+            table_run = Beside.start(make_table, probe)
             probe = Probe() if table_run is None else None
 
     try:
@@ -2079,7 +2088,7 @@ def solve_positioning(
         if table_run is not None:
             table = table_run.result(progress)
         else:
-            table = _candidate_table(st, options, scenario.optimiser.seed + 1) if want_table else None
+            table = make_table() if want_table else None
     finally:
         if table_run is not None:
             table_run.cancel()

@@ -690,7 +690,7 @@ def test_in_a_dense_network_the_whole_set_strategy_runs_only_when_the_leg_strate
     monkeypatch.setattr(beside.Beside, "start", classmethod(start))
     both = pos.solve_positioning(s, u1, progress=seen.append)
     # The candidate table started beside from the swarm's reports, and the whole-set strategy too.
-    assert [ok for name, ok in starts if "<lambda>" in name] == [True] and len(starts) == 2
+    assert [ok for name, ok in starts if "make_table" in name] == [True] and len(starts) == 2
     assert both.alternative is not None
     assert any("whole-set repairs" in p.message for p in seen)
     # The whole-set strategy ran in a process beside the leg strategy (where a fork and a second
