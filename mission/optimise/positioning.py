@@ -540,7 +540,7 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
     sep_short = np.zeros(slots.shape[0])
     for i, j in itertools.combinations(range(st.n_aux), 2):
         dist = np.linalg.norm(off[:, :, i] - off[:, :, j], axis=-1)
-        sep_short += np.maximum(0.0, st.sep - dist).sum(axis=1) / st.sep
+        sep_short += np.maximum(0.0, st.sep - _SEP_EPS_M - dist).sum(axis=1) / st.sep
     fams = [t_short, same, sep_short]
     fams.append(_pop_zone_short(st, slots, off))
     if st.energy_check:
@@ -555,6 +555,12 @@ def _cost_parts(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
 #: Time slack between POPs (slots) this small counts as none: round-off, not a violation (a
 #: polish that stops just short of a binding constraint is rescued with a margin: _rescued).
 _SLACK_EPS_SLOTS = 1e-9
+#: Separation at a POP this much short of st.sep (m) counts as none, for the same reason: SLSQP
+#: stops within its tolerance of a binding separation (a few nm), and st.sep is the POP bound
+#: d_lo, above the trajectory programme's own separation. Counted short, such a hair sent 20
+#: sensors with four auxiliaries from their polished POPs (mean CRLB 2912 m^2) to the uniform
+#: rescue, one offset shape for every POP, degenerate for three sensors (1.5e8 m^2).
+_SEP_EPS_M = 1e-6
 
 
 def _violations(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -> list[str]:
@@ -568,7 +574,7 @@ def _violations(st: _Setup, slots: np.ndarray, off: np.ndarray, detour: float) -
         out.append("distinct POP slots")
     for i, j in itertools.combinations(range(st.n_aux), 2):
         dist = np.linalg.norm(off[:, i] - off[:, j], axis=-1)
-        if dist.min() < st.sep:
+        if dist.min() < st.sep - _SEP_EPS_M:
             out.append(f"separation at a POP ({dist.min():.3g} m < {st.sep:g} m)")
             break
     if _pop_zone_short(st, slots[None], off[None])[0] > 0:

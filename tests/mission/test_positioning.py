@@ -481,6 +481,36 @@ def test_a_pop_set_a_hair_short_of_the_time_between_pops_is_polished_to_feasible
     assert same is base and pen == 0.0 and len(notes) == 1
 
 
+def test_a_separation_a_hair_short_at_the_pops_is_kept_not_rescued() -> None:
+    """SLSQP stops within its tolerance of a binding separation at a POP: a pair of auxiliaries
+    a few nanometres inside st.sep is no violation, and the rescue returns the POPs as they are
+    (counted short, it sent a polished POP set to the uniform start); a millimetre inside is one."""
+    from mission.optimise import positioning as pos
+
+    case = _TurnedPop.make(gap=2, detour=PositioningOptions().detour)
+    st, slots, detour = case.st, case.slots, case.detour
+    r = 0.5 * (st.d_lo + st.d_hi)
+
+    def pair_at(chord_m: float) -> np.ndarray:
+        """Every POP's pair on the circle of radius r, chord_m apart: the same shape everywhere."""
+        half = math.asin(chord_m / (2 * r))
+        o = np.zeros((st.n_sensor, st.n_aux, 2))
+        o[:, 0] = [r * math.cos(half), r * math.sin(half)]
+        o[:, 1] = [r * math.cos(half), -r * math.sin(half)]
+        assert np.linalg.norm(o[0, 0] - o[0, 1]) == pytest.approx(chord_m, abs=1e-12)
+        return o
+
+    hair = pair_at(st.sep - 1e-8)
+    assert pos._cost_parts(st, slots[None], hair[None], detour)[1][0] == 0.0
+    assert pos._violations(st, slots, hair, detour) == []
+    notes: list[str] = []
+    _, kept, pen = pos._rescued(st, slots, hair, detour, notes, uniform=True)
+    assert kept is hair and pen == 0.0 and notes == []
+    short = pair_at(st.sep - 1e-3)
+    assert pos._cost_parts(st, slots[None], short[None], detour)[1][0] > 0
+    assert pos._violations(st, slots, short, detour)[0].startswith("separation at a POP")
+
+
 def test_the_grouped_jacobian_is_the_variable_by_variable_one_bit_for_bit() -> None:
     """Rows that each see one variable of a group get, from one perturbation of the whole group,
     the entries a difference per variable gives; the row-by-row check refuses a wrong grouping."""
