@@ -6,9 +6,12 @@ import argparse
 import dataclasses
 import importlib
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from gcs.commands.export import add_strict_argument, add_verbosity_arguments, check_warnings, checked_formats, report_warnings
 from gcs.commands.export import summary_lines as export_summary_lines
@@ -65,8 +68,7 @@ def summary_lines(plan: Plan) -> list[str]:
         f"BCD             {s['bcd_iterations']} iteration(s) from the '{s['initial_trajectory']}' start; "
         f"schedule by {s['rounding']}" + (f" (within {100 * s['schedule_gap']:.2f}% of its bound)" if s.get("schedule_gap") else ""),
     ]
-    if "mean_crlb_m2" in s:
-        lines.append(f"mean CRLB       {s['mean_crlb_m2']:.3f} m^2 (RMSE bound {s['mean_crlb_m2'] ** 0.5:.3f} m)")
+    lines += crlb_lines(plan)
     if s.get("pop_hold_s"):
         levels = s.get("pop_hold_speed_levels_mps") or [math.nan]
         lines.append(
@@ -77,11 +79,40 @@ def summary_lines(plan: Plan) -> list[str]:
     return lines
 
 
+def crlb_lines(plan: Plan) -> list[str]:
+    """The mean CRLB and the worst sensor's (none without positioning)."""
+    s = plan.summary
+    located = [sp for sp in plan.sensors if sp.crlb_m2 is not None]
+    if "mean_crlb_m2" not in s or not located:
+        return []
+    worst = max(located, key=lambda sp: sp.crlb_m2)
+    return [
+        f"mean CRLB       {s['mean_crlb_m2']:.3f} m^2 (RMSE bound {s['mean_crlb_m2'] ** 0.5:.3f} m)",
+        f"worst sensor    {worst.id}: CRLB {worst.crlb_m2:.4g} m^2 (RMSE bound {worst.crlb_m2 ** 0.5:.4g} m)",
+    ]
+
+
+def positioning_warnings(plan: Plan) -> list[str]:
+    """One line when some sensors' RMSE bound at their POP exceeds their uncertainty radius: the
+    plan locates them no better than the rough position it started from. The auxiliaries fly
+    within R_max of UAV 1, so that happens to sensors UAV 1 collects from afar, or where the
+    auxiliaries cannot leave a line with UAV 1 that points at the sensor."""
+    poor = [sp for sp in plan.sensors if sp.crlb_m2 is not None and not sp.crlb_m2 ** 0.5 <= sp.uncertainty_radius_m]
+    if not poor:
+        return []
+    u1 = plan.uavs[0].positions_m
+    far = max(float(np.min(np.linalg.norm(u1 - sp.estimate_m, axis=1))) for sp in poor)
+    ids = ", ".join(str(sp.id) for sp in poor[:12]) + (f" and {len(poor) - 12} more" if len(poor) > 12 else "")
+    return [
+        f"{len(poor)} of {len(plan.sensors)} sensor(s) located no better than their uncertainty circle "
+        f"(RMSE bound above r_u at the POP): {ids}; UAV 1 passes up to {far:.0f} m from them "
+        f"(auxiliaries within R_max {plan.scenario.uavs.max_range_m:g} m of it)"
+    ]
+
+
 def plan_figure(plan: Plan) -> Any:
     """plan.png's figure: every UAV's path, the sensors and the POPs (or UAV 1's path, schedule
     and rate when there is no positioning), the plan's two results in the title."""
-    import numpy as np
-
     from gcs.report import all_uavs_figure, deployment_figure  # matplotlib, only when drawing
     from mission.studies import collection_study, positioning_study
 
@@ -228,6 +259,9 @@ def _plan_and_write(args: argparse.Namespace, scenario: Scenario, plotter: _Plot
         paths += report_warnings(export, out, command="plan", quiet=args.quiet, verbose=args.verbose)
     if plotter is not None:
         paths.append(plotter.write(out / "plan.png"))
+    if not args.quiet:
+        for line in positioning_warnings(plan):
+            print(f"gcs plan: warning: {line}", file=sys.stderr)
     for line in summary_lines(plan):
         print(line)
     if export is not None:

@@ -4,6 +4,7 @@ mission files, the plot, results on stdout and progress on stderr."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -182,3 +183,26 @@ def test_an_export_that_fails_after_the_plan_leaves_no_plot(tmp_path: Path, caps
     assert started and sent == [True]  # the plan reached the drawing process before the export failed
     assert not out.exists() or not any(out.iterdir())
     assert multiprocessing.active_children() == []
+
+
+def test_sensors_located_no_better_than_their_circle_are_named_with_how_far_uav1_passes() -> None:
+    import dataclasses
+
+    from gcs.commands.plan import crlb_lines, positioning_warnings
+
+    plan = _mission_plans().synthetic_plan()
+    assert len(plan.sensors) >= 3
+    r = [s.uncertainty_radius_m for s in plan.sensors]
+    # At exactly r_u the bound equals the circle: not poorer. Twice r_u and a degenerate POP are.
+    crlb = [r[0] ** 2, (2 * r[1]) ** 2, math.inf] + [1.0] * (len(plan.sensors) - 3)
+    sensors = tuple(dataclasses.replace(s, crlb_m2=c) for s, c in zip(plan.sensors, crlb))
+    poor = dataclasses.replace(plan, sensors=sensors)
+    (line,) = positioning_warnings(poor)
+    ids = [s.id for s in sensors]
+    assert line.startswith(f"2 of {len(sensors)} sensor(s) located no better than their uncertainty circle")
+    assert f": {ids[1]}, {ids[2]};" in line
+    u1 = plan.uavs[0].positions_m
+    far = max(float(np.hypot(*(u1 - s.estimate_m).T).min()) for s in sensors[1:3])
+    assert f"UAV 1 passes up to {far:.0f} m from them" in line
+    assert crlb_lines(_hand_built(poor))[1] == f"worst sensor    {ids[2]}: CRLB inf m^2 (RMSE bound inf m)"
+    assert positioning_warnings(dataclasses.replace(plan, sensors=tuple(dataclasses.replace(s, crlb_m2=1.0) for s in plan.sensors))) == []
