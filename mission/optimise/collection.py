@@ -32,7 +32,7 @@ from scipy.sparse import csc_array, csr_array, hstack, vstack
 
 from mission.errors import InfeasibleError, SolverError
 from mission.models import LOG2_E, propulsion_power_w, slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
-from mission.optimise.collector_step import CollectorStepProblem, solve_collector_step
+from mission.optimise.collector_step import BARRIER_WEIGHT, CollectorStepProblem, solve_collector_step
 from mission.optimise.keepout import Keepout, collector_keepout, routed
 from mission.progress import Progress, ProgressCallback, no_progress
 from mission.scenario import Propulsion, Scenario
@@ -844,8 +844,10 @@ class TrajectoryStep:
             ]
         return cp.Problem(cp.Maximize(lam), cons)
 
-    def solve(self, positions_m: np.ndarray, schedule: np.ndarray) -> np.ndarray:
-        """One SCA step from `positions_m` (W + 1, 2) with schedule (M, W); returns new positions."""
+    def solve(self, positions_m: np.ndarray, schedule: np.ndarray, *, exact: bool = False) -> np.ndarray:
+        """One SCA step from `positions_m` (W + 1, 2) with schedule (M, W); returns new positions.
+        The direct assembly keeps its data rows off their bound (collector_step.BARRIER_WEIGHT)
+        unless `exact`; cvxpy's forms maximise lam alone."""
         s = self.scenario
         u = positions_m / LENGTH_UNIT_M
         v = self.kv * np.diff(u, axis=0)  # (W, 2) velocity / V_max
@@ -864,7 +866,7 @@ class TrajectoryStep:
             zn, zc = self.keepout.linearise(positions_m)
             zones = ([zn[k_] for k_ in range(self.keepout.count)], [zc[k_] / LENGTH_UNIT_M for k_ in range(self.keepout.count)])
         if self.how == "conic":
-            return self._solve_conic(c, k + (self.sensors_u**2).sum(axis=1) * c.sum(axis=1), sig_l, v, kv, zones)
+            return self._solve_conic(c, k + (self.sensors_u**2).sum(axis=1) * c.sum(axis=1), sig_l, v, kv, zones, exact)
         import cvxpy as cp
 
         for k_, (zn_k, zc_k) in enumerate(zip(*zones)):
@@ -895,9 +897,9 @@ class TrajectoryStep:
         out[-1] = self.scenario.uavs.end_m
         return out
 
-    def _solve_conic(self, c, g, sig_l, v, kv, zones) -> np.ndarray:  # noqa: ANN001 (solve's arrays)
+    def _solve_conic(self, c, g, sig_l, v, kv, zones, exact) -> np.ndarray:  # noqa: ANN001 (solve's arrays)
         self.solves += 1
-        sol = solve_collector_step(self._conic, c, g, sig_l, v, kv, *zones)
+        sol = solve_collector_step(self._conic, c, g, sig_l, v, kv, *zones, barrier_weight=0.0 if exact else BARRIER_WEIGHT)
         if not sol.usable:
             self.failures += 1
             raise SolverError(f"trajectory SCA: Clarabel status {sol.status}")
@@ -979,22 +981,32 @@ def _run_bcd(
         bits = lam * scenario.radio.bandwidth_hz * scenario.time.slot_s
         progress(Progress(stage="bcd", step=it, total=total, message=f"start {label}: min data {bits / 1e6:.3f} Mbit", stopped=stopped))
 
+    def step_from(u: np.ndarray, x: np.ndarray, exact: bool) -> tuple[np.ndarray, np.ndarray, float] | str:
+        """One BCD iteration: the new path, its schedule and min data, or why there is none."""
+        try:
+            u_new = _project_limits(scenario, step.solve(u, x, exact=exact))
+        except SolverError:
+            return "trajectory step failed, keeping the last point"
+        if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
+            return "stopped at the energy budget"  # solver round-off beyond it: keep the last exact point
+        x_new, lam_new = schedule(_data_units(scenario, u_new))
+        if lam_new < lam:  # with lam alone the bound is tight, so only solver inaccuracy gets here
+            return "no further gain"
+        return u_new, x_new, lam_new
+
     report(0)  # the first trajectory step also builds the convex programme: seconds of silence otherwise
     for it in range(1, total + 1):
-        try:
-            u_new = _project_limits(scenario, step.solve(u, x))
-        except SolverError:
-            # The current iterate is exact and feasible (the initial paths are built to be), so a
-            # failed step ends this start's descent rather than the plan; solve_collection reports it.
-            report(it, "trajectory step failed, keeping the last point")
+        # The current iterate is exact and feasible (the initial paths are built to be), so a
+        # failed step ends this start's descent rather than the plan; solve_collection reports it.
+        got = step_from(u, x, exact=False)
+        if isinstance(got, str) and step.how == "conic":
+            # The barrier trades some of a step's lam for the other rows' margins; where that
+            # loses min data, the step maximising lam alone is taken from the same point.
+            got = step_from(u, x, exact=True)
+        if isinstance(got, str):
+            report(it, got)
             break
-        if trajectory_energy_j(u_new, scenario.time.slot_s, scenario.propulsion) > scenario.uavs.energy_budget_j:
-            report(it, "stopped at the energy budget")  # solver round-off beyond it: keep the last exact point
-            break
-        x_new, lam_new = schedule(_data_units(scenario, u_new))
-        if lam_new < lam:  # the bound is tight, so only solver inaccuracy can get here
-            report(it, "no further gain")
-            break
+        u_new, x_new, lam_new = got
         gain = (lam_new - lam) / max(abs(lam), 1e-12)
         u, x, lam = u_new, x_new, lam_new
         history.append(lam)
@@ -1059,7 +1071,7 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
     # A few trajectory steps with the binary schedule fixed recover what rounding lost.
     for _ in range(5):
         try:
-            u_new = _project_limits(scenario, step.solve(u, x_bin))
+            u_new = _project_limits(scenario, step.solve(u, x_bin, exact=True))  # no schedule trades after these
         except SolverError:
             break
         if trajectory_energy_j(u_new, tau, pr) > scenario.uavs.energy_budget_j:

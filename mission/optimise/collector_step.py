@@ -14,6 +14,9 @@ The same programme as `collection.TrajectoryStep`'s cvxpy one, in the same scale
          ||V[w+1] - V[w]|| <= dv, ||V[0]||, ||V[W-1]|| <= dv / 2              acceleration
          hull and keep-out half-planes
 
+and, beside lam, mu sum_m log(g[m] - sum_w C[m, w] d[m, w] - weight[m] lam): a barrier on every
+sensor's data row (BARRIER_WEIGHT), through exponential cones.
+
 t, p, s2, r and d are epigraph variables: each appears only where a larger value is worse, so
 the feasible set in U is cvxpy's. The data rows are where the two differ in cost: cvxpy writes
 C @ ||U||^2 - 2 s . (C @ U) with the dense (M, W) schedule, which puts M x W entries into the
@@ -40,6 +43,18 @@ from mission.optimise.conic import CLARABEL_USABLE, ConicRows, Variables
 #: InsufficientProgress at an iterate 12 % off the optimum with the default 0.99 (so did cvxpy's
 #: formulation of the same step); at 0.95 it solved in 51 iterations.
 RETRY_STEP_FRACTIONS = (0.99, 0.95)
+
+#: Weight of the barrier on the data rows' surplus, relative to the rows' size (mean |g|) over the
+#: sensors. The max-min step has a face of optima: lam is set by the sensors at the bottom, and
+#: an exact solve leaves every other row at no surplus, or any; BCD then stopped where neither
+#: block moved the other (20 sensors over 400 slots, seed 4: 4 iterations, 165.8 Mbit relaxed,
+#: where cvxpy's less exact steps kept climbing to 168.3). Kept off the bound, every sensor keeps
+#: a margin the next schedule can trade, and the descent climbs: 173.8 Mbit there, and over 19
+#: random networks of 5-20 sensors over 400-800 slots the binary min data rose 0.1-4.3 %. BCD
+#: stays monotone: a step is kept only when the exact LP's min data does not fall, else it is
+#: taken again with lam alone (collection._run_bcd). 3e-2 climbed faster in relaxed data and
+#: rounded lower on most of ten of those networks.
+BARRIER_WEIGHT = 1e-2
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -81,10 +96,12 @@ def solve_collector_step(
     kv_w: np.ndarray,
     zone_n: list[np.ndarray] | tuple[np.ndarray, ...] = (),
     zone_c: list[np.ndarray] | tuple[np.ndarray, ...] = (),
+    barrier_weight: float = BARRIER_WEIGHT,
 ) -> CollectorStepSolution:
     """One step at a linearisation: c (M, W) the schedule times the rates' slopes (>= 0); g (M,)
     the linearised data's constant; sig_l, v_l (W, 2), kv_w: the (P6a) tangent; zone_n[k] (W, 2),
-    zone_c[k] (W,): separating lines both ends of every segment keep (scaled)."""
+    zone_c[k] (W,): separating lines both ends of every segment keep (scaled); barrier_weight: the
+    data rows' barrier (BARRIER_WEIGHT; 0: lam alone)."""
     import clarabel
 
     w, m = prob.slots, len(prob.sensors_u)
@@ -122,6 +139,17 @@ def solve_collector_step(
     dq = block(mk.size)
     rows.add(np.concatenate([np.arange(m), mk]), np.concatenate([np.full(m, lam), dq]),
              np.concatenate([np.asarray(prob.weights, float), c[mk, wk]]), g)
+    # The barrier's rows: surplus <= g - sum_w c d - weight lam, for the sensors with a weight and
+    # a scheduled slot (a row without either has no margin to keep: its log would be unbounded).
+    kept = np.flatnonzero((np.asarray(prob.weights, float) > 0) & (np.bincount(mk, minlength=m) > 0)) if barrier_weight > 0 else np.zeros(0, int)
+    surplus, log_s = block(kept.size), block(kept.size)
+    if kept.size:
+        row_of = -np.ones(m, int)
+        row_of[kept] = np.arange(kept.size)
+        in_kept = row_of[mk] >= 0
+        rows.add(np.concatenate([np.arange(kept.size)] * 2 + [row_of[mk[in_kept]]]),
+                 np.concatenate([surplus, np.full(kept.size, lam), dq[in_kept]]),
+                 np.concatenate([np.ones(kept.size), np.asarray(prob.weights, float)[kept], c[mk[in_kept], wk[in_kept]]]), g[kept])
     # Hull: n . U[w] <= c at the interior slots; keep-out: n . U >= c at both ends of every segment.
     if prob.hull_n is not None and w > 1:
         inner = np.arange(1, w)
@@ -166,10 +194,15 @@ def solve_collector_step(
     # sig^-2 <= r: (sig, r, 1) in x^(2/3) y^(1/3) >= |z|.
     rows.triples(w, [[(sig, 1.0)], [(r, 1.0)], []], np.column_stack([np.zeros((w, 2)), np.ones(w)]), clarabel.PowerConeT(2.0 / 3.0))
 
+    if kept.size:
+        # log_s <= log(surplus): (log_s, 1, surplus) in the exponential cone y exp(x / y) <= z.
+        rows.triples(kept.size, [[(log_s, 1.0)], [], [(surplus, 1.0)]],
+                     np.column_stack([np.zeros(kept.size), np.ones(kept.size), np.zeros(kept.size)]), clarabel.ExponentialConeT())
     n_var = var.n
     a_mat, b = rows.matrix(n_var)
     q = np.zeros(n_var)
     q[lam] = -1.0
+    q[log_s] = -barrier_weight * float(np.mean(np.abs(g))) / m
     for step_fraction in RETRY_STEP_FRACTIONS:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
@@ -182,4 +215,4 @@ def solve_collector_step(
     return CollectorStepSolution(positions_u=np.column_stack([x[ux], x[uy]]), status=status, usable=status in CLARABEL_USABLE)
 
 
-__all__ = ["CollectorStepProblem", "CollectorStepSolution", "solve_collector_step"]
+__all__ = ["BARRIER_WEIGHT", "CollectorStepProblem", "CollectorStepSolution", "solve_collector_step"]

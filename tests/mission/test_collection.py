@@ -258,22 +258,47 @@ def test_the_directly_assembled_step_is_cvxpys_programme(paper_scenario) -> None
     u0 = straight_trajectory(s)
     x, _ = schedule_lp(worst_case_rates_bps(s, u0[1:]) / s.radio.bandwidth_hz, s.sensor_weights())
     ref, conic = TrajectoryStep(s, how="rebuild"), TrajectoryStep(s, how="conic")
-    u_ref, u = ref.solve(u0, x), conic.solve(u0, x)
-    assert (conic.solves, conic.builds, ref.builds) == (1, 0, 1)
+    u_ref, u, u_bar = ref.solve(u0, x), conic.solve(u0, x, exact=True), conic.solve(u0, x)
+    assert (conic.solves, conic.builds, ref.builds) == (2, 0, 1)
     start = _linearised_min(s, u0, u0, x)
-    best_ref, best = _linearised_min(s, u0, u_ref, x), _linearised_min(s, u0, u, x)
+    best_ref, best, barred = (_linearised_min(s, u0, v, x) for v in (u_ref, u, u_bar))
     assert best > start * 1.01  # the step moved somewhere better
     assert best == pytest.approx(best_ref, rel=1e-6)
-    assert tuple(u[0]) == s.uavs.start_m and tuple(u[-1]) == s.uavs.end_m
-    v = np.diff(u, axis=0)  # tau = 1 s
-    speeds = np.hypot(v[:, 0], v[:, 1])
-    assert speeds.max() <= 30.0 * (1 + 1e-7)
-    a = 2.5 * s.optimiser.collector_accel_share
-    assert np.hypot(*np.diff(v, axis=0).T).max() <= a * (1 + 1e-6)
-    assert max(math.hypot(*v[0]), math.hypot(*v[-1])) <= a / 2 * (1 + 1e-6)
-    assert sum(_power_w(sp) for sp in speeds) <= s.uavs.energy_budget_j * (1 + 1e-7)
+    # With the data rows' barrier: a little of the optimum traded for every row's margin.
+    assert start < barred < best and barred > best * 0.98
     want = float(collector_keepout(s).clearance_m[0])
-    assert path_clearance_m(u, np.array(farm, float))[0] >= want - 1e-4
+    for path in (u, u_bar):
+        assert tuple(path[0]) == s.uavs.start_m and tuple(path[-1]) == s.uavs.end_m
+        v = np.diff(path, axis=0)  # tau = 1 s
+        speeds = np.hypot(v[:, 0], v[:, 1])
+        assert speeds.max() <= 30.0 * (1 + 1e-7)
+        a = 2.5 * s.optimiser.collector_accel_share
+        assert np.hypot(*np.diff(v, axis=0).T).max() <= a * (1 + 1e-6)
+        assert max(math.hypot(*v[0]), math.hypot(*v[-1])) <= a / 2 * (1 + 1e-6)
+        assert sum(_power_w(sp) for sp in speeds) <= s.uavs.energy_budget_j * (1 + 1e-7)
+        assert path_clearance_m(path, np.array(farm, float))[0] >= want - 1e-4
+
+
+def test_the_descent_climbs_where_the_step_maximising_lam_alone_stops(monkeypatch) -> None:
+    """10 sensors over 400 slots (seed 3, 1 Mbit each): with steps that maximise the min data
+    alone BCD stops after two iterations, where neither block moves the other; with the data
+    rows kept off their bound it climbs on, past that and past cvxpy's steps (whose less exact
+    answers move it on for a while)."""
+    from mission.optimise import collection as col
+
+    s = default_scenario().with_values(
+        time={"slots": 400}, area={"side_m": 1400.0}, uavs={"end_m": [1400.0, 0.0]},
+        sensors={"count": 10, "seed": 3, "min_data_bits": 1e6},
+    )
+    assert TrajectoryStep(s.for_planning()).how == "conic"
+    barred = solve_collection(s)
+    rebuilt = solve_collection(s, how="rebuild")
+    monkeypatch.setattr(col, "BARRIER_WEIGHT", 0.0)
+    exact = solve_collection(s)
+    assert exact.iterations < barred.iterations
+    best = lambda r: float(r.data_bits_relaxed.min())  # noqa: E731
+    assert best(barred) > 1.005 * best(exact) and best(barred) > 1.005 * best(rebuilt)
+    assert barred.data_bits.min() > exact.data_bits.min()
 
 
 def test_a_directly_assembled_step_that_stalls_is_solved_again_with_shorter_steps(paper_scenario, monkeypatch) -> None:
