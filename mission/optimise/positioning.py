@@ -1346,16 +1346,19 @@ def _solve_trajectories(
     prefixes the messages). With movable_pops the POPs may move (_movable_pops).
 
     The separation lines keep each auxiliary on the side of UAV 1 its reference path takes
-    round it, the shorter way between its offsets at two keys. When speed or acceleration still
-    needs slack, the auxiliary that needed it is flown once more the other way round UAV 1 on
-    that leg: where UAV 1 flies at the speed limit, an auxiliary that starts behind it cannot
-    come round the back to its place ahead in time (the arducopter preset with two sensors and
-    seed 3 needed 5.2 m of acceleration slack at landing through every repair, ending at a mean
-    CRLB 31 % above its first POPs'; the other way round, those POPs fly)."""
+    round it, the shorter way between its offsets at two keys. When speed, acceleration or the
+    separation from UAV 1 still needs slack, the auxiliary that needed it is flown once more the
+    other way round UAV 1 on that leg: where UAV 1 flies at the speed limit, an auxiliary that
+    starts behind it cannot come round the back to its place ahead in time (the arducopter
+    preset with two sensors and seed 3 needed 5.2 m of acceleration slack at landing through
+    every repair, ending at a mean CRLB 31 % above its first POPs'; the other way round, those
+    POPs fly), or cuts the corner past UAV 1 (20 sensors over 400 slots: 2.2 m of separation
+    slack, repaired by raising every leg's allowance twice, 0.5 % above the POPs that fly the
+    other way round)."""
     try:
         return _solve_wound(st, slots, off, iterations, progress, label, movable_pops)
     except _TrajectoryFailure as exc:
-        if exc.constraint not in ("speed", "acceleration") or exc.slot is None or exc.aux is None:
+        if exc.constraint not in ("speed", "acceleration", "separation from UAV 1") or exc.slot is None or exc.aux is None:
             raise
         ks, ko, _ = _keys(st, slots[None], off[None])
         ks, ko = ks[0], ko[0]

@@ -954,3 +954,29 @@ def test_an_auxiliary_that_cannot_come_round_the_back_of_uav1_in_time_is_flown_t
     accel = np.linalg.norm(np.diff(steps, axis=1), axis=-1) / sc.time.slot_s**2
     assert accel.max() <= sc.uavs.max_accel_mps2 * (1 + 1e-6)
     assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(off, 0, 1), atol=1e-9)  # through the POPs
+
+
+def test_an_auxiliary_short_of_separation_from_uav1_the_shorter_way_is_flown_the_other_way_round() -> None:
+    """Recorded: 20 sensors over 400 slots, the POPs the time-chain search found. Held on the
+    side of UAV 1 its shorter way takes from slot 323 to 345, an auxiliary needs separation
+    slack from UAV 1 however often the lines are re-linearised (these POPs are the first repair's,
+    every leg's detour allowance raised to 0.55; a second raise to 1.35 flew, at a mean CRLB 0.5 %
+    higher); the other way round on that leg, every limit holds, checked here independently."""
+    from pathlib import Path
+
+    from mission.optimise import positioning as pos
+
+    data = __import__("json").loads((Path(__file__).parents[1] / "data" / "positioning" / "other_way_separation.json").read_text())
+    sc = default_scenario().with_values(**data["scenario"])
+    plan_sc = sc.for_planning()
+    u1 = np.array(data["uav1_positions_m"])
+    slots, off = np.array(data["pop_slots"]), np.array(data["pop_offsets_m"])
+    st = pos._make_setup(plan_sc, u1, PositioningOptions(), 0.55)
+    with pytest.raises(pos._TrajectoryFailure) as short_way:
+        pos._solve_wound(st, slots, off, 6, lambda p: None, "", False)
+    assert short_way.value.constraint == "separation from UAV 1" and 323 < short_way.value.slot < 345
+    seen: list[str] = []
+    positions, _ = pos._solve_trajectories(st, slots, off, 6, lambda p: seen.append(p.message))
+    assert any(f"auxiliary {short_way.value.aux + 2} the other way round UAV 1 from slot 323 to 345" in m for m in seen)
+    assert independent_violations(plan_sc, positions, u1) == []
+    assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(off, 0, 1), atol=1e-9)  # through the POPs
