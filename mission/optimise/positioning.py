@@ -1093,20 +1093,68 @@ def _chain_dp(st: _Setup, table: _Table, detour: float, top: int = 15) -> tuple[
     else:
         choices = [base] + [base[:m] + (i,) + base[m + 1 :] for m, ws in enumerate(wins) for i in range(len(ws)) if i != base[m]]
     found = None
-    for choice in choices:
-        cols = [wins[m][i] for m, i in enumerate(choice)]
-        got = _chain_dp_in(st, table, detour, cols, top)
-        if got is not None and (found is None or got[0] < found[0]):
-            found = got
+    # The entries' shapes first: where they made a chain, their variants changed the plan's mean
+    # CRLB by less than 1e-4 on 28 networks of 5-20 sensors (and by +0.07 % on the arducopter
+    # preset with 6 sensors, seed 3), at up to 50 times the work.
+    for variants in (False, True):
+        for choice in choices:
+            cols = [wins[m][i] for m, i in enumerate(choice)]
+            got = _chain_dp_in(st, table, detour, cols, top, variants)
+            if got is not None and (found is None or got[0] < found[0]):
+                found = got
+        if found is not None:
+            break
     return None if found is None else found[1:]
 
 
+#: Turns of a table entry's auxiliary shape about UAV 1 that the time-chain search also tries.
+_VARIANT_TURNS = 8
+#: A variant joins the time-chain search when its CRLB is within this factor of its entry's.
+_VARIANT_TOLERANCE = 1.05
+
+
+def _shape_variants(
+    st: _Setup, m: int, slots: np.ndarray, off: np.ndarray, crlb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sensor m's table entries (slots (J,), offsets (J, A, 2), CRLBs (J,)) with the shapes that
+    serve it about as well: each mirrored in the line from UAV 1 to the sensor (with UAV 1 over
+    it, in the x axis), and both turned
+    about UAV 1 (_VARIANT_TURNS), kept within _VARIANT_TOLERANCE of the entry's CRLB, each with
+    its own CRLB. Over the circle the CRLB is symmetric in that line, and, with UAV 1 over the
+    sensor, in every turn: the table holds one shape of each such family, and which one a POP can
+    reach from its neighbours is what the time chain decides. With one shape per slot, 20 sensors
+    over 400 slots found no feasible chain, and the swarm's POPs ended at a mean CRLB of 10.11
+    m^2; with the variants, at 9.99."""
+    ang = 2 * math.pi * np.arange(_VARIANT_TURNS) / _VARIANT_TURNS
+    rot = np.stack([np.stack([np.cos(ang), -np.sin(ang)], -1), np.stack([np.sin(ang), np.cos(ang)], -1)], -2)  # (T, 2, 2)
+    base = st.u1[slots]  # (J, 2)
+    axis = np.stack([st.sx[m, 0], st.sy[m, 0]]) - base
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    # Over the sensor, any line through it serves: the x axis is one of the samples' own.
+    axis = np.where(norm > 1e-9, axis / np.maximum(norm, 1e-12), [1.0, 0.0])
+    mirror = 2 * np.einsum("jad,jd->ja", off, axis)[..., None] * axis[:, None, :] - off
+    shapes = np.stack([off, mirror], axis=1)  # (J, 2, A, 2)
+    var = np.einsum("tde,jvae->jtvad", rot, shapes).reshape(len(slots), -1, st.n_aux, 2)  # (J, V, A, 2), V[0] = off
+    pos = base[:, None, None, :] + var
+    ux = np.concatenate([np.broadcast_to(base[None, :, None, 0], (1,) + var.shape[:2]), np.moveaxis(pos[..., 0], -1, 0)])
+    uy = np.concatenate([np.broadcast_to(base[None, :, None, 1], (1,) + var.shape[:2]), np.moveaxis(pos[..., 1], -1, 0)])
+    c = _worst_crlb(ux, uy, st.sx[m : m + 1], st.sy[m : m + 1], st.h2[m : m + 1], st.sigma)  # (J, V)
+    # A turn or a mirror keeps the shape's separations; only the no-fly zones can rule one out.
+    keep = (c <= _VARIANT_TOLERANCE * crlb[:, None]) & (
+        _pop_zone_short(st, np.repeat(slots, var.shape[1])[:, None], var.reshape(-1, 1, st.n_aux, 2)).reshape(c.shape) == 0
+    )
+    keep[:, 0] = True  # the entry itself, as the table has it
+    c[:, 0] = crlb
+    jj, vv = np.nonzero(keep)
+    return slots[jj], var[jj, vv], c[jj, vv]
+
+
 def _chain_dp_in(
-    st: _Setup, table: _Table, detour: float, cols: list[np.ndarray], top: int
+    st: _Setup, table: _Table, detour: float, cols: list[np.ndarray], top: int, variants: bool = False
 ) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The time-chain search over table columns `cols` per sensor: (sum of the table's CRLBs,
     slots, offsets), or None when the columns' slot ranges overlap in time or no chain of them
-    is feasible."""
+    is feasible. With `variants`, each entry's shape also turned and mirrored (_shape_variants)."""
     a = st.n_aux
     perms = np.array(list(itertools.permutations(range(a))))
     slots_of = [st.cand[m][c] for m, c in enumerate(cols)]
@@ -1120,9 +1168,10 @@ def _chain_dp_in(
         js = js[np.isfinite(table.crlb_m2[m, js])]
         if js.size == 0:
             return None
-        sl = np.repeat(st.cand_pad[m, js], perms.shape[0])
-        of = table.off[m, js][:, perms].reshape(-1, a, 2)
-        layers.append((sl, of, np.repeat(table.crlb_m2[m, js], perms.shape[0])))
+        k, o, c = st.cand_pad[m, js], table.off[m, js], table.crlb_m2[m, js]
+        if variants:
+            k, o, c = _shape_variants(st, m, k, o, c)
+        layers.append((np.repeat(k, perms.shape[0]), o[:, perms].reshape(-1, a, 2), np.repeat(c, perms.shape[0])))
     layers = [(np.array([0]), st.launch_off[None], np.zeros(1))] + layers
     layers.append((np.array([st.slots]), st.land_off[None], np.zeros(1)))
 

@@ -980,3 +980,51 @@ def test_an_auxiliary_short_of_separation_from_uav1_the_shorter_way_is_flown_the
     assert any(f"auxiliary {short_way.value.aux + 2} the other way round UAV 1 from slot 323 to 345" in m for m in seen)
     assert independent_violations(plan_sc, positions, u1) == []
     assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(off, 0, 1), atol=1e-9)  # through the POPs
+
+
+def test_the_time_chain_search_tries_each_shape_turned_and_mirrored_where_the_circle_is_symmetric() -> None:
+    """The worst case over the circle's samples (centre, 8 points on each of 2 rings, the rings
+    half a step apart) is unchanged by a turn of 45 degrees about the centre and by a mirror in
+    any line through the centre and a sample. So with UAV 1 over the sensor every turned shape,
+    and every turned mirror, is a variant with the entry's CRLB, and with UAV 1 20 m east of it the mirror in the east-west
+    line is; of the shape's eight turns, each mirrored, exactly those within the tolerance of
+    the entry's CRLB are variants, and every variant keeps the entry's separation."""
+    from mission.optimise import positioning as pos
+
+    sc = default_scenario().with_values(
+        time={"slots": 20}, sensors={"positions_m": [[100.0, 0.0]], "uncertainty_radius_m": 5.0}, uavs={"start_m": [0.0, 0.0], "end_m": [200.0, 0.0]}
+    ).for_planning()
+    u1 = np.column_stack([np.linspace(0.0, 200.0, 21), np.zeros(21)])  # slot 10 over the sensor, slot 12 20 m east
+    st = pos._make_setup(sc, u1, PositioningOptions(), 0.15)
+    shape = np.array([[-45.0, 12.0], [10.0, 45.0]])  # two auxiliaries within range, 63.8 m apart
+
+    def crlb_at(slot: int, o: np.ndarray) -> float:
+        return float(pos._pop_crlb(st, np.array([[slot]]), o[None, None])[0, 0])
+
+    def turned(o: np.ndarray, deg: float) -> np.ndarray:
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        return o @ np.array([[c, s], [-s, c]])
+
+    over = crlb_at(10, shape)
+    ks, vs, cs = pos._shape_variants(st, 0, np.array([10]), shape[None], np.array([over]))
+    assert (ks == 10).all() and len(vs) == 16
+    assert_allclose(cs, over, rtol=1e-9)
+    for deg in range(0, 360, 45):
+        for o in (turned(shape, deg), turned(shape * [1.0, -1.0], deg)):
+            assert crlb_at(10, o) == pytest.approx(over, rel=1e-9)
+            assert np.isclose(vs, o, atol=1e-9).all(axis=(1, 2)).any()
+
+    east = crlb_at(12, shape)
+    ks, vs, cs = pos._shape_variants(st, 0, np.array([12]), shape[None], np.array([east]))
+    assert_allclose(vs[0], shape)
+    mirrored = shape * [1.0, -1.0]
+    assert crlb_at(12, mirrored) == pytest.approx(east, rel=1e-9)
+    assert np.isclose(vs, mirrored, atol=1e-9).all(axis=(1, 2)).any()
+    by_hand = [o for deg in range(0, 360, 45) for o in (turned(shape, deg), turned(mirrored, deg))]
+    within = [o for o in by_hand if crlb_at(12, o) <= pos._VARIANT_TOLERANCE * east]
+    assert 2 <= len(within) < len(by_hand)  # some turns serve the sensor worse
+    assert len(vs) == len(within)
+    for o in within:
+        assert np.isclose(vs, o, atol=1e-9).all(axis=(1, 2)).any()
+    assert_allclose(cs, [crlb_at(12, v) for v in vs], rtol=1e-9)  # each its own CRLB
+    assert_allclose(np.hypot(*(vs[:, 0] - vs[:, 1]).T), np.hypot(*(shape[0] - shape[1])), rtol=1e-12)
