@@ -10,7 +10,7 @@ import numpy as np
 from mission.errors import InfeasibleError
 from mission.memory import check_estimate, guarded
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
-from mission.optimise.collection import CollectionResult, solve_collection
+from mission.optimise.collection import CollectionResult, schedule_for_path, solve_collection
 from mission.optimise.holds import warp_for_holds
 from mission.optimise.positioning import PREVIOUS_SEARCH, PositioningOptions, PositioningResult, solve_positioning
 from mission.plan import Plan, Pop, SensorPlan, UavPlan
@@ -186,7 +186,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     )
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s
-    sched = np.asarray(warp.sensor_per_slot)
+    sched, rescheduled = schedule_for_path(sc, warp.positions_m[0], warp.sensor_per_slot)
     data = _sensor_data_bits(sc, worst_case_rates_bps(sc, warp.positions_m[0, 1:]), sched)
     need = sc.sensor_min_data_bits()
     if np.any(data < need):
@@ -227,6 +227,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
             "pop_hold_s": warp.hold_s,
             "pop_hold_speed_levels_mps": [float(r) for r in warp.speed_levels_mps],
             "pop_hold_speed_cap_mps": warp_cap_mps,
+            "pop_hold_rescheduled": rescheduled,
         }
     )
     progress(Progress(stage="holds", step=1, total=1, message=f"holds added; top speed {warp.max_speed_mps:.2f} m/s"))

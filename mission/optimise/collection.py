@@ -322,6 +322,35 @@ def schedule_binary(
     return x, ("milp-time-limited" if "time limit" in str(res.message).lower() else "milp-node-limited"), gap
 
 
+def schedule_for_path(scenario: Scenario, positions_m: np.ndarray, schedule: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The binary schedule (W,) 1-based or 0 for UAV 1's path positions_m (W + 1, 2) as it will be
+    flown: the LP and MILP solved on its rates, kept when it serves the poorest sensor (by the
+    requirement weights) better than `schedule`, which is returned otherwise. Returns the
+    schedule and whether it is the new one.
+
+    The POP holds re-time the path after sub-problem 1 (UAV 1 stops at each POP, and makes the
+    time up between them), and carry the schedule along by time: near a POP UAV 1 now lingers,
+    and elsewhere it passes faster, so the sensors' rates are not those the schedule was made
+    for (the arducopter preset with 5 sensors: 414.3 Mbit planned, 392.4 on the re-timed path
+    with the schedule carried along, 419.3 with it solved again)."""
+    sched = np.asarray(schedule, dtype=int)
+    units = _data_units(scenario, np.asarray(positions_m, dtype=float))
+    wts = scenario.sensor_weights()
+    x_rel, _ = schedule_lp(units, wts)
+    x_bin, _, _ = schedule_binary(units, x_rel, weights=wts)
+    new = np.where(x_bin.max(axis=0) > 0.5, x_bin.argmax(axis=0) + 1, 0).astype(int)
+
+    def served(s: np.ndarray) -> float:
+        x = np.zeros_like(units)
+        on = s > 0
+        x[s[on] - 1, np.flatnonzero(on)] = 1.0
+        return weighted_min((units * x).sum(axis=1), wts)
+
+    if served(new) > served(sched) * (1 + 1e-9):
+        return new, True
+    return sched, False
+
+
 # --- initial trajectories ------------------------------------------------------------------------
 
 

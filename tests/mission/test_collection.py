@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from gcs.cli import main
 from mission.errors import InfeasibleError
@@ -16,6 +17,7 @@ from mission.optimise.collection import (
     TrajectoryStep,
     min_energy_j,
     schedule_binary,
+    schedule_for_path,
     schedule_lp,
     solve_collection,
     visit_trajectory,
@@ -402,3 +404,27 @@ def test_a_start_behind_the_best_and_losing_ground_stops_and_the_plan_is_the_sam
     assert np.array_equal(bounded.positions_m, full.positions_m)
     assert np.array_equal(bounded.sensor_per_slot, full.sensor_per_slot)
     assert bounded.sca_steps < full.sca_steps
+
+
+def test_the_schedule_for_a_re_timed_path_is_solved_again_when_that_serves_the_poorest_better() -> None:
+    """UAV 1 hovers over sensor 1 for five slots, then over sensor 2 (1 km away) for five. A
+    schedule carried along from another timing gives sensor 1 only two of its slots: solved
+    again, each sensor has the five slots over it, 5 tau B log2(1 + c0 / H^2) each by hand (the
+    other sensor's rate, 1 km off, is 0.1 % of it). An optimal schedule is kept as it is."""
+    sc = default_scenario().with_values(
+        time={"slots": 10}, sensors={"positions_m": [[0.0, 0.0], [1000.0, 0.0]], "uncertainty_radius_m": 0.0}
+    )
+    path = np.array([[0.0, 0.0]] * 6 + [[1000.0, 0.0]] * 5)  # positions_m[1..5] over sensor 1, [6..10] over 2
+    carried = np.array([1, 1, 2, 2, 2, 2, 2, 2, 2, 2])
+    sched, new = schedule_for_path(sc, path, carried)
+    assert new
+    assert list(sched) == [1] * 5 + [2] * 5
+    over_bps = 1e6 * math.log2(1 + 1e7 / 100.0**2)
+    far_bps = 1e6 * math.log2(1 + 1e7 / (1000.0**2 + 100.0**2))
+    tau = sc.time.slot_s
+    data_bits = tau * np.array([sum(over_bps if (m == 1) == (w < 5) else far_bps for w, m in enumerate(sched) if m == k) for k in (1, 2)])
+    assert_allclose(data_bits, 5 * tau * over_bps, rtol=1e-12)
+    assert data_bits.min() > tau * (2 * over_bps + 8 * far_bps)  # above the carried schedule's poorest sensor
+    kept, new = schedule_for_path(sc, path, sched)
+    assert not new and list(kept) == list(sched)
+

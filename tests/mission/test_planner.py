@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from mission.errors import ScenarioError
+from mission.optimise.collection import schedule_for_path
 from mission.optimise.holds import RAMP_SHARE
 from mission.planner import add_pop_holds, make_plan
 from mission.scenario import default_scenario, load_scenario
@@ -118,6 +120,51 @@ def test_held_plan_stops_every_uav_at_its_pops_within_the_limits(copter_plan, he
     assert plan.summary["min_data_bits"] >= s.sensors.min_data_bits
     assert "pop_hold_curve_speeds" not in plan.summary
 
+
+def test_the_held_plans_schedule_serves_its_poorest_sensor_no_worse_than_the_one_carried_along(copter_plan, held_plan, monkeypatch) -> None:
+    """The holds re-time UAV 1's path; the schedule carried along by time (the plan slot at each
+    new slot's middle) was made for the old timing. Each sensor's data is what its slots of the
+    plan's schedule give on the flown path (the rate written out again here), and the poorest
+    sensor gets at least what the carried schedule would give it there."""
+    import mission.planner as planner
+
+    s, plan = held_plan
+    seen: list[np.ndarray] = []
+
+    def recorded(sc, positions_m, schedule):  # type: ignore[no-untyped-def]
+        seen.append(np.array(schedule))
+        return schedule_for_path(sc, positions_m, schedule)
+
+    monkeypatch.setattr(planner, "schedule_for_path", recorded)
+    again = add_pop_holds(replace(copter_plan[1], scenario=s))
+    assert len(seen) == 1 and np.array_equal(again.sensor_per_slot, plan.sensor_per_slot)
+    u1 = plan.uavs[0].positions_m
+    radio, centres = s.radio, s.sensor_positions_m()
+    h = s.uavs.altitude_m - s.sensors.height_m
+
+    def data_bits(sched: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(centres))
+        for w, m in enumerate(sched, start=1):
+            if m:
+                d = math.dist(u1[w], centres[m - 1]) + s.sensors.uncertainty_radius_m
+                out[m - 1] += s.time.slot_s * radio.bandwidth_hz * math.log2(1 + radio.snr_ref / (d * d + h * h) ** (radio.path_loss_exponent / 2))
+        return out
+
+    got = data_bits(np.asarray(plan.sensor_per_slot))
+    assert_allclose([x.data_bits for x in plan.sensors], got, rtol=1e-9)
+    assert plan.summary["min_data_bits"] == pytest.approx(got.min(), rel=1e-9)
+    carried = data_bits(seen[0])
+    assert got.min() >= carried.min() * (1 - 1e-12)
+    assert plan.summary["pop_hold_rescheduled"] == (not np.array_equal(seen[0], plan.sensor_per_slot))
+    # Made for another path: all but the last 10 slots to sensor 1. Carried along, sensor 2 gets
+    # about those 10; solved again on the flown path, the poorer sensor gets more than twice that.
+    poor = np.where(np.arange(1, s.time.slots + 1) <= s.time.slots - 10, 1, 2)
+    seen.clear()
+    mended = add_pop_holds(replace(copter_plan[1], scenario=s, sensor_per_slot=poor))
+    carried = data_bits(seen[0])
+    assert mended.summary["pop_hold_rescheduled"]
+    assert mended.summary["min_data_bits"] > 2 * carried.min()
+    assert_allclose([x.data_bits for x in mended.sensors], data_bits(np.asarray(mended.sensor_per_slot)), rtol=1e-9)
 
 def test_the_hold_speed_cap_is_the_profiles_share_of_the_limit(copter_plan) -> None:
     # The same plan re-timed for a vehicle that flies as written: no headroom kept back, the cap
