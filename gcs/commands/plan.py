@@ -55,7 +55,9 @@ def summary_lines(plan: Plan) -> list[str]:
     lines = [
         f"scenario        {plan.scenario.name}: {len(plan.uavs)} UAV(s), {len(plan.sensors)} sensors, "
         f"{plan.slots} slots of {plan.slot_s:g} s",
-        f"min data        {s['min_data_bits'] / 1e6:.3f} Mbit (relaxed {s['min_data_bits_relaxed'] / 1e6:.3f}, "
+        f"min data        {s['min_data_bits'] / 1e6:.3f} Mbit (relaxed {s['min_data_bits_relaxed'] / 1e6:.3f}"
+        + (" before the holds" if s.get("pop_hold_s") else "")
+        + ", "
         + (
             f"required {plan.scenario.sensors.min_data_bits / 1e6:.3f})"
             if plan.scenario.sensors.min_data_bits_each is None
@@ -74,6 +76,7 @@ def summary_lines(plan: Plan) -> list[str]:
         lines.append(
             f"POP holds       {s['pop_hold_s']:g} s at every POP, re-timed: speed between holds up to {max(levels):.2f} m/s "
             f"(optimised at {plan.scenario.planning_speed_mps:g}); min data before {s['min_data_bits_before_holds'] / 1e6:.3f} Mbit"
+            + ("; schedule solved again on the re-timed path" if s.get("pop_hold_rescheduled") else "")
         )
     lines.append(f"solve time      {s['solve_s']:.2f} s")
     return lines

@@ -206,3 +206,26 @@ def test_sensors_located_no_better_than_their_circle_are_named_with_how_far_uav1
     assert f"UAV 1 passes up to {far:.0f} m from them" in line
     assert crlb_lines(_hand_built(poor))[1] == f"worst sensor    {ids[2]}: CRLB inf m^2 (RMSE bound inf m)"
     assert positioning_warnings(dataclasses.replace(plan, sensors=tuple(dataclasses.replace(s, crlb_m2=1.0) for s in plan.sensors))) == []
+
+
+def test_the_summary_says_when_the_relaxed_figure_is_of_the_path_before_the_holds() -> None:
+    """After the POP holds the schedule may be solved again on the re-timed path, and the binary
+    min data can then exceed sub-problem 1's relaxed one: the summary says which path that is."""
+    import dataclasses
+
+    from gcs.commands.plan import summary_lines
+
+    plan = _hand_built(_mission_plans().synthetic_plan())
+    base = {
+        **plan.summary, "min_data_bits": 444.6e6, "min_data_bits_relaxed": 439.6e6, "uav1_energy_j": 1e4, "energy_budget_j": 7e5,
+        "uav1_max_speed_mps": 8.7, "active_constraints": ["speed"], "bcd_iterations": 2, "initial_trajectory": "visit",
+        "rounding": "milp", "solve_s": 1.0,
+    }
+    held = {**base, "pop_hold_s": 2.0, "pop_hold_speed_levels_mps": [8.7], "min_data_bits_before_holds": 439.2e6, "pop_hold_rescheduled": True}
+    lines = summary_lines(dataclasses.replace(plan, summary=held))
+    assert lines[1].startswith("min data        444.600 Mbit (relaxed 439.600 before the holds, ")
+    (hold,) = [ln for ln in lines if ln.startswith("POP holds")]
+    assert hold.endswith("min data before 439.200 Mbit; schedule solved again on the re-timed path")
+    carried = summary_lines(dataclasses.replace(plan, summary={**held, "pop_hold_rescheduled": False}))
+    assert [ln for ln in carried if ln.startswith("POP holds")][0].endswith("min data before 439.200 Mbit")
+    assert summary_lines(dataclasses.replace(plan, summary=base))[1].startswith("min data        444.600 Mbit (relaxed 439.600, ")
