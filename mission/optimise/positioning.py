@@ -1118,9 +1118,8 @@ def _shape_variants(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sensor m's table entries (slots (J,), offsets (J, A, 2), CRLBs (J,)) with the shapes that
     serve it about as well: each mirrored in the line from UAV 1 to the sensor (with UAV 1 over
-    it, in the x axis), and both turned
-    about UAV 1 (_VARIANT_TURNS), kept within _VARIANT_TOLERANCE of the entry's CRLB, each with
-    its own CRLB. Over the circle the CRLB is symmetric in that line, and, with UAV 1 over the
+    it, in the x axis), and both turned about UAV 1 (_VARIANT_TURNS), kept within
+    _VARIANT_TOLERANCE of the entry's CRLB, each with its own CRLB. Over the circle the CRLB is symmetric in that line, and, with UAV 1 over the
     sensor, in every turn: the table holds one shape of each such family, and which one a POP can
     reach from its neighbours is what the time chain decides. With one shape per slot, 20 sensors
     over 400 slots found no feasible chain, and the swarm's POPs ended at a mean CRLB of 10.11
