@@ -10,7 +10,7 @@ import numpy as np
 from mission.errors import InfeasibleError
 from mission.memory import check_estimate, guarded
 from mission.models import slot_speeds_mps, trajectory_energy_j, worst_case_rates_bps
-from mission.optimise.collection import CollectionResult, schedule_for_path, solve_collection
+from mission.optimise.collection import CollectionResult, schedule_for_path, scheduled_sum, solve_collection
 from mission.optimise.holds import warp_for_holds
 from mission.optimise.positioning import PREVIOUS_SEARCH, PositioningOptions, PositioningResult, solve_positioning
 from mission.plan import Plan, Pop, SensorPlan, UavPlan
@@ -153,10 +153,6 @@ def requirement_share(scenario: Scenario, data_bits: np.ndarray) -> float | None
     return float((np.asarray(data_bits)[pos] / need[pos]).min()) if pos.any() else None
 
 
-def _sensor_data_bits(scenario: Scenario, rates_bps: np.ndarray, schedule: np.ndarray) -> np.ndarray:
-    """Worst-case data of every sensor (M,) from its rates (M, W) over the slots it is scheduled."""
-    sched = np.asarray(schedule)
-    return np.array([scenario.time.slot_s * rates_bps[j, sched == j + 1].sum() for j in range(rates_bps.shape[0])])
 
 
 def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Plan:
@@ -187,7 +183,7 @@ def add_pop_holds(plan: Plan, *, progress: ProgressCallback = no_progress) -> Pl
     new_slot = dict(zip([p.slot for p in pops], (int(x) for x in warp.pop_slots)))
     tau = plan.slot_s
     sched, rescheduled = schedule_for_path(sc, warp.positions_m[0], warp.sensor_per_slot)
-    data = _sensor_data_bits(sc, worst_case_rates_bps(sc, warp.positions_m[0, 1:]), sched)
+    data = tau * scheduled_sum(worst_case_rates_bps(sc, warp.positions_m[0, 1:]), sched)
     need = sc.sensor_min_data_bits()
     if np.any(data < need):
         j = int(np.argmax(need - data))

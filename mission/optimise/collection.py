@@ -338,17 +338,22 @@ def schedule_for_path(scenario: Scenario, positions_m: np.ndarray, schedule: np.
     wts = scenario.sensor_weights()
     x_rel, _ = schedule_lp(units, wts)
     x_bin, _, _ = schedule_binary(units, x_rel, weights=wts)
-    new = np.where(x_bin.max(axis=0) > 0.5, x_bin.argmax(axis=0) + 1, 0).astype(int)
-
-    def served(s: np.ndarray) -> float:
-        x = np.zeros_like(units)
-        on = s > 0
-        x[s[on] - 1, np.flatnonzero(on)] = 1.0
-        return weighted_min((units * x).sum(axis=1), wts)
-
-    if served(new) > served(sched) * (1 + 1e-9):
+    new = sensor_per_slot(x_bin)
+    if weighted_min(scheduled_sum(units, new), wts) > weighted_min(scheduled_sum(units, sched), wts) * (1 + 1e-9):
         return new, True
     return sched, False
+
+
+def sensor_per_slot(x_bin: np.ndarray) -> np.ndarray:
+    """A binary schedule (M, W) as the sensor each slot serves (W,): 1-based, 0 for none."""
+    return np.where(x_bin.max(axis=0) > 0.5, x_bin.argmax(axis=0) + 1, 0).astype(int)
+
+
+def scheduled_sum(per_slot: np.ndarray, schedule: np.ndarray) -> np.ndarray:
+    """Every sensor's sum (M,) of per_slot (M, W) (rates, data per slot) over the slots the
+    schedule (W,) 1-based or 0 gives it."""
+    sched = np.asarray(schedule)
+    return np.array([per_slot[j, sched == j + 1].sum() for j in range(per_slot.shape[0])])
 
 
 # --- initial trajectories ------------------------------------------------------------------------
@@ -1134,11 +1139,10 @@ def solve_collection(scenario: Scenario, *, progress: ProgressCallback = no_prog
         active.append("energy")
     if speeds.max() >= scenario.uavs.max_speed_mps * (1 - 1e-3):
         active.append("speed")
-    sensor_per_slot = np.where(x_bin.max(axis=0) > 0.5, x_bin.argmax(axis=0) + 1, 0)
     return CollectionResult(
         positions_m=u,
         schedule_relaxed=x_rel,
-        sensor_per_slot=sensor_per_slot.astype(int),
+        sensor_per_slot=sensor_per_slot(x_bin),
         data_bits=data_bits,
         data_bits_relaxed=data_relaxed,
         data_bits_rounded=data_rounded,

@@ -927,28 +927,43 @@ def test_a_leg_repaired_on_speed_counts_uav1s_turn_on_that_leg_only() -> None:
     assert extra_slots == pytest.approx((200.0 - 100.0 * math.sqrt(2.0)) / (sc.uavs.max_speed_mps * sc.time.slot_s))
 
 
+def _recorded(name: str) -> dict:
+    """A recorded case of tests/data/positioning."""
+    import json
+    from pathlib import Path
+
+    return json.loads((Path(__file__).parents[1] / "data" / "positioning" / name).read_text())
+
+
+def _short_way(sc: Scenario, data: dict, detour: float):  # type: ignore[no-untyped-def]
+    """The planning scenario, set-up, UAV 1's path, POP slots and offsets of a recorded case, and
+    the failure its trajectories end in held the shorter way round UAV 1 (none: the test fails)."""
+    from mission.optimise import positioning as pos
+
+    plan_sc = sc.for_planning()
+    u1 = np.array(data["uav1_positions_m"])
+    slots, off = np.array(data["pop_slots"]), np.array(data["pop_offsets_m"])
+    st = pos._make_setup(plan_sc, u1, PositioningOptions(), detour)
+    with pytest.raises(pos._TrajectoryFailure) as short_way:
+        pos._solve_wound(st, slots, off, 6, lambda p: None, "", False)
+    return plan_sc, st, u1, slots, off, short_way.value
+
+
 def test_an_auxiliary_that_cannot_come_round_the_back_of_uav1_in_time_is_flown_the_other_way_round() -> None:
     """The separation lines keep an auxiliary on the side of UAV 1 its reference path takes. In
     this recorded case (UAV 1's path and the first POPs of the arducopter preset with two
     sensors) the shorter way round UAV 1 from the last POP to the landing offset needs
     acceleration slack however often it is re-linearised; flown the other way round on that
     leg, every limit holds, checked here independently."""
-    from pathlib import Path
-
     from mission.optimise import positioning as pos
 
-    data = __import__("json").loads((Path(__file__).parents[1] / "data" / "positioning" / "other_way_round.json").read_text())
+    data = _recorded("other_way_round.json")
     sc = default_scenario("arducopter").with_values(sensors=data["sensors"])
-    plan_sc = sc.for_planning()
-    u1 = np.array(data["uav1_positions_m"])
-    slots, off = np.array(data["pop_slots"]), np.array(data["pop_offsets_m"])
-    st = pos._make_setup(plan_sc, u1, PositioningOptions(), 0.15)
-    with pytest.raises(pos._TrajectoryFailure) as short_way:
-        pos._solve_wound(st, slots, off, 6, lambda p: None, "", False)
-    assert short_way.value.constraint == "acceleration" and short_way.value.slot == sc.time.slots
+    plan_sc, st, u1, slots, off, short_way = _short_way(sc, data, 0.15)
+    assert short_way.constraint == "acceleration" and short_way.slot == sc.time.slots
     seen: list[str] = []
     positions, _ = pos._solve_trajectories(st, slots, off, 6, lambda p: seen.append(p.message))
-    assert any(f"auxiliary {short_way.value.aux + 2} the other way round UAV 1 from slot {slots.max()} to {sc.time.slots}" in m for m in seen)
+    assert any(f"auxiliary {short_way.aux + 2} the other way round UAV 1 from slot {slots.max()} to {sc.time.slots}" in m for m in seen)
     assert independent_violations(plan_sc, positions, u1) == []
     steps = np.diff(positions, axis=1)  # m per slot
     accel = np.linalg.norm(np.diff(steps, axis=1), axis=-1) / sc.time.slot_s**2
@@ -962,22 +977,14 @@ def test_an_auxiliary_short_of_separation_from_uav1_the_shorter_way_is_flown_the
     slack from UAV 1 however often the lines are re-linearised (these POPs are the first repair's,
     every leg's detour allowance raised to 0.55; a second raise to 1.35 flew, at a mean CRLB 0.5 %
     higher); the other way round on that leg, every limit holds, checked here independently."""
-    from pathlib import Path
-
     from mission.optimise import positioning as pos
 
-    data = __import__("json").loads((Path(__file__).parents[1] / "data" / "positioning" / "other_way_separation.json").read_text())
-    sc = default_scenario().with_values(**data["scenario"])
-    plan_sc = sc.for_planning()
-    u1 = np.array(data["uav1_positions_m"])
-    slots, off = np.array(data["pop_slots"]), np.array(data["pop_offsets_m"])
-    st = pos._make_setup(plan_sc, u1, PositioningOptions(), 0.55)
-    with pytest.raises(pos._TrajectoryFailure) as short_way:
-        pos._solve_wound(st, slots, off, 6, lambda p: None, "", False)
-    assert short_way.value.constraint == "separation from UAV 1" and 323 < short_way.value.slot < 345
+    data = _recorded("other_way_separation.json")
+    plan_sc, st, u1, slots, off, short_way = _short_way(default_scenario().with_values(**data["scenario"]), data, 0.55)
+    assert short_way.constraint == "separation from UAV 1" and 323 < short_way.slot < 345
     seen: list[str] = []
     positions, _ = pos._solve_trajectories(st, slots, off, 6, lambda p: seen.append(p.message))
-    assert any(f"auxiliary {short_way.value.aux + 2} the other way round UAV 1 from slot 323 to 345" in m for m in seen)
+    assert any(f"auxiliary {short_way.aux + 2} the other way round UAV 1 from slot 323 to 345" in m for m in seen)
     assert independent_violations(plan_sc, positions, u1) == []
     assert_allclose(positions[1:, slots], u1[slots][None] + np.moveaxis(off, 0, 1), atol=1e-9)  # through the POPs
 
